@@ -1,0 +1,7 @@
+//! # vservo-vision
+//!
+//! Feature extraction and tracking from images.
+
+pub mod frame;
+
+pub use frame::{Frame, FrameImage};
