@@ -1,1 +1,45 @@
-//! placeholder
+//! # vservo-control
+//!
+//! From image measurements to joint velocities, with no OpenCV and no I/O: visual features and
+//! their interaction matrices, the task Jacobian of points carried by an arm and seen by a fixed
+//! camera, the IBVS law with null-space joint-limit avoidance, serial-chain kinematics, the
+//! Yaskawa MOTOMAN SDA5F model, and the [`Robot`] trait with a kinematic [`SimRobot`].
+//!
+//! Equations are those of dual-arm-multicamera-ibvs, section 5.1 (Eq. 18-28). Conventions:
+//! twists are `[v; ω]` (linear first); interaction matrices use the camera-velocity convention
+//! `ṡ = L v_c`; poses are `b_from_a`; angles in radians.
+//!
+//! ```
+//! use vservo_calib::{Camera, ImagePoint};
+//! use vservo_control::{point_interaction_norm, point_interaction_px};
+//!
+//! // A point on the optical axis at 2 m: moving the camera forward (v_z > 0) leaves it in place,
+//! // moving it right (v_x > 0) moves the point left in the image.
+//! let l = point_interaction_norm(0.0, 0.0, 2.0);
+//! assert_eq!(l[(0, 0)], -0.5);
+//! assert_eq!(l[(0, 2)], 0.0);
+//!
+//! let cam = Camera::new(600.0, 600.0, 320.0, 240.0, 640, 480)?;
+//! let l_px = point_interaction_px(&cam, ImagePoint::new(320.0, 240.0), 2.0)?;
+//! assert_eq!(l_px[(0, 0)], -300.0); // -f / Z, Eq. 19
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+pub mod error;
+pub mod eye_to_hand;
+pub mod feature_point;
+pub mod kinematics;
+pub mod law;
+pub mod robot;
+pub mod sda5f;
+pub mod view;
+
+pub use error::{ControlError, Result};
+pub use eye_to_hand::eye_to_hand_point_jacobian;
+pub use feature_point::{point_interaction_norm, point_interaction_px, PointFeature};
+pub use kinematics::{rpy_isometry, Joint, SerialChain};
+pub use law::{
+    ibvs_step, joint_limit_cost, joint_limit_gradient, pseudo_inverse, IbvsOptions, JointCommand,
+};
+pub use robot::{Robot, SimRobot};
+pub use view::look_at;
