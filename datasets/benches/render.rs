@@ -1,0 +1,162 @@
+//! Render time of a demo-like scene (two end-effector plates with 4 discs each, two boxes, two
+//! cylinders, a plain or checkered table plane) at 640×480 and 2592×2048, distortion-free and distorted
+//! (ray table warmed up before timing). Run: `cargo bench -p vservo-datasets --bench render`.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::{Isometry3, Point3, Vector3};
+use std::hint::black_box;
+use vservo_calib::{Camera, Distortion};
+use vservo_datasets::{
+    marker_plate, render, FramePoses, Material, Primitive, RenderOptions, Scene, Shape,
+};
+
+fn demo_scene(checker_table: bool) -> (Scene, FramePoses, Isometry3<f64>) {
+    let mut scene = Scene::default();
+    scene
+        .primitives
+        .extend(marker_plate("left_tool", "l", 0.03, 0.008, [255, 40, 40]));
+    scene
+        .primitives
+        .extend(marker_plate("right_tool", "r", 0.03, 0.008, [40, 90, 255]));
+    let world = |name: &str, pose: Isometry3<f64>, shape: Shape, rgb: [u8; 3]| Primitive {
+        name: name.into(),
+        frame: "world".into(),
+        frame_from_primitive: pose,
+        shape,
+        material: Material::Lambert { rgb },
+        is_marker: false,
+    };
+    let table = world(
+        "table",
+        Isometry3::identity(),
+        Shape::Plane {
+            half_width_m: None,
+            half_height_m: None,
+        },
+        [150, 140, 125],
+    );
+    scene.primitives.push(if checker_table {
+        Primitive {
+            material: Material::Checker {
+                rgb_a: [180, 170, 150],
+                rgb_b: [120, 110, 100],
+                square_m: 0.1,
+            },
+            ..table
+        }
+    } else {
+        table
+    });
+    scene.primitives.push(world(
+        "box_a",
+        Isometry3::translation(0.25, 0.1, 0.05),
+        Shape::Box {
+            half_extents_m: [0.05, 0.08, 0.05],
+        },
+        [200, 160, 60],
+    ));
+    scene.primitives.push(world(
+        "box_b",
+        Isometry3::translation(-0.3, -0.15, 0.03),
+        Shape::Box {
+            half_extents_m: [0.04, 0.04, 0.03],
+        },
+        [90, 180, 90],
+    ));
+    scene.primitives.push(world(
+        "cyl_a",
+        Isometry3::translation(0.0, 0.25, 0.1),
+        Shape::Cylinder {
+            radius_m: 0.03,
+            half_length_m: 0.1,
+        },
+        [160, 160, 200],
+    ));
+    scene.primitives.push(world(
+        "cyl_b",
+        Isometry3::new(
+            Vector3::new(-0.15, 0.2, 0.02),
+            Vector3::new(std::f64::consts::FRAC_PI_2, 0.0, 0.0),
+        ),
+        Shape::Cylinder {
+            radius_m: 0.02,
+            half_length_m: 0.08,
+        },
+        [200, 100, 160],
+    ));
+    let mut poses = FramePoses::new();
+    // Tools above the table, plates facing up (+z world) towards the camera.
+    poses.insert(
+        "left_tool".into(),
+        Isometry3::new(Vector3::new(-0.1, 0.0, 0.3), Vector3::new(0.2, -0.1, 0.0)),
+    );
+    poses.insert(
+        "right_tool".into(),
+        Isometry3::new(Vector3::new(0.1, 0.02, 0.3), Vector3::new(-0.15, 0.2, 0.3)),
+    );
+    // Camera 1 m above the table looking down, tilted a little.
+    let eye = Point3::new(0.0, -0.3, 1.0);
+    let world_from_cam = Isometry3::face_towards(&eye, &Point3::new(0.0, 0.0, 0.1), &Vector3::y());
+    (scene, poses, world_from_cam.inverse())
+}
+
+fn bench(c: &mut Criterion) {
+    let (scene, poses, cam_from_world) = demo_scene(false);
+    let opts = RenderOptions::default();
+    let d = Distortion {
+        k1: -0.2,
+        k2: 0.05,
+        p1: 0.0005,
+        p2: -0.0003,
+        k3: 0.0,
+    };
+    let cams = [
+        ("640x480", Camera::from_hfov(60.0, 640, 480).unwrap()),
+        ("2592x2048", Camera::from_hfov(60.0, 2592, 2048).unwrap()),
+        (
+            "640x480_distorted",
+            Camera::from_hfov(60.0, 640, 480)
+                .unwrap()
+                .with_distortion(d),
+        ),
+        (
+            "2592x2048_distorted",
+            Camera::from_hfov(60.0, 2592, 2048)
+                .unwrap()
+                .with_distortion(d),
+        ),
+    ];
+    let mut group = c.benchmark_group("render_demo");
+    group.sample_size(20);
+    for (name, cam) in &cams {
+        let t0 = std::time::Instant::now();
+        let out = render(&scene, &poses, cam, &cam_from_world, &opts).unwrap();
+        eprintln!("{name}: first render (builds the ray table if distorted) {:?}; markers in image: {}/{}",
+            t0.elapsed(), out.markers.iter().filter(|m| m.in_image).count(), out.markers.len());
+        group.bench_function(*name, |b| {
+            b.iter(|| black_box(render(&scene, &poses, cam, &cam_from_world, &opts).unwrap()))
+        });
+    }
+    let (checker, _, _) = demo_scene(true);
+    for (name, cam) in &cams[..2] {
+        group.bench_function(format!("{name}_checker_table"), |b| {
+            b.iter(|| black_box(render(&checker, &poses, cam, &cam_from_world, &opts).unwrap()))
+        });
+    }
+    let noisy = RenderOptions {
+        noise_sigma_grey: 2.0,
+        blur_sigma_px: 0.8,
+        ..opts
+    };
+    group.bench_function("640x480_blur_noise", |b| {
+        b.iter(|| black_box(render(&scene, &poses, &cams[0].1, &cam_from_world, &noisy).unwrap()))
+    });
+    group.finish();
+    if std::env::var_os("VSERVO_BENCH_PNG").is_some() {
+        let out = render(&checker, &poses, &cams[2].1, &cam_from_world, &opts).unwrap();
+        let _ = out.image.save("/tmp/vservo_demo_render.png");
+    }
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,277 @@
+//! Camera rays per pixel, cached per camera.
+//!
+//! Every ray of the renderer is the undistorted normalised point `(x, y)` of a pixel position
+//! (direction `(x, y, 1)` in the camera frame), so lens distortion is rendered exactly. Without
+//! distortion the rays are computed on the fly (`K⁻¹`). With distortion, the pixel-centre rays
+//! come from [`Camera::normalized_from_pixel`] and are kept in a table that is cached per camera
+//! (process-wide, the last [`RAY_TABLE_CACHE_SIZE`] distorted cameras); the sub-pixel rays of
+//! anti-aliasing refine the pixel-centre ray by Newton iterations on the distortion model
+//! (converged to 1e-13 in normalised units; falling back to `normalized_from_pixel`).
+
+use nalgebra::Matrix2;
+use std::sync::{Arc, Mutex};
+use vservo_calib::{Camera, Distortion, ImagePoint, NormalizedPoint};
+
+/// Side of the square pixel tiles used for culling.
+pub(crate) const TILE_PX: u32 = 16;
+
+/// How many distorted cameras keep their ray table in the cache.
+pub const RAY_TABLE_CACHE_SIZE: usize = 4;
+
+/// A bounding rectangle on the normalised plane: `[x_min, x_max, y_min, y_max]`.
+pub(crate) type NormRect = [f64; 4];
+
+/// Pixel-centre rays of a distorted camera and the normalised bounding rectangle of each tile.
+pub(crate) struct RayTable {
+    camera: Camera,
+    xy: Vec<[f64; 2]>,
+    valid: Vec<bool>,
+    tile_rects: Vec<NormRect>,
+}
+
+impl RayTable {
+    fn build(camera: &Camera) -> RayTable {
+        let (w, h) = (camera.width_px as usize, camera.height_px as usize);
+        let mut xy = vec![[0.0; 2]; w * h];
+        let mut valid = vec![false; w * h];
+        for v in 0..h {
+            for u in 0..w {
+                if let Some(n) = camera.normalized_from_pixel(ImagePoint::new(u as f64, v as f64)) {
+                    if n.x_norm.is_finite() && n.y_norm.is_finite() {
+                        xy[v * w + u] = [n.x_norm, n.y_norm];
+                        valid[v * w + u] = true;
+                    }
+                }
+            }
+        }
+        let (tx_n, ty_n) = tile_counts(camera);
+        let mut tile_rects = Vec::with_capacity((tx_n * ty_n) as usize);
+        for ty in 0..ty_n {
+            for tx in 0..tx_n {
+                let mut r = [
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                ];
+                let mut span = 0.0f64;
+                let (u0, v0) = ((tx * TILE_PX) as usize, (ty * TILE_PX) as usize);
+                for v in v0..(v0 + TILE_PX as usize).min(h) {
+                    for u in u0..(u0 + TILE_PX as usize).min(w) {
+                        let i = v * w + u;
+                        if !valid[i] {
+                            continue;
+                        }
+                        let p = xy[i];
+                        r = [
+                            r[0].min(p[0]),
+                            r[1].max(p[0]),
+                            r[2].min(p[1]),
+                            r[3].max(p[1]),
+                        ];
+                        for j in [(u + 1 < w).then_some(i + 1), (v + 1 < h).then_some(i + w)]
+                            .into_iter()
+                            .flatten()
+                        {
+                            if valid[j] {
+                                span = span
+                                    .max((xy[j][0] - p[0]).abs())
+                                    .max((xy[j][1] - p[1]).abs());
+                            }
+                        }
+                    }
+                }
+                // A full pixel span of margin covers the sub-pixel rays of the border pixels.
+                let m = 1.01 * span + 1e-12;
+                tile_rects.push([r[0] - m, r[1] + m, r[2] - m, r[3] + m]);
+            }
+        }
+        RayTable {
+            camera: camera.clone(),
+            xy,
+            valid,
+            tile_rects,
+        }
+    }
+}
+
+/// Number of tiles along u and v.
+pub(crate) fn tile_counts(camera: &Camera) -> (u32, u32) {
+    (
+        camera.width_px.div_ceil(TILE_PX),
+        camera.height_px.div_ceil(TILE_PX),
+    )
+}
+
+/// The process-wide cache of ray tables (most recent last).
+static CACHE: Mutex<Vec<Arc<RayTable>>> = Mutex::new(Vec::new());
+
+/// The rays of one camera.
+pub(crate) enum Rays {
+    /// No distortion: `x = (u - cx) / fx`, `y = (v - cy) / fy`.
+    Pinhole {
+        fx: f64,
+        fy: f64,
+        cx: f64,
+        cy: f64,
+        width: u32,
+        height: u32,
+    },
+    /// With distortion: the cached table.
+    Table(Arc<RayTable>),
+}
+
+impl Rays {
+    /// Rays of `camera`, from the cache when a table for an equal camera exists.
+    pub(crate) fn for_camera(camera: &Camera) -> Rays {
+        if camera.distortion.is_zero() {
+            return Rays::Pinhole {
+                fx: camera.fx_px,
+                fy: camera.fy_px,
+                cx: camera.cx_px,
+                cy: camera.cy_px,
+                width: camera.width_px,
+                height: camera.height_px,
+            };
+        }
+        {
+            let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(pos) = cache.iter().position(|t| t.camera == *camera) {
+                let t = cache.remove(pos);
+                cache.push(t.clone());
+                return Rays::Table(t);
+            }
+        }
+        // Build outside the lock (it takes a while for big sensors).
+        let table = Arc::new(RayTable::build(camera));
+        let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+        cache.push(table.clone());
+        while cache.len() > RAY_TABLE_CACHE_SIZE {
+            cache.remove(0);
+        }
+        Rays::Table(table)
+    }
+
+    /// Normalised ray of the centre of pixel (u, v); `None` where the distortion cannot be inverted.
+    #[inline]
+    pub(crate) fn centre(&self, u: u32, v: u32) -> Option<[f64; 2]> {
+        match self {
+            Rays::Pinhole { fx, fy, cx, cy, .. } => {
+                Some([(u as f64 - cx) / fx, (v as f64 - cy) / fy])
+            }
+            Rays::Table(t) => {
+                let i = v as usize * t.camera.width_px as usize + u as usize;
+                t.valid[i].then_some(t.xy[i])
+            }
+        }
+    }
+
+    /// Normalised ray of the point (u + du, v + dv), |du|, |dv| <= 0.5.
+    #[inline]
+    pub(crate) fn sub(&self, u: u32, v: u32, du: f64, dv: f64) -> Option<[f64; 2]> {
+        match self {
+            Rays::Pinhole { fx, fy, cx, cy, .. } => {
+                Some([(u as f64 + du - cx) / fx, (v as f64 + dv - cy) / fy])
+            }
+            Rays::Table(t) => {
+                let c = &t.camera;
+                let target = [
+                    (u as f64 + du - c.cx_px) / c.fx_px,
+                    (v as f64 + dv - c.cy_px) / c.fy_px,
+                ];
+                self.centre(u, v)
+                    .and_then(|start| refine(&c.distortion, target, start))
+                    .or_else(|| {
+                        c.normalized_from_pixel(ImagePoint::new(u as f64 + du, v as f64 + dv))
+                            .map(|n| [n.x_norm, n.y_norm])
+                    })
+            }
+        }
+    }
+
+    /// Conservative normalised bounding rectangle of the rays of a tile.
+    pub(crate) fn tile_rect(&self, tx: u32, ty: u32) -> NormRect {
+        match self {
+            Rays::Pinhole {
+                fx,
+                fy,
+                cx,
+                cy,
+                width,
+                height,
+            } => {
+                let u0 = (tx * TILE_PX) as f64 - 0.5;
+                let u1 = (((tx + 1) * TILE_PX).min(*width)) as f64 - 0.5;
+                let v0 = (ty * TILE_PX) as f64 - 0.5;
+                let v1 = (((ty + 1) * TILE_PX).min(*height)) as f64 - 0.5;
+                [
+                    (u0 - cx) / fx,
+                    (u1 - cx) / fx,
+                    (v0 - cy) / fy,
+                    (v1 - cy) / fy,
+                ]
+            }
+            Rays::Table(t) => t.tile_rects[(ty * tile_counts(&t.camera).0 + tx) as usize],
+        }
+    }
+}
+
+/// Newton iterations solving `distort(n) = target` from `start`.
+fn refine(d: &Distortion, target: [f64; 2], start: [f64; 2]) -> Option<[f64; 2]> {
+    let (mut x, mut y) = (start[0], start[1]);
+    for _ in 0..10 {
+        let p = d.distort(NormalizedPoint::new(x, y));
+        let (ex, ey) = (p.x_norm - target[0], p.y_norm - target[1]);
+        if ex.abs() < 1e-13 && ey.abs() < 1e-13 {
+            return Some([x, y]);
+        }
+        let j = d.jacobian(x, y);
+        let inv = Matrix2::new(j[0], j[1], j[2], j[3]).try_inverse()?;
+        x -= inv[(0, 0)] * ex + inv[(0, 1)] * ey;
+        y -= inv[(1, 0)] * ex + inv[(1, 1)] * ey;
+        if !(x.is_finite() && y.is_finite()) {
+            return None;
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sub_pixel_rays_match_calib() {
+        let cam = Camera::new(500.0, 510.0, 80.0, 60.0, 160, 120)
+            .unwrap()
+            .with_distortion(Distortion {
+                k1: -0.25,
+                k2: 0.08,
+                p1: 0.001,
+                p2: -0.002,
+                k3: 0.0,
+            });
+        let rays = Rays::for_camera(&cam);
+        for (u, v, du, dv) in [
+            (0u32, 0u32, -0.5, -0.5),
+            (159, 119, 0.5, 0.5),
+            (80, 10, 0.3, -0.2),
+        ] {
+            let got = rays.sub(u, v, du, dv).unwrap();
+            let want = cam
+                .normalized_from_pixel(ImagePoint::new(u as f64 + du, v as f64 + dv))
+                .unwrap();
+            assert!((got[0] - want.x_norm).abs() < 1e-12 && (got[1] - want.y_norm).abs() < 1e-12);
+        }
+        // Tile rectangles contain the rays of their pixels' corners.
+        let (tx_n, ty_n) = tile_counts(&cam);
+        for ty in 0..ty_n {
+            for tx in 0..tx_n {
+                let r = rays.tile_rect(tx, ty);
+                let (u, v) = (tx * TILE_PX, ty * TILE_PX);
+                let p = rays.sub(u, v, -0.5, -0.5).unwrap();
+                assert!(p[0] >= r[0] && p[0] <= r[1] && p[1] >= r[2] && p[1] <= r[3]);
+            }
+        }
+    }
+}
