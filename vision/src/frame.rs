@@ -46,6 +46,10 @@ pub struct Frame {
 impl Frame {
     /// A frame from its parts.
     pub fn new(stamp_ns: u64, camera_id: impl Into<String>, image: FrameImage) -> Self {
-        Self { stamp_ns, camera_id: camera_id.into(), image }
+        Self {
+            stamp_ns,
+            camera_id: camera_id.into(),
+            image,
+        }
     }
 }
