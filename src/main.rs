@@ -1,1 +1,137 @@
-fn main() {}
+//! The `vservo` command line.
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+use vservo::scenario::PreAlignScenario;
+use vservo::{demo, run_folder, track_blobs};
+use vservo_vision::{BlobKind, BlobParams, Polarity};
+
+#[derive(Parser)]
+#[command(name = "vservo", version, about = "Perception-first visual servoing: rendered, recorded or live frames -> features -> robot commands")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Closed-loop demos on rendered frames (no hardware).
+    Demo(DemoArgs),
+    /// Track grey-level blobs through an image sequence from seed pixels in the first frame.
+    TrackBlobs(TrackBlobsArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum DemoName {
+    /// Step 1 of the dual-arm method: both arms servo four markers each to a taught
+    /// pre-alignment pose, seen by the fixed head camera.
+    PreAlign,
+}
+
+#[derive(Args)]
+struct DemoArgs {
+    /// Which demo.
+    demo: DemoName,
+    /// Scenario file (JSON); default: the built-in scenario (see --print-scenario).
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Run folder; default: a new folder under runs/.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Seed of the start poses and of the image noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Number of Monte-Carlo trials (seeds seed, seed+1, ...).
+    #[arg(long, default_value_t = 1)]
+    trials: usize,
+    /// Print the scenario as JSON and exit.
+    #[arg(long)]
+    print_scenario: bool,
+}
+
+#[derive(Args)]
+struct TrackBlobsArgs {
+    /// printf-like pattern of the images, e.g. 'dir/image.%04d.pgm'.
+    #[arg(long)]
+    images: String,
+    /// Seed pixel U,V of a blob in the first frame (repeat for several blobs).
+    #[arg(long = "seed", required = true)]
+    seeds: Vec<String>,
+    /// Output CSV (frame,index,u,v,area,status).
+    #[arg(long)]
+    out: PathBuf,
+    /// Grey threshold (0-255).
+    #[arg(long, default_value_t = 150)]
+    threshold: u8,
+    /// Blobs are darker than the background.
+    #[arg(long)]
+    dark: bool,
+    /// Smallest blob area, pixels.
+    #[arg(long)]
+    min_area: Option<f64>,
+    /// Largest blob area, pixels.
+    #[arg(long)]
+    max_area: Option<f64>,
+}
+
+fn run() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Demo(a) => {
+            let scenario = match &a.scenario {
+                Some(p) => PreAlignScenario::load(p)?,
+                None => PreAlignScenario::builtin(),
+            };
+            if a.print_scenario {
+                println!("{}", serde_json::to_string_pretty(&scenario)?);
+                return Ok(());
+            }
+            if a.trials == 0 {
+                anyhow::bail!("--trials must be at least 1");
+            }
+            let out = a.out.clone().unwrap_or_else(|| run_folder::default_run_dir("pre-align"));
+            let s = demo::demo_pre_align(&scenario, &out, a.seed, a.trials)?;
+            println!(
+                "{}: converged={} steps={} sim_time={:.2}s feature_error={:.3}px position_error_mm=[{:.3}, {:.3}, {:.3}] orientation_error_deg=[{:.3}, {:.3}, {:.3}] status={}",
+                s.scenario,
+                s.converged,
+                s.steps,
+                s.sim_time_s,
+                s.final_feature_error_px,
+                s.final_position_error_mm[0],
+                s.final_position_error_mm[1],
+                s.final_position_error_mm[2],
+                s.final_orientation_error_deg[0],
+                s.final_orientation_error_deg[1],
+                s.final_orientation_error_deg[2],
+                s.status
+            );
+            println!("run folder: {}", out.display());
+            Ok(())
+        }
+        Command::TrackBlobs(a) => {
+            let seeds = a.seeds.iter().map(|s| track_blobs::parse_seed(s)).collect::<Result<Vec<_>>>()?;
+            let mut params = BlobParams::white_dots();
+            params.kind = BlobKind::Gray { threshold: a.threshold, polarity: if a.dark { Polarity::Dark } else { Polarity::Bright } };
+            if let Some(v) = a.min_area {
+                params.min_area_px = v;
+            }
+            if let Some(v) = a.max_area {
+                params.max_area_px = v;
+            }
+            let stats = track_blobs::track_blobs(&a.images, &seeds, &params, &a.out, true).context("track-blobs")?;
+            println!("{} frames, {} blobs, {} lost (frame, blob) pairs -> {}", stats.frames, seeds.len(), stats.lost, a.out.display());
+            Ok(())
+        }
+    }
+}
+
+fn main() {
+    if let Err(e) = run() {
+        // One line: the chain of contexts joined.
+        let msg = format!("{e:#}").replace('\n', " ");
+        eprintln!("error: {msg}");
+        std::process::exit(1);
+    }
+}

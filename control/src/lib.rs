@@ -28,6 +28,7 @@
 pub mod error;
 pub mod eye_to_hand;
 pub mod feature_point;
+pub mod ik;
 pub mod kinematics;
 pub mod law;
 pub mod robot;
@@ -36,6 +37,7 @@ pub mod view;
 
 pub use error::{ControlError, Result};
 pub use eye_to_hand::eye_to_hand_point_jacobian;
+pub use ik::{pose_error, solve_ik, IkOptions};
 pub use feature_point::{point_interaction_norm, point_interaction_px, PointFeature};
 pub use kinematics::{rpy_isometry, Joint, SerialChain};
 pub use law::{

@@ -1,0 +1,311 @@
+//! `vservo demo pre-align`: run the pre-alignment loop on rendered frames and write a run folder.
+
+use crate::plots;
+use crate::pre_align::{PreAlignLoop, StepRecord};
+use crate::run_folder::{self, Phase};
+use crate::scenario::PreAlignScenario;
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use std::io::Write;
+use std::path::Path;
+use vservo_vision::{Frame, FrameImage};
+
+/// Per-arm results of a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct ArmSummary {
+    /// `left` / `right`.
+    pub side: String,
+    /// Final max point error, px.
+    pub final_feature_error_px: f64,
+    /// Final tool position error against the taught pose, mm (base axes, current − taught).
+    pub final_position_error_mm: [f64; 3],
+    /// Final tool orientation error (rotation vector, base axes), degrees.
+    pub final_orientation_error_deg: [f64; 3],
+    /// Initial tool position offset norm, mm.
+    pub initial_position_error_mm: f64,
+    /// Initial tool rotation offset, degrees.
+    pub initial_orientation_error_deg: f64,
+    /// Smallest joint-limit margin over the run, rad.
+    pub joint_limit_margin_min_rad: f64,
+    /// Times the simulator had to clamp a joint at a limit.
+    pub limit_hits: usize,
+    /// Why the arm stopped, when it did.
+    pub stopped: Option<String>,
+}
+
+/// The `summary.json` of one run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Trial seed.
+    pub seed: u64,
+    /// Both arms below the threshold for the required steps.
+    pub converged: bool,
+    /// Control steps done.
+    pub steps: usize,
+    /// Simulated time, seconds.
+    pub sim_time_s: f64,
+    /// Worst final max point error of the arms, px.
+    pub final_feature_error_px: f64,
+    /// Per axis, the signed value of the arm with the larger magnitude, mm.
+    pub final_position_error_mm: [f64; 3],
+    /// Per axis, the signed value of the arm with the larger magnitude, degrees.
+    pub final_orientation_error_deg: [f64; 3],
+    /// Smallest joint-limit margin of any joint over the run, rad.
+    pub joint_limit_margin_min_rad: f64,
+    /// Phases of the run.
+    pub phases: Vec<Phase>,
+    /// `ok` or the reason the run stopped.
+    pub status: String,
+    /// Per-arm details.
+    pub arms: Vec<ArmSummary>,
+}
+
+/// A finished run: its summary, its step records and the frames worth keeping.
+pub struct RunOutcome {
+    /// Summary.
+    pub summary: RunSummary,
+    /// Every step.
+    pub records: Vec<StepRecord>,
+    /// Frame at the start.
+    pub first_frame: Frame,
+    /// Frame at the end.
+    pub last_frame: Frame,
+    /// Frame at the taught poses.
+    pub taught_frame: Frame,
+}
+
+fn worst_per_axis(v: impl Iterator<Item = [f64; 3]>) -> [f64; 3] {
+    let mut w = [0.0f64; 3];
+    for a in v {
+        for k in 0..3 {
+            if a[k].abs() > w[k].abs() {
+                w[k] = a[k];
+            }
+        }
+    }
+    w
+}
+
+/// Run one trial to convergence, a stop, or the step budget.
+pub fn run_trial(scenario: &PreAlignScenario, seed: u64, progress: Option<&ProgressBar>) -> Result<RunOutcome> {
+    let mut lp = PreAlignLoop::new(scenario.clone(), seed)?;
+    let taught_frame = lp.taught_frame()?;
+    let first_frame = lp.render_at(&lp.joint_positions()?, 0)?;
+    let initial: Vec<(f64, f64)> = lp
+        .arms
+        .iter()
+        .map(|a| a.pose_error().map(|(p, r)| (norm3(p), norm3(r))))
+        .collect::<Result<_>>()?;
+    let mut records = Vec::new();
+    let mut margin_min = f64::INFINITY;
+    let mut status = String::from("ok");
+    loop {
+        let rec = lp.step()?;
+        for a in &rec.arms {
+            margin_min = margin_min.min(a.limit_margin_rad);
+        }
+        records.push(rec);
+        if let Some(p) = progress {
+            p.inc(1);
+        }
+        if lp.converged() {
+            break;
+        }
+        if lp.arms.iter().all(|a| a.stopped.is_some()) {
+            break;
+        }
+        if lp.step_count >= scenario.control.max_steps {
+            status = format!("step budget of {} steps exhausted", scenario.control.max_steps);
+            break;
+        }
+    }
+    let stops: Vec<String> = lp.arms.iter().filter_map(|a| a.stopped.clone()).collect();
+    if !stops.is_empty() {
+        status = format!("stopped: {}", stops.join("; "));
+    }
+    let last_frame = lp.render_at(&lp.joint_positions()?, lp.step_count as u64)?;
+    let mut arms = Vec::new();
+    for (arm, init) in lp.arms.iter().zip(&initial) {
+        let (p, r) = arm.pose_error()?;
+        let idx = lp.arms.iter().position(|a| a.side == arm.side).unwrap_or(0);
+        let margin = records.iter().map(|rec| rec.arms[idx].limit_margin_rad).fold(f64::INFINITY, f64::min);
+        arms.push(ArmSummary {
+            side: arm.side.name().into(),
+            final_feature_error_px: arm.max_error_px(),
+            final_position_error_mm: p,
+            final_orientation_error_deg: r,
+            initial_position_error_mm: init.0,
+            initial_orientation_error_deg: init.1,
+            joint_limit_margin_min_rad: margin,
+            limit_hits: arm.robot.limit_hits(),
+            stopped: arm.stopped.clone(),
+        });
+    }
+    let sim_time_s = lp.step_count as f64 * scenario.control.dt_s;
+    let converged = lp.converged() && stops.is_empty();
+    let summary = RunSummary {
+        scenario: scenario.name.clone(),
+        seed,
+        converged,
+        steps: lp.step_count,
+        sim_time_s,
+        final_feature_error_px: arms.iter().map(|a| a.final_feature_error_px).fold(0.0, f64::max),
+        final_position_error_mm: worst_per_axis(arms.iter().map(|a| a.final_position_error_mm)),
+        final_orientation_error_deg: worst_per_axis(arms.iter().map(|a| a.final_orientation_error_deg)),
+        joint_limit_margin_min_rad: margin_min,
+        phases: vec![Phase { name: "pre-align".into(), start_s: 0.0, end_s: sim_time_s }],
+        status,
+        arms,
+    };
+    Ok(RunOutcome { summary, records, first_frame, last_frame, taught_frame })
+}
+
+fn norm3(a: [f64; 3]) -> f64 {
+    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
+}
+
+/// Write `steps.csv`: one row per control step.
+pub fn write_steps_csv(path: &Path, outcome: &RunOutcome, sides: &[String]) -> Result<()> {
+    let mut w = csv::Writer::from_path(path).with_context(|| format!("{}: cannot write", path.display()))?;
+    let mut header = vec!["t_s".to_string()];
+    for side in sides {
+        header.push(format!("{side}_error_norm_px"));
+        header.push(format!("{side}_max_error_px"));
+        for k in 0..4 {
+            header.extend([format!("{side}_u{k}_px"), format!("{side}_v{k}_px")]);
+        }
+        for k in 0..4 {
+            header.extend([format!("{side}_u{k}_star_px"), format!("{side}_v{k}_star_px")]);
+        }
+        for j in 1..=7 {
+            header.push(format!("{side}_q{j}_rad"));
+        }
+        for j in 1..=7 {
+            header.push(format!("{side}_qdot{j}_rad_s"));
+        }
+    }
+    w.write_record(&header)?;
+    for rec in &outcome.records {
+        let mut row = vec![format!("{:.4}", rec.t_s)];
+        for a in &rec.arms {
+            row.push(format!("{:.6}", a.error_norm_px));
+            row.push(format!("{:.6}", a.max_error_px));
+            row.extend(a.s_px.iter().chain(&a.s_star_px).map(|v| format!("{v:.4}")));
+            row.extend(a.q_rad.iter().chain(&a.qdot_rad_s).map(|v| format!("{v:.6}")));
+        }
+        w.write_record(&row)?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+fn save_frame(frame: &Frame, path: &Path) -> Result<()> {
+    match &frame.image {
+        FrameImage::Rgb(img) => img.save(path),
+        FrameImage::Gray(img) => img.save(path),
+    }
+    .with_context(|| format!("{}: cannot write", path.display()))
+}
+
+/// Write a complete run folder for one trial.
+pub fn write_run_folder(dir: &Path, outcome: &RunOutcome) -> Result<()> {
+    run_folder::create(dir)?;
+    run_folder::write_json(&dir.join("summary.json"), &outcome.summary)?;
+    let sides: Vec<String> = outcome.summary.arms.iter().map(|a| a.side.clone()).collect();
+    write_steps_csv(&dir.join("steps.csv"), outcome, &sides)?;
+    save_frame(&outcome.first_frame, &dir.join("first_frame.png"))?;
+    save_frame(&outcome.last_frame, &dir.join("last_frame.png"))?;
+    save_frame(&outcome.taught_frame, &dir.join("taught_frame.png"))?;
+    if let Err(e) = plots::error_norms(&dir.join("plots/error_norm.png"), outcome, &sides) {
+        eprintln!("warning: plot error_norm.png not written: {e:#}");
+    }
+    plots::feature_trajectories(&dir.join("plots/feature_trajectories.png"), outcome)?;
+    Ok(())
+}
+
+/// One row of `trials.csv`.
+#[derive(Debug, Clone, Serialize)]
+struct TrialRow {
+    trial: usize,
+    seed: u64,
+    converged: bool,
+    steps: usize,
+    sim_time_s: f64,
+    final_feature_error_px: f64,
+    pos_err_x_mm: f64,
+    pos_err_y_mm: f64,
+    pos_err_z_mm: f64,
+    rot_err_x_deg: f64,
+    rot_err_y_deg: f64,
+    rot_err_z_deg: f64,
+    joint_limit_margin_min_rad: f64,
+    status: String,
+}
+
+/// The `demo pre-align` command: one trial (`trials == 1`) or a Monte-Carlo batch.
+pub fn demo_pre_align(scenario: &PreAlignScenario, out: &Path, seed: u64, trials: usize) -> Result<RunSummary> {
+    run_folder::create(out)?;
+    let style = ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps {msg}").unwrap_or_else(|_| ProgressStyle::default_bar());
+    if trials <= 1 {
+        let bar = ProgressBar::new(scenario.control.max_steps as u64).with_style(style).with_prefix("pre-align");
+        let outcome = run_trial(scenario, seed, Some(&bar))?;
+        bar.finish_and_clear();
+        write_run_folder(out, &outcome)?;
+        return Ok(outcome.summary);
+    }
+    let bar = ProgressBar::new(trials as u64).with_prefix("trials");
+    let mut rows = Vec::new();
+    let mut first: Option<RunOutcome> = None;
+    for t in 0..trials {
+        let s = seed.wrapping_add(t as u64);
+        let outcome = run_trial(scenario, s, None).with_context(|| format!("trial {t} (seed {s})"))?;
+        let sm = &outcome.summary;
+        rows.push(TrialRow {
+            trial: t,
+            seed: s,
+            converged: sm.converged,
+            steps: sm.steps,
+            sim_time_s: sm.sim_time_s,
+            final_feature_error_px: sm.final_feature_error_px,
+            pos_err_x_mm: sm.final_position_error_mm[0],
+            pos_err_y_mm: sm.final_position_error_mm[1],
+            pos_err_z_mm: sm.final_position_error_mm[2],
+            rot_err_x_deg: sm.final_orientation_error_deg[0],
+            rot_err_y_deg: sm.final_orientation_error_deg[1],
+            rot_err_z_deg: sm.final_orientation_error_deg[2],
+            joint_limit_margin_min_rad: sm.joint_limit_margin_min_rad,
+            status: sm.status.clone(),
+        });
+        bar.inc(1);
+        if first.is_none() {
+            first = Some(outcome);
+        }
+    }
+    bar.finish_and_clear();
+    let first = first.context("no trial ran")?;
+    write_run_folder(out, &first)?;
+    let mut w = csv::Writer::from_path(out.join("trials.csv"))?;
+    for r in &rows {
+        w.serialize(r)?;
+    }
+    w.flush()?;
+    let ok = rows.iter().filter(|r| r.converged).count();
+    let mut summary = first.summary.clone();
+    let mut value = serde_json::to_value(&summary)?;
+    if let serde_json::Value::Object(m) = &mut value {
+        m.insert("trials".into(), trials.into());
+        m.insert("success_rate".into(), (ok as f64 / trials as f64).into());
+        let worst = |f: &dyn Fn(&TrialRow) -> f64| rows.iter().map(f).fold(0.0f64, |a, b| a.max(b.abs()));
+        m.insert("worst_final_feature_error_px".into(), worst(&|r| r.final_feature_error_px).into());
+        m.insert("worst_position_error_mm".into(), worst(&|r| r.pos_err_x_mm.abs().max(r.pos_err_y_mm.abs()).max(r.pos_err_z_mm.abs())).into());
+        m.insert("worst_orientation_error_deg".into(), worst(&|r| r.rot_err_x_deg.abs().max(r.rot_err_y_deg.abs()).max(r.rot_err_z_deg.abs())).into());
+        m.insert("note".into(), "per-run keys describe the first trial; trials.csv has every trial".into());
+    }
+    run_folder::write_json(&out.join("summary.json"), &value)?;
+    summary.status = format!("{ok}/{trials} trials converged");
+    let _ = std::io::stdout().flush();
+    Ok(summary)
+}

@@ -1,0 +1,442 @@
+//! The first closed loop (step 1 of dual-arm-multicamera-ibvs, section 5.1): rendered frames of
+//! the fixed head camera → blob centroids of four markers per end-effector → point IBVS with
+//! null-space joint-limit avoidance (Eq. 22-28) → two simulated 7-DOF SDA5F arms.
+//!
+//! Each arm servoes its own four markers to the features rendered at its taught pre-alignment
+//! pose. Features always come from the images (blob tracking), never from the renderer's ground
+//! truth; the robot model and the camera calibration are used for what the paper uses them for:
+//! the depths in the interaction matrix and the Jacobian `W J` (Eq. 20-23), plus the seeds that
+//! tell the tracker which blob is which marker in the first frame.
+
+use crate::scenario::{ArmSpec, DepthSource, PreAlignScenario, Side};
+use anyhow::{anyhow, bail, Context, Result};
+use nalgebra::{DMatrix, DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use vservo_calib::{Camera, ImagePoint};
+use vservo_control::ik::{solve_ik, IkOptions};
+use vservo_control::{eye_to_hand_point_jacobian, ibvs_step, look_at, sda5f, Robot, SerialChain, SimRobot};
+use vservo_datasets::{marker_layout_m, marker_plate, render, FramePoses, Material, Primitive, RenderOptions, Scene, Shape};
+use vservo_vision::{Blob, BlobTracker, Frame, FrameImage, Tracked};
+
+/// Everything about one arm during a run.
+pub struct ArmLoop {
+    /// Which arm.
+    pub side: Side,
+    /// The simulated arm.
+    pub robot: SimRobot,
+    /// Joint positions at the taught pose.
+    pub taught_q: DVector<f64>,
+    /// Taught tool pose.
+    pub taught_base_from_tool: Isometry3<f64>,
+    /// Where the marker plate sits on the tool.
+    pub tool_from_plate: Isometry3<f64>,
+    /// Marker centres in the plate frame.
+    pub markers_plate_m: [Point3<f64>; 4],
+    /// Desired features s* (pixels), from the frame rendered at the taught pose.
+    pub desired_px: Vec<ImagePoint>,
+    /// Depths of the markers at the taught pose, metres.
+    pub desired_depth_m: Vec<f64>,
+    /// Frame-to-frame tracker of the four markers.
+    pub tracker: BlobTracker,
+    /// Current features (last frame), `None` for a lost marker.
+    pub current_px: Vec<Option<ImagePoint>>,
+    /// Why the arm was stopped, if it was.
+    pub stopped: Option<String>,
+    /// Last joint-velocity command, rad/s.
+    pub last_qdot: DVector<f64>,
+}
+
+impl ArmLoop {
+    /// Frame id of the plate in the scene.
+    pub fn plate_frame(&self) -> String {
+        format!("{}_plate", self.side.name())
+    }
+    /// Current `base_from_tool`.
+    pub fn base_from_tool(&self) -> Result<Isometry3<f64>> {
+        Ok(self.robot.chain().forward(&self.robot.joint_positions()?)?)
+    }
+    /// Marker centres in the camera frame at joint positions `q`.
+    pub fn markers_cam(&self, q: &DVector<f64>, cam_from_base: &Isometry3<f64>) -> Result<Vec<Point3<f64>>> {
+        let cam_from_plate = cam_from_base * self.robot.chain().forward(q)? * self.tool_from_plate;
+        Ok(self.markers_plate_m.iter().map(|p| cam_from_plate * p).collect())
+    }
+    /// Largest distance of a current feature to its desired one (infinite when one is lost).
+    pub fn max_error_px(&self) -> f64 {
+        self.current_px
+            .iter()
+            .zip(&self.desired_px)
+            .map(|(c, d)| c.map_or(f64::INFINITY, |c| c.distance_px(d)))
+            .fold(0.0, f64::max)
+    }
+    /// Norm of the stacked error vector e = s - s* (Eq. 24), pixels.
+    pub fn error_norm_px(&self) -> f64 {
+        self.current_px
+            .iter()
+            .zip(&self.desired_px)
+            .map(|(c, d)| c.map_or(f64::INFINITY, |c| c.distance_px(d).powi(2)))
+            .sum::<f64>()
+            .sqrt()
+    }
+    /// Tool pose error against the taught pose: position (mm, base axes, signed: current − taught)
+    /// and orientation (rotation vector of R_taught⁻¹... expressed in base axes, degrees).
+    pub fn pose_error(&self) -> Result<([f64; 3], [f64; 3])> {
+        let cur = self.base_from_tool()?;
+        let dp = (cur.translation.vector - self.taught_base_from_tool.translation.vector) * 1000.0;
+        let dr = (cur.rotation * self.taught_base_from_tool.rotation.inverse()).scaled_axis().map(f64::to_degrees);
+        Ok(([dp.x, dp.y, dp.z], [dr.x, dr.y, dr.z]))
+    }
+}
+
+/// What one control step did.
+#[derive(Debug, Clone)]
+pub struct StepRecord {
+    /// Simulation time at the frame, seconds.
+    pub t_s: f64,
+    /// Per arm (scenario order): current features (NaN when lost), desired features, joints,
+    /// command, error norm and max point error.
+    pub arms: Vec<ArmStepRecord>,
+}
+
+/// One arm's part of a [`StepRecord`].
+#[derive(Debug, Clone)]
+pub struct ArmStepRecord {
+    /// u0, v0, u1, v1, ... (NaN for a lost marker).
+    pub s_px: Vec<f64>,
+    /// Desired u0, v0, ...
+    pub s_star_px: Vec<f64>,
+    /// Joint positions at the frame, rad.
+    pub q_rad: Vec<f64>,
+    /// Command sent after the frame, rad/s.
+    pub qdot_rad_s: Vec<f64>,
+    /// ‖e‖, pixels.
+    pub error_norm_px: f64,
+    /// max_i ‖s_i − s_i*‖, pixels.
+    pub max_error_px: f64,
+    /// Smallest distance of a joint to its limit, rad.
+    pub limit_margin_rad: f64,
+}
+
+/// The whole closed loop: world, camera, arms.
+pub struct PreAlignLoop {
+    /// The scenario it runs.
+    pub scenario: PreAlignScenario,
+    /// The fixed camera.
+    pub camera: Camera,
+    /// Its pose.
+    pub cam_from_base: Isometry3<f64>,
+    /// The scene drawn by the renderer.
+    pub scene: Scene,
+    /// Both arms.
+    pub arms: Vec<ArmLoop>,
+    /// Steps done.
+    pub step_count: usize,
+    /// Trial seed (noise of every frame derives from it).
+    pub seed: u64,
+    /// Consecutive steps below the convergence threshold.
+    below_count: usize,
+}
+
+/// Frame poses of the scene for the given joint positions.
+fn frame_poses(arms: &[ArmLoop], qs: &[DVector<f64>]) -> Result<FramePoses> {
+    let mut poses = FramePoses::new();
+    for (arm, q) in arms.iter().zip(qs) {
+        let chain = arm.robot.chain();
+        poses.insert(arm.plate_frame(), chain.forward(q)? * arm.tool_from_plate);
+        // The arm's links, drawn as grey cylinders between successive joint origins.
+        let links = chain.link_poses(q)?;
+        for (k, pair) in links.windows(2).enumerate() {
+            poses.insert(format!("{}_link{k}", arm.side.name()), segment_pose(&pair[0].translation.vector, &pair[1].translation.vector));
+        }
+    }
+    Ok(poses)
+}
+
+/// A frame at the midpoint of a segment with z along it (for drawing a link as a cylinder).
+fn segment_pose(a: &Vector3<f64>, b: &Vector3<f64>) -> Isometry3<f64> {
+    let d = b - a;
+    let rot = UnitQuaternion::rotation_between(&Vector3::z(), &d).unwrap_or_else(|| {
+        // d is anti-parallel to z (or zero): a half turn about x.
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    });
+    Isometry3::from_parts(Translation3::from(0.5 * (a + b)), rot)
+}
+
+/// The plate mount: centre `plate_lift_toward_camera_m` from the tool origin towards the camera
+/// centre and normal (+z) pointing at the camera, both when the tool is at its taught pose.
+fn plate_mount(spec: &ArmSpec, taught: &Isometry3<f64>, cam_from_base: &Isometry3<f64>) -> Result<Isometry3<f64>> {
+    let eye_base = cam_from_base.inverse() * Point3::origin();
+    let tool_base = Point3::from(taught.translation.vector);
+    let towards = (eye_base - tool_base).try_normalize(1e-9).context("the camera is at the tool origin")?;
+    let centre_base = tool_base + towards * spec.plate_lift_toward_camera_m;
+    // look_at gives cam_from_world for a camera at `centre` looking at `eye` (its z axis); we
+    // want the plate's +z to point at the eye, so use the inverse of that pose.
+    let plate_as_cam = look_at(centre_base, eye_base, Vector3::z()).context("plate orientation")?;
+    let base_from_plate = plate_as_cam.inverse();
+    Ok(taught.inverse() * base_from_plate)
+}
+
+fn arm_chain(side: Side, torso_rad: f64) -> SerialChain {
+    match side {
+        Side::Left => sda5f::left_arm(torso_rad),
+        Side::Right => sda5f::right_arm(torso_rad),
+    }
+}
+
+/// A random pose offset: translation of a length uniform in `mm` along a random direction and a
+/// rotation of an angle uniform in `deg` about a random axis (applied in the base frame at the tool).
+pub fn random_offset(rng: &mut ChaCha8Rng, mm: [f64; 2], deg: [f64; 2]) -> (Vector3<f64>, UnitQuaternion<f64>) {
+    let unit = |rng: &mut ChaCha8Rng| -> Vector3<f64> { loop {
+        let v = Vector3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+        let n = v.norm();
+        if n > 0.1 && n <= 1.0 {
+            return v / n;
+        }
+    } };
+    let len_m = rng.gen_range(mm[0]..=mm[1]) / 1000.0;
+    let t = unit(rng) * len_m;
+    let ang = rng.gen_range(deg[0]..=deg[1]).to_radians();
+    let r = UnitQuaternion::from_scaled_axis(unit(rng) * ang);
+    (t, r)
+}
+
+impl PreAlignLoop {
+    /// Set up a trial: taught poses by IK, plate mounts, the scene, desired features from a
+    /// frame rendered at the taught poses, random start poses (seeded) and tracker seeds.
+    pub fn new(scenario: PreAlignScenario, seed: u64) -> Result<Self> {
+        scenario.validate()?;
+        let camera = scenario.camera.camera()?;
+        let cam_from_base = scenario.camera.cam_from_base()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut scene = Scene { background_rgb: [90, 90, 95], ..Scene::default() };
+        // A table below the workspace.
+        scene.primitives.push(Primitive {
+            name: "table".into(),
+            frame: "world".into(),
+            frame_from_primitive: Isometry3::translation(0.6, 0.0, 0.75),
+            shape: Shape::Plane { half_width_m: Some(0.5), half_height_m: Some(0.8) },
+            material: Material::Checker { rgb_a: [150, 140, 120], rgb_b: [120, 110, 95], square_m: 0.1 },
+            is_marker: false,
+        });
+        let mut arms = Vec::new();
+        for spec in &scenario.arms {
+            let chain = arm_chain(spec.side, scenario.torso_rad);
+            let taught = spec.taught_base_from_tool();
+            let taught_q = solve_ik(&chain, &taught, &spec.seed(), &IkOptions::default())
+                .with_context(|| format!("taught pose of the {} arm", spec.side.name()))?;
+            let tool_from_plate = plate_mount(spec, &taught, &cam_from_base)?;
+            let name = spec.side.name();
+            scene.primitives.extend(marker_plate(&format!("{name}_plate"), &format!("{name}/"), scenario.markers.half_side_m, scenario.markers.radius_m, scenario.markers.rgb));
+            for k in 0..chain.dof() {
+                scene.primitives.push(Primitive {
+                    name: format!("{name}_link{k}"),
+                    frame: format!("{name}_link{k}"),
+                    frame_from_primitive: Isometry3::identity(),
+                    shape: Shape::Cylinder { radius_m: 0.035, half_length_m: 0.0 },
+                    material: Material::Lambert { rgb: [200, 200, 205] },
+                    is_marker: false,
+                });
+            }
+            // Start pose: a random offset of the taught tool pose, reached by IK from the taught q.
+            let (dt, dr) = random_offset(&mut rng, scenario.start.position_offset_mm, scenario.start.orientation_offset_deg);
+            let start = Isometry3::from_parts(Translation3::from(taught.translation.vector + dt), dr * taught.rotation);
+            let q0 = solve_ik(&chain, &start, &taught_q, &IkOptions::default())
+                .with_context(|| format!("start pose of the {} arm (seed {seed})", spec.side.name()))?;
+            let robot = SimRobot::new(chain, q0)?;
+            let tracker = BlobTracker::new(scenario.blobs.clone())?;
+            let markers_plate_m = marker_layout_m(scenario.markers.half_side_m);
+            arms.push(ArmLoop {
+                side: spec.side,
+                robot,
+                taught_q,
+                taught_base_from_tool: taught,
+                tool_from_plate,
+                markers_plate_m,
+                desired_px: Vec::new(),
+                desired_depth_m: Vec::new(),
+                tracker,
+                current_px: vec![None; 4],
+                stopped: None,
+                last_qdot: DVector::zeros(7),
+            });
+        }
+        // The link cylinders need lengths: set them from the zero pose (link lengths are constant).
+        for arm in &arms {
+            let links = arm.robot.chain().link_poses(&arm.taught_q)?;
+            for (k, pair) in links.windows(2).enumerate() {
+                let len = (pair[1].translation.vector - pair[0].translation.vector).norm();
+                let name = format!("{}_link{k}", arm.side.name());
+                if let Some(p) = scene.primitives.iter_mut().find(|p| p.name == name) {
+                    p.shape = Shape::Cylinder { radius_m: 0.035, half_length_m: 0.5 * len.max(1e-3) };
+                }
+            }
+        }
+        scene.primitives.retain(|p| !matches!(p.shape, Shape::Cylinder { half_length_m, .. } if half_length_m <= 0.0));
+        let mut lp = Self { scenario, camera, cam_from_base, scene, arms, step_count: 0, seed, below_count: 0 };
+        lp.init_desired_features()?;
+        lp.init_trackers()?;
+        Ok(lp)
+    }
+
+    fn render_opts(&self, frame_index: u64) -> RenderOptions {
+        RenderOptions { seed: self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(frame_index), ..self.scenario.render.clone() }
+    }
+
+    /// Render the head camera at joint positions `qs` (one per arm).
+    pub fn render_at(&self, qs: &[DVector<f64>], frame_index: u64) -> Result<Frame> {
+        let poses = frame_poses(&self.arms, qs)?;
+        let r = render(&self.scene, &poses, &self.camera, &self.cam_from_base, &self.render_opts(frame_index))?;
+        let stamp_ns = (frame_index as f64 * self.scenario.control.dt_s * 1e9).round() as u64;
+        Ok(Frame::new(stamp_ns, self.scenario.camera.id.clone(), FrameImage::Rgb(r.image)))
+    }
+
+    /// Model-predicted pixels of an arm's markers at `q` (used only as tracker seeds).
+    fn predicted_px(&self, arm: &ArmLoop, q: &DVector<f64>) -> Result<Vec<ImagePoint>> {
+        arm.markers_cam(q, &self.cam_from_base)?
+            .iter()
+            .map(|p| self.camera.project(p).map(|pr| pr.pixel).ok_or_else(|| anyhow!("a marker of the {} arm is behind the camera", arm.side.name())))
+            .collect()
+    }
+
+    /// Current joint positions of every arm.
+    pub fn joint_positions(&self) -> Result<Vec<DVector<f64>>> {
+        self.arms.iter().map(|a| a.robot.joint_positions().map_err(Into::into)).collect()
+    }
+
+    /// The frame rendered at the taught poses (where s* comes from).
+    pub fn taught_frame(&self) -> Result<Frame> {
+        let qs: Vec<_> = self.arms.iter().map(|a| a.taught_q.clone()).collect();
+        // Frame index u64::MAX: its own noise, distinct from every loop frame.
+        self.render_at(&qs, u64::MAX / 2)
+    }
+
+    fn init_desired_features(&mut self) -> Result<()> {
+        let frame = self.taught_frame()?;
+        if let (Ok(dir), FrameImage::Rgb(img)) = (std::env::var("VSERVO_DEBUG_TAUGHT"), &frame.image) {
+            let _ = img.save(dir);
+        }
+        for i in 0..self.arms.len() {
+            let arm = &self.arms[i];
+            let seeds = self.predicted_px(arm, &arm.taught_q)?;
+            let depths: Vec<f64> = arm.markers_cam(&arm.taught_q, &self.cam_from_base)?.iter().map(|p| p.z).collect();
+            let mut t = BlobTracker::new(self.scenario.blobs.clone())?;
+            let found = t.init_from_seeds(&frame, &seeds)?;
+            let mut desired = Vec::new();
+            for (k, m) in found.iter().enumerate() {
+                match m {
+                    Tracked::Tracked(b) => desired.push(b.centroid),
+                    Tracked::Lost { reason } => bail!("desired features: marker {}/{k} not found in the frame at the taught pose ({reason})", arm.side.name()),
+                }
+            }
+            let arm = &mut self.arms[i];
+            arm.desired_px = desired;
+            arm.desired_depth_m = depths;
+        }
+        Ok(())
+    }
+
+    fn init_trackers(&mut self) -> Result<()> {
+        let qs = self.joint_positions()?;
+        let frame = self.render_at(&qs, 0)?;
+        for i in 0..self.arms.len() {
+            let seeds = self.predicted_px(&self.arms[i], &qs[i])?;
+            let arm = &mut self.arms[i];
+            let found = arm.tracker.init_from_seeds(&frame, &seeds)?;
+            arm.current_px = found.iter().map(|m| m.tracked().map(|b: &Blob| b.centroid)).collect();
+            if let Some((k, r)) = found.iter().enumerate().find_map(|(k, m)| m.lost_reason().map(|r| (k, r))) {
+                arm.stopped = Some(format!("marker {}/{k} not found in the first frame ({r})", arm.side.name()));
+            }
+        }
+        Ok(())
+    }
+
+    /// True when every arm is within the convergence threshold.
+    pub fn all_below_threshold(&self) -> bool {
+        self.arms.iter().all(|a| a.max_error_px() < self.scenario.control.converged_px)
+    }
+
+    /// True when converged (below the threshold for `converged_steps` consecutive steps).
+    pub fn converged(&self) -> bool {
+        self.below_count >= self.scenario.control.converged_steps.max(1)
+    }
+
+    /// One control period: render the frame at the current joints, track, command, integrate.
+    pub fn step(&mut self) -> Result<StepRecord> {
+        let qs = self.joint_positions()?;
+        let t_s = self.step_count as f64 * self.scenario.control.dt_s;
+        if self.step_count > 0 {
+            let frame = self.render_at(&qs, self.step_count as u64)?;
+            for arm in &mut self.arms {
+                if arm.stopped.is_some() {
+                    continue;
+                }
+                let found = arm.tracker.track(&frame)?;
+                arm.current_px = found.iter().map(|m| m.tracked().map(|b| b.centroid)).collect();
+                if let Some((k, r)) = found.iter().enumerate().find_map(|(k, m)| m.lost_reason().map(|r| (k, r))) {
+                    arm.stopped = Some(format!("marker {}/{k} lost at t = {t_s:.2} s ({r})", arm.side.name()));
+                }
+            }
+        }
+        let mut records = Vec::new();
+        for (i, q) in qs.iter().enumerate() {
+            let qdot = self.arm_command(i, q)?;
+            let arm = &mut self.arms[i];
+            if qdot.iter().all(|v| *v == 0.0) {
+                arm.robot.stop()?;
+            } else {
+                arm.robot.command_joint_velocities(&qdot)?;
+            }
+            arm.last_qdot = qdot.clone();
+            let chain = arm.robot.chain();
+            let margin = (0..chain.dof())
+                .map(|j| (q[j] - chain.joints[j].lower_rad).min(chain.joints[j].upper_rad - q[j]))
+                .fold(f64::INFINITY, f64::min);
+            records.push(ArmStepRecord {
+                s_px: arm.current_px.iter().flat_map(|p| p.map_or([f64::NAN; 2], |p| [p.u_px, p.v_px])).collect(),
+                s_star_px: arm.desired_px.iter().flat_map(|p| [p.u_px, p.v_px]).collect(),
+                q_rad: q.iter().copied().collect(),
+                qdot_rad_s: qdot.iter().copied().collect(),
+                error_norm_px: arm.error_norm_px(),
+                max_error_px: arm.max_error_px(),
+                limit_margin_rad: margin,
+            });
+        }
+        if self.all_below_threshold() {
+            self.below_count += 1;
+        } else {
+            self.below_count = 0;
+        }
+        for arm in &mut self.arms {
+            arm.robot.advance(self.scenario.control.dt_s)?;
+        }
+        self.step_count += 1;
+        Ok(StepRecord { t_s, arms: records })
+    }
+
+    /// The joint-velocity command of arm `i` at joints `q`: Eq. 26 (left) / Eq. 28 (right) with
+    /// the task Jacobian of Eq. 23; zero when the arm is stopped or converged.
+    fn arm_command(&self, i: usize, q: &DVector<f64>) -> Result<DVector<f64>> {
+        let arm = &self.arms[i];
+        let n = arm.robot.dof();
+        if arm.stopped.is_some() || self.converged() {
+            return Ok(DVector::zeros(n));
+        }
+        let current: Vec<ImagePoint> = match arm.current_px.iter().copied().collect::<Option<Vec<_>>>() {
+            Some(c) => c,
+            None => return Ok(DVector::zeros(n)),
+        };
+        let depths: Vec<f64> = match self.scenario.control.depth {
+            DepthSource::Current => arm.markers_cam(q, &self.cam_from_base)?.iter().map(|p| p.z).collect(),
+            DepthSource::Desired => arm.desired_depth_m.clone(),
+        };
+        let chain = arm.robot.chain();
+        let points: Vec<(ImagePoint, f64)> = current.iter().copied().zip(depths).collect();
+        let js = eye_to_hand_point_jacobian(&self.camera, &self.cam_from_base, &chain.jacobian(q)?, &chain.forward(q)?, &points)?;
+        let e = DVector::from_iterator(2 * current.len(), current.iter().zip(&arm.desired_px).flat_map(|(c, d)| [c.u_px - d.u_px, c.v_px - d.v_px]));
+        let cmd = ibvs_step(&DMatrix::from(js), &e, q, chain, &self.scenario.law)?;
+        if !cmd.qdot_rad_s.iter().all(|v| v.is_finite()) {
+            bail!("non-finite command for the {} arm", arm.side.name());
+        }
+        Ok(cmd.qdot_rad_s)
+    }
+}

@@ -1,0 +1,281 @@
+//! Scenario files: everything a closed-loop run needs, as one serde document (JSON).
+//!
+//! `vservo demo pre-align --print-scenario` writes the built-in scenario so a user can edit it and
+//! run it back with `--scenario FILE`.
+
+use anyhow::{bail, Context, Result};
+use nalgebra::{DVector, Isometry3, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use vservo_calib::{Camera, Distortion};
+use vservo_control::{look_at, rpy_isometry, IbvsOptions};
+use vservo_datasets::RenderOptions;
+use vservo_vision::BlobParams;
+
+/// The fixed (head) camera: intrinsics from a field of view and its pose in the robot base.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FixedCameraSpec {
+    /// Camera id written into frames and files.
+    pub id: String,
+    /// Horizontal field of view, degrees (square pixels, centred principal point).
+    pub hfov_deg: f64,
+    /// Image width, pixels.
+    pub width_px: u32,
+    /// Image height, pixels.
+    pub height_px: u32,
+    /// Lens distortion (OpenCV k1 k2 p1 p2 k3).
+    pub distortion: Distortion,
+    /// Optical centre in the robot base frame, metres.
+    pub eye_base_m: [f64; 3],
+    /// Point the optical axis goes through, base frame, metres.
+    pub target_base_m: [f64; 3],
+    /// Direction that appears up in the image, base frame.
+    pub up_base: [f64; 3],
+}
+
+impl Default for FixedCameraSpec {
+    fn default() -> Self {
+        // A head camera above the SDA5F torso looking down at the workspace in front of it.
+        Self {
+            id: "head_left".into(),
+            hfov_deg: 65.0,
+            width_px: 640,
+            height_px: 480,
+            distortion: Distortion { k1: -0.05, k2: 0.01, ..Distortion::NONE },
+            eye_base_m: [0.05, 0.0, 1.50],
+            target_base_m: [0.50, 0.0, 1.08],
+            up_base: [0.0, 0.0, 1.0],
+        }
+    }
+}
+
+impl FixedCameraSpec {
+    /// The camera model.
+    pub fn camera(&self) -> Result<Camera> {
+        Ok(Camera::from_hfov(self.hfov_deg, self.width_px, self.height_px)
+            .context("scenario camera")?
+            .with_distortion(self.distortion))
+    }
+    /// `cam_from_base` of the fixed camera.
+    pub fn cam_from_base(&self) -> Result<Isometry3<f64>> {
+        let p = |a: [f64; 3]| Point3::new(a[0], a[1], a[2]);
+        look_at(p(self.eye_base_m), p(self.target_base_m), Vector3::from(self.up_base)).context("scenario camera pose")
+    }
+}
+
+/// Which arm of the SDA5F.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Side {
+    /// Left arm (holds the hole / socket in the paper).
+    Left,
+    /// Right arm (holds the peg / plug).
+    Right,
+}
+
+impl Side {
+    /// `"left"` or `"right"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Side::Left => "left",
+            Side::Right => "right",
+        }
+    }
+}
+
+/// One arm: its taught pre-alignment tool pose and its marker plate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ArmSpec {
+    /// Which arm.
+    pub side: Side,
+    /// Taught tool0 position in the base frame, metres.
+    pub taught_tool_xyz_m: [f64; 3],
+    /// Taught tool0 orientation, URDF roll-pitch-yaw (R = Rz Ry Rx), degrees.
+    pub taught_tool_rpy_deg: [f64; 3],
+    /// Joint positions the inverse kinematics of the taught pose starts from, radians.
+    pub ik_seed_rad: Vec<f64>,
+    /// The marker plate is mounted on the tool this far from the tool origin towards the fixed
+    /// camera (as seen at the taught pose), metres, and turned so that its markers face the
+    /// camera there; the mount is rigid afterwards.
+    pub plate_lift_toward_camera_m: f64,
+}
+
+/// Marker geometry shared by both plates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MarkerSpec {
+    /// Half the side of the square of marker centres, metres.
+    pub half_side_m: f64,
+    /// Radius of each disc, metres.
+    pub radius_m: f64,
+    /// Colour of the discs.
+    pub rgb: [u8; 3],
+}
+
+impl Default for MarkerSpec {
+    fn default() -> Self {
+        Self { half_side_m: 0.035, radius_m: 0.009, rgb: [40, 200, 60] }
+    }
+}
+
+/// How the start poses are drawn around the taught ones.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct StartSpec {
+    /// Range of the position offset of each tool, millimetres (uniform in the range, random direction).
+    pub position_offset_mm: [f64; 2],
+    /// Range of the rotation offset of each tool, degrees (uniform in the range, random axis).
+    pub orientation_offset_deg: [f64; 2],
+}
+
+impl Default for StartSpec {
+    fn default() -> Self {
+        Self { position_offset_mm: [30.0, 60.0], orientation_offset_deg: [10.0, 20.0] }
+    }
+}
+
+/// Loop settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LoopSpec {
+    /// Control period = camera frame period, seconds.
+    pub dt_s: f64,
+    /// Step budget.
+    pub max_steps: usize,
+    /// Converged when every marker of both arms is closer than this to its desired pixel.
+    pub converged_px: f64,
+    /// ... for this many consecutive steps.
+    pub converged_steps: usize,
+    /// Depth used in the interaction matrices: `current` (from the robot model and the camera
+    /// calibration, as the paper does) or `desired` (the depths at the taught pose).
+    pub depth: DepthSource,
+}
+
+impl Default for LoopSpec {
+    fn default() -> Self {
+        Self { dt_s: 0.04, max_steps: 1500, converged_px: 0.02, converged_steps: 5, depth: DepthSource::Current }
+    }
+}
+
+/// Which depth enters the interaction matrix of a point (Eq. 19).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DepthSource {
+    /// Current depth estimated from the robot model and the camera calibration.
+    Current,
+    /// Depth at the desired (taught) pose.
+    Desired,
+}
+
+/// The pre-alignment scenario (step 1 of dual-arm-multicamera-ibvs): both end-effectors servo to
+/// their taught pre-alignment poses on four markers each, seen by the fixed camera.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PreAlignScenario {
+    /// Name written into the summary.
+    pub name: String,
+    /// Torso angle (fixed during the task), radians.
+    pub torso_rad: f64,
+    /// The head camera.
+    pub camera: FixedCameraSpec,
+    /// Both arms.
+    pub arms: Vec<ArmSpec>,
+    /// Marker plates.
+    #[serde(default)]
+    pub markers: MarkerSpec,
+    /// Start poses.
+    #[serde(default)]
+    pub start: StartSpec,
+    /// Renderer settings (noise, anti-aliasing). The seed is replaced per frame.
+    #[serde(default)]
+    pub render: RenderOptions,
+    /// Blob detection and tracking.
+    #[serde(default)]
+    pub blobs: BlobParams,
+    /// Control law (Eq. 24-28).
+    #[serde(default)]
+    pub law: IbvsOptions,
+    /// Loop settings.
+    #[serde(default)]
+    pub control: LoopSpec,
+}
+
+impl PreAlignScenario {
+    /// The built-in scenario of `vservo demo pre-align`.
+    pub fn builtin() -> Self {
+        // Found by a scan of IK solutions: well inside the joint limits (margin 0.54 rad) and away
+        // from singularities (smallest singular value of the tool Jacobian 0.11).
+        let seed = vec![1.0, 0.3, 0.2, -0.7, 0.0, 0.8, 0.7];
+        Self {
+            name: "pre-align".into(),
+            torso_rad: 0.0,
+            camera: FixedCameraSpec::default(),
+            arms: vec![
+                ArmSpec {
+                    side: Side::Left,
+                    taught_tool_xyz_m: [0.45, 0.20, 1.10],
+                    taught_tool_rpy_deg: [90.0, 0.0, 30.0],
+                    ik_seed_rad: seed.clone(),
+                    plate_lift_toward_camera_m: 0.07,
+                },
+                ArmSpec {
+                    side: Side::Right,
+                    taught_tool_xyz_m: [0.45, -0.20, 1.10],
+                    taught_tool_rpy_deg: [-90.0, 0.0, -30.0],
+                    ik_seed_rad: seed,
+                    plate_lift_toward_camera_m: 0.07,
+                },
+            ],
+            markers: MarkerSpec::default(),
+            start: StartSpec::default(),
+            render: RenderOptions { noise_sigma_grey: 1.0, ..RenderOptions::default() },
+            blobs: BlobParams::default(),
+            law: IbvsOptions { gain_lambda: 1.0, ..IbvsOptions::default() },
+            control: LoopSpec::default(),
+        }
+    }
+
+    /// Read a scenario file (JSON).
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("scenario {}: cannot read", path.display()))?;
+        let s: Self = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("scenario {}: {e}", path.display()))?;
+        s.validate().with_context(|| format!("scenario {}", path.display()))?;
+        Ok(s)
+    }
+
+    /// Check what serde cannot.
+    pub fn validate(&self) -> Result<()> {
+        if self.arms.is_empty() {
+            bail!("`arms` is empty");
+        }
+        for a in &self.arms {
+            if a.ik_seed_rad.len() != 7 {
+                bail!("arm {}: `ik_seed_rad` has {} values, the SDA5F arm has 7", a.side.name(), a.ik_seed_rad.len());
+            }
+        }
+        if !(self.control.dt_s > 0.0 && self.control.dt_s.is_finite()) {
+            bail!("`control.dt_s` = {} must be positive", self.control.dt_s);
+        }
+        if self.markers.radius_m <= 0.0 || self.markers.half_side_m <= self.markers.radius_m {
+            bail!("`markers`: radius_m must be positive and smaller than half_side_m");
+        }
+        self.law.validate().context("`law`")?;
+        self.render.validate().context("`render`")?;
+        self.blobs.validate().context("`blobs`")?;
+        self.camera.camera()?;
+        self.camera.cam_from_base()?;
+        Ok(())
+    }
+}
+
+impl ArmSpec {
+    /// The taught tool pose `base_from_tool`.
+    pub fn taught_base_from_tool(&self) -> Isometry3<f64> {
+        let r = self.taught_tool_rpy_deg.map(f64::to_radians);
+        rpy_isometry(self.taught_tool_xyz_m, r)
+    }
+    /// The IK seed as a vector.
+    pub fn seed(&self) -> DVector<f64> {
+        DVector::from_vec(self.ik_seed_rad.clone())
+    }
+}
