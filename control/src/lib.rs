@@ -31,6 +31,7 @@ pub mod feature_point;
 pub mod ik;
 pub mod kinematics;
 pub mod law;
+pub mod path_planning;
 pub mod robot;
 pub mod sda5f;
 pub mod view;
@@ -42,6 +43,9 @@ pub use feature_point::{point_interaction_norm, point_interaction_px, PointFeatu
 pub use kinematics::{rpy_isometry, Joint, SerialChain};
 pub use law::{
     ibvs_step, joint_limit_cost, joint_limit_gradient, pseudo_inverse, IbvsOptions, JointCommand,
+};
+pub use path_planning::{
+    DualArmPlan, PlannedWaypoints, ProjectivePath, RelativeParams, RotationEigen,
 };
 pub use robot::{Robot, SimRobot};
 pub use view::look_at;
