@@ -90,7 +90,11 @@ fn worst_per_axis(v: impl Iterator<Item = [f64; 3]>) -> [f64; 3] {
 }
 
 /// Run one trial to convergence, a stop, or the step budget.
-pub fn run_trial(scenario: &PreAlignScenario, seed: u64, progress: Option<&ProgressBar>) -> Result<RunOutcome> {
+pub fn run_trial(
+    scenario: &PreAlignScenario,
+    seed: u64,
+    progress: Option<&ProgressBar>,
+) -> Result<RunOutcome> {
     let mut lp = PreAlignLoop::new(scenario.clone(), seed)?;
     let taught_frame = lp.taught_frame()?;
     let first_frame = lp.render_at(&lp.joint_positions()?, 0)?;
@@ -118,7 +122,10 @@ pub fn run_trial(scenario: &PreAlignScenario, seed: u64, progress: Option<&Progr
             break;
         }
         if lp.step_count >= scenario.control.max_steps {
-            status = format!("step budget of {} steps exhausted", scenario.control.max_steps);
+            status = format!(
+                "step budget of {} steps exhausted",
+                scenario.control.max_steps
+            );
             break;
         }
     }
@@ -131,7 +138,10 @@ pub fn run_trial(scenario: &PreAlignScenario, seed: u64, progress: Option<&Progr
     for (arm, init) in lp.arms.iter().zip(&initial) {
         let (p, r) = arm.pose_error()?;
         let idx = lp.arms.iter().position(|a| a.side == arm.side).unwrap_or(0);
-        let margin = records.iter().map(|rec| rec.arms[idx].limit_margin_rad).fold(f64::INFINITY, f64::min);
+        let margin = records
+            .iter()
+            .map(|rec| rec.arms[idx].limit_margin_rad)
+            .fold(f64::INFINITY, f64::min);
         arms.push(ArmSummary {
             side: arm.side.name().into(),
             final_feature_error_px: arm.max_error_px(),
@@ -152,15 +162,30 @@ pub fn run_trial(scenario: &PreAlignScenario, seed: u64, progress: Option<&Progr
         converged,
         steps: lp.step_count,
         sim_time_s,
-        final_feature_error_px: arms.iter().map(|a| a.final_feature_error_px).fold(0.0, f64::max),
+        final_feature_error_px: arms
+            .iter()
+            .map(|a| a.final_feature_error_px)
+            .fold(0.0, f64::max),
         final_position_error_mm: worst_per_axis(arms.iter().map(|a| a.final_position_error_mm)),
-        final_orientation_error_deg: worst_per_axis(arms.iter().map(|a| a.final_orientation_error_deg)),
+        final_orientation_error_deg: worst_per_axis(
+            arms.iter().map(|a| a.final_orientation_error_deg),
+        ),
         joint_limit_margin_min_rad: margin_min,
-        phases: vec![Phase { name: "pre-align".into(), start_s: 0.0, end_s: sim_time_s }],
+        phases: vec![Phase {
+            name: "pre-align".into(),
+            start_s: 0.0,
+            end_s: sim_time_s,
+        }],
         status,
         arms,
     };
-    Ok(RunOutcome { summary, records, first_frame, last_frame, taught_frame })
+    Ok(RunOutcome {
+        summary,
+        records,
+        first_frame,
+        last_frame,
+        taught_frame,
+    })
 }
 
 fn norm3(a: [f64; 3]) -> f64 {
@@ -169,7 +194,8 @@ fn norm3(a: [f64; 3]) -> f64 {
 
 /// Write `steps.csv`: one row per control step.
 pub fn write_steps_csv(path: &Path, outcome: &RunOutcome, sides: &[String]) -> Result<()> {
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("{}: cannot write", path.display()))?;
+    let mut w = csv::Writer::from_path(path)
+        .with_context(|| format!("{}: cannot write", path.display()))?;
     let mut header = vec!["t_s".to_string()];
     for side in sides {
         header.push(format!("{side}_error_norm_px"));
@@ -178,7 +204,10 @@ pub fn write_steps_csv(path: &Path, outcome: &RunOutcome, sides: &[String]) -> R
             header.extend([format!("{side}_u{k}_px"), format!("{side}_v{k}_px")]);
         }
         for k in 0..4 {
-            header.extend([format!("{side}_u{k}_star_px"), format!("{side}_v{k}_star_px")]);
+            header.extend([
+                format!("{side}_u{k}_star_px"),
+                format!("{side}_v{k}_star_px"),
+            ]);
         }
         for j in 1..=7 {
             header.push(format!("{side}_q{j}_rad"));
@@ -194,7 +223,12 @@ pub fn write_steps_csv(path: &Path, outcome: &RunOutcome, sides: &[String]) -> R
             row.push(format!("{:.6}", a.error_norm_px));
             row.push(format!("{:.6}", a.max_error_px));
             row.extend(a.s_px.iter().chain(&a.s_star_px).map(|v| format!("{v:.4}")));
-            row.extend(a.q_rad.iter().chain(&a.qdot_rad_s).map(|v| format!("{v:.6}")));
+            row.extend(
+                a.q_rad
+                    .iter()
+                    .chain(&a.qdot_rad_s)
+                    .map(|v| format!("{v:.6}")),
+            );
         }
         w.write_record(&row)?;
     }
@@ -214,7 +248,12 @@ fn save_frame(frame: &Frame, path: &Path) -> Result<()> {
 pub fn write_run_folder(dir: &Path, outcome: &RunOutcome) -> Result<()> {
     run_folder::create(dir)?;
     run_folder::write_json(&dir.join("summary.json"), &outcome.summary)?;
-    let sides: Vec<String> = outcome.summary.arms.iter().map(|a| a.side.clone()).collect();
+    let sides: Vec<String> = outcome
+        .summary
+        .arms
+        .iter()
+        .map(|a| a.side.clone())
+        .collect();
     write_steps_csv(&dir.join("steps.csv"), outcome, &sides)?;
     save_frame(&outcome.first_frame, &dir.join("first_frame.png"))?;
     save_frame(&outcome.last_frame, &dir.join("last_frame.png"))?;
@@ -246,11 +285,19 @@ struct TrialRow {
 }
 
 /// The `demo pre-align` command: one trial (`trials == 1`) or a Monte-Carlo batch.
-pub fn demo_pre_align(scenario: &PreAlignScenario, out: &Path, seed: u64, trials: usize) -> Result<RunSummary> {
+pub fn demo_pre_align(
+    scenario: &PreAlignScenario,
+    out: &Path,
+    seed: u64,
+    trials: usize,
+) -> Result<RunSummary> {
     run_folder::create(out)?;
-    let style = ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps {msg}").unwrap_or_else(|_| ProgressStyle::default_bar());
+    let style = ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps {msg}")
+        .unwrap_or_else(|_| ProgressStyle::default_bar());
     if trials <= 1 {
-        let bar = ProgressBar::new(scenario.control.max_steps as u64).with_style(style).with_prefix("pre-align");
+        let bar = ProgressBar::new(scenario.control.max_steps as u64)
+            .with_style(style)
+            .with_prefix("pre-align");
         let outcome = run_trial(scenario, seed, Some(&bar))?;
         bar.finish_and_clear();
         write_run_folder(out, &outcome)?;
@@ -261,7 +308,8 @@ pub fn demo_pre_align(scenario: &PreAlignScenario, out: &Path, seed: u64, trials
     let mut first: Option<RunOutcome> = None;
     for t in 0..trials {
         let s = seed.wrapping_add(t as u64);
-        let outcome = run_trial(scenario, s, None).with_context(|| format!("trial {t} (seed {s})"))?;
+        let outcome =
+            run_trial(scenario, s, None).with_context(|| format!("trial {t} (seed {s})"))?;
         let sm = &outcome.summary;
         rows.push(TrialRow {
             trial: t,
@@ -298,11 +346,36 @@ pub fn demo_pre_align(scenario: &PreAlignScenario, out: &Path, seed: u64, trials
     if let serde_json::Value::Object(m) = &mut value {
         m.insert("trials".into(), trials.into());
         m.insert("success_rate".into(), (ok as f64 / trials as f64).into());
-        let worst = |f: &dyn Fn(&TrialRow) -> f64| rows.iter().map(f).fold(0.0f64, |a, b| a.max(b.abs()));
-        m.insert("worst_final_feature_error_px".into(), worst(&|r| r.final_feature_error_px).into());
-        m.insert("worst_position_error_mm".into(), worst(&|r| r.pos_err_x_mm.abs().max(r.pos_err_y_mm.abs()).max(r.pos_err_z_mm.abs())).into());
-        m.insert("worst_orientation_error_deg".into(), worst(&|r| r.rot_err_x_deg.abs().max(r.rot_err_y_deg.abs()).max(r.rot_err_z_deg.abs())).into());
-        m.insert("note".into(), "per-run keys describe the first trial; trials.csv has every trial".into());
+        let worst =
+            |f: &dyn Fn(&TrialRow) -> f64| rows.iter().map(f).fold(0.0f64, |a, b| a.max(b.abs()));
+        m.insert(
+            "worst_final_feature_error_px".into(),
+            worst(&|r| r.final_feature_error_px).into(),
+        );
+        m.insert(
+            "worst_position_error_mm".into(),
+            worst(&|r| {
+                r.pos_err_x_mm
+                    .abs()
+                    .max(r.pos_err_y_mm.abs())
+                    .max(r.pos_err_z_mm.abs())
+            })
+            .into(),
+        );
+        m.insert(
+            "worst_orientation_error_deg".into(),
+            worst(&|r| {
+                r.rot_err_x_deg
+                    .abs()
+                    .max(r.rot_err_y_deg.abs())
+                    .max(r.rot_err_z_deg.abs())
+            })
+            .into(),
+        );
+        m.insert(
+            "note".into(),
+            "per-run keys describe the first trial; trials.csv has every trial".into(),
+        );
     }
     run_folder::write_json(&out.join("summary.json"), &value)?;
     summary.status = format!("{ok}/{trials} trials converged");

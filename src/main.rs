@@ -8,7 +8,11 @@ use vservo::{demo, run_folder, track_blobs};
 use vservo_vision::{BlobKind, BlobParams, Polarity};
 
 #[derive(Parser)]
-#[command(name = "vservo", version, about = "Perception-first visual servoing: rendered, recorded or live frames -> features -> robot commands")]
+#[command(
+    name = "vservo",
+    version,
+    about = "Perception-first visual servoing: rendered, recorded or live frames -> features -> robot commands"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -45,6 +49,9 @@ struct DemoArgs {
     /// Number of Monte-Carlo trials (seeds seed, seed+1, ...).
     #[arg(long, default_value_t = 1)]
     trials: usize,
+    /// Camera file (ROS camera_info YAML) with the head camera's intrinsics and distortion.
+    #[arg(long)]
+    camera: Option<PathBuf>,
     /// Print the scenario as JSON and exit.
     #[arg(long)]
     print_scenario: bool,
@@ -79,10 +86,14 @@ fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Demo(a) => {
-            let scenario = match &a.scenario {
+            let mut scenario = match &a.scenario {
                 Some(p) => PreAlignScenario::load(p)?,
                 None => PreAlignScenario::builtin(),
             };
+            if let Some(path) = &a.camera {
+                scenario.camera.intrinsics = Some(vservo_calib::CameraInfo::load(path)?.camera);
+                scenario.validate()?;
+            }
             if a.print_scenario {
                 println!("{}", serde_json::to_string_pretty(&scenario)?);
                 return Ok(());
@@ -90,7 +101,10 @@ fn run() -> Result<()> {
             if a.trials == 0 {
                 anyhow::bail!("--trials must be at least 1");
             }
-            let out = a.out.clone().unwrap_or_else(|| run_folder::default_run_dir("pre-align"));
+            let out = a
+                .out
+                .clone()
+                .unwrap_or_else(|| run_folder::default_run_dir("pre-align"));
             let s = demo::demo_pre_align(&scenario, &out, a.seed, a.trials)?;
             println!(
                 "{}: converged={} steps={} sim_time={:.2}s feature_error={:.3}px position_error_mm=[{:.3}, {:.3}, {:.3}] orientation_error_deg=[{:.3}, {:.3}, {:.3}] status={}",
@@ -111,17 +125,35 @@ fn run() -> Result<()> {
             Ok(())
         }
         Command::TrackBlobs(a) => {
-            let seeds = a.seeds.iter().map(|s| track_blobs::parse_seed(s)).collect::<Result<Vec<_>>>()?;
+            let seeds = a
+                .seeds
+                .iter()
+                .map(|s| track_blobs::parse_seed(s))
+                .collect::<Result<Vec<_>>>()?;
             let mut params = BlobParams::white_dots();
-            params.kind = BlobKind::Gray { threshold: a.threshold, polarity: if a.dark { Polarity::Dark } else { Polarity::Bright } };
+            params.kind = BlobKind::Gray {
+                threshold: a.threshold,
+                polarity: if a.dark {
+                    Polarity::Dark
+                } else {
+                    Polarity::Bright
+                },
+            };
             if let Some(v) = a.min_area {
                 params.min_area_px = v;
             }
             if let Some(v) = a.max_area {
                 params.max_area_px = v;
             }
-            let stats = track_blobs::track_blobs(&a.images, &seeds, &params, &a.out, true).context("track-blobs")?;
-            println!("{} frames, {} blobs, {} lost (frame, blob) pairs -> {}", stats.frames, seeds.len(), stats.lost, a.out.display());
+            let stats = track_blobs::track_blobs(&a.images, &seeds, &params, &a.out, true)
+                .context("track-blobs")?;
+            println!(
+                "{} frames, {} blobs, {} lost (frame, blob) pairs -> {}",
+                stats.frames,
+                seeds.len(),
+                stats.lost,
+                a.out.display()
+            );
             Ok(())
         }
     }

@@ -10,7 +10,10 @@ use std::sync::Once;
 use vservo_vision::FrameImage;
 
 /// Fonts tried for plot text (Debian `fonts-dejavu-core`).
-const FONT_PATHS: &[&str] = &["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", "/usr/share/fonts/dejavu/DejaVuSans.ttf"];
+const FONT_PATHS: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+];
 
 static FONT: Once = Once::new();
 
@@ -45,27 +48,50 @@ pub fn error_norms(path: &Path, outcome: &RunOutcome, sides: &[String]) -> Resul
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let t_max = outcome.records.last().map_or(1.0, |r| r.t_s).max(1e-3);
     let finite = |v: f64| v.is_finite() && v > 0.0;
-    let vals: Vec<f64> = outcome.records.iter().flat_map(|r| r.arms.iter().map(|a| a.error_norm_px)).filter(|v| finite(*v)).collect();
+    let vals: Vec<f64> = outcome
+        .records
+        .iter()
+        .flat_map(|r| r.arms.iter().map(|a| a.error_norm_px))
+        .filter(|v| finite(*v))
+        .collect();
     let y_max = vals.iter().copied().fold(1.0, f64::max) * 1.5;
     let y_min = vals.iter().copied().fold(y_max, f64::min).max(1e-4) / 1.5;
     let mut chart = ChartBuilder::on(&root)
-        .caption("Feature error norm |e| per arm (fixed camera)", ("sans-serif", 22))
+        .caption(
+            "Feature error norm |e| per arm (fixed camera)",
+            ("sans-serif", 22),
+        )
         .margin(15)
         .x_label_area_size(40)
         .y_label_area_size(60)
         .build_cartesian_2d(0.0..t_max, (y_min..y_max).log_scale())
         .map_err(|e| anyhow!("{e}"))?;
-    chart.configure_mesh().x_desc("time (s)").y_desc("|e| (px)").draw().map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_desc("|e| (px)")
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
     for (i, side) in sides.iter().enumerate() {
         let c = COLORS[i % COLORS.len()];
-        let pts: Vec<(f64, f64)> = outcome.records.iter().filter_map(|r| r.arms.get(i).map(|a| (r.t_s, a.error_norm_px))).filter(|p| finite(p.1)).collect();
+        let pts: Vec<(f64, f64)> = outcome
+            .records
+            .iter()
+            .filter_map(|r| r.arms.get(i).map(|a| (r.t_s, a.error_norm_px)))
+            .filter(|p| finite(p.1))
+            .collect();
         chart
             .draw_series(LineSeries::new(pts, c.stroke_width(2)))
             .map_err(|e| anyhow!("{e}"))?
             .label(format!("{side} arm"))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
     root.present().map_err(|e| anyhow!("{path:?}: {e}"))?;
     Ok(())
 }
@@ -81,7 +107,12 @@ fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: Rgb<u8>) {
     let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
     for k in 0..=n {
         let t = k as f64 / n as f64;
-        put(img, (a.0 + t * (b.0 - a.0)).round() as i64, (a.1 + t * (b.1 - a.1)).round() as i64, c);
+        put(
+            img,
+            (a.0 + t * (b.0 - a.0)).round() as i64,
+            (a.1 + t * (b.1 - a.1)).round() as i64,
+            c,
+        );
     }
 }
 
@@ -113,9 +144,15 @@ pub fn feature_trajectories(path: &Path, outcome: &RunOutcome) -> Result<()> {
                 line(&mut img, w[0], w[1], c);
             }
             if let Some(s) = outcome.records.first().and_then(|r| r.arms.get(a)) {
-                cross(&mut img, (s.s_star_px[2 * k], s.s_star_px[2 * k + 1]), 5.0, Rgb([255, 255, 255]));
+                cross(
+                    &mut img,
+                    (s.s_star_px[2 * k], s.s_star_px[2 * k + 1]),
+                    5.0,
+                    Rgb([255, 255, 255]),
+                );
             }
         }
     }
-    img.save(path).with_context(|| format!("{}: cannot write", path.display()))
+    img.save(path)
+        .with_context(|| format!("{}: cannot write", path.display()))
 }

@@ -15,8 +15,13 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vservo_calib::{Camera, ImagePoint};
 use vservo_control::ik::{solve_ik, IkOptions};
-use vservo_control::{eye_to_hand_point_jacobian, ibvs_step, look_at, sda5f, Robot, SerialChain, SimRobot};
-use vservo_datasets::{marker_layout_m, marker_plate, render, FramePoses, Material, Primitive, RenderOptions, Scene, Shape};
+use vservo_control::{
+    eye_to_hand_point_jacobian, ibvs_step, look_at, sda5f, Robot, SerialChain, SimRobot,
+};
+use vservo_datasets::{
+    marker_layout_m, marker_plate, render, FramePoses, Material, Primitive, RenderOptions,
+    Rendered, Scene, Shape,
+};
 use vservo_vision::{Blob, BlobTracker, Frame, FrameImage, Tracked};
 
 /// Everything about one arm during a run.
@@ -57,9 +62,17 @@ impl ArmLoop {
         Ok(self.robot.chain().forward(&self.robot.joint_positions()?)?)
     }
     /// Marker centres in the camera frame at joint positions `q`.
-    pub fn markers_cam(&self, q: &DVector<f64>, cam_from_base: &Isometry3<f64>) -> Result<Vec<Point3<f64>>> {
+    pub fn markers_cam(
+        &self,
+        q: &DVector<f64>,
+        cam_from_base: &Isometry3<f64>,
+    ) -> Result<Vec<Point3<f64>>> {
         let cam_from_plate = cam_from_base * self.robot.chain().forward(q)? * self.tool_from_plate;
-        Ok(self.markers_plate_m.iter().map(|p| cam_from_plate * p).collect())
+        Ok(self
+            .markers_plate_m
+            .iter()
+            .map(|p| cam_from_plate * p)
+            .collect())
     }
     /// Largest distance of a current feature to its desired one (infinite when one is lost).
     pub fn max_error_px(&self) -> f64 {
@@ -83,7 +96,9 @@ impl ArmLoop {
     pub fn pose_error(&self) -> Result<([f64; 3], [f64; 3])> {
         let cur = self.base_from_tool()?;
         let dp = (cur.translation.vector - self.taught_base_from_tool.translation.vector) * 1000.0;
-        let dr = (cur.rotation * self.taught_base_from_tool.rotation.inverse()).scaled_axis().map(f64::to_degrees);
+        let dr = (cur.rotation * self.taught_base_from_tool.rotation.inverse())
+            .scaled_axis()
+            .map(f64::to_degrees);
         Ok(([dp.x, dp.y, dp.z], [dr.x, dr.y, dr.z]))
     }
 }
@@ -146,7 +161,10 @@ fn frame_poses(arms: &[ArmLoop], qs: &[DVector<f64>]) -> Result<FramePoses> {
         // The arm's links, drawn as grey cylinders between successive joint origins.
         let links = chain.link_poses(q)?;
         for (k, pair) in links.windows(2).enumerate() {
-            poses.insert(format!("{}_link{k}", arm.side.name()), segment_pose(&pair[0].translation.vector, &pair[1].translation.vector));
+            poses.insert(
+                format!("{}_link{k}", arm.side.name()),
+                segment_pose(&pair[0].translation.vector, &pair[1].translation.vector),
+            );
         }
     }
     Ok(poses)
@@ -164,10 +182,16 @@ fn segment_pose(a: &Vector3<f64>, b: &Vector3<f64>) -> Isometry3<f64> {
 
 /// The plate mount: centre `plate_lift_toward_camera_m` from the tool origin towards the camera
 /// centre and normal (+z) pointing at the camera, both when the tool is at its taught pose.
-fn plate_mount(spec: &ArmSpec, taught: &Isometry3<f64>, cam_from_base: &Isometry3<f64>) -> Result<Isometry3<f64>> {
+fn plate_mount(
+    spec: &ArmSpec,
+    taught: &Isometry3<f64>,
+    cam_from_base: &Isometry3<f64>,
+) -> Result<Isometry3<f64>> {
     let eye_base = cam_from_base.inverse() * Point3::origin();
     let tool_base = Point3::from(taught.translation.vector);
-    let towards = (eye_base - tool_base).try_normalize(1e-9).context("the camera is at the tool origin")?;
+    let towards = (eye_base - tool_base)
+        .try_normalize(1e-9)
+        .context("the camera is at the tool origin")?;
     let centre_base = tool_base + towards * spec.plate_lift_toward_camera_m;
     // look_at gives cam_from_world for a camera at `centre` looking at `eye` (its z axis); we
     // want the plate's +z to point at the eye, so use the inverse of that pose.
@@ -185,14 +209,24 @@ fn arm_chain(side: Side, torso_rad: f64) -> SerialChain {
 
 /// A random pose offset: translation of a length uniform in `mm` along a random direction and a
 /// rotation of an angle uniform in `deg` about a random axis (applied in the base frame at the tool).
-pub fn random_offset(rng: &mut ChaCha8Rng, mm: [f64; 2], deg: [f64; 2]) -> (Vector3<f64>, UnitQuaternion<f64>) {
-    let unit = |rng: &mut ChaCha8Rng| -> Vector3<f64> { loop {
-        let v = Vector3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
-        let n = v.norm();
-        if n > 0.1 && n <= 1.0 {
-            return v / n;
+pub fn random_offset(
+    rng: &mut ChaCha8Rng,
+    mm: [f64; 2],
+    deg: [f64; 2],
+) -> (Vector3<f64>, UnitQuaternion<f64>) {
+    let unit = |rng: &mut ChaCha8Rng| -> Vector3<f64> {
+        loop {
+            let v = Vector3::new(
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            );
+            let n = v.norm();
+            if n > 0.1 && n <= 1.0 {
+                return v / n;
+            }
         }
-    } };
+    };
     let len_m = rng.gen_range(mm[0]..=mm[1]) / 1000.0;
     let t = unit(rng) * len_m;
     let ang = rng.gen_range(deg[0]..=deg[1]).to_radians();
@@ -208,14 +242,24 @@ impl PreAlignLoop {
         let camera = scenario.camera.camera()?;
         let cam_from_base = scenario.camera.cam_from_base()?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut scene = Scene { background_rgb: [90, 90, 95], ..Scene::default() };
+        let mut scene = Scene {
+            background_rgb: [90, 90, 95],
+            ..Scene::default()
+        };
         // A table below the workspace.
         scene.primitives.push(Primitive {
             name: "table".into(),
             frame: "world".into(),
             frame_from_primitive: Isometry3::translation(0.6, 0.0, 0.75),
-            shape: Shape::Plane { half_width_m: Some(0.5), half_height_m: Some(0.8) },
-            material: Material::Checker { rgb_a: [150, 140, 120], rgb_b: [120, 110, 95], square_m: 0.1 },
+            shape: Shape::Plane {
+                half_width_m: Some(0.5),
+                half_height_m: Some(0.8),
+            },
+            material: Material::Checker {
+                rgb_a: [150, 140, 120],
+                rgb_b: [120, 110, 95],
+                square_m: 0.1,
+            },
             is_marker: false,
         });
         let mut arms = Vec::new();
@@ -226,22 +270,42 @@ impl PreAlignLoop {
                 .with_context(|| format!("taught pose of the {} arm", spec.side.name()))?;
             let tool_from_plate = plate_mount(spec, &taught, &cam_from_base)?;
             let name = spec.side.name();
-            scene.primitives.extend(marker_plate(&format!("{name}_plate"), &format!("{name}/"), scenario.markers.half_side_m, scenario.markers.radius_m, scenario.markers.rgb));
+            scene.primitives.extend(marker_plate(
+                &format!("{name}_plate"),
+                &format!("{name}/"),
+                scenario.markers.half_side_m,
+                scenario.markers.radius_m,
+                scenario.markers.rgb,
+            ));
             for k in 0..chain.dof() {
                 scene.primitives.push(Primitive {
                     name: format!("{name}_link{k}"),
                     frame: format!("{name}_link{k}"),
                     frame_from_primitive: Isometry3::identity(),
-                    shape: Shape::Cylinder { radius_m: 0.035, half_length_m: 0.0 },
-                    material: Material::Lambert { rgb: [200, 200, 205] },
+                    shape: Shape::Cylinder {
+                        radius_m: 0.035,
+                        half_length_m: 0.0,
+                    },
+                    material: Material::Lambert {
+                        rgb: [200, 200, 205],
+                    },
                     is_marker: false,
                 });
             }
             // Start pose: a random offset of the taught tool pose, reached by IK from the taught q.
-            let (dt, dr) = random_offset(&mut rng, scenario.start.position_offset_mm, scenario.start.orientation_offset_deg);
-            let start = Isometry3::from_parts(Translation3::from(taught.translation.vector + dt), dr * taught.rotation);
-            let q0 = solve_ik(&chain, &start, &taught_q, &IkOptions::default())
-                .with_context(|| format!("start pose of the {} arm (seed {seed})", spec.side.name()))?;
+            let (dt, dr) = random_offset(
+                &mut rng,
+                scenario.start.position_offset_mm,
+                scenario.start.orientation_offset_deg,
+            );
+            let start = Isometry3::from_parts(
+                Translation3::from(taught.translation.vector + dt),
+                dr * taught.rotation,
+            );
+            let q0 =
+                solve_ik(&chain, &start, &taught_q, &IkOptions::default()).with_context(|| {
+                    format!("start pose of the {} arm (seed {seed})", spec.side.name())
+                })?;
             let robot = SimRobot::new(chain, q0)?;
             let tracker = BlobTracker::new(scenario.blobs.clone())?;
             let markers_plate_m = marker_layout_m(scenario.markers.half_side_m);
@@ -267,40 +331,86 @@ impl PreAlignLoop {
                 let len = (pair[1].translation.vector - pair[0].translation.vector).norm();
                 let name = format!("{}_link{k}", arm.side.name());
                 if let Some(p) = scene.primitives.iter_mut().find(|p| p.name == name) {
-                    p.shape = Shape::Cylinder { radius_m: 0.035, half_length_m: 0.5 * len.max(1e-3) };
+                    p.shape = Shape::Cylinder {
+                        radius_m: 0.035,
+                        half_length_m: 0.5 * len.max(1e-3),
+                    };
                 }
             }
         }
-        scene.primitives.retain(|p| !matches!(p.shape, Shape::Cylinder { half_length_m, .. } if half_length_m <= 0.0));
-        let mut lp = Self { scenario, camera, cam_from_base, scene, arms, step_count: 0, seed, below_count: 0 };
+        scene.primitives.retain(
+            |p| !matches!(p.shape, Shape::Cylinder { half_length_m, .. } if half_length_m <= 0.0),
+        );
+        let mut lp = Self {
+            scenario,
+            camera,
+            cam_from_base,
+            scene,
+            arms,
+            step_count: 0,
+            seed,
+            below_count: 0,
+        };
         lp.init_desired_features()?;
         lp.init_trackers()?;
         Ok(lp)
     }
 
     fn render_opts(&self, frame_index: u64) -> RenderOptions {
-        RenderOptions { seed: self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(frame_index), ..self.scenario.render.clone() }
+        RenderOptions {
+            seed: self
+                .seed
+                .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                .wrapping_add(frame_index),
+            ..self.scenario.render.clone()
+        }
+    }
+
+    /// Render the head camera at joint positions `qs` (one per arm), with the renderer's ground
+    /// truth of the markers.
+    pub fn render_with_truth(&self, qs: &[DVector<f64>], frame_index: u64) -> Result<Rendered> {
+        let poses = frame_poses(&self.arms, qs)?;
+        Ok(render(
+            &self.scene,
+            &poses,
+            &self.camera,
+            &self.cam_from_base,
+            &self.render_opts(frame_index),
+        )?)
     }
 
     /// Render the head camera at joint positions `qs` (one per arm).
     pub fn render_at(&self, qs: &[DVector<f64>], frame_index: u64) -> Result<Frame> {
-        let poses = frame_poses(&self.arms, qs)?;
-        let r = render(&self.scene, &poses, &self.camera, &self.cam_from_base, &self.render_opts(frame_index))?;
+        let r = self.render_with_truth(qs, frame_index)?;
         let stamp_ns = (frame_index as f64 * self.scenario.control.dt_s * 1e9).round() as u64;
-        Ok(Frame::new(stamp_ns, self.scenario.camera.id.clone(), FrameImage::Rgb(r.image)))
+        Ok(Frame::new(
+            stamp_ns,
+            self.scenario.camera.id.clone(),
+            FrameImage::Rgb(r.image),
+        ))
     }
 
     /// Model-predicted pixels of an arm's markers at `q` (used only as tracker seeds).
     fn predicted_px(&self, arm: &ArmLoop, q: &DVector<f64>) -> Result<Vec<ImagePoint>> {
         arm.markers_cam(q, &self.cam_from_base)?
             .iter()
-            .map(|p| self.camera.project(p).map(|pr| pr.pixel).ok_or_else(|| anyhow!("a marker of the {} arm is behind the camera", arm.side.name())))
+            .map(|p| {
+                self.camera.project(p).map(|pr| pr.pixel).ok_or_else(|| {
+                    anyhow!(
+                        "a marker of the {} arm is behind the camera",
+                        arm.side.name()
+                    )
+                })
+            })
             .collect()
     }
 
     /// Current joint positions of every arm.
     pub fn joint_positions(&self) -> Result<Vec<DVector<f64>>> {
-        self.arms.iter().map(|a| a.robot.joint_positions().map_err(Into::into)).collect()
+        self.arms
+            .iter()
+            .map(|a| a.robot.joint_positions().map_err(Into::into))
+            .collect()
     }
 
     /// The frame rendered at the taught poses (where s* comes from).
@@ -312,13 +422,19 @@ impl PreAlignLoop {
 
     fn init_desired_features(&mut self) -> Result<()> {
         let frame = self.taught_frame()?;
-        if let (Ok(dir), FrameImage::Rgb(img)) = (std::env::var("VSERVO_DEBUG_TAUGHT"), &frame.image) {
+        if let (Ok(dir), FrameImage::Rgb(img)) =
+            (std::env::var("VSERVO_DEBUG_TAUGHT"), &frame.image)
+        {
             let _ = img.save(dir);
         }
         for i in 0..self.arms.len() {
             let arm = &self.arms[i];
             let seeds = self.predicted_px(arm, &arm.taught_q)?;
-            let depths: Vec<f64> = arm.markers_cam(&arm.taught_q, &self.cam_from_base)?.iter().map(|p| p.z).collect();
+            let depths: Vec<f64> = arm
+                .markers_cam(&arm.taught_q, &self.cam_from_base)?
+                .iter()
+                .map(|p| p.z)
+                .collect();
             let mut t = BlobTracker::new(self.scenario.blobs.clone())?;
             let found = t.init_from_seeds(&frame, &seeds)?;
             let mut desired = Vec::new();
@@ -342,9 +458,19 @@ impl PreAlignLoop {
             let seeds = self.predicted_px(&self.arms[i], &qs[i])?;
             let arm = &mut self.arms[i];
             let found = arm.tracker.init_from_seeds(&frame, &seeds)?;
-            arm.current_px = found.iter().map(|m| m.tracked().map(|b: &Blob| b.centroid)).collect();
-            if let Some((k, r)) = found.iter().enumerate().find_map(|(k, m)| m.lost_reason().map(|r| (k, r))) {
-                arm.stopped = Some(format!("marker {}/{k} not found in the first frame ({r})", arm.side.name()));
+            arm.current_px = found
+                .iter()
+                .map(|m| m.tracked().map(|b: &Blob| b.centroid))
+                .collect();
+            if let Some((k, r)) = found
+                .iter()
+                .enumerate()
+                .find_map(|(k, m)| m.lost_reason().map(|r| (k, r)))
+            {
+                arm.stopped = Some(format!(
+                    "marker {}/{k} not found in the first frame ({r})",
+                    arm.side.name()
+                ));
             }
         }
         Ok(())
@@ -352,7 +478,9 @@ impl PreAlignLoop {
 
     /// True when every arm is within the convergence threshold.
     pub fn all_below_threshold(&self) -> bool {
-        self.arms.iter().all(|a| a.max_error_px() < self.scenario.control.converged_px)
+        self.arms
+            .iter()
+            .all(|a| a.max_error_px() < self.scenario.control.converged_px)
     }
 
     /// True when converged (below the threshold for `converged_steps` consecutive steps).
@@ -371,9 +499,19 @@ impl PreAlignLoop {
                     continue;
                 }
                 let found = arm.tracker.track(&frame)?;
-                arm.current_px = found.iter().map(|m| m.tracked().map(|b| b.centroid)).collect();
-                if let Some((k, r)) = found.iter().enumerate().find_map(|(k, m)| m.lost_reason().map(|r| (k, r))) {
-                    arm.stopped = Some(format!("marker {}/{k} lost at t = {t_s:.2} s ({r})", arm.side.name()));
+                arm.current_px = found
+                    .iter()
+                    .map(|m| m.tracked().map(|b| b.centroid))
+                    .collect();
+                if let Some((k, r)) = found
+                    .iter()
+                    .enumerate()
+                    .find_map(|(k, m)| m.lost_reason().map(|r| (k, r)))
+                {
+                    arm.stopped = Some(format!(
+                        "marker {}/{k} lost at t = {t_s:.2} s ({r})",
+                        arm.side.name()
+                    ));
                 }
             }
         }
@@ -392,8 +530,16 @@ impl PreAlignLoop {
                 .map(|j| (q[j] - chain.joints[j].lower_rad).min(chain.joints[j].upper_rad - q[j]))
                 .fold(f64::INFINITY, f64::min);
             records.push(ArmStepRecord {
-                s_px: arm.current_px.iter().flat_map(|p| p.map_or([f64::NAN; 2], |p| [p.u_px, p.v_px])).collect(),
-                s_star_px: arm.desired_px.iter().flat_map(|p| [p.u_px, p.v_px]).collect(),
+                s_px: arm
+                    .current_px
+                    .iter()
+                    .flat_map(|p| p.map_or([f64::NAN; 2], |p| [p.u_px, p.v_px]))
+                    .collect(),
+                s_star_px: arm
+                    .desired_px
+                    .iter()
+                    .flat_map(|p| [p.u_px, p.v_px])
+                    .collect(),
                 q_rad: q.iter().copied().collect(),
                 qdot_rad_s: qdot.iter().copied().collect(),
                 error_norm_px: arm.error_norm_px(),
@@ -421,18 +567,35 @@ impl PreAlignLoop {
         if arm.stopped.is_some() || self.converged() {
             return Ok(DVector::zeros(n));
         }
-        let current: Vec<ImagePoint> = match arm.current_px.iter().copied().collect::<Option<Vec<_>>>() {
-            Some(c) => c,
-            None => return Ok(DVector::zeros(n)),
-        };
+        let current: Vec<ImagePoint> =
+            match arm.current_px.iter().copied().collect::<Option<Vec<_>>>() {
+                Some(c) => c,
+                None => return Ok(DVector::zeros(n)),
+            };
         let depths: Vec<f64> = match self.scenario.control.depth {
-            DepthSource::Current => arm.markers_cam(q, &self.cam_from_base)?.iter().map(|p| p.z).collect(),
+            DepthSource::Current => arm
+                .markers_cam(q, &self.cam_from_base)?
+                .iter()
+                .map(|p| p.z)
+                .collect(),
             DepthSource::Desired => arm.desired_depth_m.clone(),
         };
         let chain = arm.robot.chain();
         let points: Vec<(ImagePoint, f64)> = current.iter().copied().zip(depths).collect();
-        let js = eye_to_hand_point_jacobian(&self.camera, &self.cam_from_base, &chain.jacobian(q)?, &chain.forward(q)?, &points)?;
-        let e = DVector::from_iterator(2 * current.len(), current.iter().zip(&arm.desired_px).flat_map(|(c, d)| [c.u_px - d.u_px, c.v_px - d.v_px]));
+        let js = eye_to_hand_point_jacobian(
+            &self.camera,
+            &self.cam_from_base,
+            &chain.jacobian(q)?,
+            &chain.forward(q)?,
+            &points,
+        )?;
+        let e = DVector::from_iterator(
+            2 * current.len(),
+            current
+                .iter()
+                .zip(&arm.desired_px)
+                .flat_map(|(c, d)| [c.u_px - d.u_px, c.v_px - d.v_px]),
+        );
         let cmd = ibvs_step(&DMatrix::from(js), &e, q, chain, &self.scenario.law)?;
         if !cmd.qdot_rad_s.iter().all(|v| v.is_finite()) {
             bail!("non-finite command for the {} arm", arm.side.name());

@@ -17,7 +17,10 @@ pub struct Phase {
 
 /// The default run folder: `runs/<command>-<UTC timestamp>[-n]`.
 pub fn default_run_dir(command: &str) -> PathBuf {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
     let (d, s) = (secs / 86400, secs % 86400);
     // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
     let z = d as i64 + 719468;
@@ -29,7 +32,12 @@ pub fn default_run_dir(command: &str) -> PathBuf {
     let day = doy - (153 * mp + 2) / 5 + 1;
     let month = if mp < 10 { mp + 3 } else { mp - 9 };
     let year = yoe + era * 400 + i64::from(month <= 2);
-    let stamp = format!("{year:04}{month:02}{day:02}-{:02}{:02}{:02}", s / 3600, (s / 60) % 60, s % 60);
+    let stamp = format!(
+        "{year:04}{month:02}{day:02}-{:02}{:02}{:02}",
+        s / 3600,
+        (s / 60) % 60,
+        s % 60
+    );
     let base = PathBuf::from("runs").join(format!("{command}-{stamp}"));
     let mut dir = base.clone();
     let mut n = 1;
@@ -42,7 +50,8 @@ pub fn default_run_dir(command: &str) -> PathBuf {
 
 /// Create the folder (and `plots/`).
 pub fn create(dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir.join("plots")).with_context(|| format!("run folder {}: cannot create", dir.display()))
+    std::fs::create_dir_all(dir.join("plots"))
+        .with_context(|| format!("run folder {}: cannot create", dir.display()))
 }
 
 /// Write a JSON document, pretty-printed.

@@ -32,6 +32,9 @@ pub struct FixedCameraSpec {
     pub target_base_m: [f64; 3],
     /// Direction that appears up in the image, base frame.
     pub up_base: [f64; 3],
+    /// Calibrated intrinsics; when present they replace `hfov_deg`, the image size and
+    /// `distortion` (`vservo demo --camera FILE` fills it from a ROS camera_info YAML).
+    pub intrinsics: Option<Camera>,
 }
 
 impl Default for FixedCameraSpec {
@@ -42,10 +45,15 @@ impl Default for FixedCameraSpec {
             hfov_deg: 65.0,
             width_px: 640,
             height_px: 480,
-            distortion: Distortion { k1: -0.05, k2: 0.01, ..Distortion::NONE },
+            distortion: Distortion {
+                k1: -0.05,
+                k2: 0.01,
+                ..Distortion::NONE
+            },
             eye_base_m: [0.05, 0.0, 1.50],
             target_base_m: [0.50, 0.0, 1.08],
             up_base: [0.0, 0.0, 1.0],
+            intrinsics: None,
         }
     }
 }
@@ -53,14 +61,25 @@ impl Default for FixedCameraSpec {
 impl FixedCameraSpec {
     /// The camera model.
     pub fn camera(&self) -> Result<Camera> {
-        Ok(Camera::from_hfov(self.hfov_deg, self.width_px, self.height_px)
-            .context("scenario camera")?
-            .with_distortion(self.distortion))
+        if let Some(c) = &self.intrinsics {
+            c.validate().context("scenario camera intrinsics")?;
+            return Ok(c.clone());
+        }
+        Ok(
+            Camera::from_hfov(self.hfov_deg, self.width_px, self.height_px)
+                .context("scenario camera")?
+                .with_distortion(self.distortion),
+        )
     }
     /// `cam_from_base` of the fixed camera.
     pub fn cam_from_base(&self) -> Result<Isometry3<f64>> {
         let p = |a: [f64; 3]| Point3::new(a[0], a[1], a[2]);
-        look_at(p(self.eye_base_m), p(self.target_base_m), Vector3::from(self.up_base)).context("scenario camera pose")
+        look_at(
+            p(self.eye_base_m),
+            p(self.target_base_m),
+            Vector3::from(self.up_base),
+        )
+        .context("scenario camera pose")
     }
 }
 
@@ -115,7 +134,11 @@ pub struct MarkerSpec {
 
 impl Default for MarkerSpec {
     fn default() -> Self {
-        Self { half_side_m: 0.035, radius_m: 0.009, rgb: [40, 200, 60] }
+        Self {
+            half_side_m: 0.045,
+            radius_m: 0.009,
+            rgb: [40, 200, 60],
+        }
     }
 }
 
@@ -131,7 +154,10 @@ pub struct StartSpec {
 
 impl Default for StartSpec {
     fn default() -> Self {
-        Self { position_offset_mm: [30.0, 60.0], orientation_offset_deg: [10.0, 20.0] }
+        Self {
+            position_offset_mm: [30.0, 60.0],
+            orientation_offset_deg: [10.0, 20.0],
+        }
     }
 }
 
@@ -154,7 +180,13 @@ pub struct LoopSpec {
 
 impl Default for LoopSpec {
     fn default() -> Self {
-        Self { dt_s: 0.04, max_steps: 1500, converged_px: 0.02, converged_steps: 5, depth: DepthSource::Current }
+        Self {
+            dt_s: 0.04,
+            max_steps: 1500,
+            converged_px: 0.02,
+            converged_steps: 5,
+            depth: DepthSource::Current,
+        }
     }
 }
 
@@ -228,18 +260,27 @@ impl PreAlignScenario {
             ],
             markers: MarkerSpec::default(),
             start: StartSpec::default(),
-            render: RenderOptions { noise_sigma_grey: 1.0, ..RenderOptions::default() },
+            render: RenderOptions {
+                noise_sigma_grey: 1.0,
+                ..RenderOptions::default()
+            },
             blobs: BlobParams::default(),
-            law: IbvsOptions { gain_lambda: 1.0, ..IbvsOptions::default() },
+            law: IbvsOptions {
+                gain_lambda: 1.0,
+                ..IbvsOptions::default()
+            },
             control: LoopSpec::default(),
         }
     }
 
     /// Read a scenario file (JSON).
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("scenario {}: cannot read", path.display()))?;
-        let s: Self = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("scenario {}: {e}", path.display()))?;
-        s.validate().with_context(|| format!("scenario {}", path.display()))?;
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("scenario {}: cannot read", path.display()))?;
+        let s: Self = serde_json::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("scenario {}: {e}", path.display()))?;
+        s.validate()
+            .with_context(|| format!("scenario {}", path.display()))?;
         Ok(s)
     }
 
@@ -250,7 +291,11 @@ impl PreAlignScenario {
         }
         for a in &self.arms {
             if a.ik_seed_rad.len() != 7 {
-                bail!("arm {}: `ik_seed_rad` has {} values, the SDA5F arm has 7", a.side.name(), a.ik_seed_rad.len());
+                bail!(
+                    "arm {}: `ik_seed_rad` has {} values, the SDA5F arm has 7",
+                    a.side.name(),
+                    a.ik_seed_rad.len()
+                );
             }
         }
         if !(self.control.dt_s > 0.0 && self.control.dt_s.is_finite()) {

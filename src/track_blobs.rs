@@ -15,7 +15,9 @@ pub fn parse_seed(text: &str) -> Result<ImagePoint> {
         bail!("seed `{text}`: expected U,V (two numbers separated by a comma)");
     }
     let num = |s: &str| -> Result<f64> {
-        let v: f64 = s.parse().map_err(|_| anyhow::anyhow!("seed `{text}`: `{s}` is not a number"))?;
+        let v: f64 = s
+            .parse()
+            .map_err(|_| anyhow::anyhow!("seed `{text}`: `{s}` is not a number"))?;
         if !v.is_finite() {
             bail!("seed `{text}`: `{s}` is not finite");
         }
@@ -35,18 +37,28 @@ pub struct TrackStats {
 
 /// Track the blobs seeded in the first frame of `pattern` through every frame and write the CSV
 /// `frame,index,u,v,area,status` (frames numbered as in the file names).
-pub fn track_blobs(pattern: &str, seeds: &[ImagePoint], params: &BlobParams, out: &Path, progress: bool) -> Result<TrackStats> {
+pub fn track_blobs(
+    pattern: &str,
+    seeds: &[ImagePoint],
+    params: &BlobParams,
+    out: &Path,
+    progress: bool,
+) -> Result<TrackStats> {
     if seeds.is_empty() {
         bail!("no --seed given: at least one U,V seed in the first frame is needed");
     }
     let mut seq = ImageSequence::from_pattern(pattern)?;
     let numbers = seq.frame_numbers().to_vec();
     let mut tracker = BlobTracker::new(params.clone())?;
-    let file = std::fs::File::create(out).with_context(|| format!("output {}: cannot create", out.display()))?;
+    let file = std::fs::File::create(out)
+        .with_context(|| format!("output {}: cannot create", out.display()))?;
     let mut w = std::io::BufWriter::new(file);
     writeln!(w, "frame,index,u,v,area,status")?;
     let bar = if progress {
-        ProgressBar::new(numbers.len() as u64).with_style(ProgressStyle::with_template("[{bar:30}] {pos}/{len} frames").unwrap_or_else(|_| ProgressStyle::default_bar()))
+        ProgressBar::new(numbers.len() as u64).with_style(
+            ProgressStyle::with_template("[{bar:30}] {pos}/{len} frames")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        )
     } else {
         ProgressBar::hidden()
     };
@@ -54,14 +66,26 @@ pub fn track_blobs(pattern: &str, seeds: &[ImagePoint], params: &BlobParams, out
     let mut k = 0usize;
     while let Some(frame) = seq.next_frame()? {
         let number = numbers.get(k).copied().unwrap_or(k as u64);
+        let file = seq
+            .path(k)
+            .map(|p| p.display().to_string())
+            .unwrap_or_default();
         let found = if k == 0 {
-            tracker.init_from_seeds(&frame, seeds).with_context(|| format!("frame {number}"))?
+            tracker
+                .init_from_seeds(&frame, seeds)
+                .with_context(|| format!("frame {number} ({file})"))?
         } else {
-            tracker.track(&frame).with_context(|| format!("frame {number}"))?
+            tracker
+                .track(&frame)
+                .with_context(|| format!("frame {number} ({file})"))?
         };
         for (i, m) in found.iter().enumerate() {
             match m {
-                Tracked::Tracked(b) => writeln!(w, "{number},{i},{:.4},{:.4},{:.1},ok", b.centroid.u_px, b.centroid.v_px, b.area_px)?,
+                Tracked::Tracked(b) => writeln!(
+                    w,
+                    "{number},{i},{:.4},{:.4},{:.1},ok",
+                    b.centroid.u_px, b.centroid.v_px, b.area_px
+                )?,
                 Tracked::Lost { .. } => {
                     stats.lost += 1;
                     writeln!(w, "{number},{i},,,,lost")?

@@ -213,6 +213,11 @@ impl ImageSequence {
         self.files.is_empty()
     }
 
+    /// The file at position `index` of the sequence.
+    pub fn path(&self, index: usize) -> Option<&Path> {
+        self.files.get(index).map(|(_, p)| p.as_path())
+    }
+
     /// Go back to the first frame.
     pub fn rewind(&mut self) {
         self.next = 0;

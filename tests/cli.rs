@@ -1,0 +1,267 @@
+//! The command line: real images through `track-blobs`, and bad input everywhere giving one-line
+//! errors with a non-zero exit, never a panic.
+
+use assert_cmd::Command;
+use std::path::Path;
+
+const MIRE2: &str = "/usr/share/visp-images-data/ViSP-images/mire-2";
+
+fn vservo() -> Command {
+    Command::cargo_bin("vservo").unwrap()
+}
+
+/// Runs and expects failure with exactly one stderr line that contains every `needle`.
+fn fails_with(args: &[&str], needles: &[&str]) {
+    let out = vservo().args(args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{args:?} succeeded");
+    assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(
+        lines.len(),
+        1,
+        "{args:?}: expected a one-line error, got:\n{stderr}"
+    );
+    for n in needles {
+        assert!(
+            lines[0].contains(n),
+            "{args:?}: `{}` does not mention `{n}`",
+            lines[0]
+        );
+    }
+}
+
+#[test]
+fn track_blobs_follows_the_four_mire2_dots_through_every_frame() {
+    assert!(
+        Path::new(MIRE2).is_dir(),
+        "{MIRE2} is missing: install the Debian package visp-images-data"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("blobs.csv");
+    let pattern = format!("{MIRE2}/image.%04d.pgm");
+    let out = vservo()
+        .args([
+            "track-blobs",
+            "--images",
+            &pattern,
+            "--seed",
+            "215,167",
+            "--seed",
+            "85,179",
+            "--seed",
+            "242,248",
+            "--seed",
+            "93,266",
+            "--out",
+        ])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("frame,index,u,v,area,status"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let frames: std::collections::BTreeSet<u64> =
+        rows.iter().map(|r| r[0].parse().unwrap()).collect();
+    assert!(frames.len() >= 500, "only {} frames", frames.len());
+    assert_eq!(
+        frames.first(),
+        Some(&1),
+        "frames are numbered as in the file names"
+    );
+    assert_eq!(rows.len(), 4 * frames.len());
+    assert!(rows.iter().all(|r| r[5] == "ok"), "a dot was lost");
+    // Smooth tracks: no dot jumps far from one frame to the next.
+    for index in 0..4 {
+        let track: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|r| r[1] == index.to_string())
+            .map(|r| (r[2].parse().unwrap(), r[3].parse().unwrap()))
+            .collect();
+        let jump = track
+            .windows(2)
+            .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
+            .fold(0.0, f64::max);
+        assert!(jump < 20.0, "dot {index} jumps {jump} px");
+    }
+}
+
+fn write(path: &Path, bytes: &[u8]) {
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn bad_input_gives_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().display().to_string();
+    // Unreadable image.
+    write(&dir.path().join("bad.0001.pgm"), b"this is not an image");
+    fails_with(
+        &[
+            "track-blobs",
+            "--images",
+            &format!("{d}/bad.%04d.pgm"),
+            "--seed",
+            "1,1",
+            "--out",
+            &format!("{d}/o.csv"),
+        ],
+        &["bad.0001.pgm"],
+    );
+    // Empty (0 x 0) image.
+    write(&dir.path().join("empty.0001.pgm"), b"P5\n0 0\n255\n");
+    fails_with(
+        &[
+            "track-blobs",
+            "--images",
+            &format!("{d}/empty.%04d.pgm"),
+            "--seed",
+            "1,1",
+            "--out",
+            &format!("{d}/o.csv"),
+        ],
+        &["empty.0001.pgm"],
+    );
+    // Wrong patterns: no placeholder; nothing matches.
+    fails_with(
+        &[
+            "track-blobs",
+            "--images",
+            &format!("{d}/image.pgm"),
+            "--seed",
+            "1,1",
+            "--out",
+            &format!("{d}/o.csv"),
+        ],
+        &["image.pgm"],
+    );
+    fails_with(
+        &[
+            "track-blobs",
+            "--images",
+            &format!("{d}/nothing.%04d.png"),
+            "--seed",
+            "1,1",
+            "--out",
+            &format!("{d}/o.csv"),
+        ],
+        &["nothing.%04d.png"],
+    );
+    fails_with(
+        &[
+            "track-blobs",
+            "--images",
+            "/nonexistent-dir/image.%04d.pgm",
+            "--seed",
+            "1,1",
+            "--out",
+            &format!("{d}/o.csv"),
+        ],
+        &["/nonexistent-dir"],
+    );
+    // Seeds: outside the image, malformed.
+    let mire = format!("{MIRE2}/image.%04d.pgm");
+    fails_with(
+        &[
+            "track-blobs",
+            "--images",
+            &mire,
+            "--seed",
+            "5000,10",
+            "--out",
+            &format!("{d}/o.csv"),
+        ],
+        &["5000"],
+    );
+    fails_with(
+        &[
+            "track-blobs",
+            "--images",
+            &mire,
+            "--seed",
+            "12;4",
+            "--out",
+            &format!("{d}/o.csv"),
+        ],
+        &["12;4"],
+    );
+    fails_with(
+        &[
+            "track-blobs",
+            "--images",
+            &mire,
+            "--seed",
+            "nan,4",
+            "--out",
+            &format!("{d}/o.csv"),
+        ],
+        &["nan"],
+    );
+    // Output that cannot be written.
+    fails_with(
+        &[
+            "track-blobs",
+            "--images",
+            &mire,
+            "--seed",
+            "215,167",
+            "--out",
+            "/nonexistent-dir/o.csv",
+        ],
+        &["/nonexistent-dir/o.csv"],
+    );
+    // Camera files: missing, malformed.
+    fails_with(
+        &[
+            "demo",
+            "pre-align",
+            "--camera",
+            "/nonexistent/cam.yaml",
+            "--out",
+            &format!("{d}/run"),
+        ],
+        &["/nonexistent/cam.yaml"],
+    );
+    write(&dir.path().join("cam.yaml"), b"image_width: 640\nimage_height: 480\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [1, 0, 0]\n");
+    fails_with(
+        &[
+            "demo",
+            "pre-align",
+            "--camera",
+            &format!("{d}/cam.yaml"),
+            "--out",
+            &format!("{d}/run"),
+        ],
+        &["cam.yaml", "camera_matrix.data"],
+    );
+    // Scenario files: missing, malformed.
+    fails_with(
+        &["demo", "pre-align", "--scenario", "/nonexistent/s.json"],
+        &["/nonexistent/s.json"],
+    );
+    write(&dir.path().join("s.json"), b"{\"name\": 3}");
+    fails_with(
+        &["demo", "pre-align", "--scenario", &format!("{d}/s.json")],
+        &["s.json"],
+    );
+}
+
+#[test]
+fn printed_scenario_runs_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = vservo()
+        .args(["demo", "pre-align", "--print-scenario"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let path = dir.path().join("s.json");
+    std::fs::write(&path, &out.stdout).unwrap();
+    let parsed = vservo::scenario::PreAlignScenario::load(&path).unwrap();
+    assert_eq!(parsed, vservo::scenario::PreAlignScenario::builtin());
+}
