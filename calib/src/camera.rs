@@ -26,7 +26,13 @@ pub struct Distortion {
 
 impl Distortion {
     /// No distortion.
-    pub const NONE: Distortion = Distortion { k1: 0.0, k2: 0.0, p1: 0.0, p2: 0.0, k3: 0.0 };
+    pub const NONE: Distortion = Distortion {
+        k1: 0.0,
+        k2: 0.0,
+        p1: 0.0,
+        p2: 0.0,
+        k3: 0.0,
+    };
 
     /// True when every coefficient is zero.
     pub fn is_zero(&self) -> bool {
@@ -78,7 +84,8 @@ impl Distortion {
             }
         }
         let d = self.distort(NormalizedPoint::new(x, y));
-        ((d.x_norm - pd.x_norm).hypot(d.y_norm - pd.y_norm) < 1e-10).then_some(NormalizedPoint::new(x, y))
+        ((d.x_norm - pd.x_norm).hypot(d.y_norm - pd.y_norm) < 1e-10)
+            .then_some(NormalizedPoint::new(x, y))
     }
 
     /// Row-major 2×2 Jacobian of the distorted point with respect to the undistorted one.
@@ -132,8 +139,23 @@ pub const MIN_DEPTH_M: f64 = 1e-6;
 
 impl Camera {
     /// A distortion-free camera; fails on non-positive or non-finite parameters.
-    pub fn new(fx_px: f64, fy_px: f64, cx_px: f64, cy_px: f64, width_px: u32, height_px: u32) -> Result<Self> {
-        let cam = Camera { fx_px, fy_px, cx_px, cy_px, distortion: Distortion::NONE, width_px, height_px };
+    pub fn new(
+        fx_px: f64,
+        fy_px: f64,
+        cx_px: f64,
+        cy_px: f64,
+        width_px: u32,
+        height_px: u32,
+    ) -> Result<Self> {
+        let cam = Camera {
+            fx_px,
+            fy_px,
+            cx_px,
+            cy_px,
+            distortion: Distortion::NONE,
+            width_px,
+            height_px,
+        };
         cam.validate()?;
         Ok(cam)
     }
@@ -147,23 +169,42 @@ impl Camera {
     /// A distortion-free camera from a horizontal field of view (degrees), centred principal point.
     pub fn from_hfov(hfov_deg: f64, width_px: u32, height_px: u32) -> Result<Self> {
         if !(hfov_deg > 0.0 && hfov_deg < 180.0) {
-            return Err(CalibError::InvalidCamera { problem: format!("horizontal field of view {hfov_deg} deg is not in (0, 180)") });
+            return Err(CalibError::InvalidCamera {
+                problem: format!("horizontal field of view {hfov_deg} deg is not in (0, 180)"),
+            });
         }
         let f = 0.5 * width_px as f64 / (0.5 * hfov_deg.to_radians()).tan();
-        Self::new(f, f, 0.5 * (width_px as f64 - 1.0), 0.5 * (height_px as f64 - 1.0), width_px, height_px)
+        Self::new(
+            f,
+            f,
+            0.5 * (width_px as f64 - 1.0),
+            0.5 * (height_px as f64 - 1.0),
+            width_px,
+            height_px,
+        )
     }
 
     /// Check that the parameters can describe a camera.
     pub fn validate(&self) -> Result<()> {
         let bad = |p: String| Err(CalibError::InvalidCamera { problem: p });
-        if !(self.fx_px.is_finite() && self.fx_px > 0.0 && self.fy_px.is_finite() && self.fy_px > 0.0) {
-            return bad(format!("focal lengths fx={} fy={} must be positive and finite", self.fx_px, self.fy_px));
+        if !(self.fx_px.is_finite()
+            && self.fx_px > 0.0
+            && self.fy_px.is_finite()
+            && self.fy_px > 0.0)
+        {
+            return bad(format!(
+                "focal lengths fx={} fy={} must be positive and finite",
+                self.fx_px, self.fy_px
+            ));
         }
         if !(self.cx_px.is_finite() && self.cy_px.is_finite()) {
             return bad("principal point is not finite".into());
         }
         if self.width_px == 0 || self.height_px == 0 {
-            return bad(format!("image size {}x{} is empty", self.width_px, self.height_px));
+            return bad(format!(
+                "image size {}x{} is empty",
+                self.width_px, self.height_px
+            ));
         }
         if !self.distortion.to_array().iter().all(|c| c.is_finite()) {
             return bad("distortion coefficients are not finite".into());
@@ -173,13 +214,18 @@ impl Camera {
 
     /// The intrinsic matrix K.
     pub fn k_matrix(&self) -> Matrix3<f64> {
-        Matrix3::new(self.fx_px, 0.0, self.cx_px, 0.0, self.fy_px, self.cy_px, 0.0, 0.0, 1.0)
+        Matrix3::new(
+            self.fx_px, 0.0, self.cx_px, 0.0, self.fy_px, self.cy_px, 0.0, 0.0, 1.0,
+        )
     }
 
     /// Pixel of an undistorted normalised point (distortion applied, then K).
     pub fn pixel_from_normalized(&self, p: NormalizedPoint) -> ImagePoint {
         let d = self.distortion.distort(p);
-        ImagePoint::new(self.fx_px * d.x_norm + self.cx_px, self.fy_px * d.y_norm + self.cy_px)
+        ImagePoint::new(
+            self.fx_px * d.x_norm + self.cx_px,
+            self.fy_px * d.y_norm + self.cy_px,
+        )
     }
 
     /// Undistorted normalised point of a pixel (K⁻¹, then iterative undistortion);
@@ -198,7 +244,11 @@ impl Camera {
             return None;
         }
         let n = NormalizedPoint::new(p_cam.x / p_cam.z, p_cam.y / p_cam.z);
-        Some(Projection { pixel: self.pixel_from_normalized(n), normalized: n, depth_m: p_cam.z })
+        Some(Projection {
+            pixel: self.pixel_from_normalized(n),
+            normalized: n,
+            depth_m: p_cam.z,
+        })
     }
 
     /// The 3-D point at a given depth along the ray of a pixel, in the camera frame.
@@ -248,7 +298,13 @@ mod tests {
     /// Distortion values against numbers computed by hand from OpenCV's documented model.
     #[test]
     fn distortion_known_value() {
-        let d = Distortion { k1: -0.2, k2: 0.05, p1: 0.001, p2: -0.002, k3: 0.01 };
+        let d = Distortion {
+            k1: -0.2,
+            k2: 0.05,
+            p1: 0.001,
+            p2: -0.002,
+            k3: 0.01,
+        };
         let (x, y) = (0.3f64, -0.2f64);
         let r2: f64 = 0.13;
         let radial = 1.0 - 0.2 * r2 + 0.05 * r2 * r2 + 0.01 * r2 * r2 * r2;

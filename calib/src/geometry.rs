@@ -75,7 +75,13 @@ impl ImageLine {
         let b = fy * s;
         let k = cx * c + cy * s - rho_px;
         let n = a.hypot(b);
-        Self { rho_px, theta_rad, a_norm: a / n, b_norm: b / n, c_norm: k / n }
+        Self {
+            rho_px,
+            theta_rad,
+            a_norm: a / n,
+            b_norm: b / n,
+            c_norm: k / n,
+        }
     }
 
     /// Signed distance of a pixel point to the line in pixels (positive on the side of the normal).

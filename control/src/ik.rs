@@ -26,7 +26,13 @@ pub struct IkOptions {
 
 impl Default for IkOptions {
     fn default() -> Self {
-        Self { tolerance_m: 1e-7, tolerance_rad: 1e-7, damping: 1e-3, max_step_rad: 0.2, max_iterations: 500 }
+        Self {
+            tolerance_m: 1e-7,
+            tolerance_rad: 1e-7,
+            damping: 1e-3,
+            max_step_rad: 0.2,
+            max_iterations: 500,
+        }
     }
 }
 
@@ -40,7 +46,12 @@ pub fn pose_error(current: &Isometry3<f64>, target: &Isometry3<f64>) -> Vector6<
 /// Joint positions (within the limits) that put the tool at `base_from_tool_target`, starting the
 /// damped-least-squares iteration at `q_seed`. Fails when the iteration does not reach the
 /// tolerances (target out of reach, or blocked by the joint limits).
-pub fn solve_ik(chain: &SerialChain, base_from_tool_target: &Isometry3<f64>, q_seed: &DVector<f64>, opts: &IkOptions) -> Result<DVector<f64>> {
+pub fn solve_ik(
+    chain: &SerialChain,
+    base_from_tool_target: &Isometry3<f64>,
+    q_seed: &DVector<f64>,
+    opts: &IkOptions,
+) -> Result<DVector<f64>> {
     let mut q = chain.clamp_to_limits(q_seed)?;
     let (lo, hi) = (chain.lower_limits(), chain.upper_limits());
     let mut last = f64::INFINITY;
@@ -56,7 +67,10 @@ pub fn solve_ik(chain: &SerialChain, base_from_tool_target: &Isometry3<f64>, q_s
         let y = jjt
             .lu()
             .solve(&DVector::from_column_slice(e.as_slice()))
-            .ok_or_else(|| ControlError::InvalidInput { what: "inverse kinematics".into(), problem: "singular damped system".into() })?;
+            .ok_or_else(|| ControlError::InvalidInput {
+                what: "inverse kinematics".into(),
+                problem: "singular damped system".into(),
+            })?;
         let mut dq = j.transpose() * y;
         let m = dq.amax();
         if m > opts.max_step_rad {
@@ -69,7 +83,10 @@ pub fn solve_ik(chain: &SerialChain, base_from_tool_target: &Isometry3<f64>, q_s
     }
     Err(ControlError::InvalidInput {
         what: format!("inverse kinematics of {}", chain.name),
-        problem: format!("did not converge (residual {last:.2e} after {} iterations)", opts.max_iterations),
+        problem: format!(
+            "did not converge (residual {last:.2e} after {} iterations)",
+            opts.max_iterations
+        ),
     })
 }
 
@@ -95,7 +112,9 @@ mod tests {
         let arm = sda5f::left_arm(0.0);
         let far = Isometry3::translation(3.0, 0.0, 1.0);
         let seed = DVector::from_element(7, 0.3);
-        let err = solve_ik(&arm, &far, &seed, &IkOptions::default()).unwrap_err().to_string();
+        let err = solve_ik(&arm, &far, &seed, &IkOptions::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("did not converge"), "{err}");
     }
 }

@@ -38,8 +38,8 @@ pub mod view;
 
 pub use error::{ControlError, Result};
 pub use eye_to_hand::eye_to_hand_point_jacobian;
-pub use ik::{pose_error, solve_ik, IkOptions};
 pub use feature_point::{point_interaction_norm, point_interaction_px, PointFeature};
+pub use ik::{pose_error, solve_ik, IkOptions};
 pub use kinematics::{rpy_isometry, Joint, SerialChain};
 pub use law::{
     ibvs_step, joint_limit_cost, joint_limit_gradient, pseudo_inverse, IbvsOptions, JointCommand,
