@@ -61,6 +61,27 @@ pub struct RunSummary {
     pub status: String,
     /// Per-arm details.
     pub arms: Vec<ArmSummary>,
+    /// Smallest distance of any tracked marker to the image border over the run, pixels.
+    pub min_border_margin_px: f64,
+    /// Visual path planning, when used.
+    pub planning: Option<PlanningSummary>,
+    /// The same start servoed without planning (plug-socket comparison), when run.
+    pub unplanned: Option<Box<RunSummary>>,
+}
+
+/// How the waypoints were followed.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlanningSummary {
+    /// Intermediate waypoints planned.
+    pub waypoints: usize,
+    /// Waypoint switches done.
+    pub switches: usize,
+    /// Largest marker error to the current waypoint at a switch, pixels.
+    pub max_error_at_switch_px: f64,
+    /// Largest marker error to the current waypoint over the run, pixels.
+    pub max_tracking_error_px: f64,
+    /// Time of the first frame on the last waypoint (the desired features), seconds.
+    pub final_waypoint_reached_s: Option<f64>,
 }
 
 /// A finished run: its summary, its step records and the frames worth keeping.
@@ -75,6 +96,8 @@ pub struct RunOutcome {
     pub last_frame: Frame,
     /// Frame at the taught poses.
     pub taught_frame: Frame,
+    /// The planned waypoints, when planned.
+    pub plan: Option<vservo_control::PlannedWaypoints>,
 }
 
 fn worst_per_axis(v: impl Iterator<Item = [f64; 3]>) -> [f64; 3] {
@@ -155,6 +178,49 @@ pub fn run_trial(
         });
     }
     let sim_time_s = lp.step_count as f64 * scenario.control.dt_s;
+    let min_border_margin_px = records
+        .iter()
+        .flat_map(|r| r.arms.iter().map(|a| a.border_margin_px))
+        .fold(f64::INFINITY, f64::min);
+    let planning = lp.plan.as_ref().map(|p| PlanningSummary {
+        waypoints: p.waypoints.len().saturating_sub(1),
+        switches: p.switches.len(),
+        max_error_at_switch_px: p
+            .switches
+            .iter()
+            .map(|s| s.max_error_px)
+            .fold(0.0, f64::max),
+        max_tracking_error_px: records
+            .iter()
+            .flat_map(|r| r.arms.iter().map(|a| a.target_max_error_px))
+            .fold(0.0, f64::max),
+        final_waypoint_reached_s: records
+            .iter()
+            .find(|r| r.waypoint.is_some_and(|w| w + 1 >= p.waypoints.len()))
+            .map(|r| r.t_s),
+    });
+    let phases = match &planning {
+        Some(PlanningSummary {
+            final_waypoint_reached_s: Some(t),
+            ..
+        }) => vec![
+            Phase {
+                name: "planned-trajectory".into(),
+                start_s: 0.0,
+                end_s: *t,
+            },
+            Phase {
+                name: "final-regulation".into(),
+                start_s: *t,
+                end_s: sim_time_s,
+            },
+        ],
+        _ => vec![Phase {
+            name: "pre-align".into(),
+            start_s: 0.0,
+            end_s: sim_time_s,
+        }],
+    };
     let converged = lp.converged() && stops.is_empty();
     let summary = RunSummary {
         scenario: scenario.name.clone(),
@@ -171,13 +237,12 @@ pub fn run_trial(
             arms.iter().map(|a| a.final_orientation_error_deg),
         ),
         joint_limit_margin_min_rad: margin_min,
-        phases: vec![Phase {
-            name: "pre-align".into(),
-            start_s: 0.0,
-            end_s: sim_time_s,
-        }],
+        phases,
         status,
         arms,
+        min_border_margin_px,
+        planning,
+        unplanned: None,
     };
     Ok(RunOutcome {
         summary,
@@ -185,6 +250,7 @@ pub fn run_trial(
         first_frame,
         last_frame,
         taught_frame,
+        plan: lp.plan.as_ref().map(|p| p.waypoints.clone()),
     })
 }
 
@@ -262,6 +328,28 @@ pub fn write_run_folder(dir: &Path, outcome: &RunOutcome) -> Result<()> {
         eprintln!("warning: plot error_norm.png not written: {e:#}");
     }
     plots::feature_trajectories(&dir.join("plots/feature_trajectories.png"), outcome)?;
+    let margin = plots::per_arm(outcome, &sides, |a| a.border_margin_px);
+    let figures: Vec<(&str, &str, &str, Vec<plots::Series>, bool)> = vec![
+        (
+            "border_margin.png",
+            "Smallest marker distance to the image border",
+            "margin (px)",
+            margin,
+            false,
+        ),
+        (
+            "waypoint_error.png",
+            "Error to the current reference (waypoint when planned), max over markers",
+            "max |s - s_ref| (px)",
+            plots::per_arm(outcome, &sides, |a| a.target_max_error_px),
+            true,
+        ),
+    ];
+    for (name, title, y, series, log) in figures {
+        if let Err(e) = plots::time_series(&dir.join("plots").join(name), title, y, &series, log) {
+            eprintln!("warning: plot {name} not written: {e:#}");
+        }
+    }
     Ok(())
 }
 
@@ -281,10 +369,62 @@ struct TrialRow {
     rot_err_y_deg: f64,
     rot_err_z_deg: f64,
     joint_limit_margin_min_rad: f64,
+    min_border_margin_px: f64,
     status: String,
+    /// Empty when no comparison run was made.
+    unplanned_converged: Option<bool>,
+    unplanned_min_border_margin_px: Option<f64>,
+    unplanned_status: Option<String>,
 }
 
-/// The `demo pre-align` command: one trial (`trials == 1`) or a Monte-Carlo batch.
+impl TrialRow {
+    fn new(trial: usize, sm: &RunSummary) -> Self {
+        TrialRow {
+            trial,
+            seed: sm.seed,
+            converged: sm.converged,
+            steps: sm.steps,
+            sim_time_s: sm.sim_time_s,
+            final_feature_error_px: sm.final_feature_error_px,
+            pos_err_x_mm: sm.final_position_error_mm[0],
+            pos_err_y_mm: sm.final_position_error_mm[1],
+            pos_err_z_mm: sm.final_position_error_mm[2],
+            rot_err_x_deg: sm.final_orientation_error_deg[0],
+            rot_err_y_deg: sm.final_orientation_error_deg[1],
+            rot_err_z_deg: sm.final_orientation_error_deg[2],
+            joint_limit_margin_min_rad: sm.joint_limit_margin_min_rad,
+            min_border_margin_px: sm.min_border_margin_px,
+            status: sm.status.clone(),
+            unplanned_converged: sm.unplanned.as_ref().map(|u| u.converged),
+            unplanned_min_border_margin_px: sm.unplanned.as_ref().map(|u| u.min_border_margin_px),
+            unplanned_status: sm.unplanned.as_ref().map(|u| u.status.clone()),
+        }
+    }
+}
+
+/// Run a trial and, when it is planned, the same start without planning for comparison (its run
+/// folder goes to `unplanned/` when `out` is given).
+fn run_with_comparison(
+    scenario: &PreAlignScenario,
+    seed: u64,
+    bar: Option<&ProgressBar>,
+    out: Option<&Path>,
+) -> Result<RunOutcome> {
+    let mut outcome = run_trial(scenario, seed, bar)?;
+    if scenario.control.planning.enabled {
+        let mut plain = scenario.clone();
+        plain.control.planning.enabled = false;
+        let un = run_trial(&plain, seed, None).context("comparison run without planning")?;
+        if let Some(dir) = out {
+            write_run_folder(&dir.join("unplanned"), &un)?;
+        }
+        outcome.summary.unplanned = Some(Box::new(un.summary));
+    }
+    Ok(outcome)
+}
+
+/// The `demo pre-align` command: one trial (`trials == 1`) or a Monte-Carlo batch. A planned
+/// scenario is also run without planning from the same start, for comparison.
 pub fn demo_pre_align(
     scenario: &PreAlignScenario,
     out: &Path,
@@ -297,36 +437,25 @@ pub fn demo_pre_align(
     if trials <= 1 {
         let bar = ProgressBar::new(scenario.control.max_steps as u64)
             .with_style(style)
-            .with_prefix("pre-align");
-        let outcome = run_trial(scenario, seed, Some(&bar))?;
+            .with_prefix(scenario.name.clone());
+        let outcome = run_with_comparison(scenario, seed, Some(&bar), Some(out))?;
         bar.finish_and_clear();
         write_run_folder(out, &outcome)?;
         return Ok(outcome.summary);
+    }
+    let mut scenario = scenario.clone();
+    if let Some(rel) = scenario.start.relative_error.as_mut() {
+        // Monte Carlo over the paper's start: same magnitudes, random directions.
+        rel.random_directions = true;
     }
     let bar = ProgressBar::new(trials as u64).with_prefix("trials");
     let mut rows = Vec::new();
     let mut first: Option<RunOutcome> = None;
     for t in 0..trials {
         let s = seed.wrapping_add(t as u64);
-        let outcome =
-            run_trial(scenario, s, None).with_context(|| format!("trial {t} (seed {s})"))?;
-        let sm = &outcome.summary;
-        rows.push(TrialRow {
-            trial: t,
-            seed: s,
-            converged: sm.converged,
-            steps: sm.steps,
-            sim_time_s: sm.sim_time_s,
-            final_feature_error_px: sm.final_feature_error_px,
-            pos_err_x_mm: sm.final_position_error_mm[0],
-            pos_err_y_mm: sm.final_position_error_mm[1],
-            pos_err_z_mm: sm.final_position_error_mm[2],
-            rot_err_x_deg: sm.final_orientation_error_deg[0],
-            rot_err_y_deg: sm.final_orientation_error_deg[1],
-            rot_err_z_deg: sm.final_orientation_error_deg[2],
-            joint_limit_margin_min_rad: sm.joint_limit_margin_min_rad,
-            status: sm.status.clone(),
-        });
+        let outcome = run_with_comparison(&scenario, s, None, None)
+            .with_context(|| format!("trial {t} (seed {s})"))?;
+        rows.push(TrialRow::new(t, &outcome.summary));
         bar.inc(1);
         if first.is_none() {
             first = Some(outcome);
@@ -341,11 +470,22 @@ pub fn demo_pre_align(
     }
     w.flush()?;
     let ok = rows.iter().filter(|r| r.converged).count();
+    let ok_plain = rows
+        .iter()
+        .filter(|r| r.unplanned_converged == Some(true))
+        .count();
+    let compared = rows.iter().any(|r| r.unplanned_converged.is_some());
     let mut summary = first.summary.clone();
     let mut value = serde_json::to_value(&summary)?;
     if let serde_json::Value::Object(m) = &mut value {
         m.insert("trials".into(), trials.into());
         m.insert("success_rate".into(), (ok as f64 / trials as f64).into());
+        if compared {
+            m.insert(
+                "success_rate_unplanned".into(),
+                (ok_plain as f64 / trials as f64).into(),
+            );
+        }
         let worst =
             |f: &dyn Fn(&TrialRow) -> f64| rows.iter().map(f).fold(0.0f64, |a, b| a.max(b.abs()));
         m.insert(
@@ -378,7 +518,12 @@ pub fn demo_pre_align(
         );
     }
     run_folder::write_json(&out.join("summary.json"), &value)?;
-    summary.status = format!("{ok}/{trials} trials converged");
+    summary.status = if compared {
+        format!("{ok}/{trials} trials converged with planning, {ok_plain}/{trials} without")
+    } else {
+        format!("{ok}/{trials} trials converged")
+    };
+    summary.converged = ok == trials;
     let _ = std::io::stdout().flush();
     Ok(summary)
 }

@@ -37,16 +37,21 @@ enum DemoName {
 struct DemoArgs {
     /// Which demo.
     demo: DemoName,
-    /// Scenario file (JSON); default: the built-in scenario (see --print-scenario).
+    /// Built-in scenario (`pre-align`, `plug-socket`) or a scenario file (JSON); default:
+    /// `pre-align` (see --print-scenario).
     #[arg(long)]
-    scenario: Option<PathBuf>,
+    scenario: Option<String>,
+    /// Servo straight to the final features, without visual path planning.
+    #[arg(long)]
+    no_planning: bool,
     /// Run folder; default: a new folder under runs/.
     #[arg(long)]
     out: Option<PathBuf>,
     /// Seed of the start poses and of the image noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Number of Monte-Carlo trials (seeds seed, seed+1, ...).
+    /// Number of Monte-Carlo trials (seeds seed, seed+1, ...). With `plug-socket` the trials
+    /// keep the magnitudes of the paper's initial error and draw its directions at random.
     #[arg(long, default_value_t = 1)]
     trials: usize,
     /// Camera file (ROS camera_info YAML) with the head camera's intrinsics and distortion.
@@ -87,9 +92,12 @@ fn run() -> Result<()> {
     match cli.command {
         Command::Demo(a) => {
             let mut scenario = match &a.scenario {
-                Some(p) => PreAlignScenario::load(p)?,
+                Some(p) => PreAlignScenario::by_name_or_file(p)?,
                 None => PreAlignScenario::builtin(),
             };
+            if a.no_planning {
+                scenario.control.planning.enabled = false;
+            }
             if let Some(path) = &a.camera {
                 scenario.camera.intrinsics = Some(vservo_calib::CameraInfo::load(path)?.camera);
                 scenario.validate()?;
@@ -121,6 +129,12 @@ fn run() -> Result<()> {
                 s.final_orientation_error_deg[2],
                 s.status
             );
+            if let Some(u) = &s.unplanned {
+                println!(
+                    "without planning: converged={} steps={} min_border_margin={:.1}px status={}",
+                    u.converged, u.steps, u.min_border_margin_px, u.status
+                );
+            }
             println!("run folder: {}", out.display());
             Ok(())
         }

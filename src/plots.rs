@@ -41,59 +41,122 @@ fn register_font() -> Result<()> {
 
 const COLORS: [RGBColor; 2] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40)];
 
-/// Error norm ‖e‖ of each arm against time, log scale.
-pub fn error_norms(path: &Path, outcome: &RunOutcome, sides: &[String]) -> Result<()> {
+/// One curve of a time-series plot.
+pub struct Series {
+    /// Legend text.
+    pub label: String,
+    /// (time s, value) samples; non-finite values are skipped (and non-positive ones on a log axis).
+    pub points: Vec<(f64, f64)>,
+}
+
+/// A time-series figure: one curve per series, linear or log y axis.
+pub fn time_series(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    series: &[Series],
+    log_y: bool,
+) -> Result<()> {
     register_font()?;
+    let keep = |v: f64| v.is_finite() && (!log_y || v > 0.0);
+    let vals: Vec<f64> = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .filter(|v| keep(*v))
+        .collect();
+    let t_max = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.0))
+        .fold(1e-3, f64::max);
+    let (lo, hi) = vals
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(*v), b.max(*v))
+        });
+    let (lo, hi) = if vals.is_empty() {
+        (0.1, 1.0)
+    } else {
+        (lo, hi)
+    };
     let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let t_max = outcome.records.last().map_or(1.0, |r| r.t_s).max(1e-3);
-    let finite = |v: f64| v.is_finite() && v > 0.0;
-    let vals: Vec<f64> = outcome
-        .records
-        .iter()
-        .flat_map(|r| r.arms.iter().map(|a| a.error_norm_px))
-        .filter(|v| finite(*v))
-        .collect();
-    let y_max = vals.iter().copied().fold(1.0, f64::max) * 1.5;
-    let y_min = vals.iter().copied().fold(y_max, f64::min).max(1e-4) / 1.5;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Feature error norm |e| per arm (fixed camera)",
-            ("sans-serif", 22),
-        )
+    let mut builder = ChartBuilder::on(&root);
+    builder
+        .caption(title, ("sans-serif", 22))
         .margin(15)
         .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..t_max, (y_min..y_max).log_scale())
-        .map_err(|e| anyhow!("{e}"))?;
-    chart
-        .configure_mesh()
-        .x_desc("time (s)")
-        .y_desc("|e| (px)")
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    for (i, side) in sides.iter().enumerate() {
-        let c = COLORS[i % COLORS.len()];
-        let pts: Vec<(f64, f64)> = outcome
-            .records
-            .iter()
-            .filter_map(|r| r.arms.get(i).map(|a| (r.t_s, a.error_norm_px)))
-            .filter(|p| finite(p.1))
-            .collect();
-        chart
-            .draw_series(LineSeries::new(pts, c.stroke_width(2)))
-            .map_err(|e| anyhow!("{e}"))?
-            .label(format!("{side} arm"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        .y_label_area_size(70);
+    macro_rules! draw {
+        ($chart:expr) => {{
+            let mut chart = $chart.map_err(|e| anyhow!("{e}"))?;
+            chart
+                .configure_mesh()
+                .x_desc("time (s)")
+                .y_desc(y_label)
+                .draw()
+                .map_err(|e| anyhow!("{e}"))?;
+            for (i, s) in series.iter().enumerate() {
+                let c = COLORS[i % COLORS.len()];
+                let pts: Vec<(f64, f64)> = s.points.iter().copied().filter(|p| keep(p.1)).collect();
+                chart
+                    .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                    .map_err(|e| anyhow!("{e}"))?
+                    .label(s.label.clone())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| anyhow!("{e}"))?;
+        }};
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    root.present().map_err(|e| anyhow!("{path:?}: {e}"))?;
+    if log_y {
+        let (lo, hi) = (lo.max(1e-4) / 1.5, hi.max(lo * 10.0) * 1.5);
+        draw!(builder.build_cartesian_2d(0.0..t_max, (lo..hi).log_scale()));
+    } else {
+        let pad = 0.05 * (hi - lo).max(1.0);
+        draw!(builder.build_cartesian_2d(0.0..t_max, (lo.min(0.0) - pad)..(hi + pad)));
+    }
+    root.present()
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
     Ok(())
+}
+
+/// Per-arm series of one record field.
+pub fn per_arm(
+    outcome: &RunOutcome,
+    sides: &[String],
+    f: impl Fn(&crate::pre_align::ArmStepRecord) -> f64,
+) -> Vec<Series> {
+    sides
+        .iter()
+        .enumerate()
+        .map(|(i, side)| Series {
+            label: format!("{side} arm"),
+            points: outcome
+                .records
+                .iter()
+                .filter_map(|r| r.arms.get(i).map(|a| (r.t_s, f(a))))
+                .collect(),
+        })
+        .collect()
+}
+
+/// Error norm ‖e‖ of each arm to its final desired features against time, log scale
+/// (paper Fig. 9(d)).
+pub fn error_norms(path: &Path, outcome: &RunOutcome, sides: &[String]) -> Result<()> {
+    let series = per_arm(outcome, sides, |a| a.error_norm_px);
+    time_series(
+        path,
+        "Error |s - s*| to the final features, per arm (fixed camera)",
+        "|e| (px)",
+        &series,
+        true,
+    )
 }
 
 fn put(img: &mut RgbImage, x: i64, y: i64, c: Rgb<u8>) {
@@ -122,13 +185,25 @@ fn cross(img: &mut RgbImage, p: (f64, f64), r: f64, c: Rgb<u8>) {
 }
 
 /// The trajectory of every marker centroid over the run, drawn over the first frame: yellow
-/// (left arm) / magenta (right arm) tracks, a white cross at each desired feature.
+/// (first arm) / magenta (second arm) followed tracks, cyan dots at the planned waypoints when the
+/// run was planned, a white cross at each desired feature (paper Fig. 9(a)-(b)).
 pub fn feature_trajectories(path: &Path, outcome: &RunOutcome) -> Result<()> {
     let mut img = match &outcome.first_frame.image {
         FrameImage::Rgb(c) => c.clone(),
         FrameImage::Gray(g) => image::DynamicImage::ImageLuma8(g.clone()).to_rgb8(),
     };
     let track_colors = [Rgb([255, 220, 0]), Rgb([255, 0, 255])];
+    // Planned image trajectories (cyan dots at the waypoints), under the followed ones.
+    if let Some(plan) = &outcome.plan {
+        for wp in plan.right.iter().chain(&plan.left) {
+            for p in wp {
+                let (u, v) = (p.u_px.round() as i64, p.v_px.round() as i64);
+                for (du, dv) in [(0, 0), (1, 0), (0, 1), (-1, 0), (0, -1)] {
+                    put(&mut img, u + du, v + dv, Rgb([0, 230, 255]));
+                }
+            }
+        }
+    }
     let n_arms = outcome.records.first().map_or(0, |r| r.arms.len());
     for a in 0..n_arms {
         let c = track_colors[a % 2];

@@ -8,7 +8,7 @@
 //! the depths in the interaction matrix and the Jacobian `W J` (Eq. 20-23), plus the seeds that
 //! tell the tracker which blob is which marker in the first frame.
 
-use crate::scenario::{ArmSpec, DepthSource, PreAlignScenario, Side};
+use crate::scenario::{ArmSpec, DepthSource, PreAlignScenario, RelativeErrorSpec, Side};
 use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::{DMatrix, DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -16,7 +16,8 @@ use rand_chacha::ChaCha8Rng;
 use vservo_calib::{Camera, ImagePoint};
 use vservo_control::ik::{solve_ik, IkOptions};
 use vservo_control::{
-    eye_to_hand_point_jacobian, ibvs_step, look_at, sda5f, Robot, SerialChain, SimRobot,
+    eye_to_hand_point_jacobian, ibvs_step, look_at, rpy_isometry, sda5f, DualArmPlan,
+    PlannedWaypoints, Robot, SerialChain, SimRobot,
 };
 use vservo_datasets::{
     marker_layout_m, marker_plate, render, FramePoses, Material, Primitive, RenderOptions,
@@ -82,6 +83,14 @@ impl ArmLoop {
             .map(|(c, d)| c.map_or(f64::INFINITY, |c| c.distance_px(d)))
             .fold(0.0, f64::max)
     }
+    /// Largest distance of a current feature to a target feature set (infinite when lost).
+    pub fn max_error_to_px(&self, targets: &[ImagePoint]) -> f64 {
+        self.current_px
+            .iter()
+            .zip(targets)
+            .map(|(c, d)| c.map_or(f64::INFINITY, |c| c.distance_px(d)))
+            .fold(0.0, f64::max)
+    }
     /// Norm of the stacked error vector e = s - s* (Eq. 24), pixels.
     pub fn error_norm_px(&self) -> f64 {
         self.current_px
@@ -111,6 +120,8 @@ pub struct StepRecord {
     /// Per arm (scenario order): current features (NaN when lost), desired features, joints,
     /// command, error norm and max point error.
     pub arms: Vec<ArmStepRecord>,
+    /// Index of the current waypoint (1..=n) when planning, `None` otherwise.
+    pub waypoint: Option<usize>,
 }
 
 /// One arm's part of a [`StepRecord`].
@@ -130,6 +141,35 @@ pub struct ArmStepRecord {
     pub max_error_px: f64,
     /// Smallest distance of a joint to its limit, rad.
     pub limit_margin_rad: f64,
+    /// The reference the arm servoes to at this step: the current waypoint when planning, else
+    /// the desired features (u0, v0, ...).
+    pub target_px: Vec<f64>,
+    /// max_i ‖s_i − target_i‖, pixels.
+    pub target_max_error_px: f64,
+    /// Smallest distance of a tracked marker centroid to the image border, pixels.
+    pub border_margin_px: f64,
+}
+
+/// A switch to the next waypoint.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct WaypointSwitch {
+    /// Time of the frame that triggered it, seconds.
+    pub t_s: f64,
+    /// The waypoint switched to.
+    pub to_index: usize,
+    /// Largest marker error to the waypoint left behind, pixels (both arms).
+    pub max_error_px: f64,
+}
+
+/// The visual path plan being followed.
+#[derive(Debug, Clone)]
+pub struct PlanState {
+    /// Waypoints 0..=n of both arms; the last one is the measured desired feature set.
+    pub waypoints: PlannedWaypoints,
+    /// Current waypoint (1..=n).
+    pub index: usize,
+    /// Every switch so far.
+    pub switches: Vec<WaypointSwitch>,
 }
 
 /// The whole closed loop: world, camera, arms.
@@ -150,6 +190,8 @@ pub struct PreAlignLoop {
     pub seed: u64,
     /// Consecutive steps below the convergence threshold.
     below_count: usize,
+    /// The visual path plan, when planning.
+    pub plan: Option<PlanState>,
 }
 
 /// Frame poses of the scene for the given joint positions.
@@ -292,21 +334,8 @@ impl PreAlignLoop {
                     is_marker: false,
                 });
             }
-            // Start pose: a random offset of the taught tool pose, reached by IK from the taught q.
-            let (dt, dr) = random_offset(
-                &mut rng,
-                scenario.start.position_offset_mm,
-                scenario.start.orientation_offset_deg,
-            );
-            let start = Isometry3::from_parts(
-                Translation3::from(taught.translation.vector + dt),
-                dr * taught.rotation,
-            );
-            let q0 =
-                solve_ik(&chain, &start, &taught_q, &IkOptions::default()).with_context(|| {
-                    format!("start pose of the {} arm (seed {seed})", spec.side.name())
-                })?;
-            let robot = SimRobot::new(chain, q0)?;
+            // The start configuration is set below, once every arm is known.
+            let robot = SimRobot::new(chain, taught_q.clone())?;
             let tracker = BlobTracker::new(scenario.blobs.clone())?;
             let markers_plate_m = marker_layout_m(scenario.markers.half_side_m);
             arms.push(ArmLoop {
@@ -350,10 +379,218 @@ impl PreAlignLoop {
             step_count: 0,
             seed,
             below_count: 0,
+            plan: None,
         };
+        let starts = match lp.scenario.start.relative_error.clone() {
+            None => lp.random_offset_starts(&mut rng)?,
+            Some(spec) => lp.relative_error_starts(&spec, &mut rng)?,
+        };
+        for (arm, q0) in lp.arms.iter_mut().zip(starts) {
+            arm.robot = SimRobot::new(arm.robot.chain().clone(), q0)?;
+        }
         lp.init_desired_features()?;
         lp.init_trackers()?;
+        if lp.scenario.control.planning.enabled && lp.arms.iter().all(|a| a.stopped.is_none()) {
+            lp.plan = Some(lp.make_plan()?);
+        }
         Ok(lp)
+    }
+
+    /// Start configurations: a random offset of each taught tool pose, reached by IK from the
+    /// taught joints.
+    fn random_offset_starts(&self, rng: &mut ChaCha8Rng) -> Result<Vec<DVector<f64>>> {
+        let st = &self.scenario.start;
+        let mut out = Vec::new();
+        for arm in &self.arms {
+            let (dt, dr) = random_offset(rng, st.position_offset_mm, st.orientation_offset_deg);
+            let taught = arm.taught_base_from_tool;
+            let start = Isometry3::from_parts(
+                Translation3::from(taught.translation.vector + dt),
+                dr * taught.rotation,
+            );
+            let q0 = solve_ik(
+                arm.robot.chain(),
+                &start,
+                &arm.taught_q,
+                &IkOptions::default(),
+            )
+            .with_context(|| {
+                format!(
+                    "start pose of the {} arm (seed {})",
+                    arm.side.name(),
+                    self.seed
+                )
+            })?;
+            out.push(q0);
+        }
+        Ok(out)
+    }
+
+    fn side_index(&self, side: Side) -> Result<usize> {
+        self.arms
+            .iter()
+            .position(|a| a.side == side)
+            .ok_or_else(|| anyhow!("the scenario has no {} arm", side.name()))
+    }
+
+    /// True when every marker of `arm` at joints `q` projects inside the image with `margin_px`
+    /// and its plate faces the camera (normal within 75 deg of the viewing ray).
+    pub fn markers_visible(&self, arm: &ArmLoop, q: &DVector<f64>, margin_px: f64) -> Result<bool> {
+        let cam_from_plate =
+            self.cam_from_base * arm.robot.chain().forward(q)? * arm.tool_from_plate;
+        for p in arm.markers_cam(q, &self.cam_from_base)? {
+            let Some(pr) = self.camera.project(&p) else {
+                return Ok(false);
+            };
+            if !self.camera.contains(&pr.pixel, margin_px) {
+                return Ok(false);
+            }
+            let normal = cam_from_plate.rotation * Vector3::z();
+            if normal.dot(&p.coords.normalize()) > -(75f64.to_radians().cos()) {
+                return Ok(false);
+            }
+        }
+        Ok(true)
+    }
+
+    /// Start configurations from a relative error between plug and socket (see
+    /// [`RelativeErrorSpec`]); with random directions, redrawn until both arms reach a start
+    /// where every marker is visible.
+    fn relative_error_starts(
+        &self,
+        spec: &RelativeErrorSpec,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Vec<DVector<f64>>> {
+        let (ri, li) = (self.side_index(Side::Right)?, self.side_index(Side::Left)?);
+        let cam_from_tool = |i: usize| self.cam_from_base * self.arms[i].taught_base_from_tool;
+        let plug_from_tool = Isometry3::translation(0.0, 0.0, -spec.plug_terminal_m);
+        let socket_from_tool = Isometry3::translation(0.0, 0.0, -spec.socket_terminal_m);
+        let plug1 = cam_from_tool(ri) * plug_from_tool.inverse();
+        let socket1 = cam_from_tool(li) * socket_from_tool.inverse();
+        let dp_given = Vector3::from(spec.position_mm) / 1000.0;
+        let r_given = rpy_isometry([0.0; 3], spec.orientation_deg.map(f64::to_radians)).rotation;
+        let attempts = if spec.random_directions { 500 } else { 1 };
+        let mut why = String::new();
+        for _ in 0..attempts {
+            let (dp, r_err) = if spec.random_directions {
+                let (d, r) = random_offset(
+                    rng,
+                    [dp_given.norm() * 1000.0; 2],
+                    [r_given.angle().to_degrees(); 2],
+                );
+                (d, r)
+            } else {
+                (dp_given, r_given)
+            };
+            let half = UnitQuaternion::from_scaled_axis(r_err.scaled_axis() * 0.5);
+            let c = plug1.rotation * socket1.rotation.inverse();
+            let plug0 = Isometry3::from_parts(
+                Translation3::from(plug1.translation.vector + dp * 0.5),
+                half * plug1.rotation,
+            );
+            let socket0 = Isometry3::from_parts(
+                Translation3::from(socket1.translation.vector - dp * 0.5),
+                c.inverse() * half.inverse() * c * socket1.rotation,
+            );
+            let base_from_cam = self.cam_from_base.inverse();
+            let targets = [
+                (ri, base_from_cam * plug0 * plug_from_tool),
+                (li, base_from_cam * socket0 * socket_from_tool),
+            ];
+            let mut qs = vec![DVector::zeros(0); self.arms.len()];
+            let mut ok = true;
+            for (i, target) in targets {
+                let arm = &self.arms[i];
+                match solve_ik(
+                    arm.robot.chain(),
+                    &target,
+                    &arm.taught_q,
+                    &IkOptions::default(),
+                ) {
+                    Ok(q) if self.markers_visible(arm, &q, 10.0)? => qs[i] = q,
+                    Ok(_) => {
+                        why = format!(
+                            "a marker of the {} arm is not visible at the start",
+                            arm.side.name()
+                        );
+                        ok = false;
+                    }
+                    Err(e) => {
+                        why = format!("{e}");
+                        ok = false;
+                    }
+                }
+            }
+            if ok {
+                return Ok(qs);
+            }
+        }
+        bail!(
+            "start pose from the relative error (seed {}): {why} (after {attempts} draws)",
+            self.seed
+        )
+    }
+
+    /// The visual path plan from the measured initial features (depths from the model) to the
+    /// measured desired ones (section 3; right arm planned, left derived through Eq. 3).
+    fn make_plan(&self) -> Result<PlanState> {
+        let (ri, li) = (self.side_index(Side::Right)?, self.side_index(Side::Left)?);
+        let qs = self.joint_positions()?;
+        let cam_from_plate = |i: usize, q: &DVector<f64>| -> Result<Isometry3<f64>> {
+            Ok(self.cam_from_base
+                * self.arms[i].robot.chain().forward(q)?
+                * self.arms[i].tool_from_plate)
+        };
+        let plan = DualArmPlan::new(
+            &self.camera.k_matrix(),
+            &cam_from_plate(ri, &qs[ri])?,
+            &cam_from_plate(ri, &self.arms[ri].taught_q)?,
+            &cam_from_plate(li, &qs[li])?,
+            &cam_from_plate(li, &self.arms[li].taught_q)?,
+        )?;
+        let points = |i: usize| -> Result<Vec<(ImagePoint, f64)>> {
+            let arm = &self.arms[i];
+            let depths = arm.markers_cam(&qs[i], &self.cam_from_base)?;
+            arm.current_px
+                .iter()
+                .zip(depths)
+                .map(|(c, d)| {
+                    c.map(|c| (c, d.z))
+                        .ok_or_else(|| anyhow!("marker lost before planning"))
+                })
+                .collect()
+        };
+        let mut waypoints = plan.waypoints(
+            &self.camera,
+            &points(ri)?,
+            &points(li)?,
+            self.scenario.control.planning.waypoints,
+        )?;
+        waypoints.replace_final(&self.arms[ri].desired_px, &self.arms[li].desired_px)?;
+        Ok(PlanState {
+            waypoints,
+            index: 1,
+            switches: Vec::new(),
+        })
+    }
+
+    /// The features arm `i` servoes to now: its current waypoint, or its desired features.
+    pub fn target_px(&self, i: usize) -> Vec<ImagePoint> {
+        let arm = &self.arms[i];
+        match &self.plan {
+            Some(p) => match arm.side {
+                Side::Right => p.waypoints.right[p.index].clone(),
+                Side::Left => p.waypoints.left[p.index].clone(),
+            },
+            None => arm.desired_px.clone(),
+        }
+    }
+
+    /// True when the last waypoint (the desired features) is the reference, or without a plan.
+    pub fn on_final_waypoint(&self) -> bool {
+        self.plan
+            .as_ref()
+            .is_none_or(|p| p.index + 1 >= p.waypoints.len())
     }
 
     fn render_opts(&self, frame_index: u64) -> RenderOptions {
@@ -478,9 +715,11 @@ impl PreAlignLoop {
 
     /// True when every arm is within the convergence threshold.
     pub fn all_below_threshold(&self) -> bool {
-        self.arms
-            .iter()
-            .all(|a| a.max_error_px() < self.scenario.control.converged_px)
+        self.on_final_waypoint()
+            && self
+                .arms
+                .iter()
+                .all(|a| a.max_error_px() < self.scenario.control.converged_px)
     }
 
     /// True when converged (below the threshold for `converged_steps` consecutive steps).
@@ -515,9 +754,27 @@ impl PreAlignLoop {
                 }
             }
         }
+        // Both arms advance together when both are close to their current waypoint.
+        let advance_px = self.scenario.control.planning.advance_px;
+        if !self.on_final_waypoint() {
+            let worst = (0..self.arms.len())
+                .map(|i| self.arms[i].max_error_to_px(&self.target_px(i)))
+                .fold(0.0, f64::max);
+            if let Some(plan) = self.plan.as_mut() {
+                if worst < advance_px {
+                    plan.index += 1;
+                    plan.switches.push(WaypointSwitch {
+                        t_s,
+                        to_index: plan.index,
+                        max_error_px: worst,
+                    });
+                }
+            }
+        }
         let mut records = Vec::new();
         for (i, q) in qs.iter().enumerate() {
             let qdot = self.arm_command(i, q)?;
+            let target = self.target_px(i);
             let arm = &mut self.arms[i];
             if qdot.iter().all(|v| *v == 0.0) {
                 arm.robot.stop()?;
@@ -545,6 +802,9 @@ impl PreAlignLoop {
                 error_norm_px: arm.error_norm_px(),
                 max_error_px: arm.max_error_px(),
                 limit_margin_rad: margin,
+                target_max_error_px: arm.max_error_to_px(&target),
+                target_px: target.iter().flat_map(|p| [p.u_px, p.v_px]).collect(),
+                border_margin_px: border_margin(&self.camera, &arm.current_px),
             });
         }
         if self.all_below_threshold() {
@@ -556,7 +816,11 @@ impl PreAlignLoop {
             arm.robot.advance(self.scenario.control.dt_s)?;
         }
         self.step_count += 1;
-        Ok(StepRecord { t_s, arms: records })
+        Ok(StepRecord {
+            t_s,
+            arms: records,
+            waypoint: self.plan.as_ref().map(|p| p.index),
+        })
     }
 
     /// The joint-velocity command of arm `i` at joints `q`: Eq. 26 (left) / Eq. 28 (right) with
@@ -580,6 +844,7 @@ impl PreAlignLoop {
                 .collect(),
             DepthSource::Desired => arm.desired_depth_m.clone(),
         };
+        let target = self.target_px(i);
         let chain = arm.robot.chain();
         let points: Vec<(ImagePoint, f64)> = current.iter().copied().zip(depths).collect();
         let js = eye_to_hand_point_jacobian(
@@ -593,7 +858,7 @@ impl PreAlignLoop {
             2 * current.len(),
             current
                 .iter()
-                .zip(&arm.desired_px)
+                .zip(&target)
                 .flat_map(|(c, d)| [c.u_px - d.u_px, c.v_px - d.v_px]),
         );
         let cmd = ibvs_step(&DMatrix::from(js), &e, q, chain, &self.scenario.law)?;
@@ -602,4 +867,19 @@ impl PreAlignLoop {
         }
         Ok(cmd.qdot_rad_s)
     }
+}
+
+/// Smallest distance of the tracked centroids to the image border, pixels (infinite when none).
+pub fn border_margin(camera: &Camera, points: &[Option<ImagePoint>]) -> f64 {
+    let (w, h) = (camera.width_px as f64, camera.height_px as f64);
+    points
+        .iter()
+        .flatten()
+        .map(|p| {
+            (p.u_px + 0.5)
+                .min(p.v_px + 0.5)
+                .min(w - 0.5 - p.u_px)
+                .min(h - 0.5 - p.v_px)
+        })
+        .fold(f64::INFINITY, f64::min)
 }

@@ -150,6 +150,9 @@ pub struct StartSpec {
     pub position_offset_mm: [f64; 2],
     /// Range of the rotation offset of each tool, degrees (uniform in the range, random axis).
     pub orientation_offset_deg: [f64; 2],
+    /// When set, the start is instead given by a relative pose error between the two held
+    /// objects (section 6.2 of dual-arm-multicamera-ibvs), and the offsets above are ignored.
+    pub relative_error: Option<RelativeErrorSpec>,
 }
 
 impl Default for StartSpec {
@@ -157,6 +160,69 @@ impl Default for StartSpec {
         Self {
             position_offset_mm: [30.0, 60.0],
             orientation_offset_deg: [10.0, 20.0],
+            relative_error: None,
+        }
+    }
+}
+
+/// A start given by the relative pose error of the plug (right) against the socket (left).
+///
+/// Both errors are expressed in the fixed camera's axes (x right, y down, z forward); the paper
+/// gives them in its robot's axes, which we cannot reproduce, so the per-axis numbers are kept and
+/// the frame is ours (documented in the issue note). Position: (p_plug - p_socket) at the start
+/// minus the same at the taught pose; orientation: `R_err = (R_plug R_socket^T)_start
+/// ((R_plug R_socket^T)_taught)^T` written as roll-pitch-yaw `Rz Ry Rx` in degrees. The error is
+/// split evenly between the arms: the plug moves by +dp/2 and turns by R_err^(1/2) about its
+/// terminal point, the socket moves by -dp/2 and turns by the matching half so that the relative
+/// error is exact.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RelativeErrorSpec {
+    /// Relative position error, millimetres (camera axes).
+    pub position_mm: [f64; 3],
+    /// Relative orientation error, roll-pitch-yaw degrees (camera axes).
+    pub orientation_deg: [f64; 3],
+    /// Terminal point of the plug along the right tool's z axis, metres (245 mm in the paper).
+    pub plug_terminal_m: f64,
+    /// Terminal point of the socket along the left tool's z axis, metres (252 mm in the paper).
+    pub socket_terminal_m: f64,
+    /// Monte Carlo: keep the magnitudes (norm of the position error, angle of the rotation error)
+    /// but draw their directions at random from the trial seed (redrawn until every marker is
+    /// visible at the start and both arms can reach it).
+    pub random_directions: bool,
+}
+
+impl Default for RelativeErrorSpec {
+    fn default() -> Self {
+        Self {
+            position_mm: [81.2, 280.6, -74.3],
+            orientation_deg: [44.3, -86.2, -0.9],
+            plug_terminal_m: 0.245,
+            socket_terminal_m: 0.252,
+            random_directions: false,
+        }
+    }
+}
+
+/// Visual path planning (section 3 of dual-arm-multicamera-ibvs) for the pre-alignment loop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PlanningSpec {
+    /// Plan the image trajectories (true) or servo straight to the final features (false).
+    pub enabled: bool,
+    /// Number of intermediate waypoints (the paper uses 50).
+    pub waypoints: usize,
+    /// Both arms advance to the next waypoint when every marker of both arms is closer than
+    /// this to its current waypoint, pixels.
+    pub advance_px: f64,
+}
+
+impl Default for PlanningSpec {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            waypoints: 50,
+            advance_px: 1.0,
         }
     }
 }
@@ -176,6 +242,8 @@ pub struct LoopSpec {
     /// Depth used in the interaction matrices: `current` (from the robot model and the camera
     /// calibration, as the paper does) or `desired` (the depths at the taught pose).
     pub depth: DepthSource,
+    /// Visual path planning.
+    pub planning: PlanningSpec,
 }
 
 impl Default for LoopSpec {
@@ -186,6 +254,7 @@ impl Default for LoopSpec {
             converged_px: 0.02,
             converged_steps: 5,
             depth: DepthSource::Current,
+            planning: PlanningSpec::default(),
         }
     }
 }
@@ -273,6 +342,34 @@ impl PreAlignScenario {
         }
     }
 
+    /// The plug-socket start of section 6.2 of dual-arm-multicamera-ibvs: the paper's relative
+    /// error (81.2, 280.6, −74.3) mm / (44.3, −86.2, −0.9) deg between plug and socket, reached
+    /// from the pre-alignment poses with visual path planning (50 waypoints).
+    pub fn plug_socket() -> Self {
+        let mut s = Self::builtin();
+        s.name = "plug-socket".into();
+        s.start.relative_error = Some(RelativeErrorSpec::default());
+        s.control.planning = PlanningSpec {
+            enabled: true,
+            ..PlanningSpec::default()
+        };
+        s.control.max_steps = 3000;
+        // Waypoint tracking needs a stiffer loop than the final regulation: with λ dt = 0.24 a
+        // waypoint step of a few pixels is regulated below 1 px in about six frames, as in the paper.
+        s.law.gain_lambda = 6.0;
+        s.camera.hfov_deg = 75.0;
+        s
+    }
+
+    /// A built-in scenario by name (`pre-align`, `plug-socket`), or a scenario file.
+    pub fn by_name_or_file(name: &str) -> Result<Self> {
+        match name {
+            "pre-align" => Ok(Self::builtin()),
+            "plug-socket" => Ok(Self::plug_socket()),
+            path => Self::load(Path::new(path)),
+        }
+    }
+
     /// Read a scenario file (JSON).
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
@@ -297,6 +394,15 @@ impl PreAlignScenario {
                     a.ik_seed_rad.len()
                 );
             }
+        }
+        if self.control.planning.enabled && self.control.planning.waypoints == 0 {
+            bail!("`control.planning.waypoints` must be at least 1");
+        }
+        if self.control.planning.enabled
+            && !self.arms.iter().any(|a| a.side == Side::Left)
+                | !self.arms.iter().any(|a| a.side == Side::Right)
+        {
+            bail!("`control.planning` needs one left and one right arm");
         }
         if !(self.control.dt_s > 0.0 && self.control.dt_s.is_finite()) {
             bail!("`control.dt_s` = {} must be positive", self.control.dt_s);
