@@ -1,9 +1,14 @@
-//! Render time of a demo-like scene (two end-effector plates with 4 discs each, two boxes, two
+//! Render time of the pre-align demo scene (`benches/pre_align_scene.json`: the scene, frame poses
+//! at the start joints and camera of the root package's `PreAlignLoop::new(PreAlignScenario::builtin(),
+//! seed 0)`: checkered table of 0.1 m squares, two marker plates with 4 discs each, 7 link cylinders
+//! per arm, the head camera with its distortion, supersample 4, noise sigma 1) at 640×480 and at
+//! 2592×2048 (same field of view and distortion); and of a demo-like scene (two end-effector plates with 4 discs each, two boxes, two
 //! cylinders, a plain or checkered table plane) at 640×480 and 2592×2048, distortion-free and distorted
 //! (ray table warmed up before timing). Run: `cargo bench -p vservo-datasets --bench render`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Isometry3, Point3, Vector3};
+use serde::Deserialize;
 use std::hint::black_box;
 use vservo_calib::{Camera, Distortion};
 use vservo_datasets::{
@@ -100,6 +105,58 @@ fn demo_scene(checker_table: bool) -> (Scene, FramePoses, Isometry3<f64>) {
     (scene, poses, world_from_cam.inverse())
 }
 
+/// The camera part of the fixture.
+#[derive(Deserialize)]
+struct FixtureCamera {
+    hfov_deg: f64,
+    width_px: u32,
+    height_px: u32,
+    distortion: Distortion,
+}
+
+/// `benches/pre_align_scene.json`.
+#[derive(Deserialize)]
+struct Fixture {
+    camera: FixtureCamera,
+    cam_from_world: Isometry3<f64>,
+    render: RenderOptions,
+    scene: Scene,
+    poses: FramePoses,
+}
+
+fn pre_align_fixture() -> Fixture {
+    serde_json::from_str(include_str!("pre_align_scene.json")).expect("valid fixture")
+}
+
+fn bench_pre_align(c: &mut Criterion) {
+    let f = pre_align_fixture();
+    let mut group = c.benchmark_group("render_pre_align");
+    group.sample_size(20);
+    for (w, h) in [(f.camera.width_px, f.camera.height_px), (2592, 2048)] {
+        let cam = Camera::from_hfov(f.camera.hfov_deg, w, h)
+            .unwrap()
+            .with_distortion(f.camera.distortion);
+        let t0 = std::time::Instant::now();
+        let out = render(&f.scene, &f.poses, &cam, &f.cam_from_world, &f.render).unwrap();
+        eprintln!(
+            "pre_align {w}x{h}: first render {:?}; markers in image: {}/{}",
+            t0.elapsed(),
+            out.markers.iter().filter(|m| m.in_image).count(),
+            out.markers.len()
+        );
+        if let Some(dir) = std::env::var_os("VSERVO_BENCH_PNG") {
+            let path = std::path::Path::new(&dir).join(format!("pre_align_{w}x{h}.png"));
+            let _ = out.image.save(path);
+        }
+        group.bench_function(format!("{w}x{h}"), |b| {
+            b.iter(|| {
+                black_box(render(&f.scene, &f.poses, &cam, &f.cam_from_world, &f.render).unwrap())
+            })
+        });
+    }
+    group.finish();
+}
+
 fn bench(c: &mut Criterion) {
     let (scene, poses, cam_from_world) = demo_scene(false);
     let opts = RenderOptions::default();
@@ -152,11 +209,13 @@ fn bench(c: &mut Criterion) {
         b.iter(|| black_box(render(&scene, &poses, &cams[0].1, &cam_from_world, &noisy).unwrap()))
     });
     group.finish();
-    if std::env::var_os("VSERVO_BENCH_PNG").is_some() {
+    if let Some(dir) = std::env::var_os("VSERVO_BENCH_PNG") {
         let out = render(&checker, &poses, &cams[2].1, &cam_from_world, &opts).unwrap();
-        let _ = out.image.save("/tmp/vservo_demo_render.png");
+        let _ = out
+            .image
+            .save(std::path::Path::new(&dir).join("demo_render.png"));
     }
 }
 
-criterion_group!(benches, bench);
+criterion_group!(benches, bench_pre_align, bench);
 criterion_main!(benches);

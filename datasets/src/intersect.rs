@@ -23,6 +23,7 @@ pub struct Hit {
 }
 
 /// Nearest hit of the ray `origin + t dir` (local frame) with `shape`, for `t > t_min`.
+#[inline]
 pub fn intersect(
     shape: &Shape,
     origin: &Point3<f64>,

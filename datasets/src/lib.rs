@@ -30,6 +30,7 @@ pub mod image_sequence;
 pub mod intersect;
 pub mod marker_truth;
 pub mod markers;
+mod noise;
 mod ray_table;
 pub mod render;
 pub mod scene;

@@ -13,7 +13,7 @@ use std::sync::{Arc, Mutex};
 use vservo_calib::{Camera, Distortion, ImagePoint, NormalizedPoint};
 
 /// Side of the square pixel tiles used for culling.
-pub(crate) const TILE_PX: u32 = 16;
+pub(crate) const TILE_PX: u32 = 8;
 
 /// How many distorted cameras keep their ray table in the cache.
 pub const RAY_TABLE_CACHE_SIZE: usize = 4;
@@ -189,6 +189,31 @@ impl Rays {
         }
     }
 
+    /// The sub-pixel ray generator of pixel (u, v) (see [`PixelRays`]).
+    #[inline]
+    pub(crate) fn pixel(&self, u: u32, v: u32) -> PixelRays<'_> {
+        let chord = match self {
+            Rays::Pinhole { .. } => None,
+            Rays::Table(t) => self.centre(u, v).and_then(|c| {
+                let d = &t.camera.distortion;
+                let j = d.jacobian(c[0], c[1]);
+                let inv = Matrix2::new(j[0], j[1], j[2], j[3]).try_inverse()?;
+                let p = d.distort(NormalizedPoint::new(c[0], c[1]));
+                Some(Chord {
+                    centre: c,
+                    distorted: [p.x_norm, p.y_norm],
+                    jinv: [inv[(0, 0)], inv[(0, 1)], inv[(1, 0)], inv[(1, 1)]],
+                })
+            }),
+        };
+        PixelRays {
+            rays: self,
+            u,
+            v,
+            chord,
+        }
+    }
+
     /// Conservative normalised bounding rectangle of the rays of a tile.
     pub(crate) fn tile_rect(&self, tx: u32, ty: u32) -> NormRect {
         match self {
@@ -213,6 +238,64 @@ impl Rays {
             }
             Rays::Table(t) => t.tile_rects[(ty * tile_counts(&t.camera).0 + tx) as usize],
         }
+    }
+}
+
+/// Per-pixel state of the chord iterations: the pixel-centre ray, its distorted image and the
+/// inverse Jacobian of the distortion there.
+struct Chord {
+    centre: [f64; 2],
+    distorted: [f64; 2],
+    jinv: [f64; 4],
+}
+
+/// Sub-pixel rays of one pixel.
+///
+/// With distortion, the ray of `(u + du, v + dv)` starts from the first-order guess
+/// `centre + J⁻¹ (target - distort(centre))` and is refined by chord iterations
+/// `x ← x - J⁻¹ (distort(x) - target)` with the centre's inverse Jacobian `J⁻¹` (one model
+/// evaluation per iteration) until the residual is below 1e-13 in normalised units, the same
+/// convergence test as the Newton fallback ([`Rays::sub`]), which is used when the chord does not
+/// converge in 12 iterations.
+pub(crate) struct PixelRays<'a> {
+    rays: &'a Rays,
+    u: u32,
+    v: u32,
+    chord: Option<Chord>,
+}
+
+impl PixelRays<'_> {
+    /// Normalised ray of the point (u + du, v + dv), |du|, |dv| <= 0.5.
+    #[inline]
+    pub(crate) fn sub(&self, du: f64, dv: f64) -> Option<[f64; 2]> {
+        let Rays::Table(t) = self.rays else {
+            return self.rays.sub(self.u, self.v, du, dv);
+        };
+        let Some(ch) = &self.chord else {
+            return self.rays.sub(self.u, self.v, du, dv);
+        };
+        let c = &t.camera;
+        let target = [
+            (self.u as f64 + du - c.cx_px) / c.fx_px,
+            (self.v as f64 + dv - c.cy_px) / c.fy_px,
+        ];
+        let j = &ch.jinv;
+        let (ex, ey) = (ch.distorted[0] - target[0], ch.distorted[1] - target[1]);
+        let mut x = ch.centre[0] - (j[0] * ex + j[1] * ey);
+        let mut y = ch.centre[1] - (j[2] * ex + j[3] * ey);
+        for _ in 0..12 {
+            let p = c.distortion.distort(NormalizedPoint::new(x, y));
+            let (ex, ey) = (p.x_norm - target[0], p.y_norm - target[1]);
+            if ex.abs() < 1e-13 && ey.abs() < 1e-13 {
+                return Some([x, y]);
+            }
+            x -= j[0] * ex + j[1] * ey;
+            y -= j[2] * ex + j[3] * ey;
+            if !(x.is_finite() && y.is_finite()) {
+                break;
+            }
+        }
+        self.rays.sub(self.u, self.v, du, dv)
     }
 }
 
@@ -262,6 +345,15 @@ mod tests {
                 .normalized_from_pixel(ImagePoint::new(u as f64 + du, v as f64 + dv))
                 .unwrap();
             assert!((got[0] - want.x_norm).abs() < 1e-12 && (got[1] - want.y_norm).abs() < 1e-12);
+        }
+        // The per-pixel chord generator agrees with the Newton rays.
+        for (u, v) in [(0u32, 0u32), (159, 119), (80, 10), (3, 100)] {
+            let px = rays.pixel(u, v);
+            for (du, dv) in [(-0.5, -0.5), (0.5, 0.5), (0.2, -0.4), (0.0, 0.0)] {
+                let a = px.sub(du, dv).unwrap();
+                let b = rays.sub(u, v, du, dv).unwrap();
+                assert!((a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12);
+            }
         }
         // Tile rectangles contain the rays of their pixels' corners.
         let (tx_n, ty_n) = tile_counts(&cam);

@@ -10,27 +10,36 @@
 //! `((i n + j + ½) / n² - ½, (j n + i + ½) / n² - ½)`, one sample per `1/n × 1/n` cell and a
 //! distinct row and column for each of the `n²` samples (so axis-aligned edges get their coverage
 //! to `1/(2n²)`); no jitter. Features thinner than about a pixel that no pixel centre sees are
-//! missed, as in any adaptive scheme.
+//! missed, as in any adaptive scheme. Exception: an edge pixel whose 3×3 neighbourhood sees one
+//! planar checker face of one primitive (only the squares differ) gets the exact area fractions
+//! of the two square colours inside its footprint, the parallelogram given by the hit points of
+//! the centre rays of its 4-neighbours on the face (first order in the pixel size: error far
+//! below one grey level); footprints crossing more than one square boundary per axis are
+//! supersampled. Sub-pixel rays of a distorted camera use chord iterations with the pixel
+//! centre's inverse distortion Jacobian (see `ray_table`).
 //!
 //! Culling: each primitive's local bounding box is projected to a rectangle on the normalised
 //! plane (exact for the box hull when all 8 corners are in front of the camera; the whole image
-//! otherwise, and for unbounded planes); each 16×16 tile keeps the primitives whose rectangle
-//! overlaps its own.
+//! otherwise, and for unbounded planes); each 8×8 tile keeps the primitives whose rectangle
+//! overlaps its own. A tile whose list is a single plane that provably covers the whole tile
+//! rectangle with one square (checker) and one colour is filled without tracing its pixels
+//! (margin 1e-9 against rounding, so the result equals per-pixel tracing).
 //!
 //! Post-processing, in this order on the 8-bit anti-aliased image: separable Gaussian blur
 //! (borders replicated), then Gaussian noise per channel from `ChaCha8Rng::seed_from_u64(seed)`
-//! in raster order (R, G, B), then rounding and clamping to 8 bits.
+//! in raster order (R, G, B; four samples per generator word from a 2¹⁶-quantile table, tails
+//! cut at ±4.17 σ, see `noise`), then rounding and clamping to 8 bits.
 
 use crate::error::{DatasetsError, Result};
 use crate::intersect::intersect;
 use crate::marker_truth::{marker_geometry, MarkerTruth};
+use crate::noise::GaussianNoise;
 use crate::ray_table::{tile_counts, NormRect, Rays, TILE_PX};
 use crate::scene::{isometry_is_finite, FramePoses, Material, Scene, Shape};
 use image::RgbImage;
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 use vservo_calib::{Camera, MIN_DEPTH_M};
 
@@ -112,6 +121,8 @@ struct Prepared {
     light_local: Vector3<f64>,
     material: Material,
     rect: NormRect,
+    /// `1 / square_m` of a checker material (0 otherwise).
+    inv_square: f64,
 }
 
 /// Rectangle that contains every normalised point.
@@ -182,6 +193,10 @@ fn prepare(
                 light_local: world_from_prim.rotation.inverse() * l,
                 material: p.material.clone(),
                 rect: bounding_rect(&p.shape, &cam_from_prim),
+                inv_square: match p.material {
+                    Material::Checker { square_m, .. } => 1.0 / square_m,
+                    _ => 0.0,
+                },
             })
         })
         .collect()
@@ -220,32 +235,33 @@ fn trace(
     let Some((i, hit, d)) = best else {
         return (BACKGROUND_ID, background);
     };
+    shade(prims, i, &hit, &d, ambient)
+}
+
+/// Hit id and colour of primitive `i` hit at `hit` by the ray of local direction `d`.
+#[inline]
+fn shade(
+    prims: &[Prepared],
+    i: usize,
+    hit: &crate::intersect::Hit,
+    d: &Vector3<f64>,
+    ambient: f64,
+) -> (u32, [f32; 3]) {
     let p = &prims[i];
     let mut n = hit.normal_local;
-    if n.dot(&d) > 0.0 {
+    if n.dot(d) > 0.0 {
         n = -n;
     }
     let lambert = (ambient + (1.0 - ambient) * n.dot(&p.light_local).max(0.0)) as f32;
     let (colour, parity) = match p.material {
         Material::Lambert { rgb } => (rgb_f(rgb).map(|c| c * lambert), 0u8),
         Material::Flat { rgb } => (rgb_f(rgb), 0u8),
-        Material::Checker {
-            rgb_a,
-            rgb_b,
-            square_m,
-        } => {
-            // Drop the coordinate along the face normal of planar faces (it is constant there).
-            let skip = match (&p.shape, hit.face) {
-                (Shape::Disc { .. } | Shape::Plane { .. }, _) | (Shape::Cylinder { .. }, 1 | 2) => {
-                    Some(2)
-                }
-                (Shape::Box { .. }, f) => Some((f / 2) as usize),
-                _ => None,
-            };
+        Material::Checker { rgb_a, rgb_b, .. } => {
+            let skip = planar_axis(&p.shape, hit.face);
             let mut cell = 0i64;
             for k in 0..3 {
                 if Some(k) != skip {
-                    cell += floor_i64(hit.point_local[k] / square_m);
+                    cell += floor_i64(hit.point_local[k] * p.inv_square);
                 }
             }
             let parity = cell.rem_euclid(2) as u8;
@@ -254,6 +270,203 @@ fn trace(
         }
     };
     (hit_id(i, hit.face, parity), colour)
+}
+
+/// The local axis along the normal of a planar face (disc, plane, cylinder cap, box face), whose
+/// coordinate is constant on it and dropped from the checker pattern; `None` for curved faces.
+#[inline]
+fn planar_axis(shape: &Shape, face: u8) -> Option<usize> {
+    match (shape, face) {
+        (Shape::Disc { .. } | Shape::Plane { .. }, _) | (Shape::Cylinder { .. }, 1 | 2) => Some(2),
+        (Shape::Box { .. }, f) => Some((f / 2) as usize),
+        _ => None,
+    }
+}
+
+/// Lambert factor and checker colours of a planar checker face of primitive `p` (the normal
+/// flipped towards the ray `d`, as in [`trace`]).
+fn checker_face_colours(
+    p: &Prepared,
+    normal: &Vector3<f64>,
+    d: &Vector3<f64>,
+    ambient: f64,
+) -> Option<[[f32; 3]; 2]> {
+    let Material::Checker { rgb_a, rgb_b, .. } = p.material else {
+        return None;
+    };
+    let n = if normal.dot(d) > 0.0 {
+        -normal
+    } else {
+        *normal
+    };
+    let lambert = (ambient + (1.0 - ambient) * n.dot(&p.light_local).max(0.0)) as f32;
+    Some([
+        rgb_f(rgb_a).map(|c| c * lambert),
+        rgb_f(rgb_b).map(|c| c * lambert),
+    ])
+}
+
+/// Area of a convex polygon given by `n` vertices.
+fn polygon_area(poly: &[[f64; 2]]) -> f64 {
+    let m = poly.len();
+    (0..m)
+        .map(|i| {
+            let (a, b) = (poly[i], poly[(i + 1) % m]);
+            a[0] * b[1] - b[0] * a[1]
+        })
+        .sum::<f64>()
+        .abs()
+        * 0.5
+}
+
+/// Clip a convex polygon to the half plane `x[k] <= c` (Sutherland–Hodgman); at most 8 vertices.
+fn clip_below(poly: &[[f64; 2]], k: usize, c: f64, out: &mut [[f64; 2]; 8]) -> usize {
+    let mut n = 0;
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+        let (fa, fb) = (a[k] - c, b[k] - c);
+        if fa <= 0.0 && n < 8 {
+            out[n] = a;
+            n += 1;
+        }
+        if (fa <= 0.0) != (fb <= 0.0) && n < 8 {
+            let t = fa / (fa - fb);
+            out[n] = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+            n += 1;
+        }
+    }
+    n
+}
+
+/// Fraction of a pixel's footprint (the parallelogram `c ± ½ ga ± ½ gb` in checker-cell units)
+/// that lies in cells of the same parity as the cell of its lowest corner, and that parity;
+/// `None` when the footprint crosses more than one cell line along either axis or is degenerate.
+fn checker_coverage(c: [f64; 2], ga: [f64; 2], gb: [f64; 2]) -> Option<(f64, i64)> {
+    let corner = |sa: f64, sb: f64| {
+        [
+            c[0] + sa * ga[0] + sb * gb[0],
+            c[1] + sa * ga[1] + sb * gb[1],
+        ]
+    };
+    let poly = [
+        corner(-0.5, -0.5),
+        corner(0.5, -0.5),
+        corner(0.5, 0.5),
+        corner(-0.5, 0.5),
+    ];
+    let area = (ga[0] * gb[1] - ga[1] * gb[0]).abs();
+    if !(area > 1e-18) {
+        return None;
+    }
+    let lo = |k: usize| poly.iter().map(|p| p[k]).fold(f64::INFINITY, f64::min);
+    let hi = |k: usize| poly.iter().map(|p| p[k]).fold(f64::NEG_INFINITY, f64::max);
+    let (a0, a1, b0, b1) = (
+        floor_i64(lo(0)),
+        floor_i64(hi(0)),
+        floor_i64(lo(1)),
+        floor_i64(hi(1)),
+    );
+    if a1 - a0 > 1 || b1 - b0 > 1 {
+        return None;
+    }
+    let parity = (a0 + b0).rem_euclid(2);
+    let mut buf = [[0.0; 2]; 8];
+    let mut buf2 = [[0.0; 2]; 8];
+    let frac = |k: usize, line: f64, buf: &mut [[f64; 2]; 8]| {
+        let n = clip_below(&poly, k, line, buf);
+        (polygon_area(&buf[..n]) / area).clamp(0.0, 1.0)
+    };
+    let same = match (a1 > a0, b1 > b0) {
+        (false, false) => 1.0,
+        (true, false) => frac(0, a1 as f64, &mut buf),
+        (false, true) => frac(1, b1 as f64, &mut buf),
+        (true, true) => {
+            let alpha = frac(0, a1 as f64, &mut buf);
+            let beta = frac(1, b1 as f64, &mut buf2);
+            let n = clip_below(&poly, 0, a1 as f64, &mut buf);
+            let m = clip_below(&buf[..n], 1, b1 as f64, &mut buf2);
+            let q = (polygon_area(&buf2[..m]) / area).clamp(0.0, 1.0);
+            (1.0 - alpha - beta + 2.0 * q).clamp(0.0, 1.0)
+        }
+    };
+    Some((same, parity))
+}
+
+/// Hit id and colour shared by every ray of the normalised rectangle `rect` when its primitive
+/// list is a single plane that every such ray hits inside its bounds and (checker) inside one
+/// square, with a margin of 1e-9 (relative) against rounding; `None` when that cannot be shown.
+///
+/// The map from the normalised plane to the plane's local xy is projective, so when the four
+/// corner rays hit in front of the camera the hits of the whole rectangle lie in the convex
+/// quadrilateral of the corner hits, at depths at least the smallest corner depth; one convex cell
+/// (bounds ∩ square) holding the 4 corners holds them all. The colour is constant there (planar
+/// face, constant normal and light side).
+fn uniform_tile(
+    prims: &[Prepared],
+    list: &[u32],
+    rect: &NormRect,
+    ambient: f64,
+) -> Option<(u32, [f32; 3])> {
+    let &[k] = list else {
+        return None;
+    };
+    let p = &prims[k as usize];
+    let Shape::Plane {
+        half_width_m,
+        half_height_m,
+    } = p.shape
+    else {
+        return None;
+    };
+    if !rect.iter().all(|c| c.is_finite()) {
+        return None;
+    }
+    let o = p.origin_local.coords;
+    let mut cell: Option<[i64; 2]> = None;
+    let mut first = None;
+    for (x, y) in [
+        (rect[0], rect[2]),
+        (rect[1], rect[2]),
+        (rect[0], rect[3]),
+        (rect[1], rect[3]),
+    ] {
+        let d = p.prim_from_cam_rot * Vector3::new(x, y, 1.0);
+        if d.z == 0.0 {
+            return None;
+        }
+        let t = -o.z / d.z;
+        if !(t.is_finite() && t > MIN_DEPTH_M * (1.0 + 1e-9) + 1e-12) {
+            return None;
+        }
+        let q = o + d * t;
+        let inside = |h: Option<f64>, c: f64| h.is_none_or(|h| c.abs() <= h * (1.0 - 1e-9));
+        if !(inside(half_width_m, q.x) && inside(half_height_m, q.y)) {
+            return None;
+        }
+        if p.inv_square > 0.0 {
+            let (a, b) = (q.x * p.inv_square, q.y * p.inv_square);
+            let tol = 1e-9 * (1.0 + a.abs().max(b.abs()));
+            let c = [floor_i64(a), floor_i64(b)];
+            let safe = |z: f64, cz: i64| z - cz as f64 > tol && (cz + 1) as f64 - z > tol;
+            if !(safe(a, c[0]) && safe(b, c[1])) || cell.is_some_and(|c0| c0 != c) {
+                return None;
+            }
+            cell = Some(c);
+        }
+        if first.is_none() {
+            first = Some((
+                crate::intersect::Hit {
+                    t,
+                    point_local: Point3::from(q),
+                    normal_local: Vector3::z(),
+                    face: 0,
+                },
+                d,
+            ));
+        }
+    }
+    let (hit, d) = first?;
+    Some(shade(prims, k as usize, &hit, &d, ambient))
 }
 
 /// Primitive lists per tile, flattened.
@@ -346,15 +559,28 @@ pub fn render(
     let background = rgb_f(scene.background_rgb);
 
     // Pass 1: one sample per pixel centre.
+    let bg_u8 = background.map(to_u8);
     let mut ids = vec![BACKGROUND_ID; wu * hu];
     let mut pixels = vec![0u8; 3 * wu * hu];
     let (tiles_x, tiles_y) = tile_counts(camera);
     for ty in 0..tiles_y {
         for tx in 0..tiles_x {
             let list = tiles.list(tx * TILE_PX, ty * TILE_PX);
+            let uniform = uniform_tile(&prims, list, &rays.tile_rect(tx, ty), ambient)
+                .map(|(id, c)| (id, c.map(to_u8)))
+                .or_else(|| list.is_empty().then_some((BACKGROUND_ID, bg_u8)));
             for v in ty * TILE_PX..((ty + 1) * TILE_PX).min(h) {
                 for u in tx * TILE_PX..((tx + 1) * TILE_PX).min(w) {
                     let i = v as usize * wu + u as usize;
+                    if let Some((id, c)) = uniform {
+                        let (id, c) = match rays.centre(u, v) {
+                            Some(_) => (id, c),
+                            None => (BACKGROUND_ID, bg_u8),
+                        };
+                        ids[i] = id;
+                        pixels[3 * i..3 * i + 3].copy_from_slice(&c);
+                        continue;
+                    }
                     let (id, c) = match rays.centre(u, v) {
                         Some(xy) => trace(&prims, list, xy, ambient, background),
                         None => (BACKGROUND_ID, background),
@@ -421,10 +647,18 @@ pub fn render(
                 }
                 continue;
             }
+            if let Some(c) = checker_pixel(&prims, &rays, &ids, u, v, w, h, ambient) {
+                if let Some(p) = prim_of_id(ids[i]) {
+                    visible_area[p] += 1.0;
+                }
+                pixels[3 * i..3 * i + 3].copy_from_slice(&c.map(to_u8));
+                continue;
+            }
             let list = tiles.list(u, v);
+            let px_rays = rays.pixel(u, v);
             let mut acc = [0.0f32; 3];
             for &(du, dv) in &offsets {
-                let (id, c) = match rays.sub(u, v, du, dv) {
+                let (id, c) = match px_rays.sub(du, dv) {
                     Some(xy) => trace(&prims, list, xy, ambient, background),
                     None => (BACKGROUND_ID, background),
                 };
@@ -476,28 +710,91 @@ pub fn render(
     }
 
     // Post-processing.
-    if opts.blur_sigma_px > 0.0 || opts.noise_sigma_grey > 0.0 {
+    let noise = |sigma: f64| GaussianNoise::new(ChaCha8Rng::seed_from_u64(opts.seed), sigma);
+    if opts.blur_sigma_px > 0.0 {
         let mut f: Vec<f32> = pixels.iter().map(|&p| p as f32).collect();
-        if opts.blur_sigma_px > 0.0 {
-            blur(&mut f, wu, hu, opts.blur_sigma_px);
-        }
+        blur(&mut f, wu, hu, opts.blur_sigma_px);
         if opts.noise_sigma_grey > 0.0 {
-            let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-            let normal = Normal::new(0.0f64, opts.noise_sigma_grey).map_err(|e| {
-                DatasetsError::InvalidOptions {
-                    problem: format!("noise_sigma_grey: {e}"),
-                }
-            })?;
+            let mut g = noise(opts.noise_sigma_grey);
             for x in f.iter_mut() {
-                *x += normal.sample(&mut rng) as f32;
+                *x += g.sample();
             }
         }
         pixels = f.into_iter().map(to_u8).collect();
+    } else if opts.noise_sigma_grey > 0.0 {
+        let mut g = noise(opts.noise_sigma_grey);
+        for x in pixels.iter_mut() {
+            *x = to_u8(*x as f32 + g.sample());
+        }
     }
     let image = RgbImage::from_raw(w, h, pixels).ok_or_else(|| DatasetsError::InvalidCamera {
         problem: format!("image size {w}x{h} overflows"),
     })?;
     Ok(Rendered { image, markers })
+}
+
+/// Analytic anti-aliasing of an edge pixel whose 3×3 neighbourhood sees one planar checker face
+/// of one primitive (only the checker squares differ): the hit points of the centre rays of the
+/// pixel and its 4-neighbours give the affine map of the pixel square onto the face (central
+/// differences, one-sided at the image border), and the pixel gets the exact area fractions of
+/// the two square colours inside that parallelogram. `None` when the pixel does not qualify, or
+/// its footprint crosses more than one square boundary along an axis (then it is supersampled).
+#[allow(clippy::too_many_arguments)]
+fn checker_pixel(
+    prims: &[Prepared],
+    rays: &Rays,
+    ids: &[u32],
+    u: u32,
+    v: u32,
+    w: u32,
+    h: u32,
+    ambient: f64,
+) -> Option<[f32; 3]> {
+    let wu = w as usize;
+    let id = ids[v as usize * wu + u as usize];
+    let p = &prims[prim_of_id(id)?];
+    if p.inv_square == 0.0 {
+        return None;
+    }
+    let face = ((id >> 1) & 7) as u8;
+    let axis = planar_axis(&p.shape, face)?;
+    for vv in v.saturating_sub(1)..(v + 2).min(h) {
+        for uu in u.saturating_sub(1)..(u + 2).min(w) {
+            if ids[vv as usize * wu + uu as usize] >> 1 != id >> 1 {
+                return None;
+            }
+        }
+    }
+    let local = |uu: u32, vv: u32| {
+        let xy = rays.centre(uu, vv)?;
+        let d = p.prim_from_cam_rot * Vector3::new(xy[0], xy[1], 1.0);
+        let hit = intersect(&p.shape, &p.origin_local, &d, MIN_DEPTH_M)?;
+        (hit.face == face).then_some((hit.point_local.coords, hit.normal_local, d))
+    };
+    let (p0, normal, d0) = local(u, v)?;
+    let grad = |minus: Option<(u32, u32)>, plus: Option<(u32, u32)>| match (minus, plus) {
+        (Some(a), Some(b)) => Some((local(b.0, b.1)?.0 - local(a.0, a.1)?.0) * 0.5),
+        (Some(a), None) => Some(p0 - local(a.0, a.1)?.0),
+        (None, Some(b)) => Some(local(b.0, b.1)?.0 - p0),
+        (None, None) => None,
+    };
+    let gu = grad((u > 0).then(|| (u - 1, v)), (u + 1 < w).then(|| (u + 1, v)))?;
+    let gv = grad((v > 0).then(|| (u, v - 1)), (v + 1 < h).then(|| (u, v + 1)))?;
+    let (ka, kb) = match axis {
+        0 => (1, 2),
+        1 => (0, 2),
+        _ => (0, 1),
+    };
+    let s = p.inv_square;
+    let (cov, parity) = checker_coverage(
+        [p0[ka] * s, p0[kb] * s],
+        [gu[ka] * s, gu[kb] * s],
+        [gv[ka] * s, gv[kb] * s],
+    )?;
+    let cols = checker_face_colours(p, &normal, &d0, ambient)?;
+    let (a, b) = (cols[parity as usize], cols[1 - parity as usize]);
+    let cov = cov as f32;
+    Some([0, 1, 2].map(|k| cov * a[k] + (1.0 - cov) * b[k]))
 }
 
 /// Pixel centres where primitive `k` would be hit if it were alone in the scene.

@@ -569,3 +569,72 @@ fn distortion_is_rendered_exactly() {
     );
     assert!(out.markers[0].in_image);
 }
+
+/// Edge pixels of a fronto-parallel checker get the exact area mix of the two square colours
+/// (analytic checker anti-aliasing), and flat squares stay flat.
+#[test]
+fn checker_edges_match_exact_coverage() {
+    // Squares of 0.05 m at 1 m with f = 300: 15 px, boundaries at u = cx + 15 k (not on pixel
+    // edges because cx has a fraction).
+    let cam = Camera::new(300.0, 300.0, 63.3, 47.8, 128, 96).unwrap();
+    let plane = prim(
+        "table",
+        Isometry3::translation(0.0, 0.0, 1.0),
+        Shape::Plane {
+            half_width_m: None,
+            half_height_m: None,
+        },
+        Material::Checker {
+            rgb_a: [200, 200, 200],
+            rgb_b: [40, 40, 40],
+            square_m: 0.05,
+        },
+        false,
+    );
+    let out = render(
+        &black_scene(vec![plane]),
+        &FramePoses::new(),
+        &cam,
+        &Isometry3::identity(),
+        &RenderOptions::default(),
+    )
+    .unwrap();
+    // Colours of the two squares (Lambert-shaded), read in the interior of the squares at the centre.
+    let (u_a, v_a) = (cam.cx_px + 7.0, cam.cy_px + 7.0); // square (0, 0): rgb_a
+    let lit_a = grey(&out, u_a.round() as u32, v_a.round() as u32);
+    let lit_b = grey(&out, (u_a + 15.0).round() as u32, v_a.round() as u32);
+    assert!(lit_a > lit_b + 50.0, "{lit_a} {lit_b}");
+    let sq_px = 15.0;
+    // Fraction of [x - ½, x + ½] in even cells along one axis, and the cell of the low end.
+    let split = |x: f64, c: f64| {
+        let (lo, hi) = ((x - 0.5 - c) / sq_px, (x + 0.5 - c) / sq_px);
+        let k = lo.floor();
+        let f = if hi.floor() > k {
+            ((k + 1.0) - lo) * sq_px
+        } else {
+            1.0
+        };
+        (f, k as i64)
+    };
+    let mut checked = 0;
+    for v in 0..96u32 {
+        for u in 0..128u32 {
+            let (fa, ka) = split(u as f64, cam.cx_px);
+            let (fb, kb) = split(v as f64, cam.cy_px);
+            // Even fraction: low-low and high-high cells share the parity of the low-low cell.
+            let same = fa * fb + (1.0 - fa) * (1.0 - fb);
+            let low_even = (ka + kb).rem_euclid(2) == 0;
+            let even = if low_even { same } else { 1.0 - same };
+            let want = even * lit_a + (1.0 - even) * lit_b;
+            let got = grey(&out, u, v);
+            assert!(
+                (got - want).abs() <= 1.0,
+                "pixel ({u}, {v}): {got} vs exact {want}"
+            );
+            if even > 0.0 && even < 1.0 {
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 500, "{checked} edge pixels");
+}

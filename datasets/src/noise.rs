@@ -1,0 +1,185 @@
+//! Fast deterministic Gaussian pixel noise.
+//!
+//! Each 64-bit output of `ChaCha8Rng` gives four 16-bit indices `k` (least significant first),
+//! and each index gives the standard-normal quantile `Φ⁻¹((k + ½) / 2¹⁶)` from a precomputed
+//! table: a Gaussian sampled by inversion on 65536 equiprobable quantiles. The tails are cut at
+//! ±4.17 σ (the extreme quantiles), which 8-bit image noise never notices; the table's variance
+//! is within 0.1 % of 1. Four samples per generator word make this several times cheaper than a
+//! ziggurat draw per sample.
+
+use rand::RngCore;
+use rand_chacha::ChaCha8Rng;
+use std::sync::OnceLock;
+
+/// Number of quantiles in the table.
+const QUANTILES: usize = 1 << 16;
+
+/// The quantile table, built once per process.
+fn table() -> &'static [f32] {
+    static TABLE: OnceLock<Vec<f32>> = OnceLock::new();
+    TABLE.get_or_init(|| {
+        (0..QUANTILES)
+            .map(|k| inverse_normal_cdf((k as f64 + 0.5) / QUANTILES as f64) as f32)
+            .collect()
+    })
+}
+
+/// Standard-normal quantile `Φ⁻¹(p)`, `0 < p < 1`: Acklam's rational approximation (relative
+/// error below 1.2e-9) polished by one Halley step with `Φ` from [`normal_cdf`].
+fn inverse_normal_cdf(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.38357751867269e2,
+        -3.066479806614716e1,
+        2.506628277459239e0,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838e0,
+        -2.549732539343734e0,
+        4.374664141464968e0,
+        2.938163982698783e0,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996e0,
+        3.754408661907416e0,
+    ];
+    let p_low = 0.02425;
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    let x = if p < p_low {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p <= 1.0 - p_low {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    } else {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    };
+    // One Halley step.
+    let e = normal_cdf(x) - p;
+    let u = e * (2.0 * std::f64::consts::PI).sqrt() * (0.5 * x * x).exp();
+    x - u / (1.0 + 0.5 * x * u)
+}
+
+/// Standard-normal CDF `Φ(x)` by the complementary error function (W. J. Cody's rational
+/// Chebyshev form as in Numerical Recipes' `erfcc`, fractional error below 1.2e-7, enough for one
+/// Halley correction of a 1e-9 quantile).
+fn normal_cdf(x: f64) -> f64 {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let r = t
+        * (-z * z - 1.26551223
+            + t * (1.00002368
+                + t * (0.37409196
+                    + t * (0.09678418
+                        + t * (-0.18628806
+                            + t * (0.27886807
+                                + t * (-1.13520398
+                                    + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277)))))))))
+            .exp();
+    if x >= 0.0 {
+        1.0 - 0.5 * r
+    } else {
+        0.5 * r
+    }
+}
+
+/// A stream of `N(0, sigma²)` samples (see the module docs).
+pub(crate) struct GaussianNoise<'a> {
+    rng: ChaCha8Rng,
+    table: &'a [f32],
+    sigma: f32,
+    word: u64,
+    left: u32,
+}
+
+impl GaussianNoise<'static> {
+    /// Samples of standard deviation `sigma` from `rng`.
+    pub(crate) fn new(rng: ChaCha8Rng, sigma: f64) -> Self {
+        GaussianNoise {
+            rng,
+            table: table(),
+            sigma: sigma as f32,
+            word: 0,
+            left: 0,
+        }
+    }
+}
+
+impl GaussianNoise<'_> {
+    /// The next sample.
+    #[inline]
+    pub(crate) fn sample(&mut self) -> f32 {
+        if self.left == 0 {
+            self.word = self.rng.next_u64();
+            self.left = 4;
+        }
+        let k = (self.word & 0xffff) as usize;
+        self.word >>= 16;
+        self.left -= 1;
+        self.sigma * self.table[k]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn quantiles_are_accurate_and_symmetric() {
+        // Known quantiles.
+        for (p, x) in [
+            (0.5, 0.0),
+            (0.975, 1.959963984540054),
+            (0.841344746068543, 1.0),
+            (1e-5, -4.264890793922825),
+        ] {
+            let got = inverse_normal_cdf(p);
+            assert!((got - x).abs() < 1e-6, "p {p}: {got} vs {x}");
+        }
+        let t = table();
+        for k in 0..QUANTILES / 2 {
+            assert!((t[k] + t[QUANTILES - 1 - k]).abs() < 1e-5, "k {k}");
+            assert!(t[k] < t[k + 1]);
+        }
+        let var = t.iter().map(|&x| (x as f64).powi(2)).sum::<f64>() / QUANTILES as f64;
+        assert!((var - 1.0).abs() < 1e-3, "table variance {var}");
+    }
+
+    #[test]
+    fn samples_have_the_asked_moments_and_are_reproducible() {
+        let draw = |seed| {
+            let mut g = GaussianNoise::new(ChaCha8Rng::seed_from_u64(seed), 2.5);
+            (0..200_000).map(|_| g.sample() as f64).collect::<Vec<_>>()
+        };
+        let a = draw(3);
+        assert_eq!(a, draw(3));
+        assert_ne!(a, draw(4));
+        let n = a.len() as f64;
+        let mean = a.iter().sum::<f64>() / n;
+        let sd = (a.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
+        assert!(
+            mean.abs() < 0.03 && (sd - 2.5).abs() < 0.03,
+            "mean {mean} sd {sd}"
+        );
+        let beyond_2sd = a.iter().filter(|x| x.abs() > 5.0).count() as f64 / n;
+        assert!((beyond_2sd - 0.0455).abs() < 0.003, "{beyond_2sd}");
+    }
+}
