@@ -77,12 +77,24 @@ impl ArmLoop {
     }
     /// Largest distance of a current feature to its desired one (infinite when one is lost).
     pub fn max_error_px(&self) -> f64 {
-        self.current_px
-            .iter()
-            .zip(&self.desired_px)
-            .map(|(c, d)| c.map_or(f64::INFINITY, |c| c.distance_px(d)))
-            .fold(0.0, f64::max)
+        self.max_error_to_px(&self.desired_px)
     }
+    /// Store the tracker's output as the current features; the first lost marker stops the arm
+    /// with a status naming it (`what` says when it was lost).
+    pub fn take_measurements(&mut self, found: &[Tracked<Blob>], what: &str) {
+        self.current_px = found
+            .iter()
+            .map(|m| m.tracked().map(|b| b.centroid))
+            .collect();
+        if let Some((k, r)) = found
+            .iter()
+            .enumerate()
+            .find_map(|(k, m)| m.lost_reason().map(|r| (k, r)))
+        {
+            self.stopped = Some(format!("marker {}/{k} {what} ({r})", self.side.name()));
+        }
+    }
+
     /// Largest distance of a current feature to a target feature set (infinite when lost).
     pub fn max_error_to_px(&self, targets: &[ImagePoint]) -> f64 {
         self.current_px
@@ -695,20 +707,7 @@ impl PreAlignLoop {
             let seeds = self.predicted_px(&self.arms[i], &qs[i])?;
             let arm = &mut self.arms[i];
             let found = arm.tracker.init_from_seeds(&frame, &seeds)?;
-            arm.current_px = found
-                .iter()
-                .map(|m| m.tracked().map(|b: &Blob| b.centroid))
-                .collect();
-            if let Some((k, r)) = found
-                .iter()
-                .enumerate()
-                .find_map(|(k, m)| m.lost_reason().map(|r| (k, r)))
-            {
-                arm.stopped = Some(format!(
-                    "marker {}/{k} not found in the first frame ({r})",
-                    arm.side.name()
-                ));
-            }
+            arm.take_measurements(&found, "not found in the first frame");
         }
         Ok(())
     }
@@ -738,20 +737,7 @@ impl PreAlignLoop {
                     continue;
                 }
                 let found = arm.tracker.track(&frame)?;
-                arm.current_px = found
-                    .iter()
-                    .map(|m| m.tracked().map(|b| b.centroid))
-                    .collect();
-                if let Some((k, r)) = found
-                    .iter()
-                    .enumerate()
-                    .find_map(|(k, m)| m.lost_reason().map(|r| (k, r)))
-                {
-                    arm.stopped = Some(format!(
-                        "marker {}/{k} lost at t = {t_s:.2} s ({r})",
-                        arm.side.name()
-                    ));
-                }
+                arm.take_measurements(&found, &format!("lost at t = {t_s:.2} s"));
             }
         }
         // Both arms advance together when both are close to their current waypoint.
