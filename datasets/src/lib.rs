@@ -31,8 +31,10 @@ pub mod intersect;
 pub mod marker_truth;
 pub mod markers;
 mod noise;
+pub mod objects;
 mod ray_table;
 pub mod render;
+pub mod rod;
 pub mod scene;
 pub mod source;
 
@@ -41,7 +43,12 @@ pub use image_sequence::{read_image, ImageSequence};
 pub use intersect::{intersect, Hit};
 pub use marker_truth::{projected_circle_centre_norm, MarkerTruth};
 pub use markers::{marker_layout_m, marker_plate, MARKER_LIFT_M, PLATE_RGB, PLATE_THICKNESS_M};
+pub use objects::{centerline_truth, CenterlineTruth, HeldObject};
 pub use ray_table::RAY_TABLE_CACHE_SIZE;
 pub use render::{render, RenderOptions, Rendered, MAX_SUPERSAMPLE};
+pub use rod::{
+    cam_from_rod_edge_on, rod_cam_from_world, rod_camera, rod_scene, rod_sequence_pose, rod_truth,
+    RodTruth, ROD_CAMERA_TILT_DEG, ROD_DIAMETER_M, ROD_FRAME, ROD_LENGTH_M,
+};
 pub use scene::{FramePoses, Material, Primitive, Scene, Shape, WORLD_FRAME};
 pub use source::FrameSource;

@@ -36,10 +36,12 @@
 pub mod blob;
 mod centroid;
 mod cv;
+mod cv_lines;
 pub mod detect;
 pub mod error;
 pub mod frame;
 pub mod measurement;
+pub mod object;
 pub mod ordering;
 pub mod tracker;
 
@@ -48,6 +50,7 @@ pub use detect::{detect_blobs, naive_full_frame_centroids};
 pub use error::{Result, VisionError};
 pub use frame::{Frame, FrameImage};
 pub use measurement::{LostReason, Measurement, Tracked};
+pub use object::{measure_object, ObjectMeasurement, ObjectParams, PartialReason};
 pub use ordering::{
     detect_markers_ordered, order_markers, order_markers_with_margin, MAX_ORDERED_MARKERS,
     ORDER_MIN_MARGIN_FRACTION,

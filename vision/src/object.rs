@@ -1,0 +1,983 @@
+//! Object features of a held object (plug, socket, cup, lid): centerline (ρ, θ), centroid, tip
+//! point n and terminal point t (section 4.1, Eq. 9-13 of dual-arm-multicamera-ibvs).
+//!
+//! Pipeline of [`measure_object`], per frame and per object:
+//!
+//! 1. **Segmentation** of the body colour (HSV range as [`crate::BlobKind::Color`], OpenCV
+//!    `inRange` + `connectedComponentsWithStats`) inside an optional region of interest; the
+//!    largest component is the body, its holes (tip mark, holes of a socket) are filled.
+//! 2. **Moments** (Eq. 9-10): centroid `(u_c, v_c)` and central moments μ20, μ02, μ11 of the
+//!    binary region. Convention: the axis angle is `α = ½ atan2(2 μ11, μ20 − μ02)` (angle of the
+//!    major axis from the u axis towards +v; the paper's `arctan` with the quadrant resolved),
+//!    and the line is reported in the normal form the control side expects,
+//!    `u cos θ + v sin θ = ρ` with `θ = α + π/2` (the angle of the line's NORMAL with the u axis,
+//!    which is also the angle of the line with the image's vertical axis, as in the paper),
+//!    direction `(−sin θ, cos θ)`, canonicalised to θ ∈ (−π/2, π/2] (ρ signed), so that
+//!    ρ = u_c cos θ + v_c sin θ (Eq. 10).
+//! 3. **Hough refinement**: Canny edges of a body-colour "chroma" channel (the projection of RGB
+//!    on the body's mean colour minus its grey, so grey backgrounds and the shading of the body
+//!    scale but do not move it) inside the dilated region, OpenCV `HoughLines` restricted to
+//!    normal angles within `hough_window_deg` of the moments' normal; the strongest line on each
+//!    side of the centroid at about half the region's width is a silhouette edge.
+//! 4. **Sub-pixel edges**: along each Hough edge (its ends trimmed by `end_trim_widths` region
+//!    widths, which removes the end caps and the tip mark), 1-D profiles of the chroma channel
+//!    (bilinear, 0.25 px steps) across the edge; the edge point is the centroid of the profile's
+//!    derivative around its peak; a total-least-squares line is fitted with MAD outlier
+//!    rejection, and the profiles are re-sampled around the fitted line `refine_iterations`
+//!    times. The centerline is the internal angle bisector of the two fitted edges.
+//! 5. **Tip point n** (Eq. 12): the soft-membership centroid (as [`crate::detect_blobs`]) of the
+//!    tip-mark colour blob nearest to one end of the body; that end is the tip side.
+//! 6. **Terminal point t**: the end of the body region on the tip side, put on the centerline
+//!    (`terminal`); and the foot of the perpendicular from n to the centerline
+//!    (`terminal_from_tip`, the geometric content of Eq. 13: t = n moved across the centerline).
+//!    `l` (Eq. 13) is the distance between the two edges across the centerline at `terminal`.
+//!
+//! What it measures is the image of the silhouette: under perspective the bisector of the two
+//! silhouette edges of a cylinder is not the image of its 3-D axis (see
+//! `vservo_datasets::objects`). A body touching the image border, too short for its edges, or
+//! whose edges are not found is reported with [`PartialReason`]; a body not found at all is
+//! [`Tracked::Lost`].
+
+// `!(x > y)` is used on purpose: it is also true when x is NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use image::RgbImage;
+use serde::{Deserialize, Serialize};
+use vservo_calib::{Camera, ImageLine, ImagePoint};
+
+use crate::blob::{BlobKind, BlobParams, PixelRect};
+use crate::cv::{label_at, segment_components};
+use crate::cv_lines::{canny, hough_lines};
+use crate::detect::candidates;
+use crate::error::{Result, VisionError};
+use crate::frame::{Frame, FrameImage};
+use crate::measurement::{LostReason, Tracked};
+
+/// What an object is (colours) and how its features are extracted.
+///
+/// Defaults: the plug of `vservo_datasets::objects` (orange body H 5..=25, magenta tip mark
+/// H 140..=170).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ObjectParams {
+    /// Body colour, lower HSV bound (OpenCV: H 0..=180, S and V 0..=255, inclusive); a hue range
+    /// with `low > high` wraps around 180.
+    pub body_hsv_low: [u8; 3],
+    /// Body colour, upper HSV bound.
+    pub body_hsv_high: [u8; 3],
+    /// Tip-mark colour, lower HSV bound.
+    pub tip_hsv_low: [u8; 3],
+    /// Tip-mark colour, upper HSV bound.
+    pub tip_hsv_high: [u8; 3],
+    /// Smallest body area, pixels: below it the object is lost.
+    pub min_area_px: f64,
+    /// Smallest tip-mark area, pixels.
+    pub min_tip_area_px: f64,
+    /// Smallest length / width ratio of the body (from its second moments) for the edge
+    /// refinement; below it the centerline comes from the moments and the result is partial.
+    pub min_elongation: f64,
+    /// Canny low threshold (on the chroma channel scaled so the body's mean is 160).
+    pub canny_low: f64,
+    /// Canny high threshold.
+    pub canny_high: f64,
+    /// Hough ρ resolution, pixels.
+    pub hough_rho_px: f64,
+    /// Hough θ resolution, degrees.
+    pub hough_theta_deg: f64,
+    /// Hough θ search window around the moments' normal angle, ± degrees.
+    pub hough_window_deg: f64,
+    /// Hough accumulator threshold as a fraction of the body's length (from its moments).
+    pub hough_threshold_fraction: f64,
+    /// Half-length of the 1-D edge profiles, pixels.
+    pub edge_search_px: f64,
+    /// Edge points are taken along the body minus this many body widths at each end.
+    pub end_trim_widths: f64,
+    /// Re-sampling passes of the sub-pixel edge fit.
+    pub refine_iterations: u32,
+}
+
+impl Default for ObjectParams {
+    fn default() -> Self {
+        Self {
+            body_hsv_low: [5, 120, 40],
+            body_hsv_high: [25, 255, 255],
+            tip_hsv_low: [140, 100, 60],
+            tip_hsv_high: [170, 255, 255],
+            min_area_px: 150.0,
+            min_tip_area_px: 6.0,
+            min_elongation: 2.0,
+            canny_low: 30.0,
+            canny_high: 80.0,
+            hough_rho_px: 1.0,
+            hough_theta_deg: 0.25,
+            hough_window_deg: 10.0,
+            hough_threshold_fraction: 0.25,
+            edge_search_px: 3.0,
+            end_trim_widths: 1.0,
+            refine_iterations: 2,
+        }
+    }
+}
+
+impl ObjectParams {
+    /// The plug of `vservo_datasets::objects` (same as `default()`).
+    pub fn plug() -> Self {
+        Self::default()
+    }
+
+    /// The socket of `vservo_datasets::objects`: blue body (H 100..=128).
+    pub fn socket() -> Self {
+        Self {
+            body_hsv_low: [100, 120, 40],
+            body_hsv_high: [128, 255, 255],
+            ..Self::default()
+        }
+    }
+
+    /// Check that the parameters can work.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, problem: String| {
+            Err(VisionError::InvalidParams { field, problem })
+        };
+        for (field, low, high) in [
+            ("body_hsv", self.body_hsv_low, self.body_hsv_high),
+            ("tip_hsv", self.tip_hsv_low, self.tip_hsv_high),
+        ] {
+            if low[0] > 180 || high[0] > 180 {
+                return bad(
+                    field,
+                    format!("hue bounds {} and {} must be <= 180", low[0], high[0]),
+                );
+            }
+            if low[1] > high[1] || low[2] > high[2] {
+                return bad(field, format!("low {low:?} above high {high:?} in S or V"));
+            }
+        }
+        let positive = [
+            ("min_area_px", self.min_area_px),
+            ("min_tip_area_px", self.min_tip_area_px),
+            ("min_elongation", self.min_elongation),
+            ("canny_high", self.canny_high),
+            ("hough_rho_px", self.hough_rho_px),
+            ("hough_theta_deg", self.hough_theta_deg),
+            ("hough_window_deg", self.hough_window_deg),
+            ("hough_threshold_fraction", self.hough_threshold_fraction),
+            ("edge_search_px", self.edge_search_px),
+        ];
+        for (field, x) in positive {
+            if !(x.is_finite() && x > 0.0) {
+                return bad(field, format!("{x} must be finite and > 0"));
+            }
+        }
+        if !(self.canny_low.is_finite()
+            && self.canny_low >= 0.0
+            && self.canny_low <= self.canny_high)
+        {
+            return bad(
+                "canny_low",
+                format!("{} must be in [0, canny_high]", self.canny_low),
+            );
+        }
+        if !(self.hough_window_deg < 90.0) {
+            return bad(
+                "hough_window_deg",
+                format!("{} must be < 90", self.hough_window_deg),
+            );
+        }
+        if !(self.end_trim_widths.is_finite() && self.end_trim_widths >= 0.0) {
+            return bad(
+                "end_trim_widths",
+                format!("{} must be finite and >= 0", self.end_trim_widths),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Why an object measurement is only partial (its values are measured, but some may be biased
+/// or missing).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum PartialReason {
+    /// The body region touches the image border: centroid and moments are biased, the terminal
+    /// point may be cut (it is reported lost when it is).
+    TouchesBorder,
+    /// The body is too short for its silhouette edges: the centerline comes from the moments.
+    TooShort {
+        /// Body length / width from its second moments.
+        elongation: f64,
+        /// Smallest accepted elongation.
+        min: f64,
+    },
+    /// The two silhouette edges were not found by the Hough transform: the centerline comes from
+    /// the moments.
+    EdgesNotFound,
+}
+
+/// Object features measured in one frame (pixels, full-image coordinates, pixel centres at
+/// integer coordinates).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObjectMeasurement {
+    /// The centerline (ρ, θ) for control: the refined bisector of the silhouette edges, or the
+    /// moments' line when the edges are not available (`partial` says so). Normal form
+    /// `u cos θ + v sin θ = ρ`, θ ∈ (−π/2, π/2].
+    pub centerline: ImageLine,
+    /// The line of Eq. 9-10 from the region moments.
+    pub centerline_moments: ImageLine,
+    /// Bisector of the two raw Hough lines (before the sub-pixel fit), if found.
+    pub centerline_hough: Option<ImageLine>,
+    /// The two sub-pixel silhouette edges (side of −normal first), if found.
+    pub edges: Option<[ImageLine; 2]>,
+    /// Centroid of the (hole-filled) body region.
+    pub centroid: ImagePoint,
+    /// Tip point n (Eq. 12): centroid of the tip-mark blob.
+    pub tip: Tracked<ImagePoint>,
+    /// Terminal point t: the end of the body region on the tip side, on the centerline.
+    pub terminal: Tracked<ImagePoint>,
+    /// Terminal point from n: foot of the perpendicular from the tip point to the centerline.
+    pub terminal_from_tip: Tracked<ImagePoint>,
+    /// `l` of Eq. 13: distance between the two edges across the centerline at the terminal
+    /// point, pixels.
+    pub end_diameter_px: Option<f64>,
+    /// Area of the body region, pixels.
+    pub area_px: f64,
+    /// Body length from its extent along the centerline, pixels.
+    pub length_px: f64,
+    /// Body width `sqrt(12 λ_min)` from the second moments, pixels.
+    pub width_px: f64,
+    /// Bounding box of the body region.
+    pub bbox: PixelRect,
+    /// `Some` when the measurement is partial.
+    pub partial: Option<PartialReason>,
+}
+
+/// A pixel line in normal form with θ ∈ (−π/2, π/2].
+fn canonical_line(camera: &Camera, nu: f64, nv: f64, rho: f64) -> ImageLine {
+    let (mut nu, mut nv, mut rho) = (nu, nv, rho);
+    if nu < 0.0 || (nu == 0.0 && nv < 0.0) {
+        nu = -nu;
+        nv = -nv;
+        rho = -rho;
+    }
+    ImageLine::from_polar_px(
+        rho,
+        nv.atan2(nu),
+        camera.fx_px,
+        camera.fy_px,
+        camera.cx_px,
+        camera.cy_px,
+    )
+}
+
+/// A line `n · p = rho` with unit normal `n`.
+#[derive(Debug, Clone, Copy)]
+struct Line {
+    n: [f64; 2],
+    rho: f64,
+}
+
+impl Line {
+    fn dist(&self, p: [f64; 2]) -> f64 {
+        self.n[0] * p[0] + self.n[1] * p[1] - self.rho
+    }
+    /// Same line with the normal turned to agree with `dir`.
+    fn oriented(self, dir: [f64; 2]) -> Line {
+        if self.n[0] * dir[0] + self.n[1] * dir[1] < 0.0 {
+            Line {
+                n: [-self.n[0], -self.n[1]],
+                rho: -self.rho,
+            }
+        } else {
+            self
+        }
+    }
+    fn foot(&self, p: [f64; 2]) -> [f64; 2] {
+        let d = self.dist(p);
+        [p[0] - d * self.n[0], p[1] - d * self.n[1]]
+    }
+    fn to_image(self, camera: &Camera) -> ImageLine {
+        canonical_line(camera, self.n[0], self.n[1], self.rho)
+    }
+}
+
+/// Internal bisector of two lines whose normals agree (see `Line::oriented`).
+fn bisector(a: &Line, b: &Line) -> Option<Line> {
+    let (nu, nv) = (a.n[0] + b.n[0], a.n[1] + b.n[1]);
+    let k = nu.hypot(nv);
+    (k > 1e-9).then(|| Line {
+        n: [nu / k, nv / k],
+        rho: (a.rho + b.rho) / k,
+    })
+}
+
+/// The window of the image the features are computed in, with its body mask and chroma channel.
+struct Window {
+    rect: PixelRect,
+    mask: Vec<bool>,
+    chroma: Vec<f32>,
+}
+
+impl Window {
+    fn idx(&self, x: i64, y: i64) -> Option<usize> {
+        let (lx, ly) = (x - self.rect.x as i64, y - self.rect.y as i64);
+        (lx >= 0 && ly >= 0 && lx < self.rect.w as i64 && ly < self.rect.h as i64)
+            .then(|| ly as usize * self.rect.w as usize + lx as usize)
+    }
+    /// Bilinear chroma at full-image point (u, v).
+    fn sample(&self, u: f64, v: f64) -> Option<f64> {
+        if !(u.is_finite() && v.is_finite()) {
+            return None;
+        }
+        let (x0, y0) = (u.floor() as i64, v.floor() as i64);
+        let (fx, fy) = (u - x0 as f64, v - y0 as f64);
+        let a = self.chroma[self.idx(x0, y0)?] as f64;
+        let b = self.chroma[self.idx(x0 + 1, y0)?] as f64;
+        let c = self.chroma[self.idx(x0, y0 + 1)?] as f64;
+        let d = self.chroma[self.idx(x0 + 1, y0 + 1)?] as f64;
+        Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy)
+    }
+}
+
+/// Fill the holes of a mask (pixels not reachable from the window border through non-mask).
+fn fill_holes(mask: &mut [bool], w: usize, h: usize) {
+    let mut outside = vec![false; w * h];
+    let mut stack = Vec::new();
+    for x in 0..w {
+        stack.push(x);
+        stack.push((h - 1) * w + x);
+    }
+    for y in 0..h {
+        stack.push(y * w);
+        stack.push(y * w + w - 1);
+    }
+    while let Some(i) = stack.pop() {
+        if mask[i] || outside[i] {
+            continue;
+        }
+        outside[i] = true;
+        let (x, y) = (i % w, i / w);
+        if x > 0 {
+            stack.push(i - 1);
+        }
+        if x + 1 < w {
+            stack.push(i + 1);
+        }
+        if y > 0 {
+            stack.push(i - w);
+        }
+        if y + 1 < h {
+            stack.push(i + w);
+        }
+    }
+    for (m, o) in mask.iter_mut().zip(&outside) {
+        *m = *m || !*o;
+    }
+}
+
+/// Binary dilation by a (2r+1)² square.
+fn dilate(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
+    let mut rows = vec![false; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let (a, b) = (x.saturating_sub(r), (x + r).min(w - 1));
+            rows[y * w + x] = mask[y * w + a..=y * w + b].iter().any(|&m| m);
+        }
+    }
+    let mut out = vec![false; w * h];
+    for y in 0..h {
+        let (a, b) = (y.saturating_sub(r), (y + r).min(h - 1));
+        for x in 0..w {
+            out[y * w + x] = (a..=b).any(|yy| rows[yy * w + x]);
+        }
+    }
+    out
+}
+
+/// Second-order statistics of the region.
+struct Moments {
+    area: f64,
+    c: [f64; 2],
+    /// Unit axis direction (major axis).
+    axis: [f64; 2],
+    /// Unit normal `axis` turned by +π/2.
+    normal: [f64; 2],
+    lambda_min: f64,
+}
+
+fn moments(win: &Window) -> Option<Moments> {
+    let (w, x0, y0) = (win.rect.w as usize, win.rect.x as f64, win.rect.y as f64);
+    let (mut n, mut su, mut sv) = (0.0, 0.0, 0.0);
+    for (i, _) in win.mask.iter().enumerate().filter(|(_, &m)| m) {
+        n += 1.0;
+        su += (i % w) as f64;
+        sv += (i / w) as f64;
+    }
+    if n < 1.0 {
+        return None;
+    }
+    let (mu, mv) = (su / n, sv / n);
+    let (mut m20, mut m02, mut m11) = (0.0, 0.0, 0.0);
+    for (i, _) in win.mask.iter().enumerate().filter(|(_, &m)| m) {
+        let (du, dv) = ((i % w) as f64 - mu, (i / w) as f64 - mv);
+        m20 += du * du;
+        m02 += dv * dv;
+        m11 += du * dv;
+    }
+    let (m20, m02, m11) = (m20 / n, m02 / n, m11 / n);
+    // Eq. 9: angle of the major axis from the u axis, quadrant from atan2.
+    let alpha = 0.5 * (2.0 * m11).atan2(m20 - m02);
+    let half_tr = 0.5 * (m20 + m02);
+    let disc = (0.25 * (m20 - m02).powi(2) + m11 * m11).sqrt();
+    let (ca, sa) = (alpha.cos(), alpha.sin());
+    Some(Moments {
+        area: n,
+        c: [x0 + mu, y0 + mv],
+        axis: [ca, sa],
+        normal: [-sa, ca],
+        lambda_min: (half_tr - disc).max(0.0),
+    })
+}
+
+/// Total-least-squares line through points; `None` for fewer than 2 distinct points.
+fn fit_line(pts: &[[f64; 2]]) -> Option<Line> {
+    let n = pts.len() as f64;
+    if pts.len() < 2 {
+        return None;
+    }
+    let (mu, mv) = pts
+        .iter()
+        .fold((0.0, 0.0), |(a, b), p| (a + p[0] / n, b + p[1] / n));
+    let (mut suu, mut svv, mut suv) = (0.0, 0.0, 0.0);
+    for p in pts {
+        let (du, dv) = (p[0] - mu, p[1] - mv);
+        suu += du * du;
+        svv += dv * dv;
+        suv += du * dv;
+    }
+    let alpha = 0.5 * (2.0 * suv).atan2(suu - svv);
+    let nrm = [-alpha.sin(), alpha.cos()];
+    let rho = nrm[0] * mu + nrm[1] * mv;
+    (rho.is_finite() && suu + svv > 0.0).then_some(Line { n: nrm, rho })
+}
+
+/// Sub-pixel edge position along the profile through `p0` in direction `out` (inside → outside,
+/// chroma decreasing): centroid of the derivative within 1.25 px of its peak. `None` without a
+/// clear drop.
+fn edge_on_profile(
+    win: &Window,
+    p0: [f64; 2],
+    out: [f64; 2],
+    half: f64,
+    min_drop: f64,
+) -> Option<f64> {
+    const STEP: f64 = 0.25;
+    let k = (half / STEP).ceil() as i64;
+    let mut vals = Vec::with_capacity(2 * k as usize + 1);
+    for i in -k..=k {
+        let t = i as f64 * STEP;
+        vals.push(win.sample(p0[0] + t * out[0], p0[1] + t * out[1])?);
+    }
+    let drops: Vec<f64> = vals.windows(2).map(|w| w[0] - w[1]).collect();
+    let (imax, &gmax) = drops.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1))?;
+    let span = (1.25 / STEP) as usize;
+    let (a, b) = (
+        imax.saturating_sub(span),
+        (imax + span).min(drops.len() - 1),
+    );
+    let total: f64 = drops[a..=b].iter().map(|g| g.max(0.0)).sum();
+    if !(gmax > 0.0 && total > min_drop) {
+        return None;
+    }
+    let moment: f64 = (a..=b)
+        .map(|i| drops[i].max(0.0) * ((i as f64 + 0.5) * STEP - k as f64 * STEP))
+        .sum();
+    Some(moment / total)
+}
+
+/// Largest number of edge profiles per silhouette edge and pass.
+const MAX_EDGE_SAMPLES: f64 = 160.0;
+
+/// Sub-pixel fit of one silhouette edge starting from `line` (normal pointing outward).
+fn refine_edge(
+    win: &Window,
+    line: Line,
+    m: &Moments,
+    s_range: (f64, f64),
+    params: &ObjectParams,
+    min_drop: f64,
+) -> Option<Line> {
+    let mut line = line;
+    for _ in 0..params.refine_iterations.max(1) {
+        let mut pts = Vec::new();
+        // At most ~`MAX_EDGE_SAMPLES` profiles per edge, at least one per pixel.
+        let step = ((s_range.1 - s_range.0) / MAX_EDGE_SAMPLES).max(1.0);
+        let mut s = s_range.0;
+        while s <= s_range.1 {
+            let p = [m.c[0] + s * m.axis[0], m.c[1] + s * m.axis[1]];
+            let p0 = line.foot(p);
+            if let Some(t) = edge_on_profile(win, p0, line.n, params.edge_search_px, min_drop) {
+                pts.push([p0[0] + t * line.n[0], p0[1] + t * line.n[1]]);
+            }
+            s += step;
+        }
+        let mut fit = fit_line(&pts)?.oriented(line.n);
+        // Two passes of MAD outlier rejection.
+        for _ in 0..2 {
+            let mut res: Vec<f64> = pts.iter().map(|p| fit.dist(*p).abs()).collect();
+            res.sort_by(f64::total_cmp);
+            let mad = res[res.len() / 2] * 1.4826;
+            let cut = (3.0 * mad).max(0.3);
+            let kept: Vec<[f64; 2]> = pts
+                .iter()
+                .copied()
+                .filter(|p| fit.dist(*p).abs() <= cut)
+                .collect();
+            if kept.len() < 5 {
+                return None;
+            }
+            fit = fit_line(&kept)?.oriented(line.n);
+        }
+        line = fit;
+    }
+    Some(line)
+}
+
+fn tracked_point(p: [f64; 2]) -> Tracked<ImagePoint> {
+    if p[0].is_finite() && p[1].is_finite() {
+        Tracked::Tracked(ImagePoint::new(p[0], p[1]))
+    } else {
+        Tracked::lost(LostReason::NoContrast)
+    }
+}
+
+/// Measure the object features of one object in one frame (see the module docs for the method
+/// and the conventions). `roi`: where to look (full frame when `None`); `camera` gives the
+/// normalised form of the lines (its distortion is not removed: the lines are fitted in pixels).
+///
+/// Returns `Lost { NotFound }` when no body-colour region is in the window, `Lost {
+/// AreaOutOfRange }` when the largest is smaller than `min_area_px`.
+/// Errors: invalid `params`, empty or grey frame, OpenCV failure.
+pub fn measure_object(
+    frame: &Frame,
+    camera: &Camera,
+    params: &ObjectParams,
+    roi: Option<PixelRect>,
+) -> Result<Tracked<ObjectMeasurement>> {
+    params.validate()?;
+    let body_kind = BlobKind::Color {
+        hsv_low: params.body_hsv_low,
+        hsv_high: params.body_hsv_high,
+    };
+    let check = BlobParams {
+        kind: body_kind.clone(),
+        ..BlobParams::default()
+    };
+    let (w, h) = crate::detect::check_frame(frame, &check)?;
+    let FrameImage::Rgb(rgb) = &frame.image else {
+        return Err(VisionError::UnsupportedImage {
+            camera_id: frame.camera_id.clone(),
+            problem: "object features need an RGB frame".into(),
+        });
+    };
+    let roi = roi.unwrap_or(PixelRect::full(w, h)).grown_clipped(0, w, h);
+    if roi.is_empty() {
+        return Ok(Tracked::lost(LostReason::NotFound { window: roi }));
+    }
+    let comps = segment_components(&frame.image, &body_kind, roi)?;
+    let Some(stat) = comps.stats.iter().max_by_key(|s| s.area_px) else {
+        return Ok(Tracked::lost(LostReason::NotFound { window: roi }));
+    };
+    if (stat.area_px as f64) < params.min_area_px {
+        return Ok(Tracked::lost(LostReason::AreaOutOfRange {
+            area_px: stat.area_px as f64,
+            min: params.min_area_px,
+            max: f64::MAX,
+        }));
+    }
+    let bbox = stat.bbox;
+    let margin = (params.edge_search_px.ceil() as u32) + 4;
+    let rect = bbox.grown_clipped(margin, w, h);
+    let (ww, wh) = (rect.w as usize, rect.h as usize);
+    let labels = comps.labels();
+    let mut mask = vec![false; ww * wh];
+    for y in 0..wh {
+        for x in 0..ww {
+            mask[y * ww + x] =
+                label_at(labels, &comps.roi(), rect.x + x as u32, rect.y + y as u32) == stat.label;
+        }
+    }
+    fill_holes(&mut mask, ww, wh);
+    let chroma = chroma_channel(rgb, &rect, &mask);
+    let win = Window { rect, mask, chroma };
+    let Some(m) = moments(&win) else {
+        return Ok(Tracked::lost(LostReason::NotFound { window: roi }));
+    };
+    let width = (12.0 * m.lambda_min).sqrt();
+    // Extent along the axis (pixel centres, ±0.5 px to the region's edge).
+    let (mut s_min, mut s_max) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (i, _) in win.mask.iter().enumerate().filter(|(_, &b)| b) {
+        let (u, v) = (
+            (rect.x as usize + i % ww) as f64,
+            (rect.y as usize + i / ww) as f64,
+        );
+        let s = (u - m.c[0]) * m.axis[0] + (v - m.c[1]) * m.axis[1];
+        s_min = s_min.min(s);
+        s_max = s_max.max(s);
+    }
+    let (s_min, s_max) = (s_min - 0.5, s_max + 0.5);
+    let length = s_max - s_min;
+    let moments_line = Line {
+        n: m.normal,
+        rho: m.normal[0] * m.c[0] + m.normal[1] * m.c[1],
+    };
+    let touches = bbox.x == 0 || bbox.y == 0 || bbox.x_end() >= w || bbox.y_end() >= h;
+    let elongation = if width > 0.0 {
+        length / width
+    } else {
+        f64::INFINITY
+    };
+    let mut partial = if touches {
+        Some(PartialReason::TouchesBorder)
+    } else if elongation < params.min_elongation {
+        Some(PartialReason::TooShort {
+            elongation,
+            min: params.min_elongation,
+        })
+    } else {
+        None
+    };
+
+    // Hough + sub-pixel edges.
+    let mut hough_centre = None;
+    let mut edges = None;
+    if !matches!(partial, Some(PartialReason::TooShort { .. })) {
+        match silhouette_edges(&win, &m, width, (s_min, s_max), params)? {
+            Some((hc, e)) => {
+                hough_centre = Some(hc);
+                edges = e;
+            }
+            None => {
+                partial.get_or_insert(PartialReason::EdgesNotFound);
+            }
+        }
+        if hough_centre.is_some() && edges.is_none() {
+            partial.get_or_insert(PartialReason::EdgesNotFound);
+        }
+    }
+    let centre_line = match &edges {
+        Some([a, b]) => bisector(a, b).unwrap_or(moments_line),
+        None => moments_line,
+    }
+    .oriented(m.normal);
+    // Direction of the centerline agreeing with the moments' axis.
+    let axis = [centre_line.n[1], -centre_line.n[0]];
+    let axis = if axis[0] * m.axis[0] + axis[1] * m.axis[1] < 0.0 {
+        [-axis[0], -axis[1]]
+    } else {
+        axis
+    };
+
+    // Tip mark: the tip-colour blob nearest one end of the body.
+    let tip_params = BlobParams {
+        kind: BlobKind::Color {
+            hsv_low: params.tip_hsv_low,
+            hsv_high: params.tip_hsv_high,
+        },
+        min_area_px: params.min_tip_area_px,
+        max_area_px: f64::MAX,
+        min_circularity: 0.2,
+        max_bbox_px: u32::MAX,
+        reject_border_blobs: true,
+        ..BlobParams::default()
+    };
+    let search = bbox.grown_clipped(width.ceil() as u32 + 4, w, h);
+    let mut best: Option<(f64, [f64; 2], bool)> = None;
+    for cand in candidates(frame, &tip_params, search)? {
+        let Ok(blob) = cand.verdict else { continue };
+        let p = [blob.centroid.u_px, blob.centroid.v_px];
+        let s = (p[0] - m.c[0]) * m.axis[0] + (p[1] - m.c[1]) * m.axis[1];
+        let across = moments_line.dist(p).abs();
+        if across > width {
+            continue;
+        }
+        let (gap, plus) = if s_max - s < s - s_min {
+            (s_max - s, true)
+        } else {
+            (s - s_min, false)
+        };
+        if best.is_none_or(|b| gap < b.0) {
+            best = Some((gap, p, plus));
+        }
+    }
+    let (tip, terminal, terminal_from_tip, end_diameter_px) = match best {
+        None => {
+            let lost = || Tracked::lost(LostReason::NotFound { window: search });
+            (lost(), lost(), lost(), None)
+        }
+        Some((_, p, plus)) => {
+            let s_end = if plus { s_max } else { s_min };
+            let end = centre_line.foot([m.c[0] + s_end * m.axis[0], m.c[1] + s_end * m.axis[1]]);
+            let cut_at_border = touches && {
+                let (eu, ev) = (end[0].round(), end[1].round());
+                eu <= 1.0 || ev <= 1.0 || eu >= w as f64 - 2.0 || ev >= h as f64 - 2.0
+            };
+            let terminal = if cut_at_border || touches {
+                Tracked::lost(LostReason::OutOfImage)
+            } else {
+                tracked_point(end)
+            };
+            let l = edges.as_ref().and_then(|[a, b]| {
+                // Distance between the edges along the centerline's normal through `end`.
+                let n = centre_line.n;
+                let cut = |e: &Line| {
+                    let den = n[0] * e.n[0] + n[1] * e.n[1];
+                    (den.abs() > 1e-9).then(|| -e.dist(end) / den)
+                };
+                Some((cut(a)? - cut(b)?).abs())
+            });
+            let _ = axis;
+            (
+                tracked_point(p),
+                terminal,
+                tracked_point(centre_line.foot(p)),
+                l.filter(|x| x.is_finite()),
+            )
+        }
+    };
+    Ok(Tracked::Tracked(ObjectMeasurement {
+        centerline: centre_line.to_image(camera),
+        centerline_moments: moments_line.to_image(camera),
+        centerline_hough: hough_centre.map(|l: Line| l.to_image(camera)),
+        edges: edges.map(|[a, b]| [a.to_image(camera), b.to_image(camera)]),
+        centroid: ImagePoint::new(m.c[0], m.c[1]),
+        tip,
+        terminal,
+        terminal_from_tip,
+        end_diameter_px,
+        area_px: m.area,
+        length_px: length,
+        width_px: width,
+        bbox,
+        partial,
+    }))
+}
+
+/// The body-colour chroma channel over `rect`: RGB projected on the unit vector of the body's
+/// mean colour minus its grey level (grey maps to 0; a linear mix of body and grey background
+/// maps linearly).
+fn chroma_channel(rgb: &RgbImage, rect: &PixelRect, mask: &[bool]) -> Vec<f32> {
+    let (ww, wh) = (rect.w as usize, rect.h as usize);
+    let raw = rgb.as_raw();
+    let stride = rgb.width() as usize * 3;
+    let px = |x: usize, y: usize| {
+        let i = (rect.y as usize + y) * stride + (rect.x as usize + x) * 3;
+        [raw[i] as f64, raw[i + 1] as f64, raw[i + 2] as f64]
+    };
+    let (mut sum, mut n) = ([0.0f64; 3], 0.0f64);
+    for y in 0..wh {
+        for x in 0..ww {
+            if mask[y * ww + x] {
+                let p = px(x, y);
+                for c in 0..3 {
+                    sum[c] += p[c];
+                }
+                n += 1.0;
+            }
+        }
+    }
+    let mean = sum.map(|s| s / n.max(1.0));
+    let g = (mean[0] + mean[1] + mean[2]) / 3.0;
+    let mut dir = mean.map(|c| c - g);
+    let k = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+    if k > 1e-6 {
+        dir = dir.map(|c| c / k);
+    } else {
+        dir = [1.0 / 3f64.sqrt(); 3];
+    }
+    let mut out = vec![0.0f32; ww * wh];
+    for y in 0..wh {
+        for x in 0..ww {
+            let p = px(x, y);
+            out[y * ww + x] = (dir[0] * p[0] + dir[1] * p[1] + dir[2] * p[2]) as f32;
+        }
+    }
+    out
+}
+
+/// Hough silhouette edges and their sub-pixel fits. `None`: no pair of edges found; `Some((hough
+/// bisector, None))`: Hough found them but the sub-pixel fit failed.
+#[allow(clippy::type_complexity)]
+fn silhouette_edges(
+    win: &Window,
+    m: &Moments,
+    width: f64,
+    s_range: (f64, f64),
+    params: &ObjectParams,
+) -> Result<Option<(Line, Option<[Line; 2]>)>> {
+    let rect = win.rect;
+    let (ww, wh) = (rect.w as usize, rect.h as usize);
+    // Chroma scaled so the body's mean is 160, for Canny.
+    let (mut sum, mut n) = (0.0f64, 0.0f64);
+    for (c, &b) in win.chroma.iter().zip(&win.mask) {
+        if b {
+            sum += *c as f64;
+            n += 1.0;
+        }
+    }
+    let fg = sum / n.max(1.0);
+    if !(fg > 1.0) {
+        return Ok(None);
+    }
+    let scale = 160.0 / fg;
+    let img: Vec<u8> = win
+        .chroma
+        .iter()
+        .map(|&c| (c as f64 * scale).round().clamp(0.0, 255.0) as u8)
+        .collect();
+    let mut edges = canny(&img, rect.w, rect.h, params.canny_low, params.canny_high)?;
+    let near = dilate(&win.mask, ww, wh, 2);
+    for (e, &k) in edges.iter_mut().zip(&near) {
+        if !k {
+            *e = 0;
+        }
+    }
+    // θ window around the moments' normal, folded into OpenCV's [0, π).
+    let pi = std::f64::consts::PI;
+    let theta_n = m.normal[1].atan2(m.normal[0]).rem_euclid(pi);
+    let win_rad = params.hough_window_deg.to_radians();
+    let res = params.hough_theta_deg.to_radians();
+    let threshold = (params.hough_threshold_fraction * (s_range.1 - s_range.0)).round() as i32;
+    let mut ranges = vec![((theta_n - win_rad).max(0.0), (theta_n + win_rad).min(pi))];
+    if theta_n - win_rad < 0.0 {
+        ranges.push((pi + theta_n - win_rad, pi));
+    }
+    if theta_n + win_rad > pi {
+        ranges.push((0.0, theta_n + win_rad - pi));
+    }
+    let mut lines = Vec::new();
+    for (lo, hi) in ranges {
+        lines.extend(hough_lines(
+            &edges,
+            rect.w,
+            rect.h,
+            params.hough_rho_px,
+            res,
+            threshold,
+            lo,
+            hi,
+        )?);
+    }
+    lines.sort_by(|a, b| b.votes.total_cmp(&a.votes));
+    let (mut neg, mut pos): (Option<Line>, Option<Line>) = (None, None);
+    for l in &lines {
+        let (c, s) = (l.theta_rad.cos(), l.theta_rad.sin());
+        let full = Line {
+            n: [c, s],
+            rho: l.rho_px + rect.x as f64 * c + rect.y as f64 * s,
+        }
+        .oriented(m.normal);
+        let off = -full.dist(m.c); // signed position of the line along the normal
+        if !(off.abs() > 0.25 * width && off.abs() < 0.85 * width) {
+            continue;
+        }
+        if off > 0.0 && pos.is_none() {
+            pos = Some(full);
+        } else if off < 0.0 && neg.is_none() {
+            neg = Some(full);
+        }
+        if pos.is_some() && neg.is_some() {
+            break;
+        }
+    }
+    let (Some(neg), Some(pos)) = (neg, pos) else {
+        return Ok(None);
+    };
+    let Some(hough_centre) = bisector(&neg, &pos) else {
+        return Ok(None);
+    };
+    let trim = params.end_trim_widths * width;
+    let s_fit = (s_range.0 + trim, s_range.1 - trim);
+    if !(s_fit.1 - s_fit.0 >= 5.0) {
+        return Ok(Some((hough_centre, None)));
+    }
+    let min_drop = 0.3 * fg;
+    let flip = |l: Line| Line {
+        n: [-l.n[0], -l.n[1]],
+        rho: -l.rho,
+    };
+    // Outward normals: +normal for `pos`, −normal for `neg`.
+    let e_pos = refine_edge(win, pos, m, s_fit, params, min_drop);
+    let e_neg = refine_edge(win, flip(neg), m, s_fit, params, min_drop).map(flip);
+    Ok(Some((
+        hough_centre,
+        match (e_neg, e_pos) {
+            (Some(a), Some(b)) => Some([a.oriented(m.normal), b.oriented(m.normal)]),
+            _ => None,
+        },
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_validate_and_roundtrip() {
+        for p in [ObjectParams::plug(), ObjectParams::socket()] {
+            p.validate().unwrap();
+            let s = serde_json::to_string(&p).unwrap();
+            let back: ObjectParams = serde_json::from_str(&s).unwrap();
+            assert_eq!(back, p);
+        }
+        let bad = ObjectParams {
+            canny_low: 100.0,
+            canny_high: 50.0,
+            ..ObjectParams::default()
+        };
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("canny_low"));
+    }
+
+    #[test]
+    fn fill_holes_fills_only_enclosed() {
+        let (w, h) = (7, 5);
+        let mut m = vec![false; w * h];
+        for y in 1..4 {
+            for x in 1..6 {
+                m[y * w + x] = !(y == 2 && x == 3);
+            }
+        }
+        m[2 * w + 1] = false; // a notch open to the outside stays empty
+        fill_holes(&mut m, w, h);
+        assert!(m[2 * w + 3]);
+        assert!(!m[2 * w + 1]);
+        assert!(!m[0]);
+    }
+
+    #[test]
+    fn bisector_of_symmetric_lines() {
+        let a = Line {
+            n: [1.0, 0.0],
+            rho: 10.0,
+        };
+        let b = Line {
+            n: [1.0, 0.0],
+            rho: 20.0,
+        };
+        let c = bisector(&a, &b).unwrap();
+        assert!((c.rho - 15.0).abs() < 1e-12);
+        let t = 0.1f64;
+        let a = Line {
+            n: [t.cos(), t.sin()],
+            rho: 0.0,
+        };
+        let b = Line {
+            n: [t.cos(), -t.sin()],
+            rho: 0.0,
+        };
+        let c = bisector(&a, &b).unwrap();
+        assert!(c.n[1].abs() < 1e-12 && c.rho.abs() < 1e-12);
+    }
+}
