@@ -36,10 +36,12 @@
 pub mod blob;
 mod centroid;
 mod cv;
+mod cv_edges;
 mod cv_lines;
 pub mod detect;
 pub mod error;
 pub mod frame;
+pub mod me;
 pub mod measurement;
 pub mod object;
 pub mod ordering;
@@ -49,6 +51,11 @@ pub use blob::{Blob, BlobKind, BlobParams, PixelRect, Polarity};
 pub use detect::{detect_blobs, naive_full_frame_centroids};
 pub use error::{Result, VisionError};
 pub use frame::{Frame, FrameImage};
+pub use me::{
+    detect_rod_edges, hough_lines, naive_full_frame_lines, rod_geometry, vanishing_point,
+    HalfPlane, HoughInitParams, MeLine, MeLineTracker, MeParams, MeSite, PixelLine, RodFeatures,
+    RodParams, RodTracker, VanishingPoint,
+};
 pub use measurement::{LostReason, Measurement, Tracked};
 pub use object::{measure_object, ObjectMeasurement, ObjectParams, PartialReason};
 pub use ordering::{
