@@ -35,7 +35,6 @@ pub mod objects;
 mod ray_table;
 pub mod render;
 pub mod rod;
-pub mod rod;
 pub mod scene;
 pub mod source;
 
@@ -47,10 +46,6 @@ pub use markers::{marker_layout_m, marker_plate, MARKER_LIFT_M, PLATE_RGB, PLATE
 pub use objects::{centerline_truth, CenterlineTruth, HeldObject};
 pub use ray_table::RAY_TABLE_CACHE_SIZE;
 pub use render::{render, RenderOptions, Rendered, MAX_SUPERSAMPLE};
-pub use rod::{
-    cam_from_rod_edge_on, rod_cam_from_world, rod_camera, rod_scene, rod_sequence_pose, rod_truth,
-    RodTruth, ROD_CAMERA_TILT_DEG, ROD_DIAMETER_M, ROD_FRAME, ROD_LENGTH_M,
-};
 pub use rod::{
     cam_from_rod_edge_on, rod_cam_from_world, rod_camera, rod_scene, rod_sequence_pose, rod_truth,
     RodTruth, ROD_CAMERA_TILT_DEG, ROD_DIAMETER_M, ROD_FRAME, ROD_LENGTH_M,
