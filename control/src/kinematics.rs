@@ -10,7 +10,7 @@
 use nalgebra::{DVector, Isometry3, Matrix6xX, Translation3, Unit, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{check_vector, ControlError, Result};
+use crate::error::{check_finite, check_vector, ControlError, Result};
 
 /// The rigid transform of a URDF `<origin xyz=".." rpy=".."/>`: translation `xyz` (m) and rotation
 /// R = Rz(yaw)·Ry(pitch)·Rx(roll) with `rpy = [roll, pitch, yaw]` (rad).
@@ -138,6 +138,56 @@ impl SerialChain {
         Ok(jac)
     }
 
+    /// Geometric Jacobian of a point rigidly attached to an intermediate link, in the base frame:
+    /// `[v; ω] = J q̇` with `v` the linear velocity of the point and `ω` the link's angular
+    /// velocity, both expressed in the base frame (6 × dof).
+    ///
+    /// * `link_index` indexes [`SerialChain::link_poses`]: `i < dof()` is the frame of joint `i`
+    ///   (moved by joints `0..=i`), `dof()` is the tool frame (then this equals
+    ///   [`SerialChain::jacobian`] for `link_from_point` = identity).
+    /// * `link_from_point`: the point's frame in that link frame; only its origin matters (e.g. a
+    ///   camera `link_from_cam` rigidly mounted on a forearm link, Eq. 33-34 of
+    ///   dual-arm-multicamera-ibvs).
+    ///
+    /// Column `j` is `[z_j × (p - p_j); z_j]` for `j <= link_index` (`j < dof()`) and zero for
+    /// the joints after the link. Fails on a bad `q`, `link_index > dof()` or a non-finite
+    /// `link_from_point`.
+    pub fn link_jacobian(
+        &self,
+        q: &DVector<f64>,
+        link_index: usize,
+        link_from_point: &Isometry3<f64>,
+    ) -> Result<Matrix6xX<f64>> {
+        if link_index > self.dof() {
+            return Err(ControlError::InvalidInput {
+                what: format!("link index of chain {}", self.name),
+                problem: format!("{link_index} exceeds the number of joints {}", self.dof()),
+            });
+        }
+        check_finite(
+            "link_from_point",
+            link_from_point
+                .translation
+                .vector
+                .iter()
+                .chain(link_from_point.rotation.coords.iter()),
+        )?;
+        let poses = self.link_poses(q)?;
+        let p = (poses[link_index] * link_from_point).translation.vector;
+        let last_joint = link_index.min(self.dof().saturating_sub(1));
+        let mut jac = Matrix6xX::zeros(self.dof());
+        for (i, joint) in self.joints.iter().enumerate() {
+            if i > last_joint {
+                break;
+            }
+            let z = poses[i].rotation * joint.axis.into_inner();
+            let lin = z.cross(&(p - poses[i].translation.vector));
+            jac.fixed_view_mut::<3, 1>(0, i).copy_from(&lin);
+            jac.fixed_view_mut::<3, 1>(3, i).copy_from(&z);
+        }
+        Ok(jac)
+    }
+
     /// Lower position limits, radians.
     pub fn lower_limits(&self) -> DVector<f64> {
         DVector::from_iterator(self.dof(), self.joints.iter().map(|j| j.lower_rad))
@@ -219,6 +269,41 @@ mod tests {
         assert!((jac.column(1).fixed_rows::<3>(0) - Vector3::new(0.0, 0.5, 0.0)).norm() < 1e-12);
         assert!((jac.column(1).fixed_rows::<3>(3) - Vector3::z()).norm() < 1e-12);
         assert_eq!(chain.link_poses(&q).unwrap().len(), 3);
+    }
+
+    /// Central differences of the position of a point on link `k` and of the link rotation.
+    #[test]
+    fn link_jacobian_matches_finite_differences() {
+        let chain = crate::sda5f::right_arm(0.2);
+        let q = DVector::from_vec(vec![0.9, 0.4, 0.3, -0.8, 0.2, 0.7, 0.5]);
+        let link_from_point = rpy_isometry([0.05, -0.08, 0.12], [0.3, -0.2, 0.9]);
+        let h = 1e-6;
+        for k in 0..=chain.dof() {
+            let jac = chain.link_jacobian(&q, k, &link_from_point).unwrap();
+            for i in 0..chain.dof() {
+                let mut qp = q.clone();
+                let mut qm = q.clone();
+                qp[i] += h;
+                qm[i] -= h;
+                let tp = chain.link_poses(&qp).unwrap()[k] * link_from_point;
+                let tm = chain.link_poses(&qm).unwrap()[k] * link_from_point;
+                let lin = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
+                let ang = (tp.rotation * tm.rotation.inverse()).scaled_axis() / (2.0 * h);
+                let col = jac.column(i);
+                let err =
+                    (col.fixed_rows::<3>(0) - lin).norm() + (col.fixed_rows::<3>(3) - ang).norm();
+                assert!(err < 1e-7, "link {k} joint {i}: error {err:e}");
+                if i > k && k < chain.dof() {
+                    assert_eq!(col.norm(), 0.0, "joint {i} cannot move link {k}");
+                }
+            }
+        }
+        // the tool index reproduces `jacobian`
+        let tool = chain
+            .link_jacobian(&q, chain.dof(), &Isometry3::identity())
+            .unwrap();
+        assert!((tool - chain.jacobian(&q).unwrap()).abs().max() < 1e-15);
+        assert!(chain.link_jacobian(&q, 8, &Isometry3::identity()).is_err());
     }
 
     #[test]

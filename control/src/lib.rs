@@ -31,6 +31,7 @@ pub mod feature_point;
 pub mod ik;
 pub mod kinematics;
 pub mod law;
+pub mod multitask;
 pub mod path_planning;
 pub mod robot;
 pub mod sda5f;
@@ -43,6 +44,11 @@ pub use ik::{pose_error, solve_ik, IkOptions};
 pub use kinematics::{rpy_isometry, Joint, SerialChain};
 pub use law::{
     ibvs_step, joint_limit_cost, joint_limit_gradient, pseudo_inverse, IbvsOptions, JointCommand,
+};
+pub use multitask::{
+    multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MobileDesired,
+    MultiTaskCameras, MultiTaskCommand, MultiTaskFeatures, MultiTaskOptions, NullSpaceProjector,
+    ObjectFeatureSet, ObjectModel, SubTask,
 };
 pub use path_planning::{
     DualArmPlan, PlannedWaypoints, ProjectivePath, RelativeParams, RotationEigen,
