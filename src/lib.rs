@@ -12,3 +12,4 @@ pub mod pre_align;
 pub mod run_folder;
 pub mod scenario;
 pub mod track_blobs;
+pub mod track_line;

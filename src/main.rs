@@ -4,7 +4,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 use vservo::scenario::PreAlignScenario;
-use vservo::{demo, run_folder, track_blobs};
+use vservo::{demo, run_folder, track_blobs, track_line};
 use vservo_vision::{BlobKind, BlobParams, Polarity};
 
 #[derive(Parser)]
@@ -24,6 +24,8 @@ enum Command {
     Demo(DemoArgs),
     /// Track grey-level blobs through an image sequence from seed pixels in the first frame.
     TrackBlobs(TrackBlobsArgs),
+    /// Track one straight edge (moving edges) through an image sequence from two points on it.
+    TrackLine(TrackLineArgs),
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -87,6 +89,22 @@ struct TrackBlobsArgs {
     max_area: Option<f64>,
 }
 
+#[derive(Args)]
+struct TrackLineArgs {
+    /// printf-like pattern of the images, e.g. 'dir/image.%04d.pgm'.
+    #[arg(long)]
+    images: String,
+    /// Two points U1,V1,U2,V2 (pixels) on the edge in the first frame.
+    #[arg(long, allow_hyphen_values = true)]
+    init: String,
+    /// Output CSV (frame,a,b,c,rho,theta,sites,status).
+    #[arg(long)]
+    out: PathBuf,
+    /// Moving-edge parameters (TOML, fields of MeParams; missing keys keep their defaults).
+    #[arg(long)]
+    params: Option<PathBuf>,
+}
+
 fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
@@ -136,6 +154,22 @@ fn run() -> Result<()> {
                 );
             }
             println!("run folder: {}", out.display());
+            Ok(())
+        }
+        Command::TrackLine(a) => {
+            let init = track_line::parse_init(&a.init)?;
+            let params = match &a.params {
+                Some(p) => track_line::load_params(p)?,
+                None => vservo_vision::MeParams::default(),
+            };
+            let stats = track_line::track_line(&a.images, init, &params, &a.out, true)
+                .context("track-line")?;
+            println!(
+                "{} frames, {} lost -> {}",
+                stats.frames,
+                stats.lost,
+                a.out.display()
+            );
             Ok(())
         }
         Command::TrackBlobs(a) => {
