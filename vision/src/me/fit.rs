@@ -44,14 +44,20 @@ fn weighted_tls(points: &[ImagePoint], weights: &[f64]) -> Option<PixelLine> {
 }
 
 fn median(values: &mut [f64]) -> f64 {
-    values.sort_by(|x, y| x.total_cmp(y));
     let n = values.len();
     if n == 0 {
-        0.0
-    } else if n % 2 == 1 {
-        values[n / 2]
+        return 0.0;
+    }
+    let (_, hi, _) = values.select_nth_unstable_by(n / 2, |x, y| x.total_cmp(y));
+    let hi = *hi;
+    if n % 2 == 1 {
+        hi
     } else {
-        0.5 * (values[n / 2 - 1] + values[n / 2])
+        let lo = values[..n / 2]
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
+        0.5 * (lo + hi)
     }
 }
 

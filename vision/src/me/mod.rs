@@ -11,6 +11,9 @@
 //! (Canny + Hough, in the crate's `cv_edges` adapter) only for the automatic initialisation and
 //! the benchmark baseline.
 
+// `!(x > y)` is used on purpose: it is also true when x is NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 mod fit;
 pub mod init;
 pub mod line_tracker;

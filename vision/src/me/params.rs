@@ -84,7 +84,7 @@ impl MeParams {
         if !(1..=200).contains(&self.range_px) {
             return bad("range_px", format!("{} is not in 1..=200", self.range_px));
         }
-        if !(3..=15).contains(&self.mask_size) || self.mask_size % 2 == 0 {
+        if !(3..=15).contains(&self.mask_size) || self.mask_size.is_multiple_of(2) {
             return bad(
                 "mask_size",
                 format!("{} must be odd and in 3..=15", self.mask_size),
