@@ -118,6 +118,15 @@ pub fn run_trial(
     seed: u64,
     progress: Option<&ProgressBar>,
 ) -> Result<RunOutcome> {
+    Ok(run_trial_keep(scenario, seed, progress)?.0)
+}
+
+/// [`run_trial`], also handing back the loop in its final state (the full task continues from it).
+pub fn run_trial_keep(
+    scenario: &PreAlignScenario,
+    seed: u64,
+    progress: Option<&ProgressBar>,
+) -> Result<(RunOutcome, PreAlignLoop)> {
     let mut lp = PreAlignLoop::new(scenario.clone(), seed)?;
     let taught_frame = lp.taught_frame()?;
     let first_frame = lp.render_at(&lp.joint_positions()?, 0)?;
@@ -244,14 +253,18 @@ pub fn run_trial(
         planning,
         unplanned: None,
     };
-    Ok(RunOutcome {
-        summary,
-        records,
-        first_frame,
-        last_frame,
-        taught_frame,
-        plan: lp.plan.as_ref().map(|p| p.waypoints.clone()),
-    })
+    let plan = lp.plan.as_ref().map(|p| p.waypoints.clone());
+    Ok((
+        RunOutcome {
+            summary,
+            records,
+            first_frame,
+            last_frame,
+            taught_frame,
+            plan,
+        },
+        lp,
+    ))
 }
 
 fn norm3(a: [f64; 3]) -> f64 {

@@ -7,6 +7,7 @@
 //! scenario files, the closed loops, the run folders (CSV, JSON, plots) and the CLI.
 
 pub mod demo;
+pub mod full_task;
 pub mod plots;
 pub mod pre_align;
 pub mod run_folder;

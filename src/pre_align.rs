@@ -211,7 +211,10 @@ fn frame_poses(arms: &[ArmLoop], qs: &[DVector<f64>]) -> Result<FramePoses> {
     let mut poses = FramePoses::new();
     for (arm, q) in arms.iter().zip(qs) {
         let chain = arm.robot.chain();
-        poses.insert(arm.plate_frame(), chain.forward(q)? * arm.tool_from_plate);
+        let base_from_tool = chain.forward(q)?;
+        poses.insert(arm.plate_frame(), base_from_tool * arm.tool_from_plate);
+        // Held objects (scenario `held_objects`) attach to `<side>_tool`.
+        poses.insert(format!("{}_tool", arm.side.name()), base_from_tool);
         // The arm's links, drawn as grey cylinders between successive joint origins.
         let links = chain.link_poses(q)?;
         for (k, pair) in links.windows(2).enumerate() {
@@ -379,6 +382,9 @@ impl PreAlignLoop {
                 }
             }
         }
+        scene
+            .primitives
+            .extend(scenario.held_objects.iter().cloned());
         scene.primitives.retain(
             |p| !matches!(p.shape, Shape::Cylinder { half_length_m, .. } if half_length_m <= 0.0),
         );
@@ -494,43 +500,55 @@ impl PreAlignLoop {
             } else {
                 (dp_given, r_given)
             };
-            let half = UnitQuaternion::from_scaled_axis(r_err.scaled_axis() * 0.5);
+            // Split the error between the arms: the plug takes the fraction f, the socket the
+            // rest; an even split first, then uneven ones when an arm cannot reach its share.
             let c = plug1.rotation * socket1.rotation.inverse();
-            let plug0 = Isometry3::from_parts(
-                Translation3::from(plug1.translation.vector + dp * 0.5),
-                half * plug1.rotation,
-            );
-            let socket0 = Isometry3::from_parts(
-                Translation3::from(socket1.translation.vector - dp * 0.5),
-                c.inverse() * half.inverse() * c * socket1.rotation,
-            );
             let base_from_cam = self.cam_from_base.inverse();
-            let targets = [
-                (ri, base_from_cam * plug0 * plug_from_tool),
-                (li, base_from_cam * socket0 * socket_from_tool),
-            ];
             let mut qs = vec![DVector::zeros(0); self.arms.len()];
-            let mut ok = true;
-            for (i, target) in targets {
-                let arm = &self.arms[i];
-                match solve_ik(
-                    arm.robot.chain(),
-                    &target,
-                    &arm.taught_q,
-                    &IkOptions::default(),
-                ) {
-                    Ok(q) if self.markers_visible(arm, &q, 10.0)? => qs[i] = q,
-                    Ok(_) => {
-                        why = format!(
-                            "a marker of the {} arm is not visible at the start",
-                            arm.side.name()
-                        );
-                        ok = false;
+            let mut ok = false;
+            for f in [0.5, 0.65, 0.35, 0.8, 0.2, 1.0, 0.0] {
+                let q_plug = UnitQuaternion::from_scaled_axis(r_err.scaled_axis() * f);
+                let q_sock = UnitQuaternion::from_scaled_axis(r_err.scaled_axis() * -(1.0 - f));
+                let plug0 = Isometry3::from_parts(
+                    Translation3::from(plug1.translation.vector + dp * f),
+                    q_plug * plug1.rotation,
+                );
+                let socket0 = Isometry3::from_parts(
+                    Translation3::from(socket1.translation.vector - dp * (1.0 - f)),
+                    c.inverse() * q_sock * c * socket1.rotation,
+                );
+                let targets = [
+                    (ri, base_from_cam * plug0 * plug_from_tool),
+                    (li, base_from_cam * socket0 * socket_from_tool),
+                ];
+                ok = true;
+                for (i, target) in targets {
+                    let arm = &self.arms[i];
+                    match solve_ik(
+                        arm.robot.chain(),
+                        &target,
+                        &arm.taught_q,
+                        &IkOptions::default(),
+                    ) {
+                        Ok(q) if self.markers_visible(arm, &q, 10.0)? => qs[i] = q,
+                        Ok(_) => {
+                            why = format!(
+                                "split {f}: a marker of the {} arm is not visible at the start",
+                                arm.side.name()
+                            );
+                            ok = false;
+                        }
+                        Err(e) => {
+                            why = format!("split {f}: {e}");
+                            ok = false;
+                        }
                     }
-                    Err(e) => {
-                        why = format!("{e}");
-                        ok = false;
-                    }
+                }
+                if ok {
+                    break;
+                }
+                if std::env::var_os("VSERVO_DEBUG_START").is_some() {
+                    eprintln!("{why}");
                 }
             }
             if ok {
@@ -613,6 +631,24 @@ impl PreAlignLoop {
                 .wrapping_add(frame_index),
             ..self.scenario.render.clone()
         }
+    }
+
+    /// Render any camera (`cam_from_base`) at joint positions `qs` (one per arm).
+    pub fn render_camera(
+        &self,
+        camera: &Camera,
+        cam_from_base: &Isometry3<f64>,
+        qs: &[DVector<f64>],
+        frame_index: u64,
+    ) -> Result<Rendered> {
+        let poses = frame_poses(&self.arms, qs)?;
+        Ok(render(
+            &self.scene,
+            &poses,
+            camera,
+            cam_from_base,
+            &self.render_opts(frame_index),
+        )?)
     }
 
     /// Render the head camera at joint positions `qs` (one per arm), with the renderer's ground

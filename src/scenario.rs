@@ -299,6 +299,10 @@ pub struct PreAlignScenario {
     /// Loop settings.
     #[serde(default)]
     pub control: LoopSpec,
+    /// Objects held by the grippers: primitives attached to the frames `left_tool` /
+    /// `right_tool` (rendered, not used by step 1's control).
+    #[serde(default)]
+    pub held_objects: Vec<vservo_datasets::Primitive>,
 }
 
 impl PreAlignScenario {
@@ -339,6 +343,7 @@ impl PreAlignScenario {
                 ..IbvsOptions::default()
             },
             control: LoopSpec::default(),
+            held_objects: Vec::new(),
         }
     }
 

@@ -1,0 +1,605 @@
+//! The full plug-socket task of dual-arm-multicamera-ibvs: step 1 (the pre-alignment loop of
+//! [`crate::pre_align`], with visual path planning) and step 2 (section 5.2): the left arm holds the
+//! socket still while the right arm aligns the plug with it by the multi-task IBVS of Eq. 29-41,
+//! on object features measured in two rendered cameras — the fixed head camera and a mobile camera
+//! on the right forearm.
+//!
+//! Features of step 2 come from the images (`vservo_vision::measure_object`: colour region,
+//! moments, Hough and sub-pixel edges, tip mark). The robot model and the calibrations give what
+//! the paper takes from them: the depths in the interaction matrices and the Jacobians.
+//!
+//! Choices the paper leaves open, stated here and in the issue note:
+//! * c (the centroid point of Eq. 38) and t (the terminal point) are taken ON the measured
+//!   centerline: c is the foot of the region centroid, t the foot of the tip mark n (Eq. 13 read as
+//!   in `vservo_control::multitask::terminal_from_tip`).
+//! * The tip marks sit [`TIP_MARK_FROM_END_M`] before each end face (a mark on the end face would
+//!   be hidden by the other object at contact). At alignment the plug's mark and its foot are then
+//!   2 x 7 mm from the socket's along the axis, so the socket's t and n are shifted along its
+//!   centerline towards the plug by that length, scaled to pixels with the measured end diameter
+//!   l (the scale Eq. 13 uses): shift = l · 2 · 7 mm / (2 r). Without it, k* and n* would ask the
+//!   plug to enter the socket by 14 mm.
+
+use crate::pre_align::PreAlignLoop;
+use crate::scenario::{PreAlignScenario, RelativeErrorSpec, Side};
+use anyhow::{anyhow, bail, Context, Result};
+use nalgebra::{DVector, Isometry3, Point3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use vservo_calib::{Camera, ImagePoint};
+use vservo_control::multitask::{
+    multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MultiTaskCameras,
+    MultiTaskFeatures, MultiTaskOptions, ObjectFeatureSet,
+};
+use vservo_control::{look_at, Robot};
+use vservo_datasets::objects::TIP_MARK_FROM_END_M;
+use vservo_datasets::HeldObject;
+use vservo_vision::{measure_object, Frame, FrameImage, ObjectMeasurement, ObjectParams, Tracked};
+
+/// The mobile camera: intrinsics and its mount on a link of the right arm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MobileCameraSpec {
+    /// Camera id.
+    pub id: String,
+    /// Horizontal field of view, degrees.
+    pub hfov_deg: f64,
+    /// Width, pixels.
+    pub width_px: u32,
+    /// Height, pixels.
+    pub height_px: u32,
+    /// Index into `SerialChain::link_poses` of the link carrying the camera (3: the forearm,
+    /// moved by joints 1-4 of the right arm).
+    pub link_index: usize,
+    /// Optical centre at the taught pose, relative to the right tool origin, in base axes, m.
+    pub eye_from_tool_base_m: [f64; 3],
+}
+
+impl Default for MobileCameraSpec {
+    fn default() -> Self {
+        Self {
+            id: "right_forearm".into(),
+            hfov_deg: 70.0,
+            width_px: 640,
+            height_px: 480,
+            link_index: 3,
+            eye_from_tool_base_m: [-0.12, 0.02, 0.22],
+        }
+    }
+}
+
+/// The full plug-socket task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FullTaskScenario {
+    /// Name written into the summary.
+    pub name: String,
+    /// Step 1 (and the world: arms, fixed camera, markers, start).
+    pub step1: PreAlignScenario,
+    /// The mobile camera.
+    #[serde(default)]
+    pub mobile: MobileCameraSpec,
+    /// The multi-task law and the sub-task thresholds.
+    #[serde(default)]
+    pub multitask: MultiTaskOptions,
+    /// Plug measurement.
+    pub plug: ObjectParams,
+    /// Socket measurement.
+    pub socket: ObjectParams,
+    /// Step 2 step budget.
+    pub max_steps: usize,
+    /// Step 2 is done when every sub-task is active and every scaled error is below this (1 =
+    /// the switching thresholds) for `converged_steps` consecutive steps.
+    pub done_scaled_error: f64,
+    /// See `done_scaled_error`.
+    pub converged_steps: usize,
+}
+
+impl FullTaskScenario {
+    /// The plug-socket task from the paper's initial error (section 6.2).
+    pub fn plug_socket() -> Self {
+        let mut s1 = PreAlignScenario::plug_socket();
+        s1.name = "plug-socket-step1".into();
+        // Socket (left) axis pointing to -y turned 10 deg towards +x; the plug (right) facing it
+        // with a gap of about 50 mm and a pre-alignment offset of ~15 mm / ~8 deg, both found by
+        // a scan of IK solutions well inside the joint limits (margins 0.5 rad).
+        s1.arms[0].taught_tool_xyz_m = [0.45, 0.30, 1.00];
+        s1.arms[0].taught_tool_rpy_deg = [90.0, 0.0, 10.0];
+        s1.arms[0].ik_seed_rad = vec![0.05, -0.66, 0.73, -0.75, 2.56, 1.28, 1.04];
+        s1.arms[1].taught_tool_xyz_m = [0.555, -0.245, 1.012];
+        s1.arms[1].taught_tool_rpy_deg = [96.0, 14.0, -166.0];
+        s1.arms[1].ik_seed_rad = vec![-0.70, -0.57, 1.69, -0.28, -0.47, -1.40, 0.56];
+        s1.held_objects = HeldObject::plug("right_tool", "plug/").primitives;
+        s1.held_objects
+            .extend(HeldObject::socket("left_tool", "socket/").primitives);
+        if let Some(rel) = s1.start.relative_error.as_mut() {
+            *rel = RelativeErrorSpec::default();
+        }
+        // The head camera looks a little further out, over both objects.
+        s1.camera.target_base_m = [0.52, 0.02, 1.0];
+        Self {
+            name: "plug-socket".into(),
+            step1: s1,
+            mobile: MobileCameraSpec::default(),
+            multitask: MultiTaskOptions {
+                gain_lambda: 1.5,
+                ..MultiTaskOptions::default()
+            },
+            plug: ObjectParams::plug(),
+            socket: ObjectParams::socket(),
+            max_steps: 2500,
+            done_scaled_error: 0.25,
+            converged_steps: 5,
+        }
+    }
+}
+
+/// One step-2 record.
+#[derive(Debug, Clone, Serialize)]
+pub struct AlignRecord {
+    /// Time since the start of step 1, seconds.
+    pub t_s: f64,
+    /// Active sub-tasks.
+    pub active: Vec<String>,
+    /// Scaled error of each sub-task (1 = its threshold), in order co-planar M, co-linear F,
+    /// co-point M, co-point F.
+    pub scaled_errors: [f64; 4],
+    /// The 10-entry task error e (Eq. 29).
+    pub error: Vec<f64>,
+    /// (ρ px, θ rad, k px, n_u, n_v) of the plug and the (shifted) socket, mobile then fixed.
+    pub features: [[f64; 5]; 4],
+    /// Relative position of the plug's terminal point to the socket's, base axes, mm.
+    pub relative_position_mm: [f64; 3],
+    /// Relative orientation error (rotation vector, base axes), deg.
+    pub relative_orientation_deg: [f64; 3],
+    /// Right-arm command, rad/s.
+    pub qdot_rad_s: Vec<f64>,
+    /// Smallest joint-limit margin of the right arm, rad.
+    pub limit_margin_rad: f64,
+}
+
+/// Step 2 state.
+pub struct AlignLoop {
+    /// The world from step 1 (arms, scene, fixed camera).
+    pub world: PreAlignLoop,
+    /// The scenario.
+    pub scenario: FullTaskScenario,
+    /// The mobile camera model.
+    pub mobile_camera: Camera,
+    /// Its mount on the right arm.
+    pub mount: MobileCameraMount,
+    /// The active matrix (Eq. 30-31).
+    pub active: ActiveMatrix,
+    /// Steps done in step 2.
+    pub steps: usize,
+    /// Time at which step 2 started, seconds.
+    pub start_s: f64,
+    /// Why step 2 stopped, when it did.
+    pub stopped: Option<String>,
+    /// Consecutive steps within the done tolerance.
+    done_count: usize,
+    /// Plug and socket models in their tool frames.
+    plug: HeldObject,
+    socket: HeldObject,
+    right: usize,
+    left: usize,
+}
+
+/// A measured object turned into control features; `shift_px` moves t and n along the line.
+fn features_from(
+    m: &ObjectMeasurement,
+    z: [f64; 3],
+    shift_px: f64,
+    towards: Option<ImagePoint>,
+) -> Result<ObjectFeatureSet> {
+    let line = &m.centerline;
+    let foot = |p: ImagePoint| -> ImagePoint {
+        let d = line.signed_distance_px(&p);
+        let (s, c) = line.theta_rad.sin_cos();
+        ImagePoint::new(p.u_px - d * c, p.v_px - d * s)
+    };
+    let n = match &m.tip {
+        Tracked::Tracked(n) => *n,
+        Tracked::Lost { reason } => bail!("tip mark lost ({reason})"),
+    };
+    let c = foot(m.centroid);
+    let mut t = foot(n);
+    let mut n2 = n;
+    if shift_px != 0.0 {
+        // Unit direction along the line from c to t, flipped to point at `towards` if given.
+        let (mut du, mut dv) = (t.u_px - c.u_px, t.v_px - c.v_px);
+        let len = du.hypot(dv).max(1e-9);
+        du /= len;
+        dv /= len;
+        if let Some(p) = towards {
+            if (p.u_px - t.u_px) * du + (p.v_px - t.v_px) * dv < 0.0 {
+                du = -du;
+                dv = -dv;
+            }
+        }
+        t = ImagePoint::new(t.u_px + du * shift_px, t.v_px + dv * shift_px);
+        n2 = ImagePoint::new(n.u_px + du * shift_px, n.v_px + dv * shift_px);
+    }
+    Ok(ObjectFeatureSet::from_points(c, t, n2, z[0], z[1], z[2])?)
+}
+
+fn values(f: &ObjectFeatureSet) -> [f64; 5] {
+    [f.rho_px, f.theta_rad, f.k_px, f.n.u_px, f.n.v_px]
+}
+
+impl AlignLoop {
+    /// Set up step 2 on the world left by step 1.
+    pub fn new(world: PreAlignLoop, scenario: FullTaskScenario) -> Result<Self> {
+        let right = world
+            .arms
+            .iter()
+            .position(|a| a.side == Side::Right)
+            .context("no right arm")?;
+        let left = world
+            .arms
+            .iter()
+            .position(|a| a.side == Side::Left)
+            .context("no left arm")?;
+        let ms = &scenario.mobile;
+        let mobile_camera = Camera::from_hfov(ms.hfov_deg, ms.width_px, ms.height_px)?;
+        // Mount: at the taught pose the camera sits at `eye_from_tool_base_m` from the tool and
+        // looks at the midpoint of the two terminal points.
+        let plug = HeldObject::plug("right_tool", "plug/");
+        let socket = HeldObject::socket("left_tool", "socket/");
+        let r = &world.arms[right];
+        let l = &world.arms[left];
+        let tool_r = r.taught_base_from_tool;
+        let plug_t = tool_r * plug.terminal_m;
+        let sock_t = l.taught_base_from_tool * socket.terminal_m;
+        let eye = Point3::from(tool_r.translation.vector + Vector3::from(ms.eye_from_tool_base_m));
+        let target = Point3::from((plug_t.coords + sock_t.coords) * 0.5);
+        let cam_from_base = look_at(eye, target, Vector3::z())?;
+        let links = r.robot.chain().link_poses(&r.taught_q)?;
+        let base_from_link = links
+            .get(ms.link_index)
+            .copied()
+            .ok_or_else(|| anyhow!("mobile camera link_index {} out of range", ms.link_index))?;
+        let mount = MobileCameraMount {
+            link_index: ms.link_index,
+            link_from_cam: base_from_link.inverse() * cam_from_base.inverse(),
+        };
+        let start_s = world.step_count as f64 * world.scenario.control.dt_s;
+        Ok(Self {
+            world,
+            scenario,
+            mobile_camera,
+            mount,
+            active: ActiveMatrix::new(),
+            steps: 0,
+            start_s,
+            stopped: None,
+            done_count: 0,
+            plug,
+            socket,
+            right,
+            left,
+        })
+    }
+
+    /// `cam_from_base` of the mobile camera at the current joints.
+    pub fn mobile_cam_from_base(&self) -> Result<Isometry3<f64>> {
+        let arm = &self.world.arms[self.right];
+        Ok(self
+            .mount
+            .base_from_cam(arm.robot.chain(), &arm.robot.joint_positions()?)?
+            .inverse())
+    }
+
+    /// Plug and socket poses (terminal-point frames) in the base frame.
+    pub fn object_poses(&self) -> Result<(Isometry3<f64>, Isometry3<f64>)> {
+        let r = &self.world.arms[self.right];
+        let l = &self.world.arms[self.left];
+        let at = |arm: &crate::pre_align::ArmLoop, p: &Point3<f64>| -> Result<Isometry3<f64>> {
+            Ok(arm.base_from_tool()? * Isometry3::translation(p.x, p.y, p.z))
+        };
+        Ok((
+            at(r, &self.plug.terminal_m)?,
+            at(l, &self.socket.terminal_m)?,
+        ))
+    }
+
+    /// Relative pose error of the plug to the socket: terminal points (mm, base axes, plug −
+    /// socket) and the rotation taking the socket's frame turned half a turn about its x axis (so
+    /// that its z faces the plug, marks on the same side) to the plug's (deg, base axes).
+    pub fn relative_error(&self) -> Result<([f64; 3], [f64; 3])> {
+        let (p, s) = self.object_poses()?;
+        let dp = (p.translation.vector - s.translation.vector) * 1000.0;
+        let facing =
+            s.rotation * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let dr = (p.rotation * facing.inverse())
+            .scaled_axis()
+            .map(f64::to_degrees);
+        Ok(([dp.x, dp.y, dp.z], [dr.x, dr.y, dr.z]))
+    }
+
+    /// Depths (camera z, m) of the model points behind c, t, n of an object in a camera.
+    fn depths(
+        &self,
+        cam_from_base: &Isometry3<f64>,
+        arm: usize,
+        obj: &HeldObject,
+    ) -> Result<[f64; 3]> {
+        let tool = self.world.arms[arm].base_from_tool()?;
+        let mid = Point3::from((obj.axis_start_m.coords + obj.terminal_m.coords) * 0.5);
+        let z = |p: &Point3<f64>| (cam_from_base * tool * p).z;
+        Ok([z(&mid), z(&obj.terminal_m), z(&obj.tip_mark_m)])
+    }
+
+    /// Measure both objects in one camera and build (plug, shifted socket) features.
+    fn camera_features(
+        &self,
+        frame: &Frame,
+        camera: &Camera,
+        cam_from_base: &Isometry3<f64>,
+        which: &str,
+    ) -> Result<(ObjectFeatureSet, ObjectFeatureSet)> {
+        let mp = match measure_object(frame, camera, &self.scenario.plug, None)? {
+            Tracked::Tracked(m) => m,
+            Tracked::Lost { reason } => bail!("plug lost in the {which} camera ({reason})"),
+        };
+        let ms = match measure_object(frame, camera, &self.scenario.socket, None)? {
+            Tracked::Tracked(m) => m,
+            Tracked::Lost { reason } => bail!("socket lost in the {which} camera ({reason})"),
+        };
+        let zp = self.depths(cam_from_base, self.right, &self.plug)?;
+        let zs = self.depths(cam_from_base, self.left, &self.socket)?;
+        let plug = features_from(&mp, zp, 0.0, None)
+            .with_context(|| format!("plug in the {which} camera"))?;
+        let l = ms
+            .end_diameter_px
+            .ok_or_else(|| anyhow!("socket end diameter not measured in the {which} camera"))?;
+        let shift = l * 2.0 * TIP_MARK_FROM_END_M / (2.0 * self.socket.radius_m);
+        let socket = features_from(&ms, zs, shift, Some(plug.t))
+            .with_context(|| format!("socket in the {which} camera"))?;
+        Ok((plug, socket))
+    }
+
+    /// True when step 2 is done.
+    pub fn done(&self) -> bool {
+        self.done_count >= self.scenario.converged_steps.max(1)
+    }
+
+    /// One step-2 control period: render both cameras, measure, Eq. 40-41 for the right arm, the
+    /// left arm still.
+    pub fn step(&mut self) -> Result<AlignRecord> {
+        let qs = self.world.joint_positions()?;
+        let idx = (self.world.step_count + self.steps) as u64 + 1;
+        let t_s = self.start_s + self.steps as f64 * self.world.scenario.control.dt_s;
+        let fixed_cam = self.world.camera.clone();
+        let fixed_pose = self.world.cam_from_base;
+        let mobile_pose = self.mobile_cam_from_base()?;
+        let rf = self
+            .world
+            .render_camera(&fixed_cam, &fixed_pose, &qs, idx)?;
+        let rm =
+            self.world
+                .render_camera(&self.mobile_camera, &mobile_pose, &qs, idx + 1_000_000)?;
+        let ff = Frame::new((t_s * 1e9) as u64, "head_left", FrameImage::Rgb(rf.image));
+        let fm = Frame::new(
+            (t_s * 1e9) as u64,
+            self.scenario.mobile.id.clone(),
+            FrameImage::Rgb(rm.image),
+        );
+        let q = qs[self.right].clone();
+        let zero = DVector::zeros(q.len());
+        let measured = self
+            .camera_features(&fm, &self.mobile_camera, &mobile_pose, "mobile")
+            .and_then(|m| {
+                Ok((
+                    m,
+                    self.camera_features(&ff, &fixed_cam, &fixed_pose, "fixed")?,
+                ))
+            });
+        let (qdot, scaled, error, feats) = match measured {
+            Err(e) => {
+                // A lost feature stops the arm: zero command and a status, never a guess.
+                self.stopped = Some(format!("{e:#}"));
+                (
+                    zero.clone(),
+                    [f64::NAN; 4],
+                    vec![f64::NAN; 10],
+                    [[f64::NAN; 5]; 4],
+                )
+            }
+            Ok(((pm, sm), (pf, sf))) => {
+                let feats = MultiTaskFeatures {
+                    plug_mobile: pm,
+                    socket_mobile: sm,
+                    plug_fixed: pf,
+                    socket_fixed: sf,
+                };
+                let e = feats.error();
+                let chain = self.world.arms[self.right].robot.chain();
+                let cameras = MultiTaskCameras {
+                    fixed: fixed_cam.clone(),
+                    fixed_cam_from_base: fixed_pose,
+                    mobile: self.mobile_camera.clone(),
+                    mobile_mount: self.mount,
+                };
+                let j = multitask_jacobian(
+                    chain,
+                    &q,
+                    &cameras,
+                    &feats,
+                    self.scenario.multitask.mobile_desired,
+                )?;
+                let cmd = multitask_step(
+                    &j,
+                    &e,
+                    &mut self.active,
+                    &q,
+                    chain,
+                    &self.scenario.multitask,
+                )?;
+                let shown = [values(&pm), values(&sm), values(&pf), values(&sf)];
+                (
+                    cmd.qdot_rad_s,
+                    cmd.scaled_errors,
+                    e.iter().copied().collect(),
+                    shown,
+                )
+            }
+        };
+        let finished = self.active.is_complete()
+            && scaled.iter().all(|s| *s <= self.scenario.done_scaled_error);
+        self.done_count = if finished { self.done_count + 1 } else { 0 };
+        let command = if self.stopped.is_some() || self.done() {
+            zero.clone()
+        } else {
+            qdot
+        };
+        {
+            let right = &mut self.world.arms[self.right];
+            if command.iter().all(|v| *v == 0.0) {
+                right.robot.stop()?;
+            } else {
+                right.robot.command_joint_velocities(&command)?;
+            }
+            right.last_qdot = command.clone();
+        }
+        self.world.arms[self.left].robot.stop()?;
+        let (dp, dr) = self.relative_error()?;
+        let chain = self.world.arms[self.right].robot.chain();
+        let margin = (0..chain.dof())
+            .map(|j| (q[j] - chain.joints[j].lower_rad).min(chain.joints[j].upper_rad - q[j]))
+            .fold(f64::INFINITY, f64::min);
+        for arm in &mut self.world.arms {
+            arm.robot.advance(self.world.scenario.control.dt_s)?;
+        }
+        self.steps += 1;
+        Ok(AlignRecord {
+            t_s,
+            active: self
+                .active
+                .active()
+                .iter()
+                .map(|t| t.name().to_string())
+                .collect(),
+            scaled_errors: scaled,
+            error,
+            features: feats,
+            relative_position_mm: dp,
+            relative_orientation_deg: dr,
+            qdot_rad_s: command.iter().copied().collect(),
+            limit_margin_rad: margin,
+        })
+    }
+}
+
+/// Everything a full run produced.
+pub struct FullTaskOutcome {
+    /// Step 1 (pre-alignment) result.
+    pub step1: crate::demo::RunOutcome,
+    /// Step 2 records.
+    pub step2: Vec<AlignRecord>,
+    /// Switch instants of the sub-tasks (name, time s).
+    pub switches: Vec<(String, f64)>,
+    /// Step 2 done.
+    pub converged: bool,
+    /// `ok` or why it stopped.
+    pub status: String,
+    /// Final relative position error, mm (base axes).
+    pub final_position_error_mm: [f64; 3],
+    /// Final relative orientation error, deg (base axes).
+    pub final_orientation_error_deg: [f64; 3],
+    /// Initial relative position error (step 1 start), mm.
+    pub initial_position_error_mm: [f64; 3],
+    /// Initial relative orientation error (step 1 start), deg.
+    pub initial_orientation_error_deg: [f64; 3],
+    /// Last fixed and mobile frames.
+    pub last_frames: (Frame, Frame),
+}
+
+/// Run step 1 then step 2.
+pub fn run_full_task(
+    scenario: &FullTaskScenario,
+    seed: u64,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<FullTaskOutcome> {
+    let (step1, world) = crate::demo::run_trial_keep(&scenario.step1, seed, progress)?;
+    let mut al = AlignLoop::new(world, scenario.clone())?;
+    // Initial relative error: re-created from the step 1 start joints.
+    let (ip, ir) = {
+        let saved: Vec<DVector<f64>> = al.world.joint_positions()?;
+        let starts: Vec<DVector<f64>> = step1
+            .records
+            .first()
+            .map(|r| {
+                r.arms
+                    .iter()
+                    .map(|a| DVector::from_vec(a.q_rad.clone()))
+                    .collect()
+            })
+            .unwrap_or_default();
+        for (arm, q) in al.world.arms.iter_mut().zip(&starts) {
+            arm.robot = vservo_control::SimRobot::new(arm.robot.chain().clone(), q.clone())?;
+        }
+        let e = al.relative_error()?;
+        for (arm, q) in al.world.arms.iter_mut().zip(&saved) {
+            arm.robot = vservo_control::SimRobot::new(arm.robot.chain().clone(), q.clone())?;
+        }
+        e
+    };
+    let mut records = Vec::new();
+    let mut status = String::from("ok");
+    if !step1.summary.converged {
+        status = format!("step 1 did not converge: {}", step1.summary.status);
+    } else {
+        while !al.done() {
+            if al.steps >= scenario.max_steps {
+                status = format!("step 2: budget of {} steps exhausted", scenario.max_steps);
+                break;
+            }
+            records.push(al.step()?);
+            if let Some(p) = progress {
+                p.inc(1);
+            }
+            if let Some(why) = &al.stopped {
+                status = format!("stopped in step 2: {why}");
+                break;
+            }
+        }
+    }
+    let switches = al
+        .active
+        .events()
+        .iter()
+        .map(|ev| {
+            (
+                ev.activated.name().to_string(),
+                al.start_s + ev.update as f64 * al.world.scenario.control.dt_s,
+            )
+        })
+        .collect();
+    let (p, r) = al.relative_error()?;
+    let qs = al.world.joint_positions()?;
+    let idx = (al.world.step_count + al.steps) as u64 + 7;
+    let ff = al.world.render_camera(
+        &al.world.camera.clone(),
+        &al.world.cam_from_base.clone(),
+        &qs,
+        idx,
+    )?;
+    let mp = al.mobile_cam_from_base()?;
+    let fm = al
+        .world
+        .render_camera(&al.mobile_camera.clone(), &mp, &qs, idx)?;
+    let converged = al.done() && status == "ok";
+    Ok(FullTaskOutcome {
+        step1,
+        step2: records,
+        switches,
+        converged,
+        status,
+        final_position_error_mm: p,
+        final_orientation_error_deg: r,
+        initial_position_error_mm: ip,
+        initial_orientation_error_deg: ir,
+        last_frames: (
+            Frame::new(0, "head_left", FrameImage::Rgb(ff.image)),
+            Frame::new(0, al.scenario.mobile.id.clone(), FrameImage::Rgb(fm.image)),
+        ),
+    })
+}
