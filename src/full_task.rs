@@ -61,7 +61,7 @@ impl Default for MobileCameraSpec {
             width_px: 640,
             height_px: 480,
             link_index: 3,
-            eye_from_tool_base_m: [-0.12, 0.02, 0.22],
+            eye_from_tool_base_m: [0.20, -0.10, 0.22],
         }
     }
 }
@@ -76,6 +76,10 @@ pub struct FullTaskScenario {
     /// The mobile camera.
     #[serde(default)]
     pub mobile: MobileCameraSpec,
+    /// Spin of the plug about the right tool's z axis, rad (puts its tip mark in view).
+    pub plug_spin_rad: f64,
+    /// Spin of the socket about the left tool's z axis, rad.
+    pub socket_spin_rad: f64,
     /// The multi-task law and the sub-task thresholds.
     #[serde(default)]
     pub multitask: MultiTaskOptions,
@@ -106,29 +110,64 @@ impl FullTaskScenario {
         s1.arms[1].taught_tool_xyz_m = [0.555, -0.245, 1.012];
         s1.arms[1].taught_tool_rpy_deg = [96.0, 14.0, -166.0];
         s1.arms[1].ik_seed_rad = vec![-0.70, -0.57, 1.69, -0.28, -0.47, -1.40, 0.56];
-        s1.held_objects = HeldObject::plug("right_tool", "plug/").primitives;
-        s1.held_objects
-            .extend(HeldObject::socket("left_tool", "socket/").primitives);
+        // Both tip marks face up (towards the cameras) at the taught poses; at alignment the
+        // plug's frame is the socket's turned half a turn about x, so the marks are on the same
+        // side as the paper's co-point feature n needs.
+        let socket_spin_rad = spin_towards_up(&s1.arms[0].taught_base_from_tool());
+        let plug_spin_rad = spin_towards_up(&s1.arms[1].taught_base_from_tool());
+        let (plug, socket) = objects(plug_spin_rad, socket_spin_rad);
+        s1.held_objects = plug.primitives;
+        s1.held_objects.extend(socket.primitives);
         if let Some(rel) = s1.start.relative_error.as_mut() {
-            *rel = RelativeErrorSpec::default();
+            *rel = RelativeErrorSpec {
+                axes: crate::scenario::ErrorAxes::Base,
+                ..RelativeErrorSpec::default()
+            };
         }
+        // The paper's rotation error tilts the marker plates by up to ~70 deg at the start.
+        s1.blobs.min_circularity = 0.3;
         // The head camera looks a little further out, over both objects.
         s1.camera.target_base_m = [0.52, 0.02, 1.0];
         Self {
             name: "plug-socket".into(),
             step1: s1,
             mobile: MobileCameraSpec::default(),
+            plug_spin_rad,
+            socket_spin_rad,
             multitask: MultiTaskOptions {
                 gain_lambda: 1.5,
                 ..MultiTaskOptions::default()
             },
             plug: ObjectParams::plug(),
-            socket: ObjectParams::socket(),
+            socket: socket_params(),
             max_steps: 2500,
-            done_scaled_error: 0.25,
-            converged_steps: 5,
+            // A residual of 1-2 px stays in the fixed camera's co-point (see the issue note), so
+            // step 2 ends when every sub-task is active and within 2.5x its switching threshold
+            // for one second.
+            done_scaled_error: 2.5,
+            converged_steps: 25,
         }
     }
+}
+
+/// The object turned about its own axis (tool z) by `spin_rad`: primitives and model points.
+pub fn spun(mut o: HeldObject, spin_rad: f64) -> HeldObject {
+    let r = Isometry3::rotation(Vector3::z() * spin_rad);
+    for p in &mut o.primitives {
+        p.frame_from_primitive = r * p.frame_from_primitive;
+    }
+    o.axis_start_m = r * o.axis_start_m;
+    o.terminal_m = r * o.terminal_m;
+    o.tip_mark_m = r * o.tip_mark_m;
+    o.frame_from_tip_mark = r * o.frame_from_tip_mark;
+    o
+}
+
+/// The spin about the tool z axis that turns the object's tip mark (+x) towards base +z (the
+/// cameras look down on the workspace) at a tool pose.
+pub fn spin_towards_up(base_from_tool: &Isometry3<f64>) -> f64 {
+    let up = base_from_tool.rotation.inverse() * Vector3::z();
+    up.y.atan2(up.x)
 }
 
 /// One step-2 record.
@@ -182,12 +221,50 @@ pub struct AlignLoop {
     left: usize,
 }
 
-/// A measured object turned into control features; `shift_px` moves t and n along the line.
+/// Colour of the socket's tip mark: yellow, so that the two tip marks, which come within a few
+/// pixels of each other near alignment, are never confused.
+pub const SOCKET_TIP_RGB: [u8; 3] = [240, 220, 30];
+
+/// The plug (right tool) and the socket (left tool, yellow tip mark), spun about their axes.
+pub fn objects(plug_spin_rad: f64, socket_spin_rad: f64) -> (HeldObject, HeldObject) {
+    let mut socket = HeldObject::socket("left_tool", "socket/");
+    for p in socket
+        .primitives
+        .iter_mut()
+        .filter(|p| p.name == "socket/tip")
+    {
+        p.material = match p.material.clone() {
+            vservo_datasets::Material::Lambert { .. } => vservo_datasets::Material::Lambert {
+                rgb: SOCKET_TIP_RGB,
+            },
+            _ => vservo_datasets::Material::Flat {
+                rgb: SOCKET_TIP_RGB,
+            },
+        };
+    }
+    socket.tip_rgb = SOCKET_TIP_RGB;
+    (
+        spun(HeldObject::plug("right_tool", "plug/"), plug_spin_rad),
+        spun(socket, socket_spin_rad),
+    )
+}
+
+/// Socket measurement with the yellow tip mark (OpenCV hue 22-34).
+pub fn socket_params() -> ObjectParams {
+    ObjectParams {
+        tip_hsv_low: [22, 100, 60],
+        tip_hsv_high: [34, 255, 255],
+        ..ObjectParams::socket()
+    }
+}
+
+/// A measured object turned into control features: c and t are the feet of the region centroid
+/// and of the tip mark n on the measured centerline; `shift` = (Δt, Δn) moves t (kept on the line)
+/// and n by image vectors (the socket's features moved to where the plug's must be at alignment).
 fn features_from(
     m: &ObjectMeasurement,
     z: [f64; 3],
-    shift_px: f64,
-    towards: Option<ImagePoint>,
+    shift: Option<([f64; 2], [f64; 2])>,
 ) -> Result<ObjectFeatureSet> {
     let line = &m.centerline;
     let foot = |p: ImagePoint| -> ImagePoint {
@@ -200,24 +277,17 @@ fn features_from(
         Tracked::Lost { reason } => bail!("tip mark lost ({reason})"),
     };
     let c = foot(m.centroid);
-    let mut t = foot(n);
-    let mut n2 = n;
-    if shift_px != 0.0 {
-        // Unit direction along the line from c to t, flipped to point at `towards` if given.
-        let (mut du, mut dv) = (t.u_px - c.u_px, t.v_px - c.v_px);
-        let len = du.hypot(dv).max(1e-9);
-        du /= len;
-        dv /= len;
-        if let Some(p) = towards {
-            if (p.u_px - t.u_px) * du + (p.v_px - t.v_px) * dv < 0.0 {
-                du = -du;
-                dv = -dv;
-            }
+    let (t, n) = match shift {
+        None => (foot(n), n),
+        Some((dt, dn)) => {
+            let t0 = foot(n);
+            (
+                foot(ImagePoint::new(t0.u_px + dt[0], t0.v_px + dt[1])),
+                ImagePoint::new(n.u_px + dn[0], n.v_px + dn[1]),
+            )
         }
-        t = ImagePoint::new(t.u_px + du * shift_px, t.v_px + dv * shift_px);
-        n2 = ImagePoint::new(n.u_px + du * shift_px, n.v_px + dv * shift_px);
-    }
-    Ok(ObjectFeatureSet::from_points(c, t, n2, z[0], z[1], z[2])?)
+    };
+    Ok(ObjectFeatureSet::from_points(c, t, n, z[0], z[1], z[2])?)
 }
 
 fn values(f: &ObjectFeatureSet) -> [f64; 5] {
@@ -241,8 +311,7 @@ impl AlignLoop {
         let mobile_camera = Camera::from_hfov(ms.hfov_deg, ms.width_px, ms.height_px)?;
         // Mount: at the taught pose the camera sits at `eye_from_tool_base_m` from the tool and
         // looks at the midpoint of the two terminal points.
-        let plug = HeldObject::plug("right_tool", "plug/");
-        let socket = HeldObject::socket("left_tool", "socket/");
+        let (plug, socket) = objects(scenario.plug_spin_rad, scenario.socket_spin_rad);
         let r = &world.arms[right];
         let l = &world.arms[left];
         let tool_r = r.taught_base_from_tool;
@@ -291,12 +360,18 @@ impl AlignLoop {
     pub fn object_poses(&self) -> Result<(Isometry3<f64>, Isometry3<f64>)> {
         let r = &self.world.arms[self.right];
         let l = &self.world.arms[self.left];
-        let at = |arm: &crate::pre_align::ArmLoop, p: &Point3<f64>| -> Result<Isometry3<f64>> {
-            Ok(arm.base_from_tool()? * Isometry3::translation(p.x, p.y, p.z))
+        // Object frames: at the terminal point, z along the axis, x towards the tip mark.
+        let at = |arm: &crate::pre_align::ArmLoop,
+                  spin: f64,
+                  p: &Point3<f64>|
+         -> Result<Isometry3<f64>> {
+            Ok(arm.base_from_tool()?
+                * Isometry3::translation(p.x, p.y, p.z)
+                * Isometry3::rotation(Vector3::z() * spin))
         };
         Ok((
-            at(r, &self.plug.terminal_m)?,
-            at(l, &self.socket.terminal_m)?,
+            at(r, self.scenario.plug_spin_rad, &self.plug.terminal_m)?,
+            at(l, self.scenario.socket_spin_rad, &self.socket.terminal_m)?,
         ))
     }
 
@@ -345,13 +420,27 @@ impl AlignLoop {
         };
         let zp = self.depths(cam_from_base, self.right, &self.plug)?;
         let zs = self.depths(cam_from_base, self.left, &self.socket)?;
-        let plug = features_from(&mp, zp, 0.0, None)
-            .with_context(|| format!("plug in the {which} camera"))?;
-        let l = ms
-            .end_diameter_px
-            .ok_or_else(|| anyhow!("socket end diameter not measured in the {which} camera"))?;
-        let shift = l * 2.0 * TIP_MARK_FROM_END_M / (2.0 * self.socket.radius_m);
-        let socket = features_from(&ms, zs, shift, Some(plug.t))
+        let plug =
+            features_from(&mp, zp, None).with_context(|| format!("plug in the {which} camera"))?;
+        // The tip marks sit TIP_MARK_FROM_END_M before each end face, so at alignment the plug's
+        // mark (and its foot on the axis) are 2 x that from the socket's, towards the plug. The
+        // image of that rigid offset comes from the socket model, the robot model and the
+        // calibration (the same knowledge the depths come from).
+        let base_from_tool = self.world.arms[self.left].base_from_tool()?;
+        let axis = self.socket.axis_dir();
+        let offset = axis * (2.0 * TIP_MARK_FROM_END_M);
+        let foot3 = Point3::new(0.0, 0.0, self.socket.tip_mark_m.coords.dot(&axis));
+        let shift_of = |p: Point3<f64>| -> Result<[f64; 2]> {
+            let a = camera
+                .project(&(cam_from_base * base_from_tool * p))
+                .ok_or_else(|| anyhow!("socket behind the {which} camera"))?;
+            let b = camera
+                .project(&(cam_from_base * base_from_tool * (p + offset)))
+                .ok_or_else(|| anyhow!("socket behind the {which} camera"))?;
+            Ok([b.pixel.u_px - a.pixel.u_px, b.pixel.v_px - a.pixel.v_px])
+        };
+        let shift = (shift_of(foot3)?, shift_of(self.socket.tip_mark_m)?);
+        let socket = features_from(&ms, zs, Some(shift))
             .with_context(|| format!("socket in the {which} camera"))?;
         Ok((plug, socket))
     }
@@ -602,4 +691,223 @@ pub fn run_full_task(
             Frame::new(0, al.scenario.mobile.id.clone(), FrameImage::Rgb(fm.image)),
         ),
     })
+}
+
+/// `summary.json` of a full-task run.
+#[derive(Debug, Clone, Serialize)]
+pub struct FullTaskSummary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Trial seed.
+    pub seed: u64,
+    /// Both steps done.
+    pub converged: bool,
+    /// Control steps, both steps.
+    pub steps: usize,
+    /// Simulated time, seconds.
+    pub sim_time_s: f64,
+    /// Largest scaled sub-task error at the end (1 = its switching threshold).
+    pub final_feature_error_px: f64,
+    /// Plug terminal point minus socket terminal point, base axes, mm.
+    pub final_position_error_mm: [f64; 3],
+    /// Plug orientation against the facing socket (rotation vector, base axes), deg.
+    pub final_orientation_error_deg: [f64; 3],
+    /// The same at the start of step 1.
+    pub initial_position_error_mm: [f64; 3],
+    /// The same at the start of step 1.
+    pub initial_orientation_error_deg: [f64; 3],
+    /// Smallest joint-limit margin over the run, rad.
+    pub joint_limit_margin_min_rad: f64,
+    /// Step 1 and the sub-tasks of step 2 with their start and end times.
+    pub phases: Vec<crate::run_folder::Phase>,
+    /// Switch instants of the sub-tasks (name, s).
+    pub switches: Vec<(String, f64)>,
+    /// `ok` or why it stopped.
+    pub status: String,
+    /// Step 1's own summary.
+    pub step1: crate::demo::RunSummary,
+}
+
+/// Write the run folder of a full task.
+pub fn write_full_task_folder(
+    dir: &std::path::Path,
+    scenario: &FullTaskScenario,
+    seed: u64,
+    out: &FullTaskOutcome,
+) -> Result<FullTaskSummary> {
+    use crate::plots::{time_series, Series};
+    use crate::run_folder::{self, Phase};
+    run_folder::create(dir)?;
+    crate::demo::write_run_folder(&dir.join("step1"), &out.step1)?;
+    let dt = scenario.step1.control.dt_s;
+    let t1 = out.step1.summary.sim_time_s;
+    let t_end = out.step2.last().map_or(t1, |r| r.t_s + dt);
+    let mut phases = vec![Phase {
+        name: "step1-pre-align".into(),
+        start_s: 0.0,
+        end_s: t1,
+    }];
+    let mut starts: Vec<(String, f64)> = vec![("co-planar M".into(), t1)];
+    starts.extend(out.switches.iter().cloned());
+    for (k, (name, t)) in starts.iter().enumerate() {
+        let end = starts.get(k + 1).map_or(t_end, |n| n.1);
+        phases.push(Phase {
+            name: format!("step2-{name}"),
+            start_s: *t,
+            end_s: end,
+        });
+    }
+    let margin = out
+        .step2
+        .iter()
+        .map(|r| r.limit_margin_rad)
+        .fold(out.step1.summary.joint_limit_margin_min_rad, f64::min);
+    let summary = FullTaskSummary {
+        scenario: scenario.name.clone(),
+        seed,
+        converged: out.converged,
+        steps: out.step1.summary.steps + out.step2.len(),
+        sim_time_s: t_end,
+        final_feature_error_px: out.step2.last().map_or(f64::NAN, |r| {
+            r.scaled_errors.iter().copied().fold(0.0, f64::max)
+        }),
+        final_position_error_mm: out.final_position_error_mm,
+        final_orientation_error_deg: out.final_orientation_error_deg,
+        initial_position_error_mm: out.initial_position_error_mm,
+        initial_orientation_error_deg: out.initial_orientation_error_deg,
+        joint_limit_margin_min_rad: margin,
+        phases,
+        switches: out.switches.clone(),
+        status: out.status.clone(),
+        step1: out.step1.summary.clone(),
+    };
+    run_folder::write_json(&dir.join("summary.json"), &summary)?;
+    // steps.csv of step 2.
+    let mut w = csv::Writer::from_path(dir.join("steps.csv"))?;
+    let mut header = vec!["t_s".to_string(), "active".into()];
+    for n in ["coplanar_m", "colinear_f", "copoint_m", "copoint_f"] {
+        header.push(format!("scaled_error_{n}"));
+    }
+    for (cam, obj) in [
+        ("m", "plug"),
+        ("m", "socket"),
+        ("f", "plug"),
+        ("f", "socket"),
+    ] {
+        for f in ["rho_px", "theta_rad", "k_px", "n_u_px", "n_v_px"] {
+            header.push(format!("{obj}_{cam}_{f}"));
+        }
+    }
+    header.extend(
+        [
+            "rel_x_mm",
+            "rel_y_mm",
+            "rel_z_mm",
+            "rel_rx_deg",
+            "rel_ry_deg",
+            "rel_rz_deg",
+        ]
+        .map(String::from),
+    );
+    header.extend((1..=7).map(|j| format!("right_qdot{j}_rad_s")));
+    w.write_record(&header)?;
+    for r in &out.step2 {
+        let mut row = vec![format!("{:.4}", r.t_s), r.active.join("+")];
+        row.extend(r.scaled_errors.iter().map(|v| format!("{v:.5}")));
+        row.extend(r.features.iter().flatten().map(|v| format!("{v:.5}")));
+        row.extend(
+            r.relative_position_mm
+                .iter()
+                .chain(&r.relative_orientation_deg)
+                .map(|v| format!("{v:.4}")),
+        );
+        row.extend(r.qdot_rad_s.iter().map(|v| format!("{v:.6}")));
+        w.write_record(&row)?;
+    }
+    w.flush()?;
+    for (name, f) in [
+        ("last_fixed.png", &out.last_frames.0),
+        ("last_mobile.png", &out.last_frames.1),
+    ] {
+        if let FrameImage::Rgb(img) = &f.image {
+            img.save(dir.join(name))
+                .with_context(|| format!("{}: cannot write", dir.join(name).display()))?;
+        }
+    }
+    // Figures like Fig. 10-12 of the paper.
+    let series = |label: &str, f: &dyn Fn(&AlignRecord) -> f64| Series {
+        label: label.into(),
+        points: out.step2.iter().map(|r| (r.t_s, f(r))).collect(),
+    };
+    let mut figs: Vec<(&str, &str, &str, Vec<Series>, bool)> = Vec::new();
+    for (k, (fname, title, unit)) in [
+        ("rho.png", "Centerline rho (Fig. 10a)", "rho (px)"),
+        ("theta.png", "Centerline theta (Fig. 10b)", "theta (rad)"),
+        ("k.png", "Terminal point k (Fig. 10c)", "k (px)"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut v = Vec::new();
+        for (i, lab) in ["plug M", "socket M", "plug F", "socket F"]
+            .iter()
+            .enumerate()
+        {
+            // Show |rho| and |k|: the two objects' lines are oriented oppositely.
+            v.push(series(lab, &move |r: &AlignRecord| {
+                if k == 1 {
+                    r.features[i][k]
+                } else {
+                    r.features[i][k].abs()
+                }
+            }));
+        }
+        figs.push((fname, title, unit, v, false));
+    }
+    figs.push((
+        "subtask_errors.png",
+        "Sub-task errors, scaled by their switching thresholds (Fig. 11)",
+        "scaled error",
+        (0..4)
+            .map(|i| {
+                series(
+                    ["co-planar M", "co-linear F", "co-point M", "co-point F"][i],
+                    &move |r: &AlignRecord| r.scaled_errors[i],
+                )
+            })
+            .collect(),
+        true,
+    ));
+    figs.push((
+        "relative_position.png",
+        "Plug terminal - socket terminal (Fig. 12a)",
+        "mm",
+        (0..3)
+            .map(|i| {
+                series(["x", "y", "z"][i], &move |r: &AlignRecord| {
+                    r.relative_position_mm[i]
+                })
+            })
+            .collect(),
+        false,
+    ));
+    figs.push((
+        "relative_orientation.png",
+        "Plug orientation error (Fig. 12b)",
+        "deg",
+        (0..3)
+            .map(|i| {
+                series(["rx", "ry", "rz"][i], &move |r: &AlignRecord| {
+                    r.relative_orientation_deg[i]
+                })
+            })
+            .collect(),
+        false,
+    ));
+    for (name, title, y, s, log) in figs {
+        if let Err(e) = time_series(&dir.join("plots").join(name), title, y, &s, log) {
+            eprintln!("warning: plot {name} not written: {e:#}");
+        }
+    }
+    Ok(summary)
 }

@@ -33,6 +33,9 @@ enum DemoName {
     /// Step 1 of the dual-arm method: both arms servo four markers each to a taught
     /// pre-alignment pose, seen by the fixed head camera.
     PreAlign,
+    /// The full plug-socket task: step 1 (pre-alignment with planning from the paper's initial
+    /// error), then step 2 (multi-task IBVS with the fixed and the mobile camera).
+    PlugSocket,
 }
 
 #[derive(Args)]
@@ -108,6 +111,36 @@ struct TrackLineArgs {
 fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Demo(a) if matches!(a.demo, DemoName::PlugSocket) => {
+            let scenario = vservo::full_task::FullTaskScenario::plug_socket();
+            if a.print_scenario {
+                println!("{}", serde_json::to_string_pretty(&scenario)?);
+                return Ok(());
+            }
+            if a.trials > 1 || a.scenario.is_some() || a.no_planning || a.camera.is_some() {
+                anyhow::bail!("demo plug-socket takes only --seed and --out for now (--trials, --scenario, --no-planning and --camera are for demo pre-align)");
+            }
+            let out = a
+                .out
+                .clone()
+                .unwrap_or_else(|| run_folder::default_run_dir("plug-socket"));
+            let bar = indicatif::ProgressBar::new(
+                (scenario.step1.control.max_steps + scenario.max_steps) as u64,
+            )
+            .with_prefix("plug-socket");
+            let outcome = vservo::full_task::run_full_task(&scenario, a.seed, Some(&bar))?;
+            bar.finish_and_clear();
+            let s = vservo::full_task::write_full_task_folder(&out, &scenario, a.seed, &outcome)?;
+            println!(
+                "{}: converged={} steps={} sim_time={:.2}s position_error_mm=[{:.3}, {:.3}, {:.3}] orientation_error_deg=[{:.3}, {:.3}, {:.3}] switches={:?} status={}",
+                s.scenario, s.converged, s.steps, s.sim_time_s,
+                s.final_position_error_mm[0], s.final_position_error_mm[1], s.final_position_error_mm[2],
+                s.final_orientation_error_deg[0], s.final_orientation_error_deg[1], s.final_orientation_error_deg[2],
+                s.switches, s.status
+            );
+            println!("run folder: {}", out.display());
+            Ok(())
+        }
         Command::Demo(a) => {
             let mut scenario = match &a.scenario {
                 Some(p) => PreAlignScenario::by_name_or_file(p)?,

@@ -485,12 +485,22 @@ impl PreAlignLoop {
         let socket_from_tool = Isometry3::translation(0.0, 0.0, -spec.socket_terminal_m);
         let plug1 = cam_from_tool(ri) * plug_from_tool.inverse();
         let socket1 = cam_from_tool(li) * socket_from_tool.inverse();
-        let dp_given = Vector3::from(spec.position_mm) / 1000.0;
-        let r_given = rpy_isometry([0.0; 3], spec.orientation_deg.map(f64::to_radians)).rotation;
-        let attempts = if spec.random_directions { 500 } else { 1 };
+        let mut dp_given = Vector3::from(spec.position_mm) / 1000.0;
+        let mut r_given =
+            rpy_isometry([0.0; 3], spec.orientation_deg.map(f64::to_radians)).rotation;
+        if spec.axes == crate::scenario::ErrorAxes::Base {
+            let cb = self.cam_from_base.rotation;
+            dp_given = cb * dp_given;
+            r_given = cb * r_given * cb.inverse();
+        }
+        // Fixed errors: the paper does not say which object its error is measured from, so the
+        // opposite sign (start and goal swapped) is the second draw.
+        let attempts = if spec.random_directions { 500 } else { 2 };
         let mut why = String::new();
-        for _ in 0..attempts {
-            let (dp, r_err) = if spec.random_directions {
+        for attempt in 0..attempts {
+            let (dp, r_err) = if !spec.random_directions && attempt == 1 {
+                (-dp_given, r_given.inverse())
+            } else if spec.random_directions {
                 let (d, r) = random_offset(
                     rng,
                     [dp_given.norm() * 1000.0; 2],
@@ -545,13 +555,35 @@ impl PreAlignLoop {
                     }
                 }
                 if ok {
-                    break;
+                    // Every marker must also be unoccluded (the held objects and the arms may
+                    // hide one): checked on the renderer's ground truth.
+                    let truth = self.render_with_truth(&qs, 0)?;
+                    let hidden = truth.markers.iter().find(|m| {
+                        self.arms
+                            .iter()
+                            .any(|a| m.name.starts_with(&format!("{}/", a.side.name())))
+                            && !(m.in_image && m.visible_fraction > 0.98)
+                    });
+                    match hidden {
+                        None => break,
+                        Some(m) => {
+                            why = format!(
+                                "split {f}: marker {} is hidden at the start ({:.0} % visible)",
+                                m.name,
+                                100.0 * m.visible_fraction
+                            );
+                            ok = false;
+                        }
+                    }
                 }
                 if std::env::var_os("VSERVO_DEBUG_START").is_some() {
                     eprintln!("{why}");
                 }
             }
             if ok {
+                if attempt == 1 && !spec.random_directions {
+                    eprintln!("note: the relative error is applied with the opposite sign (the first sign has no reachable start with every marker visible: {why0})", why0 = why);
+                }
                 return Ok(qs);
             }
         }

@@ -186,6 +186,8 @@ pub struct RelativeErrorSpec {
     pub plug_terminal_m: f64,
     /// Terminal point of the socket along the left tool's z axis, metres (252 mm in the paper).
     pub socket_terminal_m: f64,
+    /// The axes the per-axis errors are given in.
+    pub axes: ErrorAxes,
     /// Monte Carlo: keep the magnitudes (norm of the position error, angle of the rotation error)
     /// but draw their directions at random from the trial seed (redrawn until every marker is
     /// visible at the start and both arms can reach it).
@@ -200,8 +202,20 @@ impl Default for RelativeErrorSpec {
             plug_terminal_m: 0.245,
             socket_terminal_m: 0.252,
             random_directions: false,
+            axes: ErrorAxes::Camera,
         }
     }
+}
+
+/// Axes of a relative pose error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ErrorAxes {
+    /// The fixed camera's axes (x right, y down, z forward).
+    #[default]
+    Camera,
+    /// The robot base axes.
+    Base,
 }
 
 /// Visual path planning (section 3 of dual-arm-multicamera-ibvs) for the pre-alignment loop.
