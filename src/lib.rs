@@ -12,5 +12,6 @@ pub mod plots;
 pub mod pre_align;
 pub mod run_folder;
 pub mod scenario;
+pub mod sequence_csv;
 pub mod track_blobs;
 pub mod track_line;

@@ -1,7 +1,6 @@
 //! `vservo track-blobs`: track grey-level blobs through an image sequence from seed pixels.
 
 use anyhow::{bail, Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
 use std::io::Write;
 use std::path::Path;
 use vservo_calib::ImagePoint;
@@ -50,18 +49,8 @@ pub fn track_blobs(
     let mut seq = ImageSequence::from_pattern(pattern)?;
     let numbers = seq.frame_numbers().to_vec();
     let mut tracker = BlobTracker::new(params.clone())?;
-    let file = std::fs::File::create(out)
-        .with_context(|| format!("output {}: cannot create", out.display()))?;
-    let mut w = std::io::BufWriter::new(file);
-    writeln!(w, "frame,index,u,v,area,status")?;
-    let bar = if progress {
-        ProgressBar::new(numbers.len() as u64).with_style(
-            ProgressStyle::with_template("[{bar:30}] {pos}/{len} frames")
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        )
-    } else {
-        ProgressBar::hidden()
-    };
+    let (mut w, bar) =
+        crate::sequence_csv::open(out, "frame,index,u,v,area,status", numbers.len(), progress)?;
     let mut stats = TrackStats { frames: 0, lost: 0 };
     let mut k = 0usize;
     while let Some(frame) = seq.next_frame()? {

@@ -2,7 +2,6 @@
 //! tracker, initialised from two points on the edge in the first frame.
 
 use anyhow::{bail, Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
 use std::io::Write;
 use std::path::Path;
 use vservo_calib::ImagePoint;
@@ -69,18 +68,12 @@ pub fn track_line(
     let mut seq = ImageSequence::from_pattern(pattern)?;
     let numbers = seq.frame_numbers().to_vec();
     let mut tracker = MeLineTracker::new(params.clone())?;
-    let file = std::fs::File::create(out)
-        .with_context(|| format!("output {}: cannot create", out.display()))?;
-    let mut w = std::io::BufWriter::new(file);
-    writeln!(w, "frame,a,b,c,rho,theta,sites,status")?;
-    let bar = if progress {
-        ProgressBar::new(numbers.len() as u64).with_style(
-            ProgressStyle::with_template("[{bar:30}] {pos}/{len} frames")
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        )
-    } else {
-        ProgressBar::hidden()
-    };
+    let (mut w, bar) = crate::sequence_csv::open(
+        out,
+        "frame,a,b,c,rho,theta,sites,status",
+        numbers.len(),
+        progress,
+    )?;
     let mut stats = TrackLineStats { frames: 0, lost: 0 };
     let mut k = 0usize;
     let mut previous: Option<u64> = None;

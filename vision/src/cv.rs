@@ -15,7 +15,7 @@ use crate::blob::{BlobKind, PixelRect, Polarity};
 use crate::error::{Result, VisionError};
 use crate::frame::FrameImage;
 
-fn cv_err(operation: &'static str) -> impl Fn(opencv::Error) -> VisionError {
+pub(crate) fn cv_err(operation: &'static str) -> impl Fn(opencv::Error) -> VisionError {
     move |e| VisionError::OpenCv {
         operation,
         message: e.message,
@@ -23,7 +23,7 @@ fn cv_err(operation: &'static str) -> impl Fn(opencv::Error) -> VisionError {
 }
 
 /// A `Mat` header over the grey buffer (no copy).
-fn gray_mat(img: &GrayImage) -> Result<BoxedRef<'_, Mat>> {
+pub(crate) fn gray_mat(img: &GrayImage) -> Result<BoxedRef<'_, Mat>> {
     let (w, h) = img.dimensions();
     let n = w as usize * h as usize;
     let data = img.as_raw().get(..n).ok_or(VisionError::OpenCv {

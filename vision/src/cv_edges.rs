@@ -3,30 +3,13 @@
 //! back as plain Rust data. Nothing here is public outside the crate.
 
 use image::GrayImage;
-use opencv::boxed_ref::BoxedRef;
 use opencv::core::{Mat, Rect, Vec2f, Vector};
 use opencv::imgproc;
 
 use crate::blob::PixelRect;
 use crate::error::{Result, VisionError};
 
-fn cv_err(operation: &'static str) -> impl Fn(opencv::Error) -> VisionError {
-    move |e| VisionError::OpenCv {
-        operation,
-        message: e.message,
-    }
-}
-
-/// A `Mat` header over the grey buffer (no copy).
-fn gray_mat(img: &GrayImage) -> Result<BoxedRef<'_, Mat>> {
-    let (w, h) = img.dimensions();
-    let n = w as usize * h as usize;
-    let data = img.as_raw().get(..n).ok_or(VisionError::OpenCv {
-        operation: "Mat from GrayImage",
-        message: "buffer shorter than width x height".into(),
-    })?;
-    Mat::new_rows_cols_with_data(h as i32, w as i32, data).map_err(cv_err("Mat from GrayImage"))
-}
+use crate::cv::{cv_err, gray_mat};
 
 /// Settings of [`canny_hough`].
 #[derive(Debug, Clone, Copy)]

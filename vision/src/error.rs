@@ -39,7 +39,7 @@ pub enum VisionError {
         message: String,
     },
     /// Parameters that cannot work (e.g. `min_area_px > max_area_px`).
-    #[error("invalid blob parameter `{field}`: {problem}")]
+    #[error("invalid parameter `{field}`: {problem}")]
     InvalidParams {
         /// The offending field.
         field: &'static str,

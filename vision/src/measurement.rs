@@ -103,6 +103,13 @@ pub enum LostReason {
     NoContrast,
     /// The feature was lost in an earlier frame and has not been re-initialised.
     PreviouslyLost,
+    /// Too few moving-edge sites support the line.
+    TooFewSites {
+        /// Sites that passed.
+        found: usize,
+        /// The minimum (`MeParams::min_sites`).
+        min: usize,
+    },
     /// The number of blobs found differs from the number expected.
     CountMismatch {
         /// How many blobs were found.
@@ -152,6 +159,9 @@ impl fmt::Display for LostReason {
             }
             LostReason::NoContrast => write!(f, "no contrast between blob and background"),
             LostReason::PreviouslyLost => write!(f, "lost earlier and not re-initialised"),
+            LostReason::TooFewSites { found, min } => {
+                write!(f, "only {found} edge sites support the line, {min} needed")
+            }
             LostReason::CountMismatch { found, expected } => {
                 write!(f, "found {found} blobs, expected {expected}")
             }

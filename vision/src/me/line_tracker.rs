@@ -392,9 +392,9 @@ impl MeLineTracker {
         if found == 0 {
             self.lose(LostReason::NoContrast)
         } else {
-            self.lose(LostReason::CountMismatch {
+            self.lose(LostReason::TooFewSites {
                 found,
-                expected: self.params.min_sites,
+                min: self.params.min_sites,
             })
         }
     }
