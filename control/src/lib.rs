@@ -5,7 +5,10 @@
 //! camera, the IBVS law with null-space joint-limit avoidance, serial-chain kinematics, the
 //! Yaskawa MOTOMAN SDA5F model, and the [`Robot`] trait with a kinematic [`SimRobot`].
 //!
-//! Equations are those of dual-arm-multicamera-ibvs, section 5.1 (Eq. 18-28). Conventions:
+//! Equations are those of dual-arm-multicamera-ibvs: section 5.1 (Eq. 18-28) here, the
+//! projective path planner of section 3 (Eq. 1-8) in [`path_planning`], and the multi-task IBVS of
+//! section 5.2 (Eq. 29-41) with the object features of section 4 in [`multitask`]; where the
+//! printed equations are inconsistent the module docs say so and what is implemented. Conventions:
 //! twists are `[v; ω]` (linear first); interaction matrices use the camera-velocity convention
 //! `ṡ = L v_c`; poses are `b_from_a`; angles in radians.
 //!
