@@ -33,11 +33,13 @@ pub mod eye_to_hand;
 pub mod feature_point;
 pub mod ik;
 pub mod kinematics;
+pub mod kr210;
 pub mod law;
 pub mod multitask;
 pub mod path_planning;
 pub mod robot;
 pub mod sda5f;
+pub mod uncalibrated;
 pub mod view;
 
 pub use error::{ControlError, Result};
