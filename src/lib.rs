@@ -8,6 +8,7 @@
 
 pub mod demo;
 pub mod full_task;
+pub mod mcap_info;
 pub mod plots;
 pub mod pre_align;
 pub mod run_folder;

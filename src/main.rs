@@ -26,6 +26,17 @@ enum Command {
     TrackBlobs(TrackBlobsArgs),
     /// Track one straight edge (moving edges) through an image sequence from two points on it.
     TrackLine(TrackLineArgs),
+    /// List the topics of an MCAP recording (schemas, message counts, time ranges).
+    Info(InfoArgs),
+}
+
+#[derive(Args)]
+struct InfoArgs {
+    /// The MCAP file.
+    file: PathBuf,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -187,6 +198,18 @@ fn run() -> Result<()> {
                 );
             }
             println!("run folder: {}", out.display());
+            Ok(())
+        }
+        Command::Info(a) => {
+            let i = vservo::mcap_info::info(&a.file)?;
+            if a.json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&vservo::mcap_info::info_json(&i))?
+                );
+            } else {
+                print!("{}", vservo::mcap_info::format_info(&a.file, &i));
+            }
             Ok(())
         }
         Command::TrackLine(a) => {

@@ -69,6 +69,15 @@ pub enum DatasetsError {
         /// Why (I/O or decoder error, as text).
         reason: String,
     },
+    /// An MCAP recording that cannot be read or written (bad magic, damaged record, unknown
+    /// schema, image that does not fit its declared size...).
+    #[error("mcap {path}: {problem}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, with where it was found.
+        problem: String,
+    },
 }
 
 /// Result alias of the datasets crate.

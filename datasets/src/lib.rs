@@ -30,6 +30,7 @@ pub mod image_sequence;
 pub mod intersect;
 pub mod marker_truth;
 pub mod markers;
+pub mod mcap;
 mod noise;
 pub mod objects;
 mod ray_table;

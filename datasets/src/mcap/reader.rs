@@ -1,0 +1,822 @@
+//! Reading MCAP files: memory-mapped, indexed through the summary's chunk indexes when the file
+//! has a summary, streamed record by record otherwise (and whenever the summary is missing or
+//! damaged).
+//!
+//! Robustness rules, checked on every record before anything is allocated:
+//! - a record's declared length must fit in what remains of the file;
+//! - a chunk's declared uncompressed size is at most [`max_uncompressed_chunk`] of its compressed
+//!   size (which itself fits in the file), so a crafted small file cannot make the reader
+//!   allocate gigabytes;
+//! - a chunk whose CRC does not match is an error naming its offset;
+//! - a damaged or truncated file yields every complete message before the damage, then one error
+//!   that says at which byte it stopped and how many messages were read.
+
+use super::cdr::Problem;
+use crate::error::{DatasetsError, Result};
+use ::mcap::records::{self, op, ChunkHeader, Record};
+use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// The 8 magic bytes at both ends of an MCAP file.
+pub const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+/// The largest uncompressed size accepted for a chunk of `compressed` bytes: 64 MiB, or 1024
+/// times the compressed size if larger (zstd and lz4 rarely exceed ~250:1 on camera frames),
+/// capped at 4 GiB.
+pub fn max_uncompressed_chunk(compressed: u64) -> u64 {
+    (compressed.saturating_mul(1024)).clamp(64 << 20, 4 << 30)
+}
+
+/// A schema as recorded.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SchemaInfo {
+    /// Schema id.
+    pub id: u16,
+    /// Schema name (`sensor_msgs/msg/Image`, `foxglove.RawImage`).
+    pub name: String,
+    /// Schema encoding (`ros2msg`, `protobuf`, `jsonschema`).
+    pub encoding: String,
+    /// Schema data (message definition text, FileDescriptorSet...).
+    pub data: Vec<u8>,
+}
+
+/// A channel with its schema.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelInfo {
+    /// Channel id.
+    pub id: u16,
+    /// Topic.
+    pub topic: String,
+    /// Message encoding (`cdr`, `protobuf`, `json`).
+    pub message_encoding: String,
+    /// The schema, `None` for schemaless channels.
+    pub schema: Option<Arc<SchemaInfo>>,
+    /// Channel metadata.
+    pub metadata: BTreeMap<String, String>,
+}
+
+impl ChannelInfo {
+    /// Schema name, or `""` without a schema.
+    pub fn schema_name(&self) -> &str {
+        self.schema.as_ref().map_or("", |s| s.name.as_str())
+    }
+}
+
+/// One message with its channel.
+#[derive(Debug, Clone)]
+pub struct McapMessage {
+    /// Its channel.
+    pub channel: Arc<ChannelInfo>,
+    /// Sequence number.
+    pub sequence: u32,
+    /// Log time, ns.
+    pub log_time: u64,
+    /// Publish time, ns.
+    pub publish_time: u64,
+    /// Serialized message.
+    pub data: Vec<u8>,
+}
+
+/// Counts and time range of one topic.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TopicInfo {
+    /// Topic.
+    pub topic: String,
+    /// Schema name.
+    pub schema_name: String,
+    /// Schema encoding.
+    pub schema_encoding: String,
+    /// Message encoding.
+    pub message_encoding: String,
+    /// Number of messages.
+    pub message_count: u64,
+    /// Earliest log time, ns (0 when there are no messages).
+    pub first_log_time_ns: u64,
+    /// Latest log time, ns.
+    pub last_log_time_ns: u64,
+}
+
+/// How the file was read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReadMode {
+    /// Through the summary's chunk indexes.
+    Indexed,
+    /// Record by record from the start.
+    Linear,
+}
+
+/// What `vservo info` shows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct McapInfo {
+    /// File size, bytes.
+    pub file_bytes: u64,
+    /// Profile from the header (`ros2`, ...).
+    pub profile: String,
+    /// How the topics were counted.
+    pub mode: ReadMode,
+    /// Topics, sorted by name.
+    pub topics: Vec<TopicInfo>,
+    /// Attachments: (name, media type, bytes).
+    pub attachments: Vec<(String, String, u64)>,
+    /// Metadata record names.
+    pub metadata: Vec<String>,
+    /// Chunks and their compressions.
+    pub chunks: Vec<String>,
+}
+
+enum Bytes {
+    Map(memmap2::Mmap),
+    Empty,
+}
+
+/// An open MCAP file.
+pub struct McapFile {
+    path: PathBuf,
+    bytes: Bytes,
+    summary: Option<::mcap::Summary>,
+}
+
+impl McapFile {
+    /// Map `path` and read its summary when it has a valid one.
+    pub fn open(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref().to_path_buf();
+        let file = std::fs::File::open(&path).map_err(|e| DatasetsError::Mcap {
+            path: path.clone(),
+            problem: format!("cannot open: {e}"),
+        })?;
+        let len = file.metadata().map(|m| m.len()).unwrap_or(0);
+        let bytes = if len == 0 {
+            Bytes::Empty
+        } else {
+            // SAFETY: the map is read-only; a file truncated by another process while mapped
+            // would fault, as with any mapped reader (mcap's own readers take the same risk).
+            match unsafe { memmap2::Mmap::map(&file) } {
+                Ok(m) => Bytes::Map(m),
+                Err(e) => {
+                    return Err(DatasetsError::Mcap {
+                        path,
+                        problem: format!("cannot map: {e}"),
+                    })
+                }
+            }
+        };
+        let mut f = Self {
+            path,
+            bytes,
+            summary: None,
+        };
+        f.check_magic()?;
+        f.summary = ::mcap::Summary::read(f.bytes()).ok().flatten();
+        Ok(f)
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The mapped bytes.
+    pub fn bytes(&self) -> &[u8] {
+        match &self.bytes {
+            Bytes::Map(m) => m,
+            Bytes::Empty => &[],
+        }
+    }
+
+    fn err(&self, problem: impl Into<String>) -> DatasetsError {
+        DatasetsError::Mcap {
+            path: self.path.clone(),
+            problem: problem.into(),
+        }
+    }
+
+    fn check_magic(&self) -> Result<()> {
+        let b = self.bytes();
+        if b.len() < MAGIC.len() {
+            return Err(self.err(format!(
+                "file of {} bytes is too short to be MCAP (bad magic)",
+                b.len()
+            )));
+        }
+        if &b[..8] != MAGIC {
+            return Err(self.err(format!(
+                "bad magic: starts with {:02x?}, not the MCAP magic",
+                &b[..8]
+            )));
+        }
+        Ok(())
+    }
+
+    /// How messages are read: indexed when a summary with chunk indexes was found.
+    pub fn mode(&self) -> ReadMode {
+        match &self.summary {
+            Some(s) if !s.chunk_indexes.is_empty() => ReadMode::Indexed,
+            _ => ReadMode::Linear,
+        }
+    }
+
+    /// Every message in file order.
+    pub fn messages(&self) -> Messages<'_> {
+        Messages::new(self, None)
+    }
+
+    /// The messages of the given topics, in file order (indexed reading skips the chunks that
+    /// hold none of them).
+    pub fn messages_on(&self, topics: &[&str]) -> Messages<'_> {
+        Messages::new(self, Some(topics.iter().map(|t| t.to_string()).collect()))
+    }
+
+    /// Every channel: from the summary when indexed, otherwise by a linear scan of the schema and
+    /// channel records (stopping at the first damage, which is reported).
+    pub fn channels(&self) -> Result<Vec<Arc<ChannelInfo>>> {
+        if let (ReadMode::Indexed, Some(s)) = (self.mode(), &self.summary) {
+            let mut v: Vec<_> = s.channels.values().map(|c| convert_channel(c)).collect();
+            v.sort_by_key(|c| c.id);
+            return Ok(v.into_iter().map(Arc::new).collect());
+        }
+        let mut it = self.messages();
+        it.channels_only = true;
+        for m in it.by_ref() {
+            m?;
+        }
+        let mut v: Vec<_> = it.channels.values().cloned().collect();
+        v.sort_by_key(|c| c.id);
+        Ok(v)
+    }
+
+    /// Topics with message counts and log-time ranges, plus attachments and metadata names.
+    /// Indexed files are summarised from their message indexes without decompressing a chunk.
+    pub fn info(&self) -> Result<McapInfo> {
+        let b = self.bytes();
+        let profile = header_profile(b).unwrap_or_default();
+        let mut per: BTreeMap<String, TopicInfo> = BTreeMap::new();
+        let add = |per: &mut BTreeMap<String, TopicInfo>, c: &ChannelInfo, t: u64| {
+            let e = per.entry(c.topic.clone()).or_insert_with(|| TopicInfo {
+                topic: c.topic.clone(),
+                schema_name: c.schema_name().to_string(),
+                schema_encoding: c
+                    .schema
+                    .as_ref()
+                    .map(|s| s.encoding.clone())
+                    .unwrap_or_default(),
+                message_encoding: c.message_encoding.clone(),
+                message_count: 0,
+                first_log_time_ns: u64::MAX,
+                last_log_time_ns: 0,
+            });
+            e.message_count += 1;
+            e.first_log_time_ns = e.first_log_time_ns.min(t);
+            e.last_log_time_ns = e.last_log_time_ns.max(t);
+        };
+        let mut mode = self.mode();
+        let mut chunks = Vec::new();
+        let mut indexed_ok = false;
+        if let (ReadMode::Indexed, Some(s)) = (mode, &self.summary) {
+            indexed_ok = true;
+            let mut tmp = BTreeMap::new();
+            for ci in &s.chunk_indexes {
+                chunks.push(if ci.compression.is_empty() {
+                    "none".to_string()
+                } else {
+                    ci.compression.clone()
+                });
+                match s.read_message_indexes(b, ci) {
+                    Ok(idx) => {
+                        for (ch, entries) in idx {
+                            let c = convert_channel(&ch);
+                            for e in entries {
+                                add(&mut tmp, &c, e.log_time);
+                            }
+                        }
+                    }
+                    Err(_) => {
+                        indexed_ok = false;
+                        break;
+                    }
+                }
+            }
+            if indexed_ok {
+                per = tmp;
+                // Channels without messages are listed too.
+                for c in s.channels.values() {
+                    let c = convert_channel(c);
+                    per.entry(c.topic.clone()).or_insert_with(|| TopicInfo {
+                        topic: c.topic.clone(),
+                        schema_name: c.schema_name().to_string(),
+                        schema_encoding: c
+                            .schema
+                            .as_ref()
+                            .map(|s| s.encoding.clone())
+                            .unwrap_or_default(),
+                        message_encoding: c.message_encoding.clone(),
+                        message_count: 0,
+                        first_log_time_ns: 0,
+                        last_log_time_ns: 0,
+                    });
+                }
+            }
+        }
+        if !indexed_ok {
+            mode = ReadMode::Linear;
+            chunks.clear();
+            let mut it = Messages::new_linear(self, None);
+            for m in it.by_ref() {
+                let m = m?;
+                add(&mut per, &m.channel, m.log_time);
+            }
+            chunks = it.chunk_compressions.clone();
+            for c in it.channels.values() {
+                per.entry(c.topic.clone()).or_insert_with(|| TopicInfo {
+                    topic: c.topic.clone(),
+                    schema_name: c.schema_name().to_string(),
+                    schema_encoding: c
+                        .schema
+                        .as_ref()
+                        .map(|s| s.encoding.clone())
+                        .unwrap_or_default(),
+                    message_encoding: c.message_encoding.clone(),
+                    message_count: 0,
+                    first_log_time_ns: 0,
+                    last_log_time_ns: 0,
+                });
+            }
+        }
+        let attachments = self
+            .attachments()?
+            .into_iter()
+            .map(|a| (a.name, a.media_type, a.data.len() as u64))
+            .collect();
+        let metadata = self.metadata()?.into_iter().map(|(n, _)| n).collect();
+        Ok(McapInfo {
+            file_bytes: b.len() as u64,
+            profile,
+            mode,
+            topics: per.into_values().collect(),
+            attachments,
+            metadata,
+            chunks,
+        })
+    }
+
+    /// Metadata records (name, key-values), in file order, read by a linear scan of the
+    /// top-level records (they are small and few).
+    pub fn metadata(&self) -> Result<Vec<(String, BTreeMap<String, String>)>> {
+        let mut out = Vec::new();
+        self.scan_top_level(|rec| {
+            if let Record::Metadata(m) = rec {
+                out.push((m.name, m.metadata));
+            }
+        })?;
+        Ok(out)
+    }
+
+    /// Attachments, in file order.
+    pub fn attachments(&self) -> Result<Vec<Attachment>> {
+        let mut out = Vec::new();
+        self.scan_top_level(|rec| {
+            if let Record::Attachment { header, data, .. } = rec {
+                out.push(Attachment {
+                    name: header.name,
+                    media_type: header.media_type,
+                    log_time: header.log_time,
+                    data: data.into_owned(),
+                });
+            }
+        })?;
+        Ok(out)
+    }
+
+    /// Visit every top-level record that is not a chunk or a message, up to the footer.
+    /// Damage stops the scan: everything before it was visited; a truncated tail is not an error
+    /// here (the message readers report it).
+    fn scan_top_level(&self, mut f: impl FnMut(Record<'_>)) -> Result<()> {
+        let b = self.bytes();
+        let mut pos = MAGIC.len();
+        while let Ok(Some((opcode, body, next))) = frame_at(b, pos) {
+            if opcode == op::FOOTER {
+                break;
+            }
+            if matches!(opcode, op::ATTACHMENT | op::METADATA) {
+                let rec = ::mcap::parse_record(opcode, body)
+                    .map_err(|e| self.err(format!("record at byte {pos}: {e}")))?;
+                f(rec);
+            }
+            pos = next;
+        }
+        Ok(())
+    }
+}
+
+/// An attachment record.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Attachment {
+    /// Name.
+    pub name: String,
+    /// Media type.
+    pub media_type: String,
+    /// Log time, ns.
+    pub log_time: u64,
+    /// Bytes.
+    pub data: Vec<u8>,
+}
+
+fn convert_channel(c: &::mcap::Channel<'_>) -> ChannelInfo {
+    ChannelInfo {
+        id: c.id,
+        topic: c.topic.clone(),
+        message_encoding: c.message_encoding.clone(),
+        schema: c.schema.as_ref().map(|s| {
+            Arc::new(SchemaInfo {
+                id: s.id,
+                name: s.name.clone(),
+                encoding: s.encoding.clone(),
+                data: s.data.to_vec(),
+            })
+        }),
+        metadata: c.metadata.clone(),
+    }
+}
+
+fn header_profile(b: &[u8]) -> Option<String> {
+    match frame_at(b, MAGIC.len()) {
+        Ok(Some((op::HEADER, body, _))) => match ::mcap::parse_record(op::HEADER, body) {
+            Ok(Record::Header(h)) => Some(h.profile),
+            _ => None,
+        },
+        _ => None,
+    }
+}
+
+/// One framed record: opcode, body, offset of the next record.
+type Framed<'a> = (u8, &'a [u8], usize);
+
+/// The record framed at `pos`: (opcode, body, offset of the next record). `Ok(None)` at the end
+/// of the buffer; an error when the frame does not fit.
+fn frame_at(b: &[u8], pos: usize) -> std::result::Result<Option<Framed<'_>>, Problem> {
+    if pos >= b.len() {
+        return Ok(None);
+    }
+    let rest = b.len() - pos;
+    if rest < 9 {
+        return Err(format!(
+            "truncated at byte {pos} of {}: {rest} bytes left, a record header needs 9",
+            b.len()
+        ));
+    }
+    let opcode = b[pos];
+    let mut l = [0u8; 8];
+    l.copy_from_slice(&b[pos + 1..pos + 9]);
+    let len = u64::from_le_bytes(l);
+    if len > (rest - 9) as u64 {
+        return Err(format!(
+            "truncated at byte {pos} of {}: {} record declares {len} bytes, {} remain",
+            b.len(),
+            opcode_name(opcode),
+            rest - 9
+        ));
+    }
+    let end = pos + 9 + len as usize;
+    Ok(Some((opcode, &b[pos + 9..end], end)))
+}
+
+fn opcode_name(opcode: u8) -> String {
+    match opcode {
+        op::HEADER => "header".into(),
+        op::FOOTER => "footer".into(),
+        op::SCHEMA => "schema".into(),
+        op::CHANNEL => "channel".into(),
+        op::MESSAGE => "message".into(),
+        op::CHUNK => "chunk".into(),
+        op::MESSAGE_INDEX => "message index".into(),
+        op::CHUNK_INDEX => "chunk index".into(),
+        op::ATTACHMENT => "attachment".into(),
+        op::ATTACHMENT_INDEX => "attachment index".into(),
+        op::STATISTICS => "statistics".into(),
+        op::METADATA => "metadata".into(),
+        op::METADATA_INDEX => "metadata index".into(),
+        op::SUMMARY_OFFSET => "summary offset".into(),
+        op::DATA_END => "data end".into(),
+        o => format!("opcode {o:#04x}"),
+    }
+}
+
+enum Cursor {
+    /// Top-level record offset.
+    Linear(usize),
+    /// Next chunk index (into the sorted chunk list).
+    Indexed(usize),
+}
+
+/// An iterator of messages (see [`McapFile::messages`]); after an error it ends.
+pub struct Messages<'f> {
+    file: &'f McapFile,
+    cursor: Cursor,
+    chunks: Vec<records::ChunkIndex>,
+    queue: VecDeque<McapMessage>,
+    schemas: HashMap<u16, Arc<SchemaInfo>>,
+    channels: HashMap<u16, Arc<ChannelInfo>>,
+    topics: Option<HashSet<String>>,
+    wanted_ids: Option<HashSet<u16>>,
+    yielded: u64,
+    done: bool,
+    channels_only: bool,
+    chunk_compressions: Vec<String>,
+}
+
+impl<'f> Messages<'f> {
+    fn new(file: &'f McapFile, topics: Option<HashSet<String>>) -> Self {
+        match (file.mode(), &file.summary) {
+            (ReadMode::Indexed, Some(s)) => {
+                let mut chunks = s.chunk_indexes.clone();
+                chunks.sort_by_key(|c| c.chunk_start_offset);
+                let channels: HashMap<u16, Arc<ChannelInfo>> = s
+                    .channels
+                    .iter()
+                    .map(|(id, c)| (*id, Arc::new(convert_channel(c))))
+                    .collect();
+                let wanted_ids = topics.as_ref().map(|t| {
+                    channels
+                        .values()
+                        .filter(|c| t.contains(&c.topic))
+                        .map(|c| c.id)
+                        .collect()
+                });
+                Self {
+                    cursor: Cursor::Indexed(0),
+                    chunks,
+                    channels,
+                    wanted_ids,
+                    ..Self::new_linear(file, topics)
+                }
+            }
+            _ => Self::new_linear(file, topics),
+        }
+    }
+
+    fn new_linear(file: &'f McapFile, topics: Option<HashSet<String>>) -> Self {
+        Self {
+            file,
+            cursor: Cursor::Linear(MAGIC.len()),
+            chunks: Vec::new(),
+            queue: VecDeque::new(),
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            topics,
+            wanted_ids: None,
+            yielded: 0,
+            done: false,
+            channels_only: false,
+            chunk_compressions: Vec::new(),
+        }
+    }
+
+    /// Messages yielded so far.
+    pub fn yielded(&self) -> u64 {
+        self.yielded
+    }
+
+    /// The channels seen so far.
+    pub fn known_channels(&self) -> Vec<Arc<ChannelInfo>> {
+        let mut v: Vec<_> = self.channels.values().cloned().collect();
+        v.sort_by_key(|c| c.id);
+        v
+    }
+
+    fn fail(&mut self, problem: String) -> DatasetsError {
+        self.done = true;
+        self.queue.clear();
+        self.file.err(format!(
+            "{problem} (stopped after {} complete messages)",
+            self.yielded
+        ))
+    }
+
+    fn wanted(&self, ch: &ChannelInfo) -> bool {
+        self.topics.as_ref().is_none_or(|t| t.contains(&ch.topic))
+    }
+
+    fn add_schema(&mut self, header: records::SchemaHeader, data: &[u8]) {
+        if header.id == 0 {
+            return;
+        }
+        self.schemas.entry(header.id).or_insert_with(|| {
+            Arc::new(SchemaInfo {
+                id: header.id,
+                name: header.name,
+                encoding: header.encoding,
+                data: data.to_vec(),
+            })
+        });
+    }
+
+    fn add_channel(&mut self, c: records::Channel) -> std::result::Result<(), Problem> {
+        if self.channels.contains_key(&c.id) {
+            return Ok(());
+        }
+        let schema = if c.schema_id == 0 {
+            None
+        } else {
+            Some(self.schemas.get(&c.schema_id).cloned().ok_or_else(|| {
+                format!(
+                    "channel {} (`{}`) refers to schema {} that was not defined before it",
+                    c.id, c.topic, c.schema_id
+                )
+            })?)
+        };
+        self.channels.insert(
+            c.id,
+            Arc::new(ChannelInfo {
+                id: c.id,
+                topic: c.topic,
+                message_encoding: c.message_encoding,
+                schema,
+                metadata: c.metadata,
+            }),
+        );
+        Ok(())
+    }
+
+    fn message(
+        &self,
+        header: records::MessageHeader,
+        data: &[u8],
+    ) -> std::result::Result<Option<McapMessage>, Problem> {
+        let Some(ch) = self.channels.get(&header.channel_id) else {
+            return Err(format!(
+                "message {} refers to channel {} that was not defined before it",
+                header.sequence, header.channel_id
+            ));
+        };
+        if !self.wanted(ch) || self.channels_only {
+            return Ok(None);
+        }
+        Ok(Some(McapMessage {
+            channel: ch.clone(),
+            sequence: header.sequence,
+            log_time: header.log_time,
+            publish_time: header.publish_time,
+            data: data.to_vec(),
+        }))
+    }
+
+    /// Decode one chunk into the queue (all or nothing).
+    fn read_chunk(
+        &mut self,
+        pos: usize,
+        header: ChunkHeader,
+        data: &[u8],
+    ) -> std::result::Result<(), Problem> {
+        let compression = header.compression.clone();
+        if !matches!(compression.as_str(), "" | "zstd" | "lz4") {
+            return Err(format!(
+                "chunk at byte {pos}: unsupported compression `{compression}` (supported: none, zstd, lz4)"
+            ));
+        }
+        let (c, u) = (header.compressed_size, header.uncompressed_size);
+        if compression.is_empty() && c != u {
+            return Err(format!(
+                "chunk at byte {pos}: uncompressed chunk declares {u} bytes of records but holds {c}"
+            ));
+        }
+        if u > max_uncompressed_chunk(c) {
+            return Err(format!(
+                "chunk at byte {pos}: declared uncompressed size {u} bytes is absurd for {c} compressed bytes (limit {})",
+                max_uncompressed_chunk(c)
+            ));
+        }
+        self.chunk_compressions.push(if compression.is_empty() {
+            "none".into()
+        } else {
+            compression
+        });
+        let reader = ::mcap::read::ChunkReader::new(header, data)
+            .map_err(|e| format!("chunk at byte {pos}: {e}"))?;
+        let mut records = Vec::new();
+        for r in reader {
+            match r {
+                Ok(r) => records.push(r),
+                Err(::mcap::McapError::BadChunkCrc { saved, calculated }) => {
+                    return Err(format!(
+                        "chunk at byte {pos}: bad CRC (stored {saved:#010x}, computed {calculated:#010x})"
+                    ))
+                }
+                Err(e) => return Err(format!("chunk at byte {pos}: {e}")),
+            }
+        }
+        let mut out = Vec::new();
+        for r in records {
+            match r {
+                Record::Schema { header, data } => self.add_schema(header, &data),
+                Record::Channel(c) => self
+                    .add_channel(c)
+                    .map_err(|e| format!("chunk at byte {pos}: {e}"))?,
+                Record::Message { header, data } => {
+                    if let Some(m) = self
+                        .message(header, &data)
+                        .map_err(|e| format!("chunk at byte {pos}: {e}"))?
+                    {
+                        out.push(m);
+                    }
+                }
+                _ => {}
+            }
+        }
+        self.queue.extend(out);
+        Ok(())
+    }
+
+    /// Advance through records until the queue has a message or the file ends.
+    fn fill(&mut self) -> std::result::Result<(), Problem> {
+        let file: &'f McapFile = self.file;
+        let b = file.bytes();
+        while self.queue.is_empty() && !self.done {
+            match self.cursor {
+                Cursor::Indexed(k) => {
+                    let Some(ci) = self.chunks.get(k).cloned() else {
+                        self.done = true;
+                        break;
+                    };
+                    self.cursor = Cursor::Indexed(k + 1);
+                    if let Some(ids) = &self.wanted_ids {
+                        if !ci.message_index_offsets.is_empty()
+                            && !ci.message_index_offsets.keys().any(|id| ids.contains(id))
+                        {
+                            continue;
+                        }
+                    }
+                    let pos = usize::try_from(ci.chunk_start_offset).unwrap_or(usize::MAX);
+                    match frame_at(b, pos)? {
+                        Some((op::CHUNK, body, _)) => {
+                            let (header, data) = parse_chunk(pos, body)?;
+                            self.read_chunk(pos, header, data)?;
+                        }
+                        _ => {
+                            return Err(format!(
+                                "chunk index points at byte {pos}, where there is no chunk"
+                            ))
+                        }
+                    }
+                }
+                Cursor::Linear(pos) => {
+                    let Some((opcode, body, next)) = frame_at(b, pos)? else {
+                        return Err(format!(
+                            "truncated at byte {pos}: the file ends without a data-end record or footer"
+                        ));
+                    };
+                    self.cursor = Cursor::Linear(next);
+                    match opcode {
+                        op::SCHEMA | op::CHANNEL | op::MESSAGE => {
+                            let rec = ::mcap::parse_record(opcode, body).map_err(|e| {
+                                format!("{} record at byte {pos}: {e}", opcode_name(opcode))
+                            })?;
+                            match rec {
+                                Record::Schema { header, data } => self.add_schema(header, &data),
+                                Record::Channel(c) => self.add_channel(c)?,
+                                Record::Message { header, data } => {
+                                    if let Some(m) = self.message(header, &data)? {
+                                        self.queue.push_back(m);
+                                    }
+                                }
+                                _ => {}
+                            }
+                        }
+                        op::CHUNK => {
+                            let (header, data) = parse_chunk(pos, body)?;
+                            self.read_chunk(pos, header, data)?;
+                        }
+                        op::DATA_END | op::FOOTER => {
+                            self.done = true;
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn parse_chunk(pos: usize, body: &[u8]) -> std::result::Result<(ChunkHeader, &[u8]), Problem> {
+    match ::mcap::parse_record(op::CHUNK, body) {
+        Ok(Record::Chunk {
+            header,
+            data: std::borrow::Cow::Borrowed(data),
+        }) => Ok((header, data)),
+        Ok(_) => Err(format!("record at byte {pos} is not a chunk")),
+        Err(e) => Err(format!("chunk record at byte {pos}: {e}")),
+    }
+}
+
+impl Iterator for Messages<'_> {
+    type Item = Result<McapMessage>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if let Err(p) = self.fill() {
+            return Some(Err(self.fail(p)));
+        }
+        let m = self.queue.pop_front()?;
+        self.yielded += 1;
+        Some(Ok(m))
+    }
+}
