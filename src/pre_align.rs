@@ -796,15 +796,31 @@ impl PreAlignLoop {
 
     /// One control period: render the frame at the current joints, track, command, integrate.
     pub fn step(&mut self) -> Result<StepRecord> {
+        let frame = self.next_frame()?;
+        self.step_on_frame(frame.as_ref())
+    }
+
+    /// The frame the next [`step`](Self::step) processes: rendered at the current joints, `None`
+    /// for step 0 (its features come from the tracker initialisation).
+    pub fn next_frame(&self) -> Result<Option<Frame>> {
+        if self.step_count == 0 {
+            return Ok(None);
+        }
+        let qs = self.joint_positions()?;
+        Ok(Some(self.render_at(&qs, self.step_count as u64)?))
+    }
+
+    /// One control period on a given frame (rendered by [`next_frame`](Self::next_frame) or
+    /// replayed from a recording): track, command, integrate. `None` keeps the current features.
+    pub fn step_on_frame(&mut self, frame: Option<&Frame>) -> Result<StepRecord> {
         let qs = self.joint_positions()?;
         let t_s = self.step_count as f64 * self.scenario.control.dt_s;
-        if self.step_count > 0 {
-            let frame = self.render_at(&qs, self.step_count as u64)?;
+        if let Some(frame) = frame {
             for arm in &mut self.arms {
                 if arm.stopped.is_some() {
                     continue;
                 }
-                let found = arm.tracker.track(&frame)?;
+                let found = arm.tracker.track(frame)?;
                 arm.take_measurements(&found, &format!("lost at t = {t_s:.2} s"));
             }
         }
