@@ -33,6 +33,7 @@ pub mod markers;
 pub mod mcap;
 mod noise;
 pub mod objects;
+pub mod peg_in_hole;
 mod ray_table;
 pub mod render;
 pub mod rod;
