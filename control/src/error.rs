@@ -51,6 +51,38 @@ pub enum ControlError {
         /// What is wrong with it.
         problem: String,
     },
+    /// A socket or thread operation of a robot driver failed.
+    #[error("{what}: {problem}")]
+    Io {
+        /// The operation (e.g. "RSI: bind 0.0.0.0:49152").
+        what: String,
+        /// The operating system's message.
+        problem: String,
+    },
+    /// A message from a controller does not follow its protocol.
+    #[error("{what}: malformed: {problem}")]
+    Protocol {
+        /// The message (e.g. "RSI telegram", "simple_message frame").
+        what: String,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// The controller stopped sending (RSI telegrams, MotoROS feedback) or answering.
+    #[error("{what}: controller silent for {silent_s:.3} s")]
+    ControllerSilent {
+        /// The link (e.g. "RSI 127.0.0.1:49152").
+        what: String,
+        /// How long nothing arrived, seconds.
+        silent_s: f64,
+    },
+    /// The safety layer or the controller stopped the robot; it stays stopped.
+    #[error("{what}: stopped: {reason}")]
+    Stopped {
+        /// The robot or link.
+        what: String,
+        /// Why it stopped.
+        reason: String,
+    },
 }
 
 /// Result alias of the control crate.

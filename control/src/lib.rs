@@ -58,5 +58,6 @@ pub use multitask::{
 pub use path_planning::{
     DualArmPlan, PlannedWaypoints, ProjectivePath, RelativeParams, RotationEigen,
 };
-pub use robot::{Robot, SimRobot};
+pub use robot::safety::{SafetyConfig, SafetyLayer};
+pub use robot::{Robot, SimRobot, SteppedRobot};
 pub use view::look_at;

@@ -1,33 +1,10 @@
-//! The [`Robot`] trait (joint state in, joint velocities out) and [`SimRobot`], a kinematic
-//! simulation of a [`SerialChain`].
+//! [`SimRobot`], a kinematic simulation of a [`SerialChain`].
 
 use nalgebra::DVector;
 
+use super::{saturation_scale, Robot, SteppedRobot};
 use crate::error::{check_positive, check_vector, ControlError, Result};
 use crate::kinematics::SerialChain;
-
-/// A robot driven by joint velocities: [`SimRobot`] and the real drivers implement it.
-pub trait Robot {
-    /// Number of joints.
-    fn dof(&self) -> usize;
-    /// Current joint positions, radians.
-    fn joint_positions(&self) -> Result<DVector<f64>>;
-    /// Commands joint velocities (rad/s), held until the next command. An implementation must
-    /// reject a non-finite or wrong-length command with an error, and stop the robot then.
-    fn command_joint_velocities(&mut self, qdot_rad_s: &DVector<f64>) -> Result<()>;
-    /// Commands zero velocity.
-    fn stop(&mut self) -> Result<()>;
-}
-
-/// Scale factor `s ∈ (0, 1]` such that `s·|qdot_i| <= max_i` for every joint (1 when nothing
-/// exceeds its limit). `qdot` and `max` must have the same length, `max` positive.
-pub(crate) fn saturation_scale(qdot: &DVector<f64>, max: &DVector<f64>) -> f64 {
-    qdot.iter()
-        .zip(max.iter())
-        .filter(|(v, _)| v.abs() > 0.0)
-        .map(|(v, m)| m / v.abs())
-        .fold(1.0, f64::min)
-}
 
 /// A kinematic simulation of a serial chain: it integrates the last joint-velocity command.
 ///
@@ -131,6 +108,20 @@ impl Robot for SimRobot {
     fn stop(&mut self) -> Result<()> {
         self.command_rad_s.fill(0.0);
         Ok(())
+    }
+}
+
+impl SteppedRobot for SimRobot {
+    fn chain(&self) -> &SerialChain {
+        &self.chain
+    }
+
+    fn advance(&mut self, dt_s: f64) -> Result<()> {
+        SimRobot::advance(self, dt_s)
+    }
+
+    fn limit_hits(&self) -> usize {
+        self.limit_hits
     }
 }
 

@@ -1,0 +1,1 @@
+//! Yaskawa MotoROS (ROS-Industrial simple_message over TCP).
