@@ -127,9 +127,26 @@ pub fn run_trial_keep(
     seed: u64,
     progress: Option<&ProgressBar>,
 ) -> Result<(RunOutcome, PreAlignLoop)> {
+    run_trial_recorded(scenario, seed, progress, None)
+}
+
+/// [`run_trial_keep`], recording the run as MCAP when `record` is given (see [`crate::record`]).
+pub fn run_trial_recorded(
+    scenario: &PreAlignScenario,
+    seed: u64,
+    progress: Option<&ProgressBar>,
+    record: Option<&crate::record::RecordOptions>,
+) -> Result<(RunOutcome, PreAlignLoop)> {
     let mut lp = PreAlignLoop::new(scenario.clone(), seed)?;
     let taught_frame = lp.taught_frame()?;
     let first_frame = lp.render_at(&lp.joint_positions()?, 0)?;
+    let mut recorder = match record {
+        Some(r) => Some(
+            crate::record::RunRecorder::create(r, scenario, seed, &lp, &taught_frame)
+                .with_context(|| format!("recording {}", r.path.display()))?,
+        ),
+        None => None,
+    };
     let initial: Vec<(f64, f64)> = lp
         .arms
         .iter()
@@ -139,7 +156,12 @@ pub fn run_trial_keep(
     let mut margin_min = f64::INFINITY;
     let mut status = String::from("ok");
     loop {
-        let rec = lp.step()?;
+        let frame = lp.next_frame()?;
+        let step = lp.step_count;
+        let rec = lp.step_on_frame(frame.as_ref())?;
+        if let Some(r) = recorder.as_mut() {
+            r.record_step(step, frame.as_ref().unwrap_or(&first_frame), &rec)?;
+        }
         for a in &rec.arms {
             margin_min = margin_min.min(a.limit_margin_rad);
         }
@@ -160,6 +182,9 @@ pub fn run_trial_keep(
             );
             break;
         }
+    }
+    if let Some(r) = recorder {
+        r.finish()?;
     }
     let stops: Vec<String> = lp.arms.iter().filter_map(|a| a.stopped.clone()).collect();
     if !stops.is_empty() {
@@ -422,8 +447,9 @@ fn run_with_comparison(
     seed: u64,
     bar: Option<&ProgressBar>,
     out: Option<&Path>,
+    record: Option<&crate::record::RecordOptions>,
 ) -> Result<RunOutcome> {
-    let mut outcome = run_trial(scenario, seed, bar)?;
+    let mut outcome = run_trial_recorded(scenario, seed, bar, record)?.0;
     if scenario.control.planning.enabled {
         let mut plain = scenario.clone();
         plain.control.planning.enabled = false;
@@ -444,6 +470,17 @@ pub fn demo_pre_align(
     seed: u64,
     trials: usize,
 ) -> Result<RunSummary> {
+    demo_pre_align_recorded(scenario, out, seed, trials, None)
+}
+
+/// [`demo_pre_align`], recording the (first) trial as MCAP when `record` is given.
+pub fn demo_pre_align_recorded(
+    scenario: &PreAlignScenario,
+    out: &Path,
+    seed: u64,
+    trials: usize,
+    record: Option<&crate::record::RecordOptions>,
+) -> Result<RunSummary> {
     run_folder::create(out)?;
     let style = ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps {msg}")
         .unwrap_or_else(|_| ProgressStyle::default_bar());
@@ -451,7 +488,7 @@ pub fn demo_pre_align(
         let bar = ProgressBar::new(scenario.control.max_steps as u64)
             .with_style(style)
             .with_prefix(scenario.name.clone());
-        let outcome = run_with_comparison(scenario, seed, Some(&bar), Some(out))?;
+        let outcome = run_with_comparison(scenario, seed, Some(&bar), Some(out), record)?;
         bar.finish_and_clear();
         write_run_folder(out, &outcome)?;
         return Ok(outcome.summary);
@@ -466,7 +503,7 @@ pub fn demo_pre_align(
     let mut first: Option<RunOutcome> = None;
     for t in 0..trials {
         let s = seed.wrapping_add(t as u64);
-        let outcome = run_with_comparison(&scenario, s, None, None)
+        let outcome = run_with_comparison(&scenario, s, None, None, record.filter(|_| t == 0))
             .with_context(|| format!("trial {t} (seed {s})"))?;
         rows.push(TrialRow::new(t, &outcome.summary));
         bar.inc(1);

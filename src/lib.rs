@@ -11,6 +11,8 @@ pub mod full_task;
 pub mod mcap_info;
 pub mod plots;
 pub mod pre_align;
+pub mod record;
+pub mod replay;
 pub mod run_folder;
 pub mod scenario;
 pub mod sequence_csv;

@@ -28,6 +28,9 @@ enum Command {
     TrackLine(TrackLineArgs),
     /// List the topics of an MCAP recording (schemas, message counts, time ranges).
     Info(InfoArgs),
+    /// Feed the frames of a recorded run through the same vision and control configuration and
+    /// compare the commands with the recorded ones.
+    Replay(ReplayArgs),
 }
 
 #[derive(Args)]
@@ -76,6 +79,31 @@ struct DemoArgs {
     /// Print the scenario as JSON and exit.
     #[arg(long)]
     print_scenario: bool,
+    /// Record the run as MCAP to this file (default: run.mcap in the run folder; pre-align only).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Do not write run.mcap.
+    #[arg(long)]
+    no_record: bool,
+    /// How recorded frames are stored: raw (bit-exact), png (lossless) or jpeg (lossy).
+    #[arg(long, value_enum, default_value_t = FramesArg::Raw)]
+    frames: FramesArg,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FramesArg {
+    /// sensor_msgs/msg/Image, raw pixels.
+    Raw,
+    /// sensor_msgs/msg/CompressedImage, PNG.
+    Png,
+    /// sensor_msgs/msg/CompressedImage, JPEG (quality 90).
+    Jpeg,
+}
+
+#[derive(Args)]
+struct ReplayArgs {
+    /// A run recording (run.mcap of `vservo demo pre-align`).
+    file: PathBuf,
 }
 
 #[derive(Args)]
@@ -175,7 +203,19 @@ fn run() -> Result<()> {
                 .out
                 .clone()
                 .unwrap_or_else(|| run_folder::default_run_dir("pre-align"));
-            let s = demo::demo_pre_align(&scenario, &out, a.seed, a.trials)?;
+            let record = (!a.no_record).then(|| vservo::record::RecordOptions {
+                path: a.record.clone().unwrap_or_else(|| out.join("run.mcap")),
+                frames: match a.frames {
+                    FramesArg::Raw => vservo_datasets::mcap::FrameCompression::Raw,
+                    FramesArg::Png => vservo_datasets::mcap::FrameCompression::Png,
+                    FramesArg::Jpeg => vservo_datasets::mcap::FrameCompression::Jpeg,
+                },
+            });
+            let s =
+                demo::demo_pre_align_recorded(&scenario, &out, a.seed, a.trials, record.as_ref())?;
+            if let Some(r) = &record {
+                println!("recording: {}", r.path.display());
+            }
             println!(
                 "{}: converged={} steps={} sim_time={:.2}s feature_error={:.3}px position_error_mm=[{:.3}, {:.3}, {:.3}] orientation_error_deg=[{:.3}, {:.3}, {:.3}] status={}",
                 s.scenario,
@@ -199,6 +239,25 @@ fn run() -> Result<()> {
             }
             println!("run folder: {}", out.display());
             Ok(())
+        }
+        Command::Replay(a) => {
+            let r = vservo::replay::replay(&a.file, true)?;
+            if !r.setup_frames_identical {
+                println!("note: the frames rendered at set-up differ from the recorded ones (lossy frames?)");
+            }
+            match &r.first_difference {
+                None => {
+                    println!(
+                        "identical: {} steps, {} joint velocities compared bit for bit",
+                        r.steps, r.values_compared
+                    );
+                    Ok(())
+                }
+                Some(d) => {
+                    println!("first difference: {d}");
+                    std::process::exit(2);
+                }
+            }
         }
         Command::Info(a) => {
             let i = vservo::mcap_info::info(&a.file)?;
