@@ -5,23 +5,38 @@ use vservo_calib::ImagePoint;
 
 use super::params::MeParams;
 
-/// Number of oriented masks: one per degree of the normal's angle in `[0°, 180°)`; the angles
-/// in `[180°, 360°)` use the same masks with the opposite sign.
+/// Number of distinct oriented masks: one per degree of the normal's angle in `[0°, 180°)`; the
+/// angles in `[180°, 360°)` use the same masks with the opposite sign.
 pub const ME_MASK_COUNT: usize = 180;
 
 /// The bank of oriented step-edge masks (`mask_size × mask_size`, one per degree).
 ///
-/// The weight of the cell at offset `(du, dv)` from the centre is `clamp(2 x, -1, 1)` with
-/// `x = du cos α + dv sin α` its signed distance to the edge through the centre (α = the angle
-/// of the normal): +1 on the `+normal` side, -1 on the other, a linear ramp over the centre
-/// cells. Weights are divided by the sum of the positive weights, so the response to an ideal
-/// step of height `h` grey levels through the centre is `h` (grey levels, brighter on the
-/// `+normal` side = positive).
+/// The mask of the normal angle `α` (quantised to the degree) lives on its own square grid of
+/// `mask_size × mask_size` cells rotated by `α`: cell `(i, j)` sits at
+/// `(i - h) n + (j - h) t` from the centre (`h = mask_size / 2`, `n = (cos α, sin α)` the normal,
+/// `t` the tangent) and is read from the image by bilinear interpolation. Its weight is
+/// `clamp(2 (i - h), -1, 1)`: +1 on the `+normal` side, -1 on the other, 0 on the centre row
+/// (a linear ramp over the centre cells); weights are divided by the sum of the positive
+/// weights, so the response to an ideal step of height `h` grey levels through the centre is
+/// `h` (grey levels, brighter on the `+normal` side = positive). The masks of `α` and `α + 180°`
+/// are each other's negatives.
+///
+/// Because the weight only depends on the across-edge row `i`, the candidates of one site
+/// search (every pixel along the normal) share their rows: [`search_site`] samples the strip
+/// once, sums each row along the tangent, and correlates that profile with the weights. This
+/// is exactly the per-candidate mask response, at a fraction of the cost (measured in
+/// `vision/benches/me_lines.rs`).
+///
+/// Earlier versions laid the masks on the image's own pixel grid (weights from the projected
+/// distance of each axis-aligned cell); the rotated grid gives the same response on an
+/// axis-aligned edge and a more isotropic one on oblique edges.
 #[derive(Debug, Clone)]
 pub struct EdgeMasks {
     size: usize,
-    /// `ME_MASK_COUNT × size²` weights, row-major per mask.
-    weights: Vec<f32>,
+    /// Across-edge weights `w_i / Σ positive`, divided by `size` (the row sum is a sum).
+    row_weights: Vec<f32>,
+    /// `(cos α, sin α)` of every degree in `[0°, 360°)`.
+    directions: Vec<(f64, f64)>,
 }
 
 impl EdgeMasks {
@@ -29,19 +44,22 @@ impl EdgeMasks {
     pub fn new(size: u32) -> Self {
         let size = size as usize;
         let h = (size / 2) as f64;
-        let mut weights = Vec::with_capacity(ME_MASK_COUNT * size * size);
-        for k in 0..ME_MASK_COUNT {
-            let (s, c) = (k as f64).to_radians().sin_cos();
-            let mask: Vec<f64> = (0..size * size)
-                .map(|i| {
-                    let (dv, du) = ((i / size) as f64 - h, (i % size) as f64 - h);
-                    (2.0 * (du * c + dv * s)).clamp(-1.0, 1.0)
-                })
-                .collect();
-            let pos: f64 = mask.iter().filter(|w| **w > 0.0).sum();
-            weights.extend(mask.iter().map(|w| (w / pos) as f32));
+        let raw: Vec<f64> = (0..size)
+            .map(|i| (2.0 * (i as f64 - h)).clamp(-1.0, 1.0))
+            .collect();
+        let pos: f64 = size as f64 * raw.iter().filter(|w| **w > 0.0).sum::<f64>();
+        let row_weights = raw.iter().map(|w| (w / pos) as f32).collect();
+        let directions = (0..2 * ME_MASK_COUNT)
+            .map(|deg| {
+                let (s, c) = (deg as f64).to_radians().sin_cos();
+                (c, s)
+            })
+            .collect();
+        EdgeMasks {
+            size,
+            row_weights,
+            directions,
         }
-        EdgeMasks { size, weights }
     }
 
     /// Side of the masks, pixels.
@@ -49,57 +67,137 @@ impl EdgeMasks {
         self.size
     }
 
-    /// The mask for a normal at `angle_rad` (nearest degree) and its sign.
-    fn mask_for(&self, angle_rad: f64) -> (&[f32], f32) {
+    /// The normal `(cos α, sin α)` of the mask used for `angle_rad` (nearest degree).
+    pub fn quantised_normal(&self, angle_rad: f64) -> (f64, f64) {
         let deg = angle_rad.to_degrees().round().rem_euclid(360.0) as usize % 360;
-        let (k, sign) = if deg >= ME_MASK_COUNT {
-            (deg - ME_MASK_COUNT, -1.0)
-        } else {
-            (deg, 1.0)
+        self.directions[deg]
+    }
+
+    /// Line sums along the tangent of `rows` consecutive across-edge rows of the rotated grid,
+    /// the first row at `first` rows (along `n`) from `(u, v)`: `out[r]` is `None` when a cell of
+    /// row `r` falls outside the image.
+    fn row_sums(
+        &self,
+        image: &GrayImage,
+        (c, s): (f64, f64),
+        (u, v): (f64, f64),
+        first: i64,
+        out: &mut [f32],
+    ) {
+        let h = (self.size / 2) as f64;
+        let (w, ht) = image.dimensions();
+        let (wmax, hmax) = (f64::from(w) - 1.0, f64::from(ht) - 1.0);
+        let stride = w as usize;
+        let data = image.as_raw();
+        // Cells are read by bilinear interpolation in fixed point, positions in 1/1024 px
+        // (interpolation error below 0.1 grey level on the steepest 8-bit edge).
+        const BITS: u32 = 10;
+        const ONE: i64 = 1 << BITS;
+        let fix = |x: f64| (x * ONE as f64).round() as i64;
+        let (step_u, step_v) = (fix(-s), fix(c));
+        let sample = |pu: i64, pv: i64| -> u64 {
+            let (u0, v0) = ((pu >> BITS) as usize, (pv >> BITS) as usize);
+            let (fu, fv) = ((pu & (ONE - 1)) as u64, (pv & (ONE - 1)) as u64);
+            let i0 = v0 * stride + u0;
+            let (p00, p10) = (u64::from(data[i0]), u64::from(data[i0 + 1]));
+            let (p01, p11) = (
+                u64::from(data[i0 + stride]),
+                u64::from(data[i0 + stride + 1]),
+            );
+            let top = p00 * (ONE as u64 - fu) + p10 * fu;
+            let bottom = p01 * (ONE as u64 - fu) + p11 * fu;
+            top * (ONE as u64 - fv) + bottom * fv
         };
-        let n = self.size * self.size;
-        (&self.weights[k * n..(k + 1) * n], sign)
+        let scale = 1.0 / (ONE * ONE) as f32;
+        // The strip is a rotated rectangle: when its four corners are inside the image (with a
+        // margin for the fixed-point rounding), every cell is (convexity), and no cell needs a
+        // test.
+        let margin = 0.01;
+        let (a0, a1) = (first as f64, (first + out.len() as i64 - 1) as f64);
+        let all_inside = [(a0, -h), (a0, h), (a1, -h), (a1, h)]
+            .iter()
+            .all(|&(a, b)| {
+                let (pu, pv) = (u + a * c - b * s, v + a * s + b * c);
+                pu >= margin && pv >= margin && pu < wmax - margin && pv < hmax - margin
+            });
+        for (r, slot) in out.iter_mut().enumerate() {
+            let a = (first + r as i64) as f64;
+            // First cell of the row, then steps along the tangent t = (-sin α, cos α).
+            let (pu, pv) = (u + a * c + h * s, v + a * s - h * c);
+            let ok = all_inside
+                || (0..self.size).all(|j| {
+                    let b = j as f64;
+                    let (qu, qv) = (pu - b * s, pv + b * c);
+                    qu >= margin && qv >= margin && qu < wmax - margin && qv < hmax - margin
+                });
+            let mut acc = 0u64;
+            if ok {
+                let (mut qu, mut qv) = (fix(pu), fix(pv));
+                for _ in 0..self.size {
+                    acc += sample(qu, qv);
+                    qu += step_u;
+                    qv += step_v;
+                }
+            }
+            *slot = if ok { acc as f32 * scale } else { f32::NAN };
+        }
+    }
+
+    /// Responses of the mask of `angle_rad` centred at `(u, v) + k n` for every `k` in
+    /// `-range..=range` (`n` the quantised normal), into `out[k + range]`; NaN where the mask
+    /// does not fit in the image. Returns `n`.
+    pub(crate) fn responses_along_normal(
+        &self,
+        image: &GrayImage,
+        angle_rad: f64,
+        (u, v): (f64, f64),
+        range: i64,
+        out: &mut [f64],
+    ) -> (f64, f64) {
+        let n = self.quantised_normal(angle_rad);
+        let h = (self.size / 2) as i64;
+        let candidates = (2 * range + 1) as usize;
+        let rows = candidates + self.size - 1;
+        let (mut stack, mut heap) = ([f32::NAN; SCRATCH], Vec::new());
+        let sums = scratch(&mut stack, &mut heap, rows, f32::NAN);
+        self.row_sums(image, n, (u, v), -range - h, sums);
+        for (k, slot) in out.iter_mut().take(candidates).enumerate() {
+            // A NaN row (outside the image) makes the response NaN.
+            let acc: f32 = self
+                .row_weights
+                .iter()
+                .zip(&sums[k..k + self.size])
+                .map(|(w, p)| w * p)
+                .sum();
+            *slot = f64::from(acc);
+        }
+        n
     }
 
     /// Response of the mask of `angle_rad` centred at the sub-pixel point `(u, v)` (bilinear
     /// interpolation of the image), grey levels; `None` when the mask does not fit in the image.
     pub fn response(&self, image: &GrayImage, angle_rad: f64, u: f64, v: f64) -> Option<f64> {
-        let (mask, sign) = self.mask_for(angle_rad);
-        let h = (self.size / 2) as f64;
-        let (u0f, v0f) = ((u - h).floor(), (v - h).floor());
-        let (w, ht) = image.dimensions();
-        if !(u0f >= 0.0 && v0f >= 0.0) {
-            return None;
-        }
-        let (u0, v0) = (u0f as usize, v0f as usize);
-        if u0 + self.size >= w as usize || v0 + self.size >= ht as usize {
-            return None;
-        }
-        let (fu, fv) = ((u - h - u0f) as f32, (v - h - v0f) as f32);
-        let (w00, w10, w01, w11) = (
-            (1.0 - fu) * (1.0 - fv),
-            fu * (1.0 - fv),
-            (1.0 - fu) * fv,
-            fu * fv,
-        );
-        let stride = w as usize;
-        let data = image.as_raw();
-        let mut acc = 0.0f32;
-        for i in 0..self.size {
-            let r0 = (v0 + i) * stride + u0;
-            let r1 = r0 + stride;
-            let row0 = data.get(r0..r0 + self.size + 1)?;
-            let row1 = data.get(r1..r1 + self.size + 1)?;
-            let mrow = &mask[i * self.size..(i + 1) * self.size];
-            for j in 0..self.size {
-                let p = w00 * f32::from(row0[j])
-                    + w10 * f32::from(row0[j + 1])
-                    + w01 * f32::from(row1[j])
-                    + w11 * f32::from(row1[j + 1]);
-                acc += mrow[j] * p;
-            }
-        }
-        Some(f64::from(sign * acc))
+        let mut out = [f64::NAN];
+        self.responses_along_normal(image, angle_rad, (u, v), 0, &mut out);
+        out[0].is_finite().then_some(out[0])
+    }
+}
+
+/// Stack scratch length of a site search (candidates, rows); longer searches use the heap.
+const SCRATCH: usize = 64;
+
+/// `len` cells of `stack` when they fit, else of `heap`, all set to `fill`.
+fn scratch<'a, T: Copy>(
+    stack: &'a mut [T; SCRATCH],
+    heap: &'a mut Vec<T>,
+    len: usize,
+    fill: T,
+) -> &'a mut [T] {
+    if len <= SCRATCH {
+        &mut stack[..len]
+    } else {
+        heap.resize(len, fill);
+        heap
     }
 }
 
@@ -121,7 +219,8 @@ pub(crate) enum Reference {
     Strongest(f64),
 }
 
-/// Search the edge along the normal (angle `normal_rad`) of `from`, at integer offsets in
+/// Search the edge along the normal (angle `normal_rad`, quantised to the degree of its mask) of
+/// `from`, at integer offsets in
 /// `-range..=range`: candidates whose |response| reaches the threshold and (with a previous
 /// response) whose ratio to it lies in `(1 - mu1, 1 + mu2)`; the ratio closest to 1 wins (ties:
 /// nearest offset). The winner is then moved to the local maximum of |response| and refined to
@@ -135,16 +234,12 @@ pub(crate) fn search_site(
     reference: Reference,
 ) -> Option<MeSite> {
     let range = params.range_px as i64;
-    let (s, c) = normal_rad.sin_cos();
     let n = (2 * range + 1) as usize;
-    let mut resp: [f64; 401] = [f64::NAN; 401];
-    for (idx, k) in (-range..=range).enumerate() {
-        let kf = k as f64;
-        if let Some(r) = masks.response(image, normal_rad, from.u_px + kf * c, from.v_px + kf * s) {
-            resp[idx] = r;
-        }
-    }
-    let resp = &resp[..n];
+    let (mut stack, mut heap) = ([f64::NAN; SCRATCH], Vec::new());
+    let resp = scratch(&mut stack, &mut heap, n, f64::NAN);
+    let (c, s) =
+        masks.responses_along_normal(image, normal_rad, (from.u_px, from.v_px), range, resp);
+    let resp = &*resp;
     let mut best: Option<(usize, f64)> = None;
     for (idx, &r) in resp.iter().enumerate() {
         if !(r.abs() >= params.threshold_grey) {
@@ -232,6 +327,68 @@ mod tests {
             .unwrap();
         assert!((r + r180).abs() < 1e-3);
         assert!(masks.response(&img, 0.0, 1.0, 20.0).is_none());
+    }
+
+    /// The shared-row computation of [`EdgeMasks::responses_along_normal`] against a direct
+    /// evaluation of each candidate's rotated 2-D mask, cell by cell, on an oblique textured
+    /// image.
+    #[test]
+    fn profile_responses_equal_the_direct_mask_responses() {
+        let img = GrayImage::from_fn(80, 70, |x, y| {
+            let (x, y) = (x as f64, y as f64);
+            let edge = if 0.8 * x + 0.6 * y > 45.0 {
+                170.0
+            } else {
+                40.0
+            };
+            Luma([(edge + 20.0 * (0.3 * x).sin() * (0.2 * y).cos()).round() as u8])
+        });
+        let bilinear = |u: f64, v: f64| {
+            let (u0, v0) = (u.floor(), v.floor());
+            let (fu, fv) = (u - u0, v - v0);
+            let p = |du: u32, dv: u32| f64::from(img.get_pixel(u0 as u32 + du, v0 as u32 + dv)[0]);
+            (1.0 - fu) * (1.0 - fv) * p(0, 0)
+                + fu * (1.0 - fv) * p(1, 0)
+                + (1.0 - fu) * fv * p(0, 1)
+                + fu * fv * p(1, 1)
+        };
+        for size in [3u32, 5, 7] {
+            let masks = EdgeMasks::new(size);
+            let h = (size / 2) as f64;
+            for angle_deg in [0.0f64, 36.9, 90.0, 143.0, 216.9, 300.4] {
+                let angle = angle_deg.to_radians();
+                let (c, s) = masks.quantised_normal(angle);
+                let (ac, as_) = (
+                    angle_deg.round().to_radians().cos(),
+                    angle_deg.round().to_radians().sin(),
+                );
+                assert!((c - ac).abs() < 1e-12 && (s - as_).abs() < 1e-12);
+                let mut out = [f64::NAN; 21];
+                masks.responses_along_normal(&img, angle, (40.3, 33.7), 10, &mut out);
+                for (idx, got) in out.iter().enumerate() {
+                    let k = idx as f64 - 10.0;
+                    let (cu, cv) = (40.3 + k * c, 33.7 + k * s);
+                    let (mut acc, mut pos) = (0.0, 0.0);
+                    for i in 0..size {
+                        for j in 0..size {
+                            let (a, b) = (i as f64 - h, j as f64 - h);
+                            let w = (2.0 * a).clamp(-1.0, 1.0);
+                            if w > 0.0 {
+                                pos += w;
+                            }
+                            acc += w * bilinear(cu + a * c - b * s, cv + a * s + b * c);
+                        }
+                    }
+                    let want = acc / pos;
+                    assert!(got.is_finite(), "inside the image");
+                    // Fixed-point positions (1/1024 px): within 0.05 grey level.
+                    assert!(
+                        (got - want).abs() < 0.05,
+                        "size {size} angle {angle_deg} k {k}: {got} vs {want}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
