@@ -17,7 +17,7 @@ use vservo_calib::{Camera, ImagePoint};
 use vservo_control::ik::{solve_ik, IkOptions};
 use vservo_control::{
     eye_to_hand_point_jacobian, ibvs_step, look_at, rpy_isometry, sda5f, DualArmPlan,
-    PlannedWaypoints, Robot, SerialChain, SimRobot,
+    PlannedWaypoints, SerialChain, SimRobot, SteppedRobot,
 };
 use vservo_datasets::{
     marker_layout_m, marker_plate, render, FramePoses, Material, Primitive, RenderOptions,
@@ -25,12 +25,13 @@ use vservo_datasets::{
 };
 use vservo_vision::{Blob, BlobTracker, Frame, FrameImage, Tracked};
 
-/// Everything about one arm during a run.
-pub struct ArmLoop {
+/// Everything about one arm during a run. `R` is the robot: the kinematic [`SimRobot`] by default,
+/// or a driver of a real or fake controller ([`PreAlignLoop::with_robots`]).
+pub struct ArmLoop<R = SimRobot> {
     /// Which arm.
     pub side: Side,
-    /// The simulated arm.
-    pub robot: SimRobot,
+    /// The arm (simulated, or a controller's driver).
+    pub robot: R,
     /// Joint positions at the taught pose.
     pub taught_q: DVector<f64>,
     /// Taught tool pose.
@@ -53,7 +54,7 @@ pub struct ArmLoop {
     pub last_qdot: DVector<f64>,
 }
 
-impl ArmLoop {
+impl<R: SteppedRobot> ArmLoop<R> {
     /// Frame id of the plate in the scene.
     pub fn plate_frame(&self) -> String {
         format!("{}_plate", self.side.name())
@@ -184,8 +185,8 @@ pub struct PlanState {
     pub switches: Vec<WaypointSwitch>,
 }
 
-/// The whole closed loop: world, camera, arms.
-pub struct PreAlignLoop {
+/// The whole closed loop: world, camera, arms (driving robots `R`, see [`ArmLoop`]).
+pub struct PreAlignLoop<R = SimRobot> {
     /// The scenario it runs.
     pub scenario: PreAlignScenario,
     /// The fixed camera.
@@ -195,7 +196,7 @@ pub struct PreAlignLoop {
     /// The scene drawn by the renderer.
     pub scene: Scene,
     /// Both arms.
-    pub arms: Vec<ArmLoop>,
+    pub arms: Vec<ArmLoop<R>>,
     /// Steps done.
     pub step_count: usize,
     /// Trial seed (noise of every frame derives from it).
@@ -207,7 +208,7 @@ pub struct PreAlignLoop {
 }
 
 /// Frame poses of the scene for the given joint positions.
-fn frame_poses(arms: &[ArmLoop], qs: &[DVector<f64>]) -> Result<FramePoses> {
+fn frame_poses<R: SteppedRobot>(arms: &[ArmLoop<R>], qs: &[DVector<f64>]) -> Result<FramePoses> {
     let mut poses = FramePoses::new();
     for (arm, q) in arms.iter().zip(qs) {
         let chain = arm.robot.chain();
@@ -291,7 +292,7 @@ pub fn random_offset(
     (t, r)
 }
 
-impl PreAlignLoop {
+impl PreAlignLoop<SimRobot> {
     /// Set up a trial: taught poses by IK, plate mounts, the scene, desired features from a
     /// frame rendered at the taught poses, random start poses (seeded) and tracker seeds.
     pub fn new(scenario: PreAlignScenario, seed: u64) -> Result<Self> {
@@ -413,6 +414,61 @@ impl PreAlignLoop {
         }
         Ok(lp)
     }
+}
+
+impl<R: SteppedRobot> PreAlignLoop<R> {
+    /// The same loop, before its first step, driving `robots` (one per arm, scenario order; e.g.
+    /// drivers of real or fake controllers) instead of its robots: the trackers (and the plan)
+    /// are initialised again at the new robots' joint positions.
+    pub fn with_robots<S: SteppedRobot>(self, robots: Vec<S>) -> Result<PreAlignLoop<S>> {
+        if robots.len() != self.arms.len() {
+            bail!("{} robots for {} arms", robots.len(), self.arms.len());
+        }
+        if self.step_count != 0 {
+            bail!("robots can only be swapped before the first step");
+        }
+        let mut arms = Vec::new();
+        for (a, robot) in self.arms.into_iter().zip(robots) {
+            if robot.dof() != a.robot.dof() {
+                bail!(
+                    "the {} arm has {} joints, its robot {}",
+                    a.side.name(),
+                    a.robot.dof(),
+                    robot.dof()
+                );
+            }
+            arms.push(ArmLoop {
+                side: a.side,
+                robot,
+                taught_q: a.taught_q,
+                taught_base_from_tool: a.taught_base_from_tool,
+                tool_from_plate: a.tool_from_plate,
+                markers_plate_m: a.markers_plate_m,
+                desired_px: a.desired_px,
+                desired_depth_m: a.desired_depth_m,
+                tracker: a.tracker,
+                current_px: a.current_px,
+                stopped: None,
+                last_qdot: a.last_qdot,
+            });
+        }
+        let mut lp = PreAlignLoop {
+            scenario: self.scenario,
+            camera: self.camera,
+            cam_from_base: self.cam_from_base,
+            scene: self.scene,
+            arms,
+            step_count: 0,
+            seed: self.seed,
+            below_count: 0,
+            plan: None,
+        };
+        lp.init_trackers()?;
+        if lp.scenario.control.planning.enabled && lp.arms.iter().all(|a| a.stopped.is_none()) {
+            lp.plan = Some(lp.make_plan()?);
+        }
+        Ok(lp)
+    }
 
     /// Start configurations: a random offset of each taught tool pose, reached by IK from the
     /// taught joints.
@@ -453,7 +509,12 @@ impl PreAlignLoop {
 
     /// True when every marker of `arm` at joints `q` projects inside the image with `margin_px`
     /// and its plate faces the camera (normal within 75 deg of the viewing ray).
-    pub fn markers_visible(&self, arm: &ArmLoop, q: &DVector<f64>, margin_px: f64) -> Result<bool> {
+    pub fn markers_visible(
+        &self,
+        arm: &ArmLoop<R>,
+        q: &DVector<f64>,
+        margin_px: f64,
+    ) -> Result<bool> {
         let cam_from_plate =
             self.cam_from_base * arm.robot.chain().forward(q)? * arm.tool_from_plate;
         for p in arm.markers_cam(q, &self.cam_from_base)? {
@@ -708,7 +769,7 @@ impl PreAlignLoop {
     }
 
     /// Model-predicted pixels of an arm's markers at `q` (used only as tracker seeds).
-    fn predicted_px(&self, arm: &ArmLoop, q: &DVector<f64>) -> Result<Vec<ImagePoint>> {
+    fn predicted_px(&self, arm: &ArmLoop<R>, q: &DVector<f64>) -> Result<Vec<ImagePoint>> {
         arm.markers_cam(q, &self.cam_from_base)?
             .iter()
             .map(|p| {
