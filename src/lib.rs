@@ -9,6 +9,7 @@
 pub mod demo;
 pub mod full_task;
 pub mod mcap_info;
+pub mod peg_in_hole;
 pub mod plots;
 pub mod pre_align;
 pub mod record;

@@ -50,6 +50,10 @@ enum DemoName {
     /// The full plug-socket task: step 1 (pre-alignment with planning from the paper's initial
     /// error), then step 2 (multi-task IBVS with the fixed and the mobile camera).
     PlugSocket,
+    /// The three-phase peg-in-hole assembly of uncalibrated-peg-in-hole: KR210 on a rotation
+    /// plate, uncalibrated adaptive servoing of the rod to O_m, PTP insertion into the probe
+    /// (compared with IBVS on the same coarse calibration).
+    PegInHole,
 }
 
 #[derive(Args)]
@@ -150,6 +154,33 @@ struct TrackLineArgs {
 fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Demo(a) if matches!(a.demo, DemoName::PegInHole) => {
+            let scenario = match &a.scenario {
+                Some(p) => vservo::peg_in_hole::PegInHoleScenario::load(std::path::Path::new(p))?,
+                None => vservo::peg_in_hole::PegInHoleScenario::default(),
+            };
+            if a.print_scenario {
+                println!("{}", serde_json::to_string_pretty(&scenario)?);
+                return Ok(());
+            }
+            if a.no_planning || a.camera.is_some() {
+                anyhow::bail!("demo peg-in-hole takes only --scenario, --seed, --trials and --out");
+            }
+            let out = a
+                .out
+                .clone()
+                .unwrap_or_else(|| run_folder::default_run_dir("peg-in-hole"));
+            let s = vservo::peg_in_hole::demo_peg_in_hole(&scenario, &out, a.seed, a.trials)?;
+            println!(
+                "{}: trials={} adaptive: converged={}/{} inserted={}/{} min_clearance={:.3}mm | ibvs (coarse calibration): converged={}/{} inserted={}/{} min_clearance={:.3}mm | first trial status={}",
+                s.scenario, s.trials,
+                s.adaptive.converged, s.trials, s.adaptive.inserted, s.trials, s.adaptive.min_clearance_mm,
+                s.ibvs.converged, s.trials, s.ibvs.inserted, s.trials, s.ibvs.min_clearance_mm,
+                s.status
+            );
+            println!("run folder: {}", out.display());
+            Ok(())
+        }
         Command::Demo(a) if matches!(a.demo, DemoName::PlugSocket) => {
             let scenario = vservo::full_task::FullTaskScenario::plug_socket();
             if a.print_scenario {
