@@ -127,6 +127,7 @@ pub struct McapInfo {
 
 enum Bytes {
     Map(memmap2::Mmap),
+    Owned(Vec<u8>),
     Empty,
 }
 
@@ -171,6 +172,18 @@ impl McapFile {
         Ok(f)
     }
 
+    /// An in-memory file (tests, fuzzing, benches); `name` stands for the path in errors.
+    pub fn from_bytes(name: impl Into<PathBuf>, bytes: Vec<u8>) -> Result<Self> {
+        let mut f = Self {
+            path: name.into(),
+            bytes: Bytes::Owned(bytes),
+            summary: None,
+        };
+        f.check_magic()?;
+        f.summary = ::mcap::Summary::read(f.bytes()).ok().flatten();
+        Ok(f)
+    }
+
     /// The file's path.
     pub fn path(&self) -> &Path {
         &self.path
@@ -180,6 +193,7 @@ impl McapFile {
     pub fn bytes(&self) -> &[u8] {
         match &self.bytes {
             Bytes::Map(m) => m,
+            Bytes::Owned(v) => v,
             Bytes::Empty => &[],
         }
     }
@@ -281,6 +295,15 @@ impl McapFile {
                 } else {
                     ci.compression.clone()
                 });
+                // mcap's reader adds these offsets unchecked: keep them inside the file.
+                let inside = ci
+                    .message_index_offsets
+                    .values()
+                    .all(|o| *o < (b.len() as u64).saturating_sub(15));
+                if !inside {
+                    indexed_ok = false;
+                    break;
+                }
                 match s.read_message_indexes(b, ci) {
                     Ok(idx) => {
                         for (ch, entries) in idx {
@@ -371,19 +394,23 @@ impl McapFile {
         Ok(out)
     }
 
-    /// Attachments, in file order.
+    /// Attachments, in file order (a damaged attachment record is an error naming its offset).
     pub fn attachments(&self) -> Result<Vec<Attachment>> {
+        let b = self.bytes();
         let mut out = Vec::new();
-        self.scan_top_level(|rec| {
-            if let Record::Attachment { header, data, .. } = rec {
-                out.push(Attachment {
-                    name: header.name,
-                    media_type: header.media_type,
-                    log_time: header.log_time,
-                    data: data.into_owned(),
-                });
+        let mut pos = MAGIC.len();
+        while let Ok(Some((opcode, body, next))) = frame_at(b, pos) {
+            if opcode == op::FOOTER {
+                break;
             }
-        })?;
+            if opcode == op::ATTACHMENT {
+                out.push(
+                    parse_attachment(body)
+                        .map_err(|p| self.err(format!("attachment record at byte {pos}: {p}")))?,
+                );
+            }
+            pos = next;
+        }
         Ok(out)
     }
 
@@ -397,7 +424,7 @@ impl McapFile {
             if opcode == op::FOOTER {
                 break;
             }
-            if matches!(opcode, op::ATTACHMENT | op::METADATA) {
+            if opcode == op::METADATA {
                 let rec = ::mcap::parse_record(opcode, body)
                     .map_err(|e| self.err(format!("record at byte {pos}: {e}")))?;
                 f(rec);
@@ -419,6 +446,59 @@ pub struct Attachment {
     pub log_time: u64,
     /// Bytes.
     pub data: Vec<u8>,
+}
+
+/// An attachment record body: log_time u64, create_time u64, name and media_type (u32 length +
+/// UTF-8), data (u64 length + bytes), crc u32 (of everything before it, 0 = not computed).
+fn parse_attachment(body: &[u8]) -> std::result::Result<Attachment, Problem> {
+    struct Cur<'a> {
+        b: &'a [u8],
+        at: usize,
+    }
+    impl<'a> Cur<'a> {
+        fn take(&mut self, n: u64) -> std::result::Result<&'a [u8], Problem> {
+            let rest = (self.b.len() - self.at) as u64;
+            if n > rest {
+                return Err(format!("a field declares {n} bytes, {rest} remain"));
+            }
+            let s = &self.b[self.at..self.at + n as usize];
+            self.at += n as usize;
+            Ok(s)
+        }
+        fn u64(&mut self) -> std::result::Result<u64, Problem> {
+            let mut a = [0u8; 8];
+            a.copy_from_slice(self.take(8)?);
+            Ok(u64::from_le_bytes(a))
+        }
+        fn u32(&mut self) -> std::result::Result<u32, Problem> {
+            let mut a = [0u8; 4];
+            a.copy_from_slice(self.take(4)?);
+            Ok(u32::from_le_bytes(a))
+        }
+        fn string(&mut self) -> std::result::Result<String, Problem> {
+            let n = self.u32()?;
+            let s = self.take(u64::from(n))?;
+            String::from_utf8(s.to_vec()).map_err(|_| "a string is not UTF-8".to_string())
+        }
+    }
+    let mut c = Cur { b: body, at: 0 };
+    let log_time = c.u64()?;
+    let _create_time = c.u64()?;
+    let name = c.string()?;
+    let media_type = c.string()?;
+    let n = c.u64()?;
+    let data = c.take(n)?.to_vec();
+    let end = c.at;
+    let crc = c.u32()?;
+    if crc != 0 && crc != crc32fast::hash(&body[..end]) {
+        return Err("bad CRC".into());
+    }
+    Ok(Attachment {
+        name,
+        media_type,
+        log_time,
+        data,
+    })
 }
 
 fn convert_channel(c: &::mcap::Channel<'_>) -> ChannelInfo {
@@ -690,20 +770,23 @@ impl<'f> Messages<'f> {
         } else {
             compression
         });
-        let reader = ::mcap::read::ChunkReader::new(header, data)
-            .map_err(|e| format!("chunk at byte {pos}: {e}"))?;
-        let mut records = Vec::new();
-        for r in reader {
-            match r {
-                Ok(r) => records.push(r),
-                Err(::mcap::McapError::BadChunkCrc { saved, calculated }) => {
-                    return Err(format!(
-                        "chunk at byte {pos}: bad CRC (stored {saved:#010x}, computed {calculated:#010x})"
-                    ))
-                }
-                Err(e) => return Err(format!("chunk at byte {pos}: {e}")),
+        let records = decompress_chunk(pos, &header, data)?;
+        let mut parsed = Vec::new();
+        let mut at = 0usize;
+        while let Some((opcode, body, next)) =
+            frame_at(&records, at).map_err(|e| format!("inside the chunk at byte {pos}: {e}"))?
+        {
+            if matches!(opcode, op::SCHEMA | op::CHANNEL | op::MESSAGE) {
+                parsed.push(::mcap::parse_record(opcode, body).map_err(|e| {
+                    format!(
+                        "chunk at byte {pos}: {} record at byte {at} of the chunk: {e}",
+                        opcode_name(opcode)
+                    )
+                })?);
             }
+            at = next;
         }
+        let records = parsed;
         let mut out = Vec::new();
         for r in records {
             match r {
@@ -795,6 +878,48 @@ impl<'f> Messages<'f> {
         }
         Ok(())
     }
+}
+
+/// The records of a chunk, decompressed (the size was checked against
+/// [`max_uncompressed_chunk`] before) and checked against the chunk's CRC when it has one.
+fn decompress_chunk(
+    pos: usize,
+    header: &ChunkHeader,
+    data: &[u8],
+) -> std::result::Result<Vec<u8>, Problem> {
+    use std::io::Read;
+    let u = usize::try_from(header.uncompressed_size)
+        .map_err(|_| format!("chunk at byte {pos}: uncompressed size overflows"))?;
+    let out = match header.compression.as_str() {
+        "" => data.to_vec(),
+        "zstd" => zstd::bulk::decompress(data, u)
+            .map_err(|e| format!("chunk at byte {pos}: zstd: {e}"))?,
+        _ => {
+            let mut out = Vec::new();
+            lz4::Decoder::new(data)
+                .map_err(|e| format!("chunk at byte {pos}: lz4: {e}"))?
+                .take(u as u64 + 1)
+                .read_to_end(&mut out)
+                .map_err(|e| format!("chunk at byte {pos}: lz4: {e}"))?;
+            out
+        }
+    };
+    if out.len() != u {
+        return Err(format!(
+            "chunk at byte {pos}: decompresses to {} bytes, its header says {u}",
+            out.len()
+        ));
+    }
+    if header.uncompressed_crc != 0 {
+        let crc = crc32fast::hash(&out);
+        if crc != header.uncompressed_crc {
+            return Err(format!(
+                "chunk at byte {pos}: bad CRC (stored {:#010x}, computed {crc:#010x})",
+                header.uncompressed_crc
+            ));
+        }
+    }
+    Ok(out)
 }
 
 fn parse_chunk(pos: usize, body: &[u8]) -> std::result::Result<(ChunkHeader, &[u8]), Problem> {
