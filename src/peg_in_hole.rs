@@ -1002,17 +1002,30 @@ pub fn demo_peg_in_hole(
                 }
                 let r = run_trial(&world, &targets, seed + i as u64, Some(&bar));
                 if let Ok(o) = &r {
-                    bar.println(format!(
-                        "trial {}: plate {:+.1} mm | adaptive {} {:.1}s clearance {} | ibvs {} {:.1}s clearance {}",
+                    let line = |m: &MethodOutcome| {
+                        format!(
+                            "{} {:.1}s {:.3}px ray {:+.2}mm across {:+.2}mm clearance {}",
+                            m.status,
+                            m.servo_time_s,
+                            m.final_feature_error_px,
+                            m.om_error_along_ray_mm,
+                            m.om_error_across_ray_mm,
+                            m.insertion
+                                .map_or("-".into(), |c| format!("{:.3}mm", c.clearance_mm)),
+                        )
+                    };
+                    let text = format!(
+                        "trial {}: plate {:+.1} mm | adaptive {} | ibvs {}",
                         o.seed,
                         o.plate_tip_error_mm,
-                        o.adaptive.status,
-                        o.adaptive.servo_time_s,
-                        o.adaptive.insertion.map_or("-".into(), |c| format!("{:.3} mm", c.clearance_mm)),
-                        o.ibvs.status,
-                        o.ibvs.servo_time_s,
-                        o.ibvs.insertion.map_or("-".into(), |c| format!("{:.3} mm", c.clearance_mm)),
-                    ));
+                        line(&o.adaptive),
+                        line(&o.ibvs)
+                    );
+                    if bar.is_hidden() {
+                        eprintln!("{text}");
+                    } else {
+                        bar.println(text);
+                    }
                 }
                 if let Ok(mut v) = results.lock() {
                     v.push((i, r));
