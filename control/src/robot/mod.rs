@@ -65,6 +65,14 @@ pub trait SteppedRobot: Robot {
     fn limit_hits(&self) -> usize {
         0
     }
+    /// A one-line account of the link to the controller (drivers; `None` for simulations).
+    fn link_report(&self) -> Option<String> {
+        None
+    }
+    /// Reply times to the controller's cycles, nanoseconds (RSI; empty otherwise).
+    fn reply_times_ns(&self) -> Vec<u32> {
+        Vec::new()
+    }
 }
 
 impl<T: Robot + ?Sized> Robot for Box<T> {
@@ -98,6 +106,12 @@ impl<T: SteppedRobot + ?Sized> SteppedRobot for Box<T> {
     }
     fn limit_hits(&self) -> usize {
         (**self).limit_hits()
+    }
+    fn link_report(&self) -> Option<String> {
+        (**self).link_report()
+    }
+    fn reply_times_ns(&self) -> Vec<u32> {
+        (**self).reply_times_ns()
     }
 }
 

@@ -351,6 +351,14 @@ impl SteppedRobot for RsiDriver {
         &self.chain
     }
 
+    fn link_report(&self) -> Option<String> {
+        Some(format!("{}: {:?}", self.name, self.stats()))
+    }
+
+    fn reply_times_ns(&self) -> Vec<u32> {
+        RsiDriver::reply_times_ns(self)
+    }
+
     /// Waits for `dt_s` of controller time under the last request (and, with `settle`, for
     /// rest); fails when the controller is or goes silent.
     fn advance(&mut self, dt_s: f64) -> Result<()> {
