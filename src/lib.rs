@@ -12,6 +12,7 @@ pub mod mcap_info;
 pub mod peg_in_hole;
 pub mod plots;
 pub mod pre_align;
+pub mod run;
 pub mod record;
 pub mod replay;
 pub mod run_folder;

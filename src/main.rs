@@ -31,6 +31,41 @@ enum Command {
     /// Feed the frames of a recorded run through the same vision and control configuration and
     /// compare the commands with the recorded ones.
     Replay(ReplayArgs),
+    /// Run a scenario's control loop against a real or fake robot controller (KUKA RSI,
+    /// Yaskawa MotoROS) through the drivers and the safety layer.
+    Run(RunArgs),
+    /// Measure the RSI driver's reply time to the fake controller's 4 ms telegrams.
+    RsiTiming(RsiTimingArgs),
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// Built-in scenario (`pre-align`, `plug-socket`) or a scenario file (JSON).
+    scenario: String,
+    /// sim, rsi://HOST:PORT (PORT and PORT+1 for the two arms), motoros://HOST[:PORT],
+    /// fake-rsi or fake-motoros (in-process fake controllers on loopback).
+    #[arg(long)]
+    robot: String,
+    /// Run folder; default: a new folder under runs/.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Seed of the start poses and of the image noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Safety limits (JSON, fields of SafetyConfig; missing keys keep their defaults).
+    #[arg(long)]
+    safety: Option<PathBuf>,
+    /// Real-time loop: the robot keeps moving between frames (default: each frame's command
+    /// is executed for one camera period, then the loop waits for rest).
+    #[arg(long)]
+    no_settle: bool,
+}
+
+#[derive(Args)]
+struct RsiTimingArgs {
+    /// Telegrams to answer.
+    #[arg(long, default_value_t = 10_000)]
+    cycles: usize,
 }
 
 #[derive(Args)]
@@ -302,6 +337,15 @@ fn run() -> Result<()> {
             }
             Ok(())
         }
+        Command::Run(a) => vservo::run::cli_run(
+            &a.scenario,
+            &a.robot,
+            a.out.as_deref(),
+            a.seed,
+            a.safety.as_deref(),
+            !a.no_settle,
+        ),
+        Command::RsiTiming(a) => vservo::run::cli_rsi_timing(a.cycles),
         Command::TrackLine(a) => {
             let init = track_line::parse_init(&a.init)?;
             let params = match &a.params {
