@@ -76,6 +76,8 @@ pub struct PegInHoleScenario {
     pub ptp_speed_fraction: f64,
     /// Trials run on this many threads.
     pub threads: usize,
+    /// The IBVS comparison runs on the first this many trials only (all when larger).
+    pub ibvs_trials: usize,
 }
 
 impl Default for PegInHoleScenario {
@@ -101,6 +103,7 @@ impl Default for PegInHoleScenario {
             ibvs_gain: 1.5,
             ptp_speed_fraction: 0.3,
             threads: 2,
+            ibvs_trials: usize::MAX,
         }
     }
 }
@@ -291,7 +294,21 @@ impl PegInHoleWorld {
             Translation3::from(base_pos),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
         );
-        let plate_axis_world = base_pos + ray_h * layout.plate_radius_m;
+        // The plate axis on the horizontal viewing ray of the tip, behind the robot, at the
+        // plate radius from the base: the plate's tangent at the tip is then horizontal and
+        // perpendicular to the viewing ray, so its repeat error shows in the image plane.
+        let tip_w = world_from_om.translation.vector;
+        let w = Vector3::new(tip_w.x - base_pos.x, tip_w.y - base_pos.y, 0.0);
+        let wu = w.dot(&ray_h);
+        let disc = wu * wu - w.norm_squared() + layout.plate_radius_m.powi(2);
+        if disc < 0.0 {
+            bail!(
+                "plate radius {} m: too small to put the plate axis on the tip's viewing ray",
+                layout.plate_radius_m
+            );
+        }
+        let s_axis = -wu + disc.sqrt();
+        let plate_axis_world = Vector3::new(tip_w.x, tip_w.y, base_pos.z) + ray_h * s_axis;
         let tip = world_from_om.translation.vector - plate_axis_world;
         let tip_radius_m = tip.x.hypot(tip.y);
         let mut chain = kr210::kr210_l150();
@@ -829,11 +846,15 @@ pub fn sample_targets(world: &PegInHoleWorld) -> Result<AlignmentTargets> {
     })
 }
 
-/// Runs one seeded trial (both methods).
+/// Status of a method that was not run on a trial.
+pub const NOT_RUN: &str = "not run";
+
+/// Runs one seeded trial: the adaptive method, and IBVS when `with_ibvs`.
 pub fn run_trial(
     world: &PegInHoleWorld,
     targets: &AlignmentTargets,
     seed: u64,
+    with_ibvs: bool,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<TrialOutcome> {
     let s = &world.scenario;
@@ -857,17 +878,38 @@ pub fn run_trial(
         seed,
         progress,
     )?;
-    let ibvs = run_method(
-        world,
-        Method::Ibvs,
-        phi,
-        &c,
-        targets,
-        &model,
-        &world.q_approach,
-        seed,
-        progress,
-    )?;
+    let ibvs = if with_ibvs {
+        run_method(
+            world,
+            Method::Ibvs,
+            phi,
+            &c,
+            targets,
+            &model,
+            &world.q_approach,
+            seed,
+            progress,
+        )?
+    } else {
+        MethodOutcome {
+            method: Method::Ibvs,
+            converged: false,
+            status: NOT_RUN.into(),
+            steps: 0,
+            servo_time_s: 0.0,
+            final_feature_error_px: f64::NAN,
+            om_position_error_mm: [f64::NAN; 3],
+            om_orientation_error_deg: [f64::NAN; 3],
+            om_error_along_ray_mm: f64::NAN,
+            om_error_across_ray_mm: f64::NAN,
+            final_position_error_mm: [f64::NAN; 3],
+            final_orientation_error_deg: [f64::NAN; 3],
+            insertion: None,
+            switches: Vec::new(),
+            joint_limit_margin_min_rad: f64::NAN,
+            records: Vec::new(),
+        }
+    };
     Ok(TrialOutcome {
         seed,
         plate_tip_error_mm: e_tip * 1e3,
@@ -883,6 +925,12 @@ pub fn run_trial(
 /// Summary of one method over the trials.
 #[derive(Debug, Clone, Serialize)]
 pub struct MethodSummary {
+    /// Trials the method ran on.
+    pub trials: usize,
+    /// Mean |tip error along the viewing ray| at `O_m`, mm.
+    pub mean_abs_along_ray_mm: f64,
+    /// Worst |tip error across the viewing ray| at `O_m` of the converged trials, mm.
+    pub worst_abs_across_ray_mm: f64,
     /// Trials ending phase 2 with < 1 px.
     pub converged: usize,
     /// Trials where the rod entered the probe.
@@ -913,6 +961,16 @@ fn method_summary<'a>(outs: impl Iterator<Item = &'a MethodOutcome> + Clone) -> 
         .filter_map(|o| o.insertion.map(|c| c.clearance_mm))
         .collect();
     MethodSummary {
+        trials: outs.clone().count(),
+        mean_abs_along_ray_mm: outs
+            .clone()
+            .map(|o| o.om_error_along_ray_mm.abs())
+            .sum::<f64>()
+            / n as f64,
+        worst_abs_across_ray_mm: conv
+            .iter()
+            .map(|o| o.om_error_across_ray_mm.abs())
+            .fold(0.0, f64::max),
         converged: conv.len(),
         inserted: ins,
         success_rate: ins as f64 / n as f64,
@@ -1000,7 +1058,13 @@ pub fn demo_peg_in_hole(
                 if i >= trials {
                     break;
                 }
-                let r = run_trial(&world, &targets, seed + i as u64, Some(&bar));
+                let r = run_trial(
+                    &world,
+                    &targets,
+                    seed + i as u64,
+                    i < scenario.ibvs_trials,
+                    Some(&bar),
+                );
                 if let Ok(o) = &r {
                     let line = |m: &MethodOutcome| {
                         format!(
@@ -1079,7 +1143,12 @@ pub fn demo_peg_in_hole(
         });
     }
     let adaptive = method_summary(outcomes.iter().map(|o| &o.adaptive));
-    let ibvs = method_summary(outcomes.iter().map(|o| &o.ibvs));
+    let ibvs = method_summary(
+        outcomes
+            .iter()
+            .map(|o| &o.ibvs)
+            .filter(|m| m.status != NOT_RUN),
+    );
     let summary = PegInHoleSummary {
         scenario: scenario.name.clone(),
         seed,

@@ -24,7 +24,7 @@ fn adaptive_servo_aligns_the_rod_on_rendered_frames_and_is_compared_with_ibvs() 
     let tip = vservo::peg_in_hole::om_tip_px(&world).unwrap();
     assert!(tip.x > 300.0 && tip.x < 2300.0 && tip.y > 300.0 && tip.y < 1800.0);
     let targets = vservo::peg_in_hole::sample_targets(&world).unwrap();
-    let o = run_trial(&world, &targets, 3, None).unwrap();
+    let o = run_trial(&world, &targets, 3, true, None).unwrap();
     for m in [&o.adaptive, &o.ibvs] {
         eprintln!(
             "{:?}: {} after {:.2} s ({} frames), final {:.3} px, O_m error {:?} mm (along ray {:.2}, across {:.2}), insertion {:?}, switches {:?}",
