@@ -206,6 +206,7 @@ pub fn run_with_robot(
             .collect::<Result<_>>()?,
         RobotUrl::FakeRsi | RobotUrl::Rsi { .. } => {
             let mut v: Vec<Box<dyn SteppedRobot + Send>> = Vec::new();
+            #[allow(clippy::needless_range_loop)] // i also numbers the ports
             for i in 0..n_arms {
                 let (addr, wait_s) = match &opts.robot {
                     RobotUrl::Rsi { host, port } => (format!("{host}:{}", port + i as u16), 60.0),

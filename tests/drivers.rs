@@ -52,7 +52,10 @@ fn run(robot: RobotUrl) -> Outcome {
         converged: s.converged,
         steps: s.steps,
         px: s.final_feature_error_px,
-        mm: s.final_position_error_mm.iter().fold(0.0f64, |m, x| m.max(x.abs())),
+        mm: s
+            .final_position_error_mm
+            .iter()
+            .fold(0.0f64, |m, x| m.max(x.abs())),
         deg: s
             .final_orientation_error_deg
             .iter()
@@ -82,7 +85,13 @@ fn run(robot: RobotUrl) -> Outcome {
 fn assert_converged_like_sim(o: &Outcome, sim: &Outcome) {
     assert!(o.converged, "not converged: {}", o.status);
     assert!(o.violations.is_empty(), "{:?}", o.violations);
-    assert!(o.px < 0.5 && o.mm < 1.0 && o.deg < 0.2, "{} px {} mm {} deg", o.px, o.mm, o.deg);
+    assert!(
+        o.px < 0.5 && o.mm < 1.0 && o.deg < 0.2,
+        "{} px {} mm {} deg",
+        o.px,
+        o.mm,
+        o.deg
+    );
     // as against SimRobot: same order of steps and of final error
     assert!(
         (o.steps as f64) < 1.5 * sim.steps as f64 + 20.0,
@@ -90,7 +99,12 @@ fn assert_converged_like_sim(o: &Outcome, sim: &Outcome) {
         o.steps,
         sim.steps
     );
-    assert!(o.mm < sim.mm + 0.3, "{} mm vs {} with SimRobot", o.mm, sim.mm);
+    assert!(
+        o.mm < sim.mm + 0.3,
+        "{} mm vs {} with SimRobot",
+        o.mm,
+        sim.mm
+    );
 }
 
 #[test]
@@ -108,6 +122,37 @@ fn pre_align_converges_against_the_fake_motoros_controller() {
     let sim = run(RobotUrl::Sim);
     let moto = run(RobotUrl::FakeMotoros);
     assert_converged_like_sim(&moto, &sim);
+}
+
+#[test]
+fn pre_align_converges_with_ten_percent_of_the_rsi_telegrams_lost() {
+    let _s = serial();
+    let opts = RunOptions {
+        robot: RobotUrl::FakeRsi,
+        fake_rsi: vservo_control::robot::rsi::FakeKukaConfig {
+            drop_probability: 0.1,
+            seed: 11,
+            ..Default::default()
+        },
+        ..RunOptions::default()
+    };
+    let r = run_with_robot(&scenario(), 3, &opts, None, None).expect("run");
+    let s = &r.outcome.summary;
+    eprintln!(
+        "10 % lost: converged={} steps={} drivers {:?}",
+        s.converged, s.steps, r.report.drivers
+    );
+    assert!(s.converged, "{}", s.status);
+    assert!(
+        r.report.fake_violations.is_empty(),
+        "{:?}",
+        r.report.fake_violations
+    );
+    let mm = s
+        .final_position_error_mm
+        .iter()
+        .fold(0.0f64, |m, x| m.max(x.abs()));
+    assert!(mm < 1.0, "{mm} mm");
 }
 
 #[test]

@@ -120,6 +120,8 @@ fn torso_chain(name: &str) -> SerialChain {
             axis: nalgebra::Vector3::z_axis(),
             lower_rad: -2.957,
             upper_rad: 2.957,
+            // the URDF's literal 3.14 rad/s (sda5f.md §3), not π
+            #[allow(clippy::approx_constant)]
             max_velocity_rad_s: 3.14,
         }],
         last_from_tool: nalgebra::Isometry3::identity(),
@@ -568,7 +570,7 @@ fn handle_points(st: &mut State, seq: i32, blocks: &[GroupState]) -> (i32, i32, 
         if b.valid_fields & need != need {
             return (result::INVALID, result::SUB_DATA_INSUFFICIENT, b.group_no);
         }
-        if !(b.time < 14400.0) {
+        if b.time.is_nan() || b.time >= 14400.0 {
             return (result::INVALID, result::SUB_DATA_TIME, b.group_no);
         }
     }

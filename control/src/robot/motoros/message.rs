@@ -414,9 +414,9 @@ pub fn decode_feedback_ex(order: ByteOrder, body: &[u8]) -> Result<Vec<GroupStat
         )));
     }
     let mut out = Vec::new();
-    for k in 0..4 {
+    for k in 0..4i32 {
         let g = GroupState::read(&mut r)?;
-        if (k as i32) < n {
+        if k < n {
             out.push(g);
         }
     }
@@ -562,8 +562,9 @@ mod tests {
         a
     }
 
-    /// The JOINT_TRAJ_PT_FULL example of §10 (152 bytes).
+    /// The JOINT_TRAJ_PT_FULL example of §10 (152 bytes; it writes π/2 as 1.5707963).
     #[test]
+    #[allow(clippy::approx_constant)]
     fn joint_traj_pt_full_matches_the_hex_example() {
         let p = JointTrajPtFull {
             robot_id: 0,
