@@ -1,6 +1,10 @@
 //! One IBVS control step for 4 points on the SDA5F right tool (FK, Jacobian, eye-to-hand task
 //! Jacobian, law), and its parts. Prints the law's cost against a baseline in the same process:
 //! nalgebra's own `SVD::pseudo_inverse` of the same 8 × 7 task Jacobian.
+//!
+//! And one step of the multi-task IBVS of step 2 (Eq. 33-41) on the reference scene
+//! ([`vservo_control::multitask::scene`]): the 10 × 7 J_Rs2, the active matrix, the pseudo-inverse
+//! and the null-space projector, against the same SVD baseline on J_Rs2.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use nalgebra::{DVector, Point3, Vector3};
@@ -95,5 +99,65 @@ fn bench(c: &mut Criterion) {
     );
 }
 
-criterion_group!(benches, bench);
+/// The multi-task step of step 2 with every sub-task active (the most expensive case).
+fn bench_multitask(c: &mut Criterion) {
+    use vservo_control::multitask::scene::Scene;
+    use vservo_control::{multitask_jacobian, multitask_step, ActiveMatrix, MultiTaskOptions};
+    let scene = Scene::new();
+    let q = scene.q_goal.map(|x| x + 0.03);
+    let opts = MultiTaskOptions::default();
+    let jacobian_of = |q: &DVector<f64>| {
+        let f = scene.features(q).expect("features");
+        let j = multitask_jacobian(&scene.chain, q, &scene.cameras, &f, opts.mobile_desired)
+            .expect("J_Rs2");
+        (j, f.error())
+    };
+    // An active matrix with all four sub-tasks on: zero error switches them all.
+    let all_on = || {
+        let mut a = ActiveMatrix::new();
+        let zero = DVector::zeros(10);
+        for _ in 0..4 {
+            a.update(&zero, &opts.thresholds).expect("update");
+        }
+        a
+    };
+    let (j, e) = jacobian_of(&q);
+    c.bench_function("multitask_features_and_jacobian_10x7", |b| {
+        b.iter(|| jacobian_of(black_box(&q)))
+    });
+    c.bench_function("multitask_step_law_10x7", |b| {
+        let mut a = all_on();
+        b.iter(|| multitask_step(black_box(&j), &e, &mut a, &q, &scene.chain, &opts).expect("law"))
+    });
+    let n = 20_000;
+    let mut a = all_on();
+    let t0 = Instant::now();
+    for _ in 0..n {
+        black_box(multitask_step(black_box(&j), &e, &mut a, &q, &scene.chain, &opts).expect("law"));
+    }
+    let law = t0.elapsed().as_secs_f64() / n as f64;
+    let t0 = Instant::now();
+    for _ in 0..n {
+        black_box(
+            nalgebra::SVD::new(black_box(j.clone()), true, true)
+                .pseudo_inverse(1e-9)
+                .expect("pinv"),
+        );
+    }
+    let base = t0.elapsed().as_secs_f64() / n as f64;
+    let t0 = Instant::now();
+    for _ in 0..n / 10 {
+        black_box(jacobian_of(black_box(&q)));
+    }
+    let jac = t0.elapsed().as_secs_f64() / (n / 10) as f64;
+    println!(
+        "multitask_step (10x7, all sub-tasks active) {:.2} us, features + J_Rs2 {:.2} us, baseline nalgebra SVD pseudo_inverse of J_Rs2 {:.2} us, law/baseline {:.2}",
+        law * 1e6,
+        jac * 1e6,
+        base * 1e6,
+        law / base
+    );
+}
+
+criterion_group!(benches, bench, bench_multitask);
 criterion_main!(benches);

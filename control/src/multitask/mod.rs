@@ -19,8 +19,7 @@ pub mod jacobian;
 pub mod law;
 pub mod line;
 pub mod model;
-#[cfg(test)]
-mod scene;
+pub mod scene;
 
 pub use active::{ActiveMatrix, SubTask, SwitchEvent, SwitchThresholds};
 pub use jacobian::{
