@@ -113,6 +113,7 @@ impl FullTaskScenario {
         // Both tip marks face up (towards the cameras) at the taught poses; at alignment the
         // plug's frame is the socket's turned half a turn about x, so the marks are on the same
         // side as the paper's co-point feature n needs.
+        let mobile = MobileCameraSpec::default();
         let socket_spin_rad = spin_towards_up(&s1.arms[0].taught_base_from_tool());
         let plug_spin_rad = spin_towards_up(&s1.arms[1].taught_base_from_tool());
         let (plug, socket) = objects(plug_spin_rad, socket_spin_rad);
@@ -126,12 +127,17 @@ impl FullTaskScenario {
         }
         // The paper's rotation error tilts the marker plates by up to ~70 deg at the start.
         s1.blobs.min_circularity = 0.3;
+        // Room light: with light from above only (ambient 0.3, the renderer's default) the
+        // lower halves of the horizontal bodies fall to 30 % brightness and their lower
+        // silhouettes flicker in and out of the colour segmentation (edges lost in 1 frame of 4,
+        // the moments' fallback then off by 1.4 deg).
+        s1.ambient = Some(0.55);
         // The head camera looks a little further out, over both objects.
         s1.camera.target_base_m = [0.52, 0.02, 1.0];
         Self {
             name: "plug-socket".into(),
             step1: s1,
-            mobile: MobileCameraSpec::default(),
+            mobile,
             plug_spin_rad,
             socket_spin_rad,
             multitask: MultiTaskOptions {
@@ -445,6 +451,65 @@ impl AlignLoop {
         Ok((plug, socket))
     }
 
+    /// The step-2 features of a fixed-camera and a mobile-camera frame (both objects measured in
+    /// both).
+    pub fn features_of(&self, fixed: &Frame, mobile: &Frame) -> Result<MultiTaskFeatures> {
+        let mobile_pose = self.mobile_cam_from_base()?;
+        let (pm, sm) = self.camera_features(mobile, &self.mobile_camera, &mobile_pose, "mobile")?;
+        let (pf, sf) = self.camera_features(
+            fixed,
+            &self.world.camera,
+            &self.world.cam_from_base,
+            "fixed",
+        )?;
+        Ok(MultiTaskFeatures {
+            plug_mobile: pm,
+            socket_mobile: sm,
+            plug_fixed: pf,
+            socket_fixed: sf,
+        })
+    }
+
+    /// Render both cameras at the current joints (noise of frame `index`) and measure.
+    pub fn measure_now(&self, index: u64) -> Result<MultiTaskFeatures> {
+        let qs = self.world.joint_positions()?;
+        let t_ns = index * 40_000_000;
+        let rf =
+            self.world
+                .render_camera(&self.world.camera, &self.world.cam_from_base, &qs, index)?;
+        let mp = self.mobile_cam_from_base()?;
+        let rm = self
+            .world
+            .render_camera(&self.mobile_camera, &mp, &qs, index + 1_000_000)?;
+        let ff = Frame::new(t_ns, "head_left", FrameImage::Rgb(rf.image));
+        let fm = Frame::new(
+            t_ns,
+            self.scenario.mobile.id.clone(),
+            FrameImage::Rgb(rm.image),
+        );
+        self.features_of(&ff, &fm)
+    }
+
+    /// Move the right arm (inverse kinematics from its current joints) to where the plug is
+    /// exactly aligned with the socket (zero [`AlignLoop::relative_error`]).
+    pub fn put_plug_at_alignment(&mut self) -> Result<()> {
+        let (_, s) = self.object_poses()?;
+        let facing =
+            s.rotation * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let base_from_plug = Isometry3::from_parts(s.translation, facing);
+        let t = &self.plug.terminal_m;
+        let tool_from_plug = Isometry3::translation(t.x, t.y, t.z)
+            * Isometry3::rotation(Vector3::z() * self.scenario.plug_spin_rad);
+        let target = base_from_plug * tool_from_plug.inverse();
+        let arm = &mut self.world.arms[self.right];
+        let chain = arm.robot.chain().clone();
+        let q0 = arm.robot.joint_positions()?;
+        let q =
+            vservo_control::solve_ik(&chain, &target, &q0, &vservo_control::IkOptions::default())?;
+        arm.robot = vservo_control::SimRobot::new(chain, q)?;
+        Ok(())
+    }
+
     /// True when step 2 is done.
     pub fn done(&self) -> bool {
         self.done_count >= self.scenario.converged_steps.max(1)
@@ -473,14 +538,7 @@ impl AlignLoop {
         );
         let q = qs[self.right].clone();
         let zero = DVector::zeros(q.len());
-        let measured = self
-            .camera_features(&fm, &self.mobile_camera, &mobile_pose, "mobile")
-            .and_then(|m| {
-                Ok((
-                    m,
-                    self.camera_features(&ff, &fixed_cam, &fixed_pose, "fixed")?,
-                ))
-            });
+        let measured = self.features_of(&ff, &fm);
         let (qdot, scaled, error, feats) = match measured {
             Err(e) => {
                 // A lost feature stops the arm: zero command and a status, never a guess.
@@ -492,13 +550,13 @@ impl AlignLoop {
                     [[f64::NAN; 5]; 4],
                 )
             }
-            Ok(((pm, sm), (pf, sf))) => {
-                let feats = MultiTaskFeatures {
-                    plug_mobile: pm,
-                    socket_mobile: sm,
-                    plug_fixed: pf,
-                    socket_fixed: sf,
-                };
+            Ok(feats) => {
+                let (pm, sm, pf, sf) = (
+                    feats.plug_mobile,
+                    feats.socket_mobile,
+                    feats.plug_fixed,
+                    feats.socket_fixed,
+                );
                 let e = feats.error();
                 let chain = self.world.arms[self.right].robot.chain();
                 let cameras = MultiTaskCameras {

@@ -304,6 +304,9 @@ impl PreAlignLoop<SimRobot> {
             background_rgb: [90, 90, 95],
             ..Scene::default()
         };
+        if let Some(a) = scenario.ambient {
+            scene.ambient = a;
+        }
         // A table below the workspace.
         scene.primitives.push(Primitive {
             name: "table".into(),

@@ -317,6 +317,10 @@ pub struct PreAlignScenario {
     /// `right_tool` (rendered, not used by step 1's control).
     #[serde(default)]
     pub held_objects: Vec<vservo_datasets::Primitive>,
+    /// Ambient share of the scene light in [0, 1]; `None`: the renderer's default
+    /// ([`vservo_datasets::Scene::default`]).
+    #[serde(default)]
+    pub ambient: Option<f64>,
 }
 
 impl PreAlignScenario {
@@ -358,6 +362,7 @@ impl PreAlignScenario {
             },
             control: LoopSpec::default(),
             held_objects: Vec::new(),
+            ambient: None,
         }
     }
 
@@ -428,6 +433,11 @@ impl PreAlignScenario {
         }
         if self.markers.radius_m <= 0.0 || self.markers.half_side_m <= self.markers.radius_m {
             bail!("`markers`: radius_m must be positive and smaller than half_side_m");
+        }
+        if let Some(a) = self.ambient {
+            if !(0.0..=1.0).contains(&a) {
+                bail!("`ambient` = {a} is not in [0, 1]");
+            }
         }
         self.law.validate().context("`law`")?;
         self.render.validate().context("`render`")?;

@@ -65,9 +65,14 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
     }
 }
 
+/// At exact alignment every step-2 error should vanish: what the measurements report there is
+/// their bias (plus noise), which bounds the final accuracy of step 2. Measured (2026-12-14,
+/// mean of 4 noisy frames): lines within 0.11 px / 0.001 rad in both cameras; the tip-mark based
+/// k and n biased by up to 2.7 px (mobile) and 1.4 px (fixed), because the marks sit 7 mm from
+/// the junction and the soft centroid picks up the blend with the other object's colour. The
+/// bounds below hold that state, so a regression (or an improvement to tighten them) shows.
 #[test]
-#[ignore]
-fn debug_axes() {
+fn step2_errors_at_exact_alignment_are_small() {
     use vservo::full_task::AlignLoop;
     let scenario = FullTaskScenario::plug_socket();
     let lp = vservo::pre_align::PreAlignLoop::new(scenario.step1.clone(), 1).unwrap();
@@ -76,17 +81,39 @@ fn debug_axes() {
         arm.robot =
             vservo_control::SimRobot::new(arm.robot.chain().clone(), arm.taught_q.clone()).unwrap();
     }
-    let (p, s) = al.object_poses().unwrap();
-    let m = |r: &nalgebra::UnitQuaternion<f64>| r.to_rotation_matrix().into_inner();
-    eprintln!(
-        "plug x {} z {}",
-        m(&p.rotation).column(0).transpose(),
-        m(&p.rotation).column(2).transpose()
+    al.put_plug_at_alignment().unwrap();
+    let (dp, dr) = al.relative_error().unwrap();
+    assert!(
+        dp.iter().chain(&dr).all(|x| x.abs() < 1e-6),
+        "not aligned: {dp:?} mm {dr:?} deg"
     );
-    eprintln!(
-        "sock x {} z {}",
-        m(&s.rotation).column(0).transpose(),
-        m(&s.rotation).column(2).transpose()
-    );
-    eprintln!("rel {:?}", al.relative_error().unwrap());
+    let n = 4;
+    let mut mean = [0.0; 10];
+    for k in 0..n {
+        let e = al.measure_now(100 + k).unwrap().error();
+        for (m, v) in mean.iter_mut().zip(e.iter()) {
+            *m += v / n as f64;
+        }
+    }
+    eprintln!("mean step-2 error at exact alignment: {mean:.3?}");
+    // rows: rho_M, theta_M, rho_F, theta_F, k_M, n_M (2), k_F, n_F (2)
+    for (i, bound) in [
+        (0, 0.3),
+        (2, 0.3),
+        (4, 3.5),
+        (5, 3.5),
+        (6, 3.5),
+        (7, 2.0),
+        (8, 2.0),
+        (9, 2.0),
+    ] {
+        assert!(
+            mean[i].abs() < bound,
+            "row {i}: {:.3} px (bound {bound})",
+            mean[i]
+        );
+    }
+    for i in [1, 3] {
+        assert!(mean[i].abs() < 0.003, "row {i}: {:.5} rad", mean[i]);
+    }
 }
