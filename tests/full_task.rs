@@ -46,8 +46,10 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
         ["co-linear F", "co-point M", "co-point F"],
         "the paper's order"
     );
-    // The paper's tolerance (5 mm / 2 deg per axis); the issue's 1 mm / 0.5 deg is not reached
-    // yet (about 2 mm axial, 1.2 deg: see the issue note).
+    // Orientation: the issue's 0.5 deg per axis (seed 1 ends at 0.24 / 0.18 / 0.19 deg).
+    // Position: the paper's 5 mm; the issue's 1 mm is not reached yet (about 2.1 mm along the
+    // objects' axis, from the tip-mark bias that step2_errors_at_exact_alignment_are_small
+    // measures).
     for k in 0..3 {
         assert!(
             out.final_position_error_mm[k].abs() < 5.0,
@@ -55,7 +57,7 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
             out.final_position_error_mm
         );
         assert!(
-            out.final_orientation_error_deg[k].abs() < 2.0,
+            out.final_orientation_error_deg[k].abs() < 0.5,
             "orientation axis {k}: {:?}",
             out.final_orientation_error_deg
         );
