@@ -137,8 +137,10 @@ fn missing_cycles_are_counted() {
         seed: 3,
         ..FakeKukaConfig::default()
     };
-    let (d, fake) = pair(fake_cfg, RsiConfig::default());
-    std::thread::sleep(std::time::Duration::from_millis(400));
+    let (mut d, fake) = pair(fake_cfg, RsiConfig::default());
+    // 0.4 s of controller time (about 100 cycles), counted by the driver
+    d.stop().unwrap();
+    d.advance(0.4).unwrap();
     let stats = d.stats();
     let r = fake.report();
     // every lost telegram followed by a received one is an IPOC gap
