@@ -3,7 +3,9 @@
 //! From image measurements to joint velocities, with no OpenCV and no I/O: visual features and
 //! their interaction matrices, the task Jacobian of points carried by an arm and seen by a fixed
 //! camera, the IBVS law with null-space joint-limit avoidance, serial-chain kinematics, the
-//! Yaskawa MOTOMAN SDA5F model, and the [`Robot`] trait with a kinematic [`SimRobot`].
+//! Yaskawa MOTOMAN SDA5F model, and the [`Robot`] trait with a kinematic [`SimRobot`], the
+//! [`robot::safety`] layer and the drivers of real controllers ([`robot::rsi`] for KUKA RSI,
+//! [`robot::motoros`] for Yaskawa MotoROS) with fake controllers for tests.
 //!
 //! Equations are those of dual-arm-multicamera-ibvs: section 5.1 (Eq. 18-28) here, the
 //! projective path planner of section 3 (Eq. 1-8) in [`path_planning`], and the multi-task IBVS of

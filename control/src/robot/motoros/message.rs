@@ -474,7 +474,7 @@ impl RobotStatus {
     }
 }
 
-/// MOTO_MOTION_CTRL (2001): body 52 bytes (data[10] zero).
+/// MOTO_MOTION_CTRL (2001): body 52 bytes (`data[10]` zero).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct MotionCtrl {
     /// Control group.
@@ -506,7 +506,7 @@ impl MotionCtrl {
     }
 }
 
-/// MOTO_MOTION_REPLY (2002): body 60 bytes (data[10] zero).
+/// MOTO_MOTION_REPLY (2002): body 60 bytes (`data[10]` zero).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct MotionReply {
     /// Control group (-1 for other requests).
