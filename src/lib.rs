@@ -20,3 +20,4 @@ pub mod scenario;
 pub mod sequence_csv;
 pub mod track_blobs;
 pub mod track_line;
+pub mod track_mcap;

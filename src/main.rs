@@ -31,6 +31,9 @@ enum Command {
     /// Feed the frames of a recorded run through the same vision and control configuration and
     /// compare the commands with the recorded ones.
     Replay(ReplayArgs),
+    /// Run a configured tracker (blobs, moving-edge line) over an image topic of an MCAP
+    /// recording.
+    Track(TrackArgs),
     /// Run a scenario's control loop against a real or fake robot controller (KUKA RSI,
     /// Yaskawa MotoROS) through the drivers and the safety layer.
     Run(RunArgs),
@@ -137,6 +140,26 @@ enum FramesArg {
     Png,
     /// sensor_msgs/msg/CompressedImage, JPEG (quality 90).
     Jpeg,
+}
+
+#[derive(Args)]
+struct TrackArgs {
+    /// The MCAP recording.
+    #[arg(long)]
+    mcap: PathBuf,
+    /// Image topic (default: the recording's only image topic).
+    #[arg(long)]
+    topic: Option<String>,
+    /// Tracker file (TOML): `kind = "blobs"` with `seeds`, or `kind = "line"` with `init`.
+    #[arg(long)]
+    config: PathBuf,
+    /// Output CSV (blobs: frame,stamp_ns,index,u,v,area,status; line:
+    /// frame,stamp_ns,a,b,c,rho,theta,sites,status).
+    #[arg(long)]
+    out: PathBuf,
+    /// Also write the frames and foxglove.ImageAnnotations of the tracked features here.
+    #[arg(long)]
+    annotate: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -304,6 +327,25 @@ fn run() -> Result<()> {
                 );
             }
             println!("run folder: {}", out.display());
+            Ok(())
+        }
+        Command::Track(a) => {
+            let config = vservo::track_mcap::load_config(&a.config)?;
+            let stats = vservo::track_mcap::track_mcap(
+                &a.mcap,
+                a.topic.as_deref(),
+                &config,
+                &a.out,
+                a.annotate.as_deref(),
+                true,
+            )
+            .context("track")?;
+            println!(
+                "{} frames, {} lost -> {}",
+                stats.frames,
+                stats.lost,
+                a.out.display()
+            );
             Ok(())
         }
         Command::Replay(a) => {

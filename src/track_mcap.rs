@@ -1,0 +1,294 @@
+//! `vservo track --mcap in.mcap --topic T --config tracker.toml --out features.csv
+//! [--annotate out.mcap]`: run a configured tracker over a recorded image topic, write one CSV
+//! row per frame (and per blob), and optionally an MCAP with the frames and
+//! `foxglove.ImageAnnotations` of what was tracked.
+//!
+//! The tracker file (TOML) says which tracker and how it starts:
+//!
+//! ```toml
+//! kind = "blobs"            # grey-level blobs, seeded in the first frame
+//! seeds = [[320.5, 240.0], [400.0, 250.0]]
+//! threshold = 150           # optional (default 150)
+//! dark = false              # optional: blobs darker than the background
+//! min_area_px = 20.0        # optional
+//! max_area_px = 20000.0     # optional
+//! ```
+//!
+//! ```toml
+//! kind = "line"             # one straight edge, moving edges
+//! init = [100.0, 50.0, 400.0, 60.0]   # two points U1,V1,U2,V2 on it in the first frame
+//! [me]                      # optional MeParams fields
+//! range_px = 8
+//! ```
+//!
+//! Centerline and AprilTag trackers are not wired to recorded streams yet.
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Deserialize;
+use std::io::Write;
+use std::path::Path;
+use vservo_calib::ImagePoint;
+use vservo_datasets::mcap::foxglove::{
+    Color, ImageAnnotations, PointsAnnotation, PointsType, TextAnnotation,
+};
+use vservo_datasets::mcap::{FrameCompression, McapFile, McapFrames, McapWriter, ReadMode};
+use vservo_vision::{
+    BlobKind, BlobParams, BlobTracker, MeLineTracker, MeParams, Polarity, Tracked,
+};
+
+fn default_threshold() -> u8 {
+    150
+}
+
+/// A tracker file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum TrackerConfig {
+    /// Grey-level blobs seeded in the first frame.
+    Blobs {
+        /// Seed pixels (u, v) of the blobs in the first frame.
+        seeds: Vec<[f64; 2]>,
+        /// Grey threshold.
+        #[serde(default = "default_threshold")]
+        threshold: u8,
+        /// Blobs darker than the background.
+        #[serde(default)]
+        dark: bool,
+        /// Smallest blob area, px².
+        min_area_px: Option<f64>,
+        /// Largest blob area, px².
+        max_area_px: Option<f64>,
+    },
+    /// One straight edge tracked by moving edges.
+    Line {
+        /// Two points U1, V1, U2, V2 on the edge in the first frame, pixels.
+        init: [f64; 4],
+        /// Moving-edge parameters.
+        #[serde(default)]
+        me: MeParams,
+    },
+}
+
+/// Read and check a tracker file.
+pub fn load_config(path: &Path) -> Result<TrackerConfig> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("tracker config {}: cannot read", path.display()))?;
+    let c: TrackerConfig = toml::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "tracker config {}: {}",
+            path.display(),
+            e.to_string().replace('\n', " ")
+        )
+    })?;
+    match &c {
+        TrackerConfig::Blobs { seeds, .. } => {
+            if seeds.is_empty() {
+                bail!("tracker config {}: `seeds` is empty", path.display());
+            }
+            if seeds.iter().flatten().any(|v| !v.is_finite()) {
+                bail!("tracker config {}: a seed is not finite", path.display());
+            }
+        }
+        TrackerConfig::Line { init, me } => {
+            if init.iter().any(|v| !v.is_finite()) {
+                bail!("tracker config {}: `init` is not finite", path.display());
+            }
+            me.validate()
+                .with_context(|| format!("tracker config {}: [me]", path.display()))?;
+        }
+    }
+    Ok(c)
+}
+
+/// Counts of one run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TrackMcapStats {
+    /// Frames processed.
+    pub frames: usize,
+    /// Lost (frame, feature) pairs.
+    pub lost: usize,
+}
+
+enum Tracker {
+    Blobs(BlobTracker, Vec<ImagePoint>),
+    Line(MeLineTracker, [f64; 4]),
+}
+
+/// The pixel → Foxglove annotation coordinate shift (Foxglove's origin is the top-left pixel's
+/// corner; vservo's is that pixel's centre).
+fn fx(p: &ImagePoint) -> [f64; 2] {
+    [p.u_px + 0.5, p.v_px + 0.5]
+}
+
+/// Run the tracker of `config` over `topic` of `input`; see the module doc for the outputs.
+pub fn track_mcap(
+    input: &Path,
+    topic: Option<&str>,
+    config: &TrackerConfig,
+    out: &Path,
+    annotate: Option<&Path>,
+    progress: bool,
+) -> Result<TrackMcapStats> {
+    let file = McapFile::open(input)?;
+    let mut frames = McapFrames::new(&file, topic)?;
+    let topic = frames.topic().to_string();
+    let total = if file.mode() == ReadMode::Indexed {
+        file.info()?
+            .topics
+            .iter()
+            .find(|t| t.topic == topic)
+            .map(|t| t.message_count as usize)
+    } else {
+        None
+    };
+    let (header, mut tracker) = match config {
+        TrackerConfig::Blobs {
+            seeds,
+            threshold,
+            dark,
+            min_area_px,
+            max_area_px,
+        } => {
+            let mut p = BlobParams::white_dots();
+            p.kind = BlobKind::Gray {
+                threshold: *threshold,
+                polarity: if *dark {
+                    Polarity::Dark
+                } else {
+                    Polarity::Bright
+                },
+            };
+            if let Some(v) = min_area_px {
+                p.min_area_px = *v;
+            }
+            if let Some(v) = max_area_px {
+                p.max_area_px = *v;
+            }
+            (
+                "frame,stamp_ns,index,u,v,area,status",
+                Tracker::Blobs(
+                    BlobTracker::new(p)?,
+                    seeds.iter().map(|s| ImagePoint::new(s[0], s[1])).collect(),
+                ),
+            )
+        }
+        TrackerConfig::Line { init, me } => (
+            "frame,stamp_ns,a,b,c,rho,theta,sites,status",
+            Tracker::Line(MeLineTracker::new(me.clone())?, *init),
+        ),
+    };
+    let (mut w, _) = crate::sequence_csv::open(out, header, 0, false)?;
+    let bar = match (progress, total) {
+        (false, _) => ProgressBar::hidden(),
+        (true, Some(n)) => ProgressBar::new(n as u64).with_style(
+            ProgressStyle::with_template("[{bar:30}] {pos}/{len} frames")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ),
+        (true, None) => ProgressBar::new_spinner().with_style(
+            ProgressStyle::with_template("{spinner} {pos} frames")
+                .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+        ),
+    };
+    let mut ann_out = match annotate {
+        Some(p) => Some(McapWriter::create(p)?),
+        None => None,
+    };
+    let ann_topic = format!("{}/annotations", topic.trim_end_matches('/'));
+    let mut stats = TrackMcapStats { frames: 0, lost: 0 };
+    let mut k = 0usize;
+    while let Some(frame) = vservo_datasets::FrameSource::next_frame(&mut frames)? {
+        let t = frame.stamp_ns;
+        let mut ann = ImageAnnotations::default();
+        let what = || format!("{} frame {k} (stamp {t} ns)", input.display());
+        match &mut tracker {
+            Tracker::Blobs(tr, seeds) => {
+                let found = if k == 0 {
+                    tr.init_from_seeds(&frame, seeds).with_context(what)?
+                } else {
+                    tr.track(&frame).with_context(what)?
+                };
+                let mut pts = Vec::new();
+                for (i, m) in found.iter().enumerate() {
+                    match m {
+                        Tracked::Tracked(b) => {
+                            writeln!(
+                                w,
+                                "{k},{t},{i},{:.4},{:.4},{:.1},ok",
+                                b.centroid.u_px, b.centroid.v_px, b.area_px
+                            )?;
+                            pts.push(fx(&b.centroid));
+                            ann.texts.push(TextAnnotation {
+                                stamp_ns: t,
+                                position: [b.centroid.u_px + 8.0, b.centroid.v_px - 8.0],
+                                text: i.to_string(),
+                                font_size: 12.0,
+                                text_color: Color::rgb8(40, 220, 40),
+                                background_color: Color::default(),
+                            });
+                        }
+                        Tracked::Lost { .. } => {
+                            stats.lost += 1;
+                            writeln!(w, "{k},{t},{i},,,,lost")?;
+                        }
+                    }
+                }
+                ann.points.push(PointsAnnotation {
+                    stamp_ns: t,
+                    kind: PointsType::Points,
+                    points: pts,
+                    outline_color: Color::rgb8(40, 220, 40),
+                    fill_color: Color::rgb8(40, 220, 40),
+                    thickness: 6.0,
+                });
+            }
+            Tracker::Line(tr, init) => {
+                let m = if k == 0 {
+                    tr.init_from_points(
+                        &frame,
+                        ImagePoint::new(init[0], init[1]),
+                        ImagePoint::new(init[2], init[3]),
+                    )
+                    .with_context(what)?
+                } else {
+                    tr.track(&frame).with_context(what)?
+                };
+                match m {
+                    Tracked::Tracked(l) => {
+                        let (rho, theta) = l.line.to_polar();
+                        writeln!(
+                            w,
+                            "{k},{t},{:.9},{:.9},{:.6},{:.6},{:.9},{},ok",
+                            l.line.a, l.line.b, l.line.c, rho, theta, l.sites
+                        )?;
+                        ann.points.push(PointsAnnotation {
+                            stamp_ns: t,
+                            kind: PointsType::LineStrip,
+                            points: vec![fx(&l.extremities[0]), fx(&l.extremities[1])],
+                            outline_color: Color::rgb8(255, 255, 0),
+                            fill_color: Color::default(),
+                            thickness: 2.0,
+                        });
+                    }
+                    Tracked::Lost { .. } => {
+                        stats.lost += 1;
+                        writeln!(w, "{k},{t},,,,,,{},lost", tr.sites().len())?;
+                    }
+                }
+            }
+        }
+        if let Some(a) = ann_out.as_mut() {
+            a.write_frame(&topic, &frame, FrameCompression::Raw)?;
+            a.write_annotations(&ann_topic, &ann, t)?;
+        }
+        stats.frames += 1;
+        k += 1;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    w.flush()?;
+    if let Some(a) = ann_out {
+        a.finish()?;
+    }
+    Ok(stats)
+}
