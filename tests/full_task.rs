@@ -46,13 +46,11 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
         ["co-linear F", "co-point M", "co-point F"],
         "the paper's order"
     );
-    // Orientation: the 0.5 deg per axis (seed 1 ends at 0.24 / 0.18 / 0.19 deg).
-    // Position: the paper's 5 mm; the 1 mm is not reached yet (about 2.1 mm along the
-    // objects' axis, from the tip-mark bias that step2_errors_at_exact_alignment_are_small
-    // measures).
+    // The 1 mm / 0.5 deg per axis (3x+ better than the paper's 5 mm / 2 deg); seed 1
+    // ends at (0.33, -0.59, 0.33) mm and (-0.17, 0.37, -0.05) deg.
     for k in 0..3 {
         assert!(
-            out.final_position_error_mm[k].abs() < 5.0,
+            out.final_position_error_mm[k].abs() < 1.0,
             "position axis {k}: {:?}",
             out.final_position_error_mm
         );
@@ -69,10 +67,10 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
 
 /// At exact alignment every step-2 error should vanish: what the measurements report there is
 /// their bias (plus noise), which bounds the final accuracy of step 2. Measured (2026-12-14,
-/// mean of 4 noisy frames): lines within 0.11 px / 0.001 rad in both cameras; the tip-mark based
-/// k and n biased by up to 2.7 px (mobile) and 1.4 px (fixed), because the marks sit 7 mm from
-/// the junction and the soft centroid picks up the blend with the other object's colour. The
-/// bounds below hold that state, so a regression (or an improvement to tighten them) shows.
+/// mean of 4 noisy frames): lines within 0.11 px / 0.001 rad in both cameras, k and n within
+/// 0.74 px. (Before the tip mark's soft centroid dropped non-blend pixels, `max_blend_residual`,
+/// k and n were off by up to 2.7 px: the marks sit 7 mm from the junction and blue socket
+/// pixels counted as magenta mark.)
 #[test]
 fn step2_errors_at_exact_alignment_are_small() {
     use vservo::full_task::AlignLoop;

@@ -12,7 +12,11 @@
 //!   on the background → marker segment. Pixel values of an anti-aliased render are a linear mix
 //!   of the two levels, so `w` is the area coverage, for grey and for any marker colour alike;
 //! - weights below `soft_weight_floor` are set to 0 (background noise), and pixels of another
-//!   component are excluded.
+//!   component are excluded;
+//! - for colour blobs, a pixel farther than `max_blend_residual × |fg − bg|` from the bg → fg
+//!   segment in RGB is not a blend of marker and background (another object's colour inside the
+//!   window: with an orange background and a magenta mark, a blue pixel projects to w = 1) and
+//!   is excluded too.
 //!
 //! Circularity is the axis ratio `sqrt(λ_min / λ_max)` of the eigenvalues of the binary
 //! component's second central moments (1 for a disc, b/a for an ellipse).
@@ -211,9 +215,17 @@ pub(crate) fn measure(
             }
             let p = src.value(x, y);
             let proj = (p[0] - bg[0]) * d[0] + (p[1] - bg[1]) * d[1] + (p[2] - bg[2]) * d[2];
-            let w = (proj / dd).clamp(0.0, 1.0);
+            let t = proj / dd;
+            let w = t.clamp(0.0, 1.0);
             if w < params.soft_weight_floor {
                 continue;
+            }
+            if nch == 3 {
+                // Distance of p from the line bg → fg, relative to |fg − bg|.
+                let r2: f64 = (0..3).map(|c| (p[c] - bg[c] - t * d[c]).powi(2)).sum();
+                if r2 > params.max_blend_residual.powi(2) * dd {
+                    continue;
+                }
             }
             sw += w;
             swu += w * x as f64;

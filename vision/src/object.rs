@@ -73,6 +73,11 @@ pub struct ObjectParams {
     pub min_area_px: f64,
     /// Smallest tip-mark area, pixels.
     pub min_tip_area_px: f64,
+    /// `max_blend_residual` of the tip mark's soft centroid ([`BlobParams`]): the mark sits on
+    /// one body colour, so only blends with it count; pixels of a neighbouring object (the
+    /// other object at the junction, a background behind a silhouette) are dropped. Default 0.2
+    /// (at exact plug-socket alignment it lowers the tip-point bias from 2.7 to 0.7 px).
+    pub tip_max_blend_residual: f64,
     /// Smallest length / width ratio of the body (from its second moments) for the edge
     /// refinement; below it the centerline comes from the moments and the result is partial.
     pub min_elongation: f64,
@@ -105,6 +110,7 @@ impl Default for ObjectParams {
             tip_hsv_high: [170, 255, 255],
             min_area_px: 150.0,
             min_tip_area_px: 6.0,
+            tip_max_blend_residual: 0.2,
             min_elongation: 2.0,
             canny_low: 30.0,
             canny_high: 80.0,
@@ -156,6 +162,7 @@ impl ObjectParams {
         let positive = [
             ("min_area_px", self.min_area_px),
             ("min_tip_area_px", self.min_tip_area_px),
+            ("tip_max_blend_residual", self.tip_max_blend_residual),
             ("min_elongation", self.min_elongation),
             ("canny_high", self.canny_high),
             ("hough_rho_px", self.hough_rho_px),
@@ -684,6 +691,7 @@ pub fn measure_object(
         },
         min_area_px: params.min_tip_area_px,
         max_area_px: f64::MAX,
+        max_blend_residual: params.tip_max_blend_residual,
         min_circularity: 0.2,
         max_bbox_px: u32::MAX,
         reject_border_blobs: true,

@@ -130,3 +130,55 @@ fn binary_centroid_is_worse_than_soft_centroid() {
     println!("d=10: soft rms {soft:.4} px, binary rms {bin:.4} px");
     assert!(soft < 0.5 * bin, "soft {soft} vs binary {bin}");
 }
+
+/// A magenta mark on an orange body next to a blue object (the plug's tip mark at the junction
+/// with the socket): blue projects onto the orange → magenta segment with full weight, so
+/// without the blend-residual test the soft centroid is pulled towards the blue side.
+#[test]
+fn colour_centroid_ignores_a_third_colour_in_the_window() {
+    let (w, h) = (64u32, 48u32);
+    let orange = [230.0, 120.0, 20.0];
+    let magenta = [230.0, 30.0, 200.0];
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let (cu, cv) = (30.3, 24.6);
+    let mut img = render_rgb(
+        w,
+        h,
+        orange,
+        magenta,
+        &[Ellipse::disc(cu, cv, 8.0)],
+        2.0,
+        0.0,
+        &mut rng,
+    );
+    // A blue object from column 37 on (2.7 px from the mark's edge, inside the moment window).
+    for y in 0..h {
+        for x in 37..w {
+            img.put_pixel(x, y, image::Rgb([30, 70, 220]));
+        }
+    }
+    let frame = Frame::new(0, "cam", FrameImage::Rgb(img));
+    let params = |residual: f64| BlobParams {
+        kind: BlobKind::Color {
+            hsv_low: [140, 100, 60],
+            hsv_high: [170, 255, 255],
+        },
+        min_area_px: 10.0,
+        max_blend_residual: residual,
+        ..BlobParams::default()
+    };
+    let err = |residual: f64| {
+        let blobs = detect_blobs(&frame, &params(residual)).unwrap();
+        assert_eq!(blobs.len(), 1, "{blobs:?}");
+        blobs[0]
+            .centroid
+            .distance_px(&vservo_calib::ImagePoint::new(cu, cv))
+    };
+    let (without, with) = (err(f64::INFINITY), err(0.35));
+    eprintln!("centroid error: {without:.3} px without the residual test, {with:.3} px with it");
+    assert!(
+        without > 0.5,
+        "the third colour should bias the plain soft centroid: {without}"
+    );
+    assert!(with < 0.1, "{with}");
+}
