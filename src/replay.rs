@@ -103,6 +103,7 @@ pub fn replay(path: &Path, progress: bool) -> Result<ReplayReport> {
         first_difference: None,
         setup_frames_identical: true,
     };
+    #[allow(clippy::needless_range_loop)] // `step` also names the step in the report.
     for step in 0..n_steps {
         let Some(frame) = vservo_datasets::FrameSource::next_frame(&mut frames)? else {
             report.first_difference = Some(format!(
@@ -120,7 +121,9 @@ pub fn replay(path: &Path, progress: bool) -> Result<ReplayReport> {
         report.steps += 1;
         bar.inc(1);
         for (k, arm) in rec.arms.iter().enumerate() {
-            let want = &recorded[k][step];
+            let Some(want) = recorded[k].get(step) else {
+                break;
+            };
             if want.len() != arm.qdot_rad_s.len() {
                 report.first_difference = Some(format!(
                     "step {step} (t = {:.3} s), {} arm: {} recorded joint velocities, {} replayed",

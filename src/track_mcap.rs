@@ -111,8 +111,8 @@ pub struct TrackMcapStats {
 }
 
 enum Tracker {
-    Blobs(BlobTracker, Vec<ImagePoint>),
-    Line(MeLineTracker, [f64; 4]),
+    Blobs(Box<BlobTracker>, Vec<ImagePoint>),
+    Line(Box<MeLineTracker>, [f64; 4]),
 }
 
 /// The pixel → Foxglove annotation coordinate shift (Foxglove's origin is the top-left pixel's
@@ -168,14 +168,14 @@ pub fn track_mcap(
             (
                 "frame,stamp_ns,index,u,v,area,status",
                 Tracker::Blobs(
-                    BlobTracker::new(p)?,
+                    Box::new(BlobTracker::new(p)?),
                     seeds.iter().map(|s| ImagePoint::new(s[0], s[1])).collect(),
                 ),
             )
         }
         TrackerConfig::Line { init, me } => (
             "frame,stamp_ns,a,b,c,rho,theta,sites,status",
-            Tracker::Line(MeLineTracker::new(me.clone())?, *init),
+            Tracker::Line(Box::new(MeLineTracker::new(me.clone())?), *init),
         ),
     };
     let (mut w, _) = crate::sequence_csv::open(out, header, 0, false)?;
