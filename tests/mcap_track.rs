@@ -185,3 +185,40 @@ fn bad_tracker_files_and_topics() {
         "{e}"
     );
 }
+
+#[test]
+fn info_lists_topics_with_counts_and_time_ranges() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("in.mcap");
+    write_recording(&rec);
+    let o = vservo()
+        .arg("info")
+        .arg(&rec)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["indexed"], true);
+    let t = &v["topics"][0];
+    assert_eq!(t["topic"], "/camera/image_raw");
+    assert_eq!(t["schema"], "sensor_msgs/msg/Image");
+    assert_eq!(t["messages"], N);
+    assert_eq!(t["last_log_time_ns"], (N - 1) * 40_000_000);
+    let o = vservo().arg("info").arg(&rec).output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("/camera/image_raw") && text.contains("indexed"),
+        "{text}"
+    );
+    // Not an MCAP file: one line naming it.
+    let bad = dir.path().join("bad.mcap");
+    std::fs::write(&bad, "hello").unwrap();
+    let o = vservo().arg("info").arg(&bad).output().unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("bad.mcap") && e.contains("bad magic") && e.trim().lines().count() == 1,
+        "{e}"
+    );
+}
