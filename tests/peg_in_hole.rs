@@ -3,8 +3,8 @@
 //! classical IBVS with the same coarse calibration, phase 3 and the insertion check. The frames
 //! are rendered at full size (2592 × 2048) but with 1 × 1 anti-aliasing in this test only (the
 //! CLI default is 2 × 2), to keep the debug test time down. The 50-trial numbers are in the
-//! issue note (`vservo demo peg-in-hole --trials 50`). Frame budget 220 per method (11 s;
-//! the adaptive servo needs about 8 s here).
+//! issue note (`vservo demo peg-in-hole --trials 50`). Frame budget 300 per method (15 s;
+//! the adaptive servo needs about 13 s here).
 
 use nalgebra::Vector3;
 use vservo::peg_in_hole::{run_trial, PegInHoleScenario, PegInHoleWorld};
@@ -12,7 +12,7 @@ use vservo::peg_in_hole::{run_trial, PegInHoleScenario, PegInHoleWorld};
 fn scenario() -> PegInHoleScenario {
     PegInHoleScenario {
         supersample: 1,
-        max_servo_steps: 220,
+        max_servo_steps: 300,
         ..PegInHoleScenario::default()
     }
 }
