@@ -27,7 +27,9 @@ pub struct PegInHoleLayout {
     /// ray of the tip so the end face is seen edge-on.
     pub om_axis_cam: [f64; 3],
     /// The probe frame in `O_m` (the rod frame at `O_m`): z is the probe axis (the rod enters
-    /// along −z), the origin the centre of the opening.
+    /// along −z), the origin the centre of the opening. Default: 100 mm straight ahead of the
+    /// tip. A lateral offset `d` would turn the uncontrolled roll of the rod about its axis
+    /// (the features ignore it, section IV-A-1) into a lateral error of `d · roll`.
     pub om_from_probe_xyz_m: [f64; 3],
     /// Diameter of the opening, metres.
     pub probe_opening_diameter_m: f64,
@@ -48,7 +50,7 @@ impl Default for PegInHoleLayout {
         Self {
             om_tip_cam_m: [0.30, 0.22, 1.1],
             om_axis_cam: [-0.35, -0.27, 0.2],
-            om_from_probe_xyz_m: [0.3, 0.0, -0.1],
+            om_from_probe_xyz_m: [0.0, 0.0, -0.1],
             probe_opening_diameter_m: PROBE_OPENING_DIAMETER_M,
             probe_bore_length_m: 0.03,
             probe_standoff_m: 0.05,
