@@ -213,11 +213,12 @@ pub struct BlobParams {
     pub centroid_margin_px: u32,
     /// Sub-pixel centroid: soft weights below this are set to 0 (noise in the background).
     pub soft_weight_floor: f64,
-    /// Sub-pixel centroid of colour blobs: a pixel whose colour is farther than this fraction
-    /// of |marker − background| from the background → marker segment is not a blend of the two
-    /// (another object's colour in the window) and gets no weight. Default 0.35; `f64::INFINITY`
-    /// keeps every pixel (the behaviour before this parameter existed).
-    pub max_blend_residual: f64,
+    /// Sub-pixel centroid of colour blobs: when set, a pixel whose colour is farther than this
+    /// fraction of |marker − background| from the background → marker segment is not a blend
+    /// of the two (another object's colour in the window) and gets no weight. Default `None`
+    /// (every pixel counts: right for markers on a uniform plate, and what the golden scenes
+    /// with a checkered background need); the tip marks of `ObjectParams` use 0.2.
+    pub max_blend_residual: Option<f64>,
     /// Reject blobs whose component touches the image border (their centroid is biased).
     pub reject_border_blobs: bool,
     /// Two tracked blobs whose centroids are closer than this are the same blob: both are
@@ -244,7 +245,7 @@ impl Default for BlobParams {
             seed_radius_px: 15.0,
             centroid_margin_px: 3,
             soft_weight_floor: 0.05,
-            max_blend_residual: 0.35,
+            max_blend_residual: None,
             reject_border_blobs: true,
             min_separation_px: 2.0,
         }
@@ -318,11 +319,13 @@ impl BlobParams {
                 format!("{} must be finite and >= 0", self.seed_radius_px),
             );
         }
-        if !(self.max_blend_residual > 0.0) {
-            return Err(VisionError::InvalidParams {
-                field: "max_blend_residual",
-                problem: format!("{} must be positive", self.max_blend_residual),
-            });
+        if let Some(r) = self.max_blend_residual {
+            if !(r > 0.0) {
+                return Err(VisionError::InvalidParams {
+                    field: "max_blend_residual",
+                    problem: format!("{r} must be positive"),
+                });
+            }
         }
         if !(0.0..1.0).contains(&self.soft_weight_floor) {
             return bad(

@@ -13,7 +13,8 @@
 //!   of the two levels, so `w` is the area coverage, for grey and for any marker colour alike;
 //! - weights below `soft_weight_floor` are set to 0 (background noise), and pixels of another
 //!   component are excluded;
-//! - for colour blobs, a pixel farther than `max_blend_residual × |fg − bg|` from the bg → fg
+//! - for colour blobs with `max_blend_residual` set, a pixel farther than `max_blend_residual ×
+//!   |fg − bg|` from the bg → fg
 //!   segment in RGB is not a blend of marker and background (another object's colour inside the
 //!   window: with an orange background and a magenta mark, a blue pixel projects to w = 1) and
 //!   is excluded too.
@@ -220,10 +221,10 @@ pub(crate) fn measure(
             if w < params.soft_weight_floor {
                 continue;
             }
-            if nch == 3 {
+            if let (3, Some(max_r)) = (nch, params.max_blend_residual) {
                 // Distance of p from the line bg → fg, relative to |fg − bg|.
                 let r2: f64 = (0..3).map(|c| (p[c] - bg[c] - t * d[c]).powi(2)).sum();
-                if r2 > params.max_blend_residual.powi(2) * dd {
+                if r2 > max_r * max_r * dd {
                     continue;
                 }
             }

@@ -691,7 +691,7 @@ pub fn measure_object(
         },
         min_area_px: params.min_tip_area_px,
         max_area_px: f64::MAX,
-        max_blend_residual: params.tip_max_blend_residual,
+        max_blend_residual: Some(params.tip_max_blend_residual),
         min_circularity: 0.2,
         max_bbox_px: u32::MAX,
         reject_border_blobs: true,

@@ -158,7 +158,7 @@ fn colour_centroid_ignores_a_third_colour_in_the_window() {
         }
     }
     let frame = Frame::new(0, "cam", FrameImage::Rgb(img));
-    let params = |residual: f64| BlobParams {
+    let params = |residual: Option<f64>| BlobParams {
         kind: BlobKind::Color {
             hsv_low: [140, 100, 60],
             hsv_high: [170, 255, 255],
@@ -167,14 +167,14 @@ fn colour_centroid_ignores_a_third_colour_in_the_window() {
         max_blend_residual: residual,
         ..BlobParams::default()
     };
-    let err = |residual: f64| {
+    let err = |residual: Option<f64>| {
         let blobs = detect_blobs(&frame, &params(residual)).unwrap();
         assert_eq!(blobs.len(), 1, "{blobs:?}");
         blobs[0]
             .centroid
             .distance_px(&vservo_calib::ImagePoint::new(cu, cv))
     };
-    let (without, with) = (err(f64::INFINITY), err(0.35));
+    let (without, with) = (err(None), err(Some(0.35)));
     eprintln!("centroid error: {without:.3} px without the residual test, {with:.3} px with it");
     assert!(
         without > 0.5,
