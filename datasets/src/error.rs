@@ -78,6 +78,15 @@ pub enum DatasetsError {
         /// What is wrong, with where it was found.
         problem: String,
     },
+    /// A live camera that cannot be found, opened, configured or read (discovery, pixel format,
+    /// timeout, disconnection...).
+    #[error("camera {camera}: {problem}")]
+    Live {
+        /// The camera (id, spec or backend).
+        camera: String,
+        /// What went wrong.
+        problem: String,
+    },
 }
 
 /// Result alias of the datasets crate.

@@ -28,6 +28,7 @@
 pub mod error;
 pub mod image_sequence;
 pub mod intersect;
+pub mod live;
 pub mod marker_truth;
 pub mod markers;
 pub mod mcap;
