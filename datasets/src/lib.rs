@@ -40,6 +40,7 @@ pub mod render;
 pub mod rod;
 pub mod scene;
 pub mod source;
+pub mod targets;
 
 pub use error::{DatasetsError, Result};
 pub use image_sequence::{read_image, ImageSequence};
@@ -55,3 +56,6 @@ pub use rod::{
 };
 pub use scene::{FramePoses, Material, Primitive, Scene, Shape, WORLD_FRAME};
 pub use source::FrameSource;
+pub use targets::{
+    calibration_poses, project_features, render_target, TagBits, TargetLayout, TargetRenderOptions,
+};

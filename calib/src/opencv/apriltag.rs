@@ -1,0 +1,322 @@
+//! AprilTag detection (the AprilTag 3 C library through the `apriltag` crate) and the bit images
+//! of the tags of every family the library has.
+//!
+//! Pixel convention: the library samples pixel `(x, y)` over `[x, x+1] × [y, y+1]` (centre at
+//! `x + ½`); calib puts pixel centres at integer coordinates, so every corner the library returns
+//! is shifted by `−½` in both axes here (checked on rendered tags in `tests/calib_targets.rs`).
+//! Corner order is the library's: counter-clockwise in the image from the bottom-left corner of
+//! the printed tag (see [`crate::opencv::LIBRARY_CORNER_TO_PRINTED`]).
+
+use crate::error::{CalibError, Result};
+use crate::geometry::ImagePoint;
+use crate::opencv::target::GrayView;
+use std::fmt;
+use std::str::FromStr;
+
+/// The tag families of the AprilTag library.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TagFamily {
+    /// tag16h5 (30 codes).
+    Tag16h5,
+    /// tag25h9 (35 codes).
+    Tag25h9,
+    /// tag36h11 (587 codes), the usual choice.
+    Tag36h11,
+    /// tagCircle21h7 (38 codes).
+    TagCircle21h7,
+    /// tagCircle49h12 (65535 codes).
+    TagCircle49h12,
+    /// tagCustom48h12 (42211 codes).
+    TagCustom48h12,
+    /// tagStandard41h12 (2115 codes).
+    TagStandard41h12,
+    /// tagStandard52h13 (48714 codes).
+    TagStandard52h13,
+}
+
+impl TagFamily {
+    /// Every family.
+    pub const ALL: [TagFamily; 8] = [
+        TagFamily::Tag16h5,
+        TagFamily::Tag25h9,
+        TagFamily::Tag36h11,
+        TagFamily::TagCircle21h7,
+        TagFamily::TagCircle49h12,
+        TagFamily::TagCustom48h12,
+        TagFamily::TagStandard41h12,
+        TagFamily::TagStandard52h13,
+    ];
+
+    /// The library's name (`tag36h11`, ...).
+    pub fn name(&self) -> &'static str {
+        match self {
+            TagFamily::Tag16h5 => "tag16h5",
+            TagFamily::Tag25h9 => "tag25h9",
+            TagFamily::Tag36h11 => "tag36h11",
+            TagFamily::TagCircle21h7 => "tagCircle21h7",
+            TagFamily::TagCircle49h12 => "tagCircle49h12",
+            TagFamily::TagCustom48h12 => "tagCustom48h12",
+            TagFamily::TagStandard41h12 => "tagStandard41h12",
+            TagFamily::TagStandard52h13 => "tagStandard52h13",
+        }
+    }
+
+    /// Number of codes (valid ids are `0..code_count`).
+    pub fn code_count(&self) -> u32 {
+        match self {
+            TagFamily::Tag16h5 => 30,
+            TagFamily::Tag25h9 => 35,
+            TagFamily::Tag36h11 => 587,
+            TagFamily::TagCircle21h7 => 38,
+            TagFamily::TagCircle49h12 => 65535,
+            TagFamily::TagCustom48h12 => 42211,
+            TagFamily::TagStandard41h12 => 2115,
+            TagFamily::TagStandard52h13 => 48714,
+        }
+    }
+
+    fn library_family(&self) -> apriltag::Family {
+        match self {
+            TagFamily::Tag16h5 => apriltag::Family::tag_16h5(),
+            TagFamily::Tag25h9 => apriltag::Family::tag_25h9(),
+            TagFamily::Tag36h11 => apriltag::Family::tag_36h11(),
+            TagFamily::TagCircle21h7 => apriltag::Family::tag_circle_21h7(),
+            TagFamily::TagCircle49h12 => apriltag::Family::tag_circle_49h12(),
+            TagFamily::TagCustom48h12 => apriltag::Family::tag_custom_48h12(),
+            TagFamily::TagStandard41h12 => apriltag::Family::tag_standard_41h12(),
+            TagFamily::TagStandard52h13 => apriltag::Family::tag_standard_52h13(),
+        }
+    }
+}
+
+impl fmt::Display for TagFamily {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for TagFamily {
+    type Err = CalibError;
+
+    /// The library's names, e.g. `tag36h11`, `tagStandard41h12`.
+    fn from_str(s: &str) -> Result<Self> {
+        TagFamily::ALL
+            .iter()
+            .find(|f| f.name() == s)
+            .copied()
+            .ok_or_else(|| CalibError::InvalidInput {
+                what: format!("tag family `{s}`"),
+                problem: format!(
+                    "unknown (one of {})",
+                    TagFamily::ALL.map(|f| f.name()).join(", ")
+                ),
+            })
+    }
+}
+
+/// One tag found in an image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TagDetection {
+    /// Tag id in its family.
+    pub id: u32,
+    /// Corners in the library's order, pixel centres at integer coordinates.
+    pub corners: [ImagePoint; 4],
+    /// Centre (image of the tag centre through the homography).
+    pub centre: ImagePoint,
+    /// Number of corrected bit errors.
+    pub hamming: u32,
+    /// The library's decision margin (higher is more confident).
+    pub decision_margin: f32,
+}
+
+/// An AprilTag detector for one family (building it makes the family's decode table, which for
+/// the big families takes a while and some memory: keep it for many images).
+pub struct TagDetector {
+    family: TagFamily,
+    detector: apriltag::Detector,
+}
+
+impl TagDetector {
+    /// A detector correcting up to 2 bit errors, one thread, full resolution.
+    pub fn new(family: TagFamily) -> Result<Self> {
+        let bits = match family {
+            // The library's own defaults for its big families (the decode table grows fast).
+            TagFamily::TagCircle49h12 | TagFamily::TagCustom48h12 | TagFamily::TagStandard52h13 => {
+                1
+            }
+            _ => 2,
+        };
+        let mut detector = apriltag::Detector::builder()
+            .add_family_bits(family.library_family(), bits)
+            .build()
+            .map_err(|e| CalibError::InvalidInput {
+                what: format!("AprilTag detector for {}", family.name()),
+                problem: e.to_string(),
+            })?;
+        detector.set_thread_number(1);
+        detector.set_decimation(1.0);
+        Ok(TagDetector { family, detector })
+    }
+
+    /// The family.
+    pub fn family(&self) -> TagFamily {
+        self.family
+    }
+
+    /// Quad decimation (≥ 1; 2 halves the resolution of the quad search, the decoding stays at
+    /// full resolution).
+    pub fn set_decimate(&mut self, decimate: f32) -> Result<()> {
+        if !(decimate.is_finite() && decimate >= 1.0) {
+            return Err(CalibError::InvalidInput {
+                what: "AprilTag decimation".into(),
+                problem: format!("{decimate} must be >= 1"),
+            });
+        }
+        self.detector.set_decimation(decimate);
+        Ok(())
+    }
+
+    /// The tags in one grey image.
+    pub fn detect(&mut self, view: &GrayView<'_>) -> Result<Vec<TagDetection>> {
+        let (w, h) = (view.width_px as usize, view.height_px as usize);
+        let mut img =
+            apriltag::Image::zeros_with_alignment(w, h, apriltag::image_buf::DEFAULT_ALIGNMENT_U8)
+                .map_err(|e| CalibError::InvalidInput {
+                    what: "AprilTag image".into(),
+                    problem: e.to_string(),
+                })?;
+        let stride = img.stride();
+        {
+            let buf = img.as_slice_mut();
+            for (row, src) in view.pixels.chunks_exact(w).enumerate().take(h) {
+                if let Some(dst) = buf.get_mut(row * stride..row * stride + w) {
+                    dst.copy_from_slice(src);
+                }
+            }
+        }
+        let shift = |p: [f64; 2]| ImagePoint::new(p[0] - 0.5, p[1] - 0.5);
+        Ok(self
+            .detector
+            .detect(&img)
+            .iter()
+            .filter_map(|d| {
+                let c = d.corners();
+                let corners = [shift(c[0]), shift(c[1]), shift(c[2]), shift(c[3])];
+                if !corners.iter().all(|p| p.is_finite()) {
+                    return None;
+                }
+                Some(TagDetection {
+                    id: u32::try_from(d.id()).ok()?,
+                    corners,
+                    centre: shift(d.center()),
+                    hamming: u32::try_from(d.hamming()).unwrap_or(u32::MAX),
+                    decision_margin: d.decision_margin(),
+                })
+            })
+            .collect())
+    }
+}
+
+/// The bit image of a tag as the library draws it (`apriltag_to_image`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TagBitImage {
+    /// Width of the bit image in cells.
+    pub total_width: u32,
+    /// Width of the black border square in cells (the tag size is its edge).
+    pub width_at_border: u32,
+    /// `total_width²` cells row-major, `true` = white.
+    pub white: Vec<bool>,
+}
+
+/// The bit image of tag `id` of a family.
+pub fn tag_bit_image(family: TagFamily, id: u32) -> Result<TagBitImage> {
+    if id >= family.code_count() {
+        return Err(CalibError::InvalidInput {
+            what: format!("tag id {id}"),
+            problem: format!("{} has ids 0..{}", family.name(), family.code_count()),
+        });
+    }
+    use apriltag_sys as sys;
+    // SAFETY: the family is created and destroyed here and not shared; apriltag_to_image reads
+    // the family and returns a new image that is copied and destroyed before returning.
+    unsafe {
+        let (create, destroy): (
+            unsafe extern "C" fn() -> *mut sys::apriltag_family_t,
+            unsafe extern "C" fn(*mut sys::apriltag_family_t),
+        ) = match family {
+            TagFamily::Tag16h5 => (sys::tag16h5_create, sys::tag16h5_destroy),
+            TagFamily::Tag25h9 => (sys::tag25h9_create, sys::tag25h9_destroy),
+            TagFamily::Tag36h11 => (sys::tag36h11_create, sys::tag36h11_destroy),
+            TagFamily::TagCircle21h7 => (sys::tagCircle21h7_create, sys::tagCircle21h7_destroy),
+            TagFamily::TagCircle49h12 => (sys::tagCircle49h12_create, sys::tagCircle49h12_destroy),
+            TagFamily::TagCustom48h12 => (sys::tagCustom48h12_create, sys::tagCustom48h12_destroy),
+            TagFamily::TagStandard41h12 => {
+                (sys::tagStandard41h12_create, sys::tagStandard41h12_destroy)
+            }
+            TagFamily::TagStandard52h13 => {
+                (sys::tagStandard52h13_create, sys::tagStandard52h13_destroy)
+            }
+        };
+        let fam = create();
+        if fam.is_null() {
+            return Err(CalibError::InvalidInput {
+                what: family.name().into(),
+                problem: "the library could not create the family".into(),
+            });
+        }
+        let ncodes = (*fam).ncodes;
+        let width_at_border = (*fam).width_at_border;
+        let total_width = (*fam).total_width;
+        if id >= ncodes || width_at_border <= 0 || total_width <= 0 {
+            destroy(fam);
+            return Err(CalibError::InvalidInput {
+                what: format!("tag id {id}"),
+                problem: format!("{} has {ncodes} codes in this library", family.name()),
+            });
+        }
+        let im = sys::apriltag_to_image(fam, id as i32);
+        destroy(fam);
+        if im.is_null() {
+            return Err(CalibError::InvalidInput {
+                what: format!("tag id {id}"),
+                problem: "the library drew no image".into(),
+            });
+        }
+        let (w, h, stride) = ((*im).width, (*im).height, (*im).stride);
+        let mut white = Vec::with_capacity((w * h).max(0) as usize);
+        for y in 0..h {
+            for x in 0..w {
+                white.push(*(*im).buf.add((y * stride + x) as usize) > 127);
+            }
+        }
+        sys::image_u8_destroy(im);
+        Ok(TagBitImage {
+            total_width: w as u32,
+            width_at_border: width_at_border as u32,
+            white,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn families_parse_and_have_bit_images() {
+        for f in TagFamily::ALL {
+            assert_eq!(f.name().parse::<TagFamily>().unwrap(), f);
+            let b = tag_bit_image(f, 0).unwrap();
+            assert_eq!(b.white.len(), (b.total_width * b.total_width) as usize);
+            assert!(b.width_at_border <= b.total_width);
+            // The last id exists, the next one does not.
+            assert!(tag_bit_image(f, f.code_count() - 1).is_ok());
+            assert!(tag_bit_image(f, f.code_count()).is_err());
+        }
+        assert!("tag36h10".parse::<TagFamily>().is_err());
+        // tag36h11: 10x10 with a white outer ring and a black ring inside it.
+        let b = tag_bit_image(TagFamily::Tag36h11, 0).unwrap();
+        assert_eq!((b.total_width, b.width_at_border), (10, 8));
+        assert!(b.white[0] && !b.white[11] && !b.white[18]);
+    }
+}

@@ -1,0 +1,756 @@
+//! Rendered calibration targets: chessboards, symmetric and asymmetric circle grids and AprilTag
+//! grids seen by a camera with known intrinsics and distortion, with their ground truth.
+//!
+//! The target is a flat printed sheet in its own frame `target`: origin at the first feature
+//! point (first inner chessboard corner, first circle centre, top-left outer corner of the black
+//! border of the first tag), x along the columns, y along the rows, z = x × y (into the sheet, away
+//! from a camera that sees the printed side). Features are numbered row-major, as OpenCV orders
+//! `calcBoardCornerPositions` and as the AprilTag grid numbers its tags.
+//!
+//! Rendering: every pixel `(u, v)` (centres at integer coordinates, as in calib) is covered by an
+//! `n × n` sheared lattice of samples (sample `(i, j)` at offset
+//! `((i n + j + ½)/n² − ½, (j n + i + ½)/n² − ½)`, so axis-aligned edges get their coverage to
+//! `1/(2n²)`). The ray of a sample is the undistorted normalised point of the pixel centre plus the
+//! inverse distortion Jacobian times the offset (first order in the sub-pixel offset: the second
+//! order term is far below 10⁻³ px for lens distortions of real cameras); the ray meets the sheet
+//! through the plane homography `n ~ [r1 r2 t] (X, Y, 1)`. Then an optional Gaussian blur and
+//! Gaussian noise (`ChaCha8Rng::seed_from_u64(seed)`, raster order), rounding and clamping to 8
+//! bits.
+
+use crate::error::{DatasetsError, Result};
+use image::GrayImage;
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+use vservo_calib::{Camera, ImagePoint};
+
+/// The bit image of one AprilTag (as the AprilTag library's `apriltag_to_image` draws it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TagBits {
+    /// Width of the whole bit image in cells (`total_width` of the family).
+    pub total_width: u32,
+    /// Width of the black border square in cells (`width_at_border`); the tag size is its edge.
+    pub width_at_border: u32,
+    /// `total_width²` cells row-major (row 0 at the top), `true` = white.
+    pub white: Vec<bool>,
+}
+
+/// The printed layout of a calibration target.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum TargetLayout {
+    /// Chessboard with `cols × rows` inner corners (OpenCV's pattern size), squares of
+    /// `square_m`; square `(a, b)` (the one right/below corner `(a, b)`) is black when `a + b` is
+    /// even.
+    Chessboard {
+        /// Inner corners per row.
+        cols: u32,
+        /// Inner corners per column.
+        rows: u32,
+        /// Edge of one square, metres.
+        square_m: f64,
+    },
+    /// Symmetric grid of dark disks: centre `(i, j)` at `(i s, j s)`.
+    Circles {
+        /// Circles per row.
+        cols: u32,
+        /// Circles per column.
+        rows: u32,
+        /// Centre distance `s`, metres.
+        spacing_m: f64,
+        /// Disk radius, metres.
+        radius_m: f64,
+    },
+    /// OpenCV's asymmetric grid: centre `(i, j)` at `((2 i + j mod 2) s, j s)`.
+    AsymmetricCircles {
+        /// Circles per row.
+        cols: u32,
+        /// Rows.
+        rows: u32,
+        /// Half the distance between two centres of one row, metres.
+        spacing_m: f64,
+        /// Disk radius, metres.
+        radius_m: f64,
+    },
+    /// Grid of AprilTags, tag `k` (row-major) at column `k mod cols`, row `k / cols`; the black
+    /// border square of tag `(c, r)` spans `[c p, c p + tag_m] × [r p, r p + tag_m]`, with
+    /// `p = tag_m + spacing_m`.
+    TagGrid {
+        /// Tags per row.
+        cols: u32,
+        /// Rows of tags.
+        rows: u32,
+        /// Edge of the black border square, metres.
+        tag_m: f64,
+        /// Gap between two tags, metres.
+        spacing_m: f64,
+        /// Bit images, `cols × rows` of them, row-major.
+        tags: Vec<TagBits>,
+    },
+}
+
+/// Grey levels and sampling of a target rendering.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TargetRenderOptions {
+    /// `n`: `n × n` samples per pixel, in `1..=16`.
+    pub supersample: u32,
+    /// Grey level of the dark print.
+    pub dark_grey: f64,
+    /// Grey level of the sheet.
+    pub light_grey: f64,
+    /// Grey level around the sheet.
+    pub background_grey: f64,
+    /// Standard deviation of the additive Gaussian noise, grey levels.
+    pub noise_sigma_grey: f64,
+    /// Standard deviation of the Gaussian blur, pixels (0 = none).
+    pub blur_sigma_px: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+}
+
+impl Default for TargetRenderOptions {
+    /// 8 × 8 samples, print 30 on sheet 220 over background 100, no noise, no blur.
+    fn default() -> Self {
+        TargetRenderOptions {
+            supersample: 8,
+            dark_grey: 30.0,
+            light_grey: 220.0,
+            background_grey: 100.0,
+            noise_sigma_grey: 0.0,
+            blur_sigma_px: 0.0,
+            seed: 0,
+        }
+    }
+}
+
+fn invalid(problem: String) -> DatasetsError {
+    DatasetsError::InvalidOptions { problem }
+}
+
+impl TargetLayout {
+    /// Check sizes and tag bit images.
+    pub fn validate(&self) -> Result<()> {
+        let pos = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(invalid(format!("target {name} {v} must be positive")))
+            }
+        };
+        let (cols, rows) = self.grid();
+        if cols == 0 || rows == 0 {
+            return Err(invalid(format!("target grid {cols}x{rows} is empty")));
+        }
+        match self {
+            TargetLayout::Chessboard { square_m, .. } => pos("square", *square_m),
+            TargetLayout::Circles {
+                spacing_m,
+                radius_m,
+                ..
+            }
+            | TargetLayout::AsymmetricCircles {
+                spacing_m,
+                radius_m,
+                ..
+            } => {
+                pos("spacing", *spacing_m)?;
+                pos("radius", *radius_m)?;
+                if 2.0 * radius_m >= *spacing_m {
+                    return Err(invalid(format!(
+                        "circle radius {radius_m} m overlaps the spacing {spacing_m} m"
+                    )));
+                }
+                Ok(())
+            }
+            TargetLayout::TagGrid {
+                tag_m,
+                spacing_m,
+                tags,
+                ..
+            } => {
+                pos("tag size", *tag_m)?;
+                if !(spacing_m.is_finite() && *spacing_m >= 0.0) {
+                    return Err(invalid(format!("tag spacing {spacing_m} m is negative")));
+                }
+                if tags.len() != (cols * rows) as usize {
+                    return Err(invalid(format!(
+                        "{} tag bit images for a {cols}x{rows} grid",
+                        tags.len()
+                    )));
+                }
+                for t in tags {
+                    if t.width_at_border == 0
+                        || t.width_at_border > t.total_width
+                        || t.white.len() != (t.total_width * t.total_width) as usize
+                    {
+                        return Err(invalid(format!(
+                            "tag bit image {}x{} with border width {} and {} cells",
+                            t.total_width,
+                            t.total_width,
+                            t.width_at_border,
+                            t.white.len()
+                        )));
+                    }
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// `(cols, rows)` of the grid.
+    pub fn grid(&self) -> (u32, u32) {
+        match self {
+            TargetLayout::Chessboard { cols, rows, .. }
+            | TargetLayout::Circles { cols, rows, .. }
+            | TargetLayout::AsymmetricCircles { cols, rows, .. }
+            | TargetLayout::TagGrid { cols, rows, .. } => (*cols, *rows),
+        }
+    }
+
+    /// The feature points in the target frame, metres, row-major: chessboard inner corners,
+    /// circle centres, or for a tag grid the 4 outer border corners of every tag in the order
+    /// top-left, top-right, bottom-right, bottom-left (of the bit image).
+    pub fn feature_points_m(&self) -> Vec<Point3<f64>> {
+        let (cols, rows) = self.grid();
+        let mut out = Vec::new();
+        match self {
+            TargetLayout::Chessboard { square_m: s, .. }
+            | TargetLayout::Circles { spacing_m: s, .. } => {
+                for j in 0..rows {
+                    for i in 0..cols {
+                        out.push(Point3::new(i as f64 * s, j as f64 * s, 0.0));
+                    }
+                }
+            }
+            TargetLayout::AsymmetricCircles { spacing_m: s, .. } => {
+                for j in 0..rows {
+                    for i in 0..cols {
+                        out.push(Point3::new((2 * i + j % 2) as f64 * s, j as f64 * s, 0.0));
+                    }
+                }
+            }
+            TargetLayout::TagGrid {
+                tag_m, spacing_m, ..
+            } => {
+                let p = tag_m + spacing_m;
+                for r in 0..rows {
+                    for c in 0..cols {
+                        let (x, y) = (c as f64 * p, r as f64 * p);
+                        out.push(Point3::new(x, y, 0.0));
+                        out.push(Point3::new(x + tag_m, y, 0.0));
+                        out.push(Point3::new(x + tag_m, y + tag_m, 0.0));
+                        out.push(Point3::new(x, y + tag_m, 0.0));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// The printed sheet `[x0, x1] × [y0, y1]` in the target frame, metres.
+    pub fn sheet_m(&self) -> [f64; 4] {
+        let (cols, rows) = self.grid();
+        let (c, r) = (cols as f64, rows as f64);
+        match self {
+            TargetLayout::Chessboard { square_m: s, .. } => {
+                [-1.75 * s, (c + 0.75) * s, -1.75 * s, (r + 0.75) * s]
+            }
+            TargetLayout::Circles { spacing_m: s, .. } => {
+                [-s, (c - 1.0) * s + s, -s, (r - 1.0) * s + s]
+            }
+            TargetLayout::AsymmetricCircles { spacing_m: s, .. } => [
+                -1.5 * s,
+                (2.0 * c - 1.0) * s + 1.5 * s,
+                -1.5 * s,
+                r * s + 0.5 * s,
+            ],
+            TargetLayout::TagGrid {
+                tag_m,
+                spacing_m,
+                tags,
+                ..
+            } => {
+                // Two cells of white sheet around the bit images (which may reach past the
+                // black border square).
+                let m = tags
+                    .first()
+                    .map(|t| {
+                        let cell = tag_m / t.width_at_border as f64;
+                        cell * ((t.total_width - t.width_at_border) as f64 / 2.0 + 2.0)
+                    })
+                    .unwrap_or(0.0)
+                    + spacing_m;
+                let p = tag_m + spacing_m;
+                [-m, (c - 1.0) * p + tag_m + m, -m, (r - 1.0) * p + tag_m + m]
+            }
+        }
+    }
+
+    /// Reflectance at a point of the target plane: 0 = dark print, 1 = sheet, `None` = off the
+    /// sheet.
+    fn shade(&self, x: f64, y: f64) -> Option<f64> {
+        let [x0, x1, y0, y1] = self.sheet_m();
+        if !(x >= x0 && x <= x1 && y >= y0 && y <= y1) {
+            return None;
+        }
+        let (cols, rows) = self.grid();
+        let dark = match self {
+            TargetLayout::Chessboard { square_m: s, .. } => {
+                let a = (x / s).floor();
+                let b = (y / s).floor();
+                a >= -1.0
+                    && a <= cols as f64 - 1.0
+                    && b >= -1.0
+                    && b <= rows as f64 - 1.0
+                    && (a + b).rem_euclid(2.0) == 0.0
+            }
+            TargetLayout::Circles {
+                spacing_m: s,
+                radius_m,
+                ..
+            } => {
+                let i = (x / s).round().clamp(0.0, cols as f64 - 1.0);
+                let j = (y / s).round().clamp(0.0, rows as f64 - 1.0);
+                (x - i * s).hypot(y - j * s) <= *radius_m
+            }
+            TargetLayout::AsymmetricCircles {
+                spacing_m: s,
+                radius_m,
+                ..
+            } => {
+                let j = (y / s).round().clamp(0.0, rows as f64 - 1.0);
+                let shift = (j as u32 % 2) as f64;
+                let i = ((x / s - shift) / 2.0)
+                    .round()
+                    .clamp(0.0, cols as f64 - 1.0);
+                let cx = (2.0 * i + shift) * s;
+                let d = (x - cx).hypot(y - j * s) <= *radius_m;
+                // The neighbouring rows may be closer than this row's circle.
+                let mut near = d;
+                for dj in [-1.0, 1.0] {
+                    let jj = j + dj;
+                    if jj < 0.0 || jj > rows as f64 - 1.0 {
+                        continue;
+                    }
+                    let sh = (jj as u32 % 2) as f64;
+                    let ii = ((x / s - sh) / 2.0).round().clamp(0.0, cols as f64 - 1.0);
+                    near |= (x - (2.0 * ii + sh) * s).hypot(y - jj * s) <= *radius_m;
+                }
+                near
+            }
+            TargetLayout::TagGrid {
+                tag_m,
+                spacing_m,
+                tags,
+                ..
+            } => {
+                let p = tag_m + spacing_m;
+                // Nearest tag centre (bit images may reach past the black border square).
+                let c = ((x - 0.5 * tag_m) / p)
+                    .round()
+                    .clamp(0.0, cols as f64 - 1.0);
+                let r = ((y - 0.5 * tag_m) / p)
+                    .round()
+                    .clamp(0.0, rows as f64 - 1.0);
+                let idx = (r as u32 * cols + c as u32) as usize;
+                let Some(t) = tags.get(idx) else {
+                    return Some(1.0);
+                };
+                let cell = tag_m / t.width_at_border as f64;
+                let start = (t.total_width - t.width_at_border) as f64 / 2.0;
+                let gx = ((x - c * p) / cell + start).floor();
+                let gy = ((y - r * p) / cell + start).floor();
+                let w = t.total_width as f64;
+                if gx < 0.0 || gy < 0.0 || gx >= w || gy >= w {
+                    false
+                } else {
+                    !t.white[(gy as u32 * t.total_width + gx as u32) as usize]
+                }
+            }
+        };
+        Some(if dark { 0.0 } else { 1.0 })
+    }
+
+    /// The centre of the feature points, target frame.
+    pub fn centre_m(&self) -> Point3<f64> {
+        let pts = self.feature_points_m();
+        let n = pts.len().max(1) as f64;
+        let s = pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords);
+        Point3::from(s / n)
+    }
+}
+
+/// Render the target seen by `camera` at pose `cam_from_target`.
+pub fn render_target(
+    layout: &TargetLayout,
+    camera: &Camera,
+    cam_from_target: &Isometry3<f64>,
+    options: &TargetRenderOptions,
+) -> Result<GrayImage> {
+    layout.validate()?;
+    camera
+        .validate()
+        .map_err(|e| invalid(format!("camera: {e}")))?;
+    let n = options.supersample;
+    if !(1..=16).contains(&n) {
+        return Err(invalid(format!("supersample {n} is not in 1..=16")));
+    }
+    if !(options.noise_sigma_grey.is_finite() && options.noise_sigma_grey >= 0.0)
+        || !(options.blur_sigma_px.is_finite() && options.blur_sigma_px >= 0.0)
+    {
+        return Err(invalid("noise and blur sigmas must be >= 0".into()));
+    }
+    if !(cam_from_target
+        .translation
+        .vector
+        .iter()
+        .all(|c| c.is_finite())
+        && cam_from_target
+            .rotation
+            .coords
+            .iter()
+            .all(|c| c.is_finite()))
+    {
+        return Err(invalid("cam_from_target is not finite".into()));
+    }
+    // Homography of the plane z = 0: n ~ H (X, Y, 1); its inverse maps rays to the plane.
+    let r = cam_from_target.rotation.to_rotation_matrix();
+    let t = cam_from_target.translation.vector;
+    let h = Matrix3::from_columns(&[r.matrix().column(0).into(), r.matrix().column(1).into(), t]);
+    let h_inv = h
+        .try_inverse()
+        .ok_or_else(|| invalid("the target plane passes through the camera centre".into()))?;
+    let (w, hgt) = (camera.width_px, camera.height_px);
+    let mut acc = vec![0f64; (w * hgt) as usize];
+    let nn = (n * n) as f64;
+    let offsets: Vec<(f64, f64)> = (0..n)
+        .flat_map(|i| {
+            (0..n).map(move |j| {
+                (
+                    ((i * n + j) as f64 + 0.5) / nn - 0.5,
+                    ((j * n + i) as f64 + 0.5) / nn - 0.5,
+                )
+            })
+        })
+        .collect();
+    let d = &camera.distortion;
+    for v in 0..hgt {
+        for u in 0..w {
+            let value = match camera.normalized_from_pixel(ImagePoint::new(u as f64, v as f64)) {
+                None => options.background_grey,
+                Some(n0) => {
+                    // Inverse of d(pixel)/d(normalised) = diag(fx, fy) J_dist.
+                    let j = d.jacobian(n0.x_norm, n0.y_norm);
+                    let (a, b, c, e) = (
+                        j[0] * camera.fx_px,
+                        j[1] * camera.fx_px,
+                        j[2] * camera.fy_px,
+                        j[3] * camera.fy_px,
+                    );
+                    let det = a * e - b * c;
+                    let mut sum = 0.0;
+                    for &(du, dv) in &offsets {
+                        let (xn, yn) = if det.abs() > 1e-12 {
+                            (
+                                n0.x_norm + (e * du - b * dv) / det,
+                                n0.y_norm + (-c * du + a * dv) / det,
+                            )
+                        } else {
+                            (n0.x_norm, n0.y_norm)
+                        };
+                        let q = h_inv * Vector3::new(xn, yn, 1.0);
+                        // The ray meets the plane in front of the camera when the scale is
+                        // positive (third row of H maps (X, Y, 1) to the depth).
+                        let shade = if q.z.abs() > 1e-15 && q.z > 0.0 {
+                            layout.shade(q.x / q.z, q.y / q.z)
+                        } else {
+                            None
+                        };
+                        sum += match shade {
+                            Some(s) => {
+                                options.dark_grey + s * (options.light_grey - options.dark_grey)
+                            }
+                            None => options.background_grey,
+                        };
+                    }
+                    sum / nn
+                }
+            };
+            acc[(v * w + u) as usize] = value;
+        }
+    }
+    if options.blur_sigma_px > 0.0 {
+        blur(&mut acc, w as usize, hgt as usize, options.blur_sigma_px);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
+    let noise = if options.noise_sigma_grey > 0.0 {
+        Normal::new(0.0, options.noise_sigma_grey).ok()
+    } else {
+        None
+    };
+    let mut img = GrayImage::new(w, hgt);
+    for (px, a) in img.pixels_mut().zip(acc.iter()) {
+        let g = a + noise.map(|nd| nd.sample(&mut rng)).unwrap_or(0.0);
+        px.0[0] = g.round().clamp(0.0, 255.0) as u8;
+    }
+    Ok(img)
+}
+
+/// Separable Gaussian blur with replicated borders, radius 3σ.
+fn blur(img: &mut [f64], w: usize, h: usize, sigma: f64) {
+    let rad = (3.0 * sigma).ceil() as isize;
+    let k: Vec<f64> = (-rad..=rad)
+        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let ks: f64 = k.iter().sum();
+    let mut tmp = vec![0.0; img.len()];
+    for y in 0..h {
+        for x in 0..w {
+            let mut s = 0.0;
+            for (t, kv) in k.iter().enumerate() {
+                let xx = (x as isize + t as isize - rad).clamp(0, w as isize - 1) as usize;
+                s += kv * img[y * w + xx];
+            }
+            tmp[y * w + x] = s / ks;
+        }
+    }
+    for y in 0..h {
+        for x in 0..w {
+            let mut s = 0.0;
+            for (t, kv) in k.iter().enumerate() {
+                let yy = (y as isize + t as isize - rad).clamp(0, h as isize - 1) as usize;
+                s += kv * tmp[yy * w + x];
+            }
+            img[y * w + x] = s / ks;
+        }
+    }
+}
+
+/// Pixels of the feature points at a pose (`None` for a point behind the camera).
+pub fn project_features(
+    layout: &TargetLayout,
+    camera: &Camera,
+    cam_from_target: &Isometry3<f64>,
+) -> Vec<Option<ImagePoint>> {
+    layout
+        .feature_points_m()
+        .iter()
+        .map(|p| camera.project(&(cam_from_target * p)).map(|q| q.pixel))
+        .collect()
+}
+
+/// `count` varied, seeded poses of the target that keep its whole sheet inside the image with a
+/// margin of `margin_px`: the target centre at a depth where it fills about 45-75 % of the image
+/// width, shifted across the image, tilted up to 40° about its x and y axes and rolled up to
+/// ±25°. Fails when 200 tries per pose find no pose that fits.
+pub fn calibration_poses(
+    layout: &TargetLayout,
+    camera: &Camera,
+    count: usize,
+    seed: u64,
+    margin_px: f64,
+) -> Result<Vec<Isometry3<f64>>> {
+    layout.validate()?;
+    let [x0, x1, y0, y1] = layout.sheet_m();
+    let c = Point3::new(0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.0);
+    let sheet_w = (x1 - x0).max(y1 - y0);
+    let corners = [
+        Point3::new(x0, y0, 0.0),
+        Point3::new(x1, y0, 0.0),
+        Point3::new(x1, y1, 0.0),
+        Point3::new(x0, y1, 0.0),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::with_capacity(count);
+    for k in 0..count {
+        let mut found = None;
+        for _ in 0..200 {
+            let fill: f64 = rng.gen_range(0.45..0.75);
+            let depth = camera.fx_px * sheet_w / (fill * camera.width_px as f64);
+            let (ax, ay) = if k < 4 {
+                // The first views tilt strongly about one axis each (they fix the focal length).
+                let s = if k % 2 == 0 { 1.0 } else { -1.0 };
+                if k < 2 {
+                    (
+                        s * rng.gen_range(25.0..40.0f64),
+                        rng.gen_range(-8.0..8.0f64),
+                    )
+                } else {
+                    (
+                        rng.gen_range(-8.0..8.0f64),
+                        s * rng.gen_range(25.0..40.0f64),
+                    )
+                }
+            } else {
+                (rng.gen_range(-40.0..40.0f64), rng.gen_range(-40.0..40.0f64))
+            };
+            let roll: f64 = rng.gen_range(-25.0..25.0);
+            let rot = UnitQuaternion::from_euler_angles(
+                ax.to_radians(),
+                ay.to_radians(),
+                roll.to_radians(),
+            );
+            let half_w = 0.5 * camera.width_px as f64 / camera.fx_px * depth;
+            let half_h = 0.5 * camera.height_px as f64 / camera.fy_px * depth;
+            let sx: f64 = rng.gen_range(-0.5..0.5) * half_w;
+            let sy: f64 = rng.gen_range(-0.5..0.5) * half_h;
+            let pose = Translation3::new(sx, sy, depth) * rot * Translation3::from(-c.coords);
+            let ok = corners.iter().all(|p| {
+                camera
+                    .project(&(pose * p))
+                    .is_some_and(|q| camera.contains(&q.pixel, margin_px))
+            });
+            if ok {
+                found = Some(pose);
+                break;
+            }
+        }
+        out.push(found.ok_or_else(|| {
+            invalid(format!(
+                "no calibration pose {k} keeps the target inside the image"
+            ))
+        })?);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vservo_calib::Distortion;
+
+    fn camera() -> Camera {
+        Camera::new(600.0, 605.0, 322.0, 238.0, 640, 480)
+            .unwrap()
+            .with_distortion(Distortion {
+                k1: -0.2,
+                k2: 0.08,
+                p1: 0.001,
+                p2: -0.0005,
+                k3: 0.0,
+            })
+    }
+
+    /// A fronto-parallel chessboard: the grey level at each pixel centre agrees with a brute-force
+    /// evaluation of the square colours at the projected pixel (away from edges).
+    #[test]
+    fn chessboard_pixels_match_brute_force() {
+        let layout = TargetLayout::Chessboard {
+            cols: 7,
+            rows: 5,
+            square_m: 0.03,
+        };
+        let cam = camera();
+        let pose = Isometry3::translation(-0.09, -0.06, 0.5);
+        let opts = TargetRenderOptions::default();
+        let img = render_target(&layout, &cam, &pose, &opts).unwrap();
+        let mut checked = 0;
+        for v in (0..480).step_by(7) {
+            for u in (0..640).step_by(7) {
+                let n = cam
+                    .normalized_from_pixel(ImagePoint::new(u as f64, v as f64))
+                    .unwrap();
+                // Point of the plane z = 0.5 (camera) on the ray, in the target frame.
+                let p = pose.inverse() * Point3::new(n.x_norm * 0.5, n.y_norm * 0.5, 0.5);
+                let s = 0.03;
+                let fx = p.x / s - (p.x / s).floor();
+                let fy = p.y / s - (p.y / s).floor();
+                if fx.min(1.0 - fx) < 0.1 || fy.min(1.0 - fy) < 0.1 {
+                    continue; // near an edge
+                }
+                let expect = match layout.shade(p.x, p.y) {
+                    Some(0.0) => 30,
+                    Some(_) => 220,
+                    None => 100,
+                };
+                let got = img.get_pixel(u, v).0[0];
+                if (p.x - layout.sheet_m()[0]).abs() < 0.003
+                    || (p.y - layout.sheet_m()[2]).abs() < 0.003
+                    || (p.x - layout.sheet_m()[1]).abs() < 0.003
+                    || (p.y - layout.sheet_m()[3]).abs() < 0.003
+                {
+                    continue;
+                }
+                assert_eq!(got, expect, "pixel ({u}, {v}) target ({}, {})", p.x, p.y);
+                checked += 1;
+            }
+        }
+        assert!(checked > 1000);
+    }
+
+    /// The grey-level centroid of a rendered disk seen head-on (no distortion) is the projected
+    /// centre to a small fraction of a pixel (the anti-aliasing is unbiased).
+    #[test]
+    fn disk_centroid_is_unbiased() {
+        let layout = TargetLayout::Circles {
+            cols: 1,
+            rows: 1,
+            spacing_m: 0.05,
+            radius_m: 0.01,
+        };
+        let cam = Camera::new(600.0, 600.0, 320.0, 240.0, 640, 480).unwrap();
+        let pose = Isometry3::translation(0.0123, -0.0071, 0.4);
+        let img = render_target(&layout, &cam, &pose, &TargetRenderOptions::default()).unwrap();
+        let truth = cam.project(&(pose * Point3::origin())).unwrap().pixel;
+        let (mut s, mut su, mut sv) = (0.0, 0.0, 0.0);
+        for v in (truth.v_px as u32 - 25)..(truth.v_px as u32 + 25) {
+            for u in (truth.u_px as u32 - 25)..(truth.u_px as u32 + 25) {
+                let wgt = 220.0 - img.get_pixel(u, v).0[0] as f64;
+                s += wgt;
+                su += wgt * u as f64;
+                sv += wgt * v as f64;
+            }
+        }
+        assert!(
+            (su / s - truth.u_px).abs() < 0.02,
+            "{} {}",
+            su / s,
+            truth.u_px
+        );
+        assert!(
+            (sv / s - truth.v_px).abs() < 0.02,
+            "{} {}",
+            sv / s,
+            truth.v_px
+        );
+    }
+
+    #[test]
+    fn poses_keep_the_target_in_view_and_are_seeded() {
+        let layout = TargetLayout::Chessboard {
+            cols: 9,
+            rows: 6,
+            square_m: 0.025,
+        };
+        let cam = camera();
+        let a = calibration_poses(&layout, &cam, 12, 5, 10.0).unwrap();
+        let b = calibration_poses(&layout, &cam, 12, 5, 10.0).unwrap();
+        assert_eq!(a, b);
+        for p in &a {
+            for q in project_features(&layout, &cam, p) {
+                assert!(cam.contains(&q.unwrap(), 10.0));
+            }
+        }
+    }
+
+    #[test]
+    fn bad_layouts_are_rejected() {
+        let l = TargetLayout::Circles {
+            cols: 4,
+            rows: 4,
+            spacing_m: 0.02,
+            radius_m: 0.011,
+        };
+        assert!(l.validate().is_err());
+        let l = TargetLayout::TagGrid {
+            cols: 2,
+            rows: 2,
+            tag_m: 0.05,
+            spacing_m: 0.01,
+            tags: vec![],
+        };
+        assert!(l.validate().is_err());
+    }
+}
