@@ -6,6 +6,8 @@
 //! and robots ([`vservo_control`]), all on the camera models of [`vservo_calib`]. It owns the
 //! scenario files, the closed loops, the run folders (CSV, JSON, plots) and the CLI.
 
+pub mod cameras;
+pub mod capture;
 pub mod demo;
 pub mod full_task;
 pub mod mcap_info;
@@ -20,4 +22,5 @@ pub mod scenario;
 pub mod sequence_csv;
 pub mod track_blobs;
 pub mod track_line;
+pub mod track_live;
 pub mod track_mcap;

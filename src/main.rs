@@ -39,6 +39,92 @@ enum Command {
     Run(RunArgs),
     /// Measure the RSI driver's reply time to the fake controller's 4 ms telegrams.
     RsiTiming(RsiTimingArgs),
+    /// List the live cameras both backends find (Aravis GenICam devices, V4L2 devices for
+    /// OpenCV) with the spec that opens each.
+    Cameras(CamerasArgs),
+    /// Capture frames from a live camera, check ids and timestamps, optionally record them.
+    Capture(CaptureArgs),
+}
+
+#[derive(Args)]
+struct CamerasArgs {
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Settings of a live camera (missing: the camera's own values).
+#[derive(Args, Clone, Default)]
+struct LiveCameraArgs {
+    /// GenICam pixel format (Mono8, Mono16, BayerRG8, BayerBG8, BayerGB8, BayerGR8, RGB8).
+    #[arg(long)]
+    pixel_format: Option<String>,
+    /// Exposure time, microseconds.
+    #[arg(long)]
+    exposure_us: Option<f64>,
+    /// Gain (the camera's unit, usually dB).
+    #[arg(long, allow_hyphen_values = true)]
+    gain: Option<f64>,
+    /// Frame rate, Hz.
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Region of interest X,Y,W,H, pixels.
+    #[arg(long)]
+    roi: Option<String>,
+    /// Longest wait for a frame before the camera counts as failed, ms.
+    #[arg(long, default_value_t = 2000)]
+    frame_timeout_ms: u64,
+    /// Acquisition buffers (each of the camera's payload size).
+    #[arg(long, default_value_t = 8)]
+    buffers: usize,
+}
+
+impl LiveCameraArgs {
+    fn settings(&self) -> Result<vservo_datasets::live::CameraSettings> {
+        let roi = match &self.roi {
+            None => None,
+            Some(r) => {
+                let v: Vec<u32> = r
+                    .split(',')
+                    .map(|x| x.trim().parse::<u32>())
+                    .collect::<std::result::Result<_, _>>()
+                    .map_err(|_| anyhow::anyhow!("--roi {r}: expected X,Y,W,H (pixels)"))?;
+                let [x, y, w, h] = v[..] else {
+                    anyhow::bail!("--roi {r}: expected X,Y,W,H (pixels)");
+                };
+                Some([x, y, w, h])
+            }
+        };
+        let s = vservo_datasets::live::CameraSettings {
+            pixel_format: self.pixel_format.clone(),
+            exposure_us: self.exposure_us,
+            gain: self.gain,
+            frame_rate_hz: self.fps,
+            roi,
+            buffers: self.buffers,
+            frame_timeout_ms: self.frame_timeout_ms,
+        };
+        s.validate()?;
+        Ok(s)
+    }
+}
+
+#[derive(Args)]
+struct CaptureArgs {
+    /// aravis:<id | serial=S | address=A> or opencv:<index | path | gst:pipeline>.
+    #[arg(long)]
+    camera: String,
+    /// Frames to capture.
+    #[arg(long)]
+    frames: usize,
+    /// Record the frames (and per-frame metrics) to this MCAP file.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    live: LiveCameraArgs,
 }
 
 #[derive(Args)]
@@ -145,8 +231,21 @@ enum FramesArg {
 #[derive(Args)]
 struct TrackArgs {
     /// The MCAP recording.
+    #[arg(long, required_unless_present = "camera", conflicts_with = "camera")]
+    mcap: Option<PathBuf>,
+    /// Track live from this camera instead: aravis:<id | serial=S | address=A> or
+    /// opencv:<index | path | gst:pipeline> (prints latency p50/p99 and drops at the end).
     #[arg(long)]
-    mcap: PathBuf,
+    camera: Option<String>,
+    /// With --camera: stop after this many processed frames (default: until Ctrl-C or the end
+    /// of the source).
+    #[arg(long, requires = "camera")]
+    frames: Option<u64>,
+    /// With --camera: record frames, annotations and per-frame metrics to this MCAP file.
+    #[arg(long, requires = "camera")]
+    record: Option<PathBuf>,
+    #[command(flatten)]
+    live: LiveCameraArgs,
     /// Image topic (default: the recording's only image topic).
     #[arg(long)]
     topic: Option<String>,
@@ -154,9 +253,9 @@ struct TrackArgs {
     #[arg(long)]
     config: PathBuf,
     /// Output CSV (blobs: frame,stamp_ns,index,u,v,area,status; line:
-    /// frame,stamp_ns,a,b,c,rho,theta,sites,status).
-    #[arg(long)]
-    out: PathBuf,
+    /// frame,stamp_ns,a,b,c,rho,theta,sites,status); required with --mcap.
+    #[arg(long, required_unless_present = "camera")]
+    out: Option<PathBuf>,
     /// Also write the frames and foxglove.ImageAnnotations of the tracked features here.
     #[arg(long)]
     annotate: Option<PathBuf>,
@@ -329,13 +428,42 @@ fn run() -> Result<()> {
             println!("run folder: {}", out.display());
             Ok(())
         }
+        Command::Track(a) if a.camera.is_some() => {
+            let config = vservo::track_mcap::load_config(&a.config)?;
+            if a.topic.is_some() || a.annotate.is_some() {
+                anyhow::bail!("track --camera takes --record instead of --topic / --annotate");
+            }
+            let settings = a.live.settings()?;
+            let interrupt = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let flag = std::sync::Arc::clone(&interrupt);
+            let _ =
+                ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst));
+            let outputs = vservo::track_live::TrackLiveOutputs {
+                csv: a.out.clone(),
+                record: a.record.clone(),
+            };
+            let report = vservo::track_live::track_live(
+                a.camera.as_deref().unwrap_or_default(),
+                &settings,
+                &config,
+                a.frames,
+                &outputs,
+                Some(interrupt),
+            )
+            .context("track --camera")?;
+            println!("{}", report.lines());
+            vservo::track_live::report_result(&report)
+        }
         Command::Track(a) => {
             let config = vservo::track_mcap::load_config(&a.config)?;
+            let (Some(mcap), Some(out)) = (a.mcap.as_ref(), a.out.as_ref()) else {
+                anyhow::bail!("track needs --mcap and --out (or --camera)");
+            };
             let stats = vservo::track_mcap::track_mcap(
-                &a.mcap,
+                mcap,
                 a.topic.as_deref(),
                 &config,
-                &a.out,
+                out,
                 a.annotate.as_deref(),
                 true,
             )
@@ -344,8 +472,35 @@ fn run() -> Result<()> {
                 "{} frames, {} lost -> {}",
                 stats.frames,
                 stats.lost,
-                a.out.display()
+                out.display()
             );
+            Ok(())
+        }
+        Command::Cameras(a) => {
+            let list = vservo_datasets::live::list_cameras();
+            if a.json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&vservo::cameras::cameras_json(&list))?
+                );
+            } else {
+                print!("{}", vservo::cameras::format_cameras(&list));
+            }
+            Ok(())
+        }
+        Command::Capture(a) => {
+            let settings = a.live.settings()?;
+            let r =
+                vservo::capture::capture(&a.camera, &settings, a.frames, a.out.as_deref(), !a.json)
+                    .context("capture")?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!("{}", r.line());
+                if let Some(p) = &r.out {
+                    println!("recording: {}", p.display());
+                }
+            }
             Ok(())
         }
         Command::Replay(a) => {

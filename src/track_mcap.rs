@@ -115,6 +115,176 @@ enum Tracker {
     Line(Box<MeLineTracker>, [f64; 4]),
 }
 
+/// What [`FrameTracker::track`] found in one frame.
+#[derive(Debug, Clone, Default)]
+pub struct TrackedFrame {
+    /// The CSV rows of the frame (no trailing newline), columns of [`FrameTracker::csv_header`].
+    pub rows: Vec<String>,
+    /// Foxglove annotations of what was tracked.
+    pub annotations: ImageAnnotations,
+    /// Features tracked in the frame.
+    pub tracked: usize,
+    /// Features lost in the frame.
+    pub lost: usize,
+    /// Tracked points (blob centroids, or the two extremities of the line), pixels.
+    pub points: Vec<ImagePoint>,
+}
+
+/// The per-frame tracking of a [`TrackerConfig`], shared by `track --mcap` and
+/// `track --camera`: the first frame initialises the tracker (seeds, two points), later ones
+/// track.
+pub struct FrameTracker {
+    header: &'static str,
+    tracker: Tracker,
+    k: usize,
+}
+
+impl FrameTracker {
+    /// A tracker of `config`, not yet initialised.
+    pub fn new(config: &TrackerConfig) -> Result<Self> {
+        let (header, tracker) = match config {
+            TrackerConfig::Blobs {
+                seeds,
+                threshold,
+                dark,
+                min_area_px,
+                max_area_px,
+            } => {
+                let mut p = BlobParams::white_dots();
+                p.kind = BlobKind::Gray {
+                    threshold: *threshold,
+                    polarity: if *dark {
+                        Polarity::Dark
+                    } else {
+                        Polarity::Bright
+                    },
+                };
+                if let Some(v) = min_area_px {
+                    p.min_area_px = *v;
+                }
+                if let Some(v) = max_area_px {
+                    p.max_area_px = *v;
+                }
+                (
+                    "frame,stamp_ns,index,u,v,area,status",
+                    Tracker::Blobs(
+                        Box::new(BlobTracker::new(p)?),
+                        seeds.iter().map(|s| ImagePoint::new(s[0], s[1])).collect(),
+                    ),
+                )
+            }
+            TrackerConfig::Line { init, me } => (
+                "frame,stamp_ns,a,b,c,rho,theta,sites,status",
+                Tracker::Line(Box::new(MeLineTracker::new(me.clone())?), *init),
+            ),
+        };
+        Ok(Self {
+            header,
+            tracker,
+            k: 0,
+        })
+    }
+
+    /// The CSV header of the rows.
+    pub fn csv_header(&self) -> &'static str {
+        self.header
+    }
+
+    /// Frames seen so far.
+    pub fn frames(&self) -> usize {
+        self.k
+    }
+
+    /// Initialise on the first frame, track on the later ones. Errors are the tracker's
+    /// (bad seeds, empty frame); a lost feature is a `lost` row.
+    pub fn track(&mut self, frame: &vservo_vision::Frame) -> Result<TrackedFrame> {
+        let k = self.k;
+        let t = frame.stamp_ns;
+        let mut out = TrackedFrame::default();
+        let ann = &mut out.annotations;
+        match &mut self.tracker {
+            Tracker::Blobs(tr, seeds) => {
+                let found = if k == 0 {
+                    tr.init_from_seeds(frame, seeds)?
+                } else {
+                    tr.track(frame)?
+                };
+                let mut pts = Vec::new();
+                for (i, m) in found.iter().enumerate() {
+                    match m {
+                        Tracked::Tracked(b) => {
+                            out.rows.push(format!(
+                                "{k},{t},{i},{:.4},{:.4},{:.1},ok",
+                                b.centroid.u_px, b.centroid.v_px, b.area_px
+                            ));
+                            out.tracked += 1;
+                            out.points.push(b.centroid);
+                            pts.push(fx(&b.centroid));
+                            ann.texts.push(TextAnnotation {
+                                stamp_ns: t,
+                                position: [b.centroid.u_px + 8.0, b.centroid.v_px - 8.0],
+                                text: i.to_string(),
+                                font_size: 12.0,
+                                text_color: Color::rgb8(40, 220, 40),
+                                background_color: Color::default(),
+                            });
+                        }
+                        Tracked::Lost { .. } => {
+                            out.lost += 1;
+                            out.rows.push(format!("{k},{t},{i},,,,lost"));
+                        }
+                    }
+                }
+                ann.points.push(PointsAnnotation {
+                    stamp_ns: t,
+                    kind: PointsType::Points,
+                    points: pts,
+                    outline_color: Color::rgb8(40, 220, 40),
+                    fill_color: Color::rgb8(40, 220, 40),
+                    thickness: 6.0,
+                });
+            }
+            Tracker::Line(tr, init) => {
+                let m = if k == 0 {
+                    tr.init_from_points(
+                        frame,
+                        ImagePoint::new(init[0], init[1]),
+                        ImagePoint::new(init[2], init[3]),
+                    )?
+                } else {
+                    tr.track(frame)?
+                };
+                match m {
+                    Tracked::Tracked(l) => {
+                        let (rho, theta) = l.line.to_polar();
+                        out.rows.push(format!(
+                            "{k},{t},{:.9},{:.9},{:.6},{:.6},{:.9},{},ok",
+                            l.line.a, l.line.b, l.line.c, rho, theta, l.sites
+                        ));
+                        out.tracked += 1;
+                        out.points.extend_from_slice(&l.extremities);
+                        ann.points.push(PointsAnnotation {
+                            stamp_ns: t,
+                            kind: PointsType::LineStrip,
+                            points: vec![fx(&l.extremities[0]), fx(&l.extremities[1])],
+                            outline_color: Color::rgb8(255, 255, 0),
+                            fill_color: Color::default(),
+                            thickness: 2.0,
+                        });
+                    }
+                    Tracked::Lost { .. } => {
+                        out.lost += 1;
+                        out.rows
+                            .push(format!("{k},{t},,,,,,{},lost", tr.sites().len()));
+                    }
+                }
+            }
+        }
+        self.k += 1;
+        Ok(out)
+    }
+}
+
 /// The pixel → Foxglove annotation coordinate shift (Foxglove's origin is the top-left pixel's
 /// corner; vservo's is that pixel's centre).
 fn fx(p: &ImagePoint) -> [f64; 2] {
@@ -142,42 +312,8 @@ pub fn track_mcap(
     } else {
         None
     };
-    let (header, mut tracker) = match config {
-        TrackerConfig::Blobs {
-            seeds,
-            threshold,
-            dark,
-            min_area_px,
-            max_area_px,
-        } => {
-            let mut p = BlobParams::white_dots();
-            p.kind = BlobKind::Gray {
-                threshold: *threshold,
-                polarity: if *dark {
-                    Polarity::Dark
-                } else {
-                    Polarity::Bright
-                },
-            };
-            if let Some(v) = min_area_px {
-                p.min_area_px = *v;
-            }
-            if let Some(v) = max_area_px {
-                p.max_area_px = *v;
-            }
-            (
-                "frame,stamp_ns,index,u,v,area,status",
-                Tracker::Blobs(
-                    Box::new(BlobTracker::new(p)?),
-                    seeds.iter().map(|s| ImagePoint::new(s[0], s[1])).collect(),
-                ),
-            )
-        }
-        TrackerConfig::Line { init, me } => (
-            "frame,stamp_ns,a,b,c,rho,theta,sites,status",
-            Tracker::Line(Box::new(MeLineTracker::new(me.clone())?), *init),
-        ),
-    };
+    let mut tracker = FrameTracker::new(config)?;
+    let header = tracker.csv_header();
     let (mut w, _) = crate::sequence_csv::open(out, header, 0, false)?;
     let bar = match (progress, total) {
         (false, _) => ProgressBar::hidden(),
@@ -196,93 +332,20 @@ pub fn track_mcap(
     };
     let ann_topic = format!("{}/annotations", topic.trim_end_matches('/'));
     let mut stats = TrackMcapStats { frames: 0, lost: 0 };
-    let mut k = 0usize;
     while let Some(frame) = vservo_datasets::FrameSource::next_frame(&mut frames)? {
+        let k = tracker.frames();
         let t = frame.stamp_ns;
-        let mut ann = ImageAnnotations::default();
         let what = || format!("{} frame {k} (stamp {t} ns)", input.display());
-        match &mut tracker {
-            Tracker::Blobs(tr, seeds) => {
-                let found = if k == 0 {
-                    tr.init_from_seeds(&frame, seeds).with_context(what)?
-                } else {
-                    tr.track(&frame).with_context(what)?
-                };
-                let mut pts = Vec::new();
-                for (i, m) in found.iter().enumerate() {
-                    match m {
-                        Tracked::Tracked(b) => {
-                            writeln!(
-                                w,
-                                "{k},{t},{i},{:.4},{:.4},{:.1},ok",
-                                b.centroid.u_px, b.centroid.v_px, b.area_px
-                            )?;
-                            pts.push(fx(&b.centroid));
-                            ann.texts.push(TextAnnotation {
-                                stamp_ns: t,
-                                position: [b.centroid.u_px + 8.0, b.centroid.v_px - 8.0],
-                                text: i.to_string(),
-                                font_size: 12.0,
-                                text_color: Color::rgb8(40, 220, 40),
-                                background_color: Color::default(),
-                            });
-                        }
-                        Tracked::Lost { .. } => {
-                            stats.lost += 1;
-                            writeln!(w, "{k},{t},{i},,,,lost")?;
-                        }
-                    }
-                }
-                ann.points.push(PointsAnnotation {
-                    stamp_ns: t,
-                    kind: PointsType::Points,
-                    points: pts,
-                    outline_color: Color::rgb8(40, 220, 40),
-                    fill_color: Color::rgb8(40, 220, 40),
-                    thickness: 6.0,
-                });
-            }
-            Tracker::Line(tr, init) => {
-                let m = if k == 0 {
-                    tr.init_from_points(
-                        &frame,
-                        ImagePoint::new(init[0], init[1]),
-                        ImagePoint::new(init[2], init[3]),
-                    )
-                    .with_context(what)?
-                } else {
-                    tr.track(&frame).with_context(what)?
-                };
-                match m {
-                    Tracked::Tracked(l) => {
-                        let (rho, theta) = l.line.to_polar();
-                        writeln!(
-                            w,
-                            "{k},{t},{:.9},{:.9},{:.6},{:.6},{:.9},{},ok",
-                            l.line.a, l.line.b, l.line.c, rho, theta, l.sites
-                        )?;
-                        ann.points.push(PointsAnnotation {
-                            stamp_ns: t,
-                            kind: PointsType::LineStrip,
-                            points: vec![fx(&l.extremities[0]), fx(&l.extremities[1])],
-                            outline_color: Color::rgb8(255, 255, 0),
-                            fill_color: Color::default(),
-                            thickness: 2.0,
-                        });
-                    }
-                    Tracked::Lost { .. } => {
-                        stats.lost += 1;
-                        writeln!(w, "{k},{t},,,,,,{},lost", tr.sites().len())?;
-                    }
-                }
-            }
+        let found = tracker.track(&frame).with_context(what)?;
+        for row in &found.rows {
+            writeln!(w, "{row}")?;
         }
+        stats.lost += found.lost;
         if let Some(a) = ann_out.as_mut() {
             a.write_frame(&topic, &frame, FrameCompression::Raw)?;
-            a.write_annotations(&ann_topic, &ann, t)?;
+            a.write_annotations(&ann_topic, &found.annotations, t)?;
         }
         stats.frames += 1;
-        k += 1;
         bar.inc(1);
     }
     bar.finish_and_clear();
