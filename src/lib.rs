@@ -8,7 +8,9 @@
 
 pub mod cameras;
 pub mod capture;
+pub mod calib_cli;
 pub mod demo;
+pub mod detect_tags;
 pub mod full_task;
 pub mod mcap_info;
 pub mod peg_in_hole;

@@ -39,6 +39,10 @@ enum Command {
     Run(RunArgs),
     /// Measure the RSI driver's reply time to the fake controller's 4 ms telegrams.
     RsiTiming(RsiTimingArgs),
+    /// Camera calibration: intrinsics, stereo pair, hand-eye (OpenCV calib3d).
+    Calib(vservo::calib_cli::CalibArgs),
+    /// Detect AprilTags in images; CSV image,id,u0,v0,...,u3,v3.
+    DetectTags(vservo::detect_tags::DetectTagsArgs),
     /// List the live cameras both backends find (Aravis GenICam devices, V4L2 devices for
     /// OpenCV) with the spec that opens each.
     Cameras(CamerasArgs),
@@ -311,6 +315,8 @@ struct TrackLineArgs {
 fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Calib(a) => vservo::calib_cli::run_cli(a),
+        Command::DetectTags(a) => vservo::detect_tags::run_cli(a),
         Command::Demo(a) if matches!(a.demo, DemoName::PegInHole) => {
             let scenario = match &a.scenario {
                 Some(p) => vservo::peg_in_hole::PegInHoleScenario::load(std::path::Path::new(p))?,

@@ -6,14 +6,20 @@
 
 pub mod apriltag;
 mod cv;
+pub mod hand_eye;
 pub mod intrinsics;
+pub mod stereo;
 pub mod target;
 
 pub use apriltag::{tag_bit_image, TagBitImage, TagDetection, TagDetector, TagFamily};
+pub use hand_eye::{
+    calibrate_hand_eye, check_motions, target_pose, HandEyeCalibration, HandEyeMethod, HandEyeSetup,
+};
 pub use intrinsics::{
     calibrate_intrinsics, check_image_sizes, leave_one_out, view_rms_px, IntrinsicsCalibration,
     IntrinsicsOptions, ViewInput, ViewRejection, ViewResult,
 };
+pub use stereo::{calibrate_stereo, StereoCalibration, StereoOptions};
 pub use target::{
     DetectOptions, GrayView, Pattern, TargetDetection, TargetDetector, LIBRARY_CORNER_TO_PRINTED,
 };
