@@ -5,9 +5,10 @@
 //! second newest-wins slot.
 //!
 //! The safety rule: a failing source (camera unplugged, killed, timing out) or a failing stage
-//! closes the output slot with [`Closed::Failed`]; the consumer's next
-//! [`Pipeline::recv`] returns [`PipelineEvent::Failed`] at once (no pending, older features are
-//! delivered after a failure), so a control loop that only commands the robot on
+//! closes the output slot with [`Closed::Failed`] as soon as the failure is known (the capture
+//! thread closes it itself, without waiting for the processing stage); the consumer's next
+//! [`Pipeline::recv`] returns [`PipelineEvent::Failed`] at once and for ever (features pending or
+//! finished after the failure are discarded), so a control loop that only commands the robot on
 //! [`PipelineEvent::Output`] stops its command stream.
 
 use super::metrics::{CaptureCounters, FrameMetrics, LatencySummary, PipelineMetrics};
@@ -181,7 +182,12 @@ impl<P: Send + 'static> Pipeline<P> {
         let stop = Arc::new(AtomicBool::new(false));
         let acc = Arc::new(Mutex::new(Acc::default()));
         let capture = {
-            let (input, stop, acc) = (input.clone(), Arc::clone(&stop), Arc::clone(&acc));
+            let (input, output, stop, acc) = (
+                input.clone(),
+                output.clone(),
+                Arc::clone(&stop),
+                Arc::clone(&acc),
+            );
             std::thread::Builder::new()
                 .name("vservo-capture".into())
                 .spawn(move || {
@@ -203,6 +209,9 @@ impl<P: Send + 'static> Pipeline<P> {
                     };
                     if let Closed::Failed(why) = &end {
                         lock(&acc).failure.get_or_insert_with(|| why.clone());
+                        // The consumer learns of the failure now, even while the processing
+                        // stage is still busy with an older frame (whose result is refused).
+                        output.close(Closed::Failed(why.clone()));
                     }
                     input.close(end);
                 })

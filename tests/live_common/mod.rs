@@ -1,0 +1,106 @@
+//! Shared by the live-camera tests: Aravis's fake GigE Vision camera as a child process.
+//!
+//! GigE Vision control always uses UDP port 3956, and the fake camera binds it on 127.0.0.1, so
+//! only one fake camera can serve at a time on this machine. [`FakeCamera::start`] takes a
+//! machine-wide lock first (a TCP listener on a fixed loopback port, released when the camera is
+//! dropped), so tests of several binaries and threads take turns instead of colliding.
+
+#![allow(dead_code)]
+
+use std::net::TcpListener;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The simulator's binary (Debian `aravis-tools`).
+pub const FAKE_BINARY: &str = "arv-fake-gv-camera-0.8";
+const LOCK_PORT: u16 = 39_561;
+
+/// A running fake camera, killed on drop.
+pub struct FakeCamera {
+    child: Option<Child>,
+    /// Its serial number (`-s`).
+    pub serial: String,
+    _lock: TcpListener,
+}
+
+fn installed() -> bool {
+    std::env::var_os("PATH")
+        .map(|p| std::env::split_paths(&p).any(|d| d.join(FAKE_BINARY).is_file()))
+        .unwrap_or(false)
+}
+
+impl FakeCamera {
+    /// Start a fake camera with a serial made of `tag` and the process id, and wait until
+    /// discovery sees it. `None` (with the reason printed) when the simulator is not installed.
+    pub fn start(tag: &str) -> Option<Self> {
+        if !installed() {
+            eprintln!("skipped: {FAKE_BINARY} is not installed (Debian package aravis-tools)");
+            return None;
+        }
+        let lock_deadline = Instant::now() + Duration::from_secs(300);
+        let lock = loop {
+            match TcpListener::bind(("127.0.0.1", LOCK_PORT)) {
+                Ok(l) => break l,
+                Err(e) if Instant::now() < lock_deadline => {
+                    let _ = e;
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                Err(e) => panic!("fake-camera lock port {LOCK_PORT}: {e}"),
+            }
+        };
+        // Holding the lock, any device already answering on 127.0.0.1 is not ours (it would
+        // take the control port and serve in our camera's place).
+        if let Some(d) = vservo_datasets::live::aravis::list_aravis()
+            .iter()
+            .find(|d| d.address == "127.0.0.1")
+        {
+            panic!(
+                "a GigE Vision device already serves 127.0.0.1 ({}): stop it before these tests",
+                d.id
+            );
+        }
+        let serial = format!("{tag}{}", std::process::id());
+        let child = Command::new(FAKE_BINARY)
+            .args(["-i", "127.0.0.1", "-s", &serial])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start the fake camera");
+        let cam = Self {
+            child: Some(child),
+            serial,
+            _lock: lock,
+        };
+        // Ready when discovery lists it (the process needs a few ms to bind its sockets).
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < deadline {
+            if vservo_datasets::live::aravis::list_aravis()
+                .iter()
+                .any(|d| d.id == cam.id())
+            {
+                return Some(cam);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        panic!("the fake camera {} did not show up in discovery within 10 s", cam.id());
+    }
+
+    /// Its device id.
+    pub fn id(&self) -> String {
+        format!("Aravis-Fake-{}", self.serial)
+    }
+
+    /// Kill it now (mid-stream faults).
+    pub fn kill(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Drop for FakeCamera {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
