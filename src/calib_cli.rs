@@ -225,12 +225,15 @@ pub fn write_report(
                 .margin(10)
                 .x_label_area_size(30)
                 .y_label_area_size(50)
-                .build_cartesian_2d(0..rms.len(), 0.0..ymax)
+                .build_cartesian_2d(-0.5..rms.len() as f64 - 0.5, 0.0..ymax)
                 .map_err(|e| anyhow!("chart: {e}"))?;
             chart
                 .configure_mesh()
-                .x_desc("view")
+                .x_desc("view (input order)")
+                .x_labels(rms.len().min(30))
+                .x_label_formatter(&|x| format!("{x:.0}"))
                 .disable_x_mesh()
+                .y_max_light_lines(1)
                 .draw()
                 .map_err(|e| anyhow!("chart: {e}"))?;
             chart
@@ -240,7 +243,7 @@ pub fn write_report(
                     } else {
                         RGBColor(214, 39, 40).filled()
                     };
-                    Rectangle::new([(k, 0.0), (k + 1, *r)], style)
+                    Rectangle::new([(k as f64 - 0.35, 0.0), (k as f64 + 0.35, *r)], style)
                 }))
                 .map_err(|e| anyhow!("chart: {e}"))?;
             root.present().map_err(|e| anyhow!("report: {e}"))?;

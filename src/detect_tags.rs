@@ -24,12 +24,14 @@ pub fn detect_tags(
     images_glob: &str,
     family: &str,
     decimate: f32,
+    min_margin: f32,
     out: &Path,
 ) -> Result<DetectTagsStats> {
     let family: TagFamily = family.parse()?;
     let files = expand_glob(images_glob)?;
     let mut det = TagDetector::new(family)?;
     det.set_decimate(decimate)?;
+    det.set_min_decision_margin(min_margin)?;
     let file =
         std::fs::File::create(out).with_context(|| format!("cannot write {}", out.display()))?;
     let mut w = std::io::BufWriter::new(file);
@@ -85,6 +87,9 @@ pub struct DetectTagsArgs {
     /// Quad decimation (1 = full resolution; 2 is faster on big images).
     #[arg(long, default_value_t = 1.0)]
     pub decimate: f32,
+    /// Smallest decision margin of a reported tag (0 = everything the library returns).
+    #[arg(long, default_value_t = vservo_calib::opencv::apriltag::DEFAULT_MIN_DECISION_MARGIN)]
+    pub min_margin: f32,
     /// CSV to write.
     #[arg(long)]
     pub out: std::path::PathBuf,
@@ -92,7 +97,8 @@ pub struct DetectTagsArgs {
 
 /// Run `vservo detect-tags`.
 pub fn run_cli(a: DetectTagsArgs) -> Result<()> {
-    let s = detect_tags(&a.images, &a.family, a.decimate, &a.out).context("detect-tags")?;
+    let s = detect_tags(&a.images, &a.family, a.decimate, a.min_margin, &a.out)
+        .context("detect-tags")?;
     println!(
         "{} images, {} tags -> {}",
         s.images,

@@ -191,3 +191,53 @@ fn visp_apriltag_benchmark_images() {
         assert!(!tags.is_empty(), "{file}: no {family} tag");
     }
 }
+
+/// ViSP-images' AprilTag.pgm with ViSP's ground truth corners (rows `v u`, in the library's order
+/// and pixel convention): our corners are the same, in the same order, shifted by −½ px (pixel
+/// centres at integer coordinates).
+#[test]
+fn visp_apriltag_ground_truth_corners() {
+    let dir = std::path::Path::new("/usr/share/visp-images-data/ViSP-images/AprilTag");
+    if !dir.is_dir() {
+        eprintln!(
+            "skipped: {} is missing (install visp-images-data)",
+            dir.display()
+        );
+        return;
+    }
+    let text = std::fs::read_to_string(dir.join("ground_truth_detection.txt")).unwrap();
+    let mut truth: Vec<(u32, Vec<(f64, f64)>)> = Vec::new();
+    for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
+        if let Some(id) = line.strip_prefix("36h11_id:_") {
+            truth.push((id.parse().unwrap(), Vec::new()));
+        } else if let Some((_, c)) = truth.last_mut() {
+            let v: Vec<f64> = line
+                .split_whitespace()
+                .map(|x| x.parse().unwrap())
+                .collect();
+            c.push((v[1], v[0]));
+        }
+    }
+    assert!(truth.len() >= 10);
+    let img = image::open(dir.join("AprilTag.pgm")).unwrap().to_luma8();
+    let view = GrayView::new(img.width(), img.height(), img.as_raw()).unwrap();
+    let tags = TagDetector::new(TagFamily::Tag36h11)
+        .unwrap()
+        .detect(&view)
+        .unwrap();
+    let mut worst = 0.0f64;
+    for (id, corners) in &truth {
+        let t = tags
+            .iter()
+            .find(|t| t.id == *id)
+            .unwrap_or_else(|| panic!("id {id} not found"));
+        for (c, (u, v)) in t.corners.iter().zip(corners) {
+            worst = worst.max((c.u_px + 0.5 - u).hypot(c.v_px + 0.5 - v));
+        }
+    }
+    println!(
+        "ViSP AprilTag.pgm: {} tags, worst corner difference {worst:.4} px",
+        truth.len()
+    );
+    assert!(worst < 0.1, "{worst}");
+}

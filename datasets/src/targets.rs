@@ -397,9 +397,8 @@ pub fn render_target(
     if !(1..=16).contains(&n) {
         return Err(invalid(format!("supersample {n} is not in 1..=16")));
     }
-    if !(options.noise_sigma_grey.is_finite() && options.noise_sigma_grey >= 0.0)
-        || !(options.blur_sigma_px.is_finite() && options.blur_sigma_px >= 0.0)
-    {
+    let non_negative = |x: f64| x.is_finite() && x >= 0.0;
+    if !(non_negative(options.noise_sigma_grey) && non_negative(options.blur_sigma_px)) {
         return Err(invalid("noise and blur sigmas must be >= 0".into()));
     }
     if !(cam_from_target

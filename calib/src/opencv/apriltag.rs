@@ -134,10 +134,17 @@ pub struct TagDetection {
 pub struct TagDetector {
     family: TagFamily,
     detector: apriltag::Detector,
+    min_margin: f32,
 }
 
+/// Default smallest decision margin of a kept detection: on rendered noise (σ = 1 grey level) the
+/// library decodes quads of flat regions with margins up to about 6 (1-2 corrected bits), the
+/// tags of ViSP-images' AprilTag pictures have margins of 74 to 227.
+pub const DEFAULT_MIN_DECISION_MARGIN: f32 = 20.0;
+
 impl TagDetector {
-    /// A detector correcting up to 2 bit errors, one thread, full resolution.
+    /// A detector correcting up to 2 bit errors, one thread, full resolution, dropping
+    /// detections below [`DEFAULT_MIN_DECISION_MARGIN`].
     pub fn new(family: TagFamily) -> Result<Self> {
         let bits = match family {
             // The library's own defaults for its big families (the decode table grows fast).
@@ -155,7 +162,11 @@ impl TagDetector {
             })?;
         detector.set_thread_number(1);
         detector.set_decimation(1.0);
-        Ok(TagDetector { family, detector })
+        Ok(TagDetector {
+            family,
+            detector,
+            min_margin: DEFAULT_MIN_DECISION_MARGIN,
+        })
     }
 
     /// The family.
@@ -173,6 +184,18 @@ impl TagDetector {
             });
         }
         self.detector.set_decimation(decimate);
+        Ok(())
+    }
+
+    /// Smallest decision margin of a kept detection (0 keeps everything the library returns).
+    pub fn set_min_decision_margin(&mut self, margin: f32) -> Result<()> {
+        if !(margin.is_finite() && margin >= 0.0) {
+            return Err(CalibError::InvalidInput {
+                what: "AprilTag decision margin".into(),
+                problem: format!("{margin} must be >= 0"),
+            });
+        }
+        self.min_margin = margin;
         Ok(())
     }
 
@@ -199,6 +222,7 @@ impl TagDetector {
             .detector
             .detect(&img)
             .iter()
+            .filter(|d| d.decision_margin() >= self.min_margin)
             .filter_map(|d| {
                 let c = d.corners();
                 let corners = [shift(c[0]), shift(c[1]), shift(c[2]), shift(c[3])];
