@@ -14,8 +14,7 @@ use vservo::track_live::{track_live, TrackLiveOutputs};
 use vservo::track_mcap::TrackerConfig;
 use vservo_datasets::live::aravis::list_aravis;
 use vservo_datasets::live::{
-    CameraSettings, FrameMetrics, LiveCamera, LiveSource, Pipeline, PipelineEvent,
-    PipelineOptions,
+    CameraSettings, FrameMetrics, LiveCamera, LiveSource, Pipeline, PipelineEvent, PipelineOptions,
 };
 use vservo_datasets::mcap::{McapFile, McapFrames};
 use vservo_datasets::FrameSource;
@@ -33,10 +32,8 @@ fn fast() -> CameraSettings {
 /// image, searched ±95 px along its normal (±134 in x + y: at least one of the edges, 255 apart
 /// in x + y, is always inside).
 fn edge_config() -> TrackerConfig {
-    toml::from_str(
-        "kind = \"line\"\ninit = [150.0, 450.0, 450.0, 150.0]\n[me]\nrange_px = 95\n",
-    )
-    .expect("config")
+    toml::from_str("kind = \"line\"\ninit = [150.0, 450.0, 450.0, 150.0]\n[me]\nrange_px = 95\n")
+        .expect("config")
 }
 
 #[test]
@@ -115,7 +112,12 @@ fn discover_capture_record_and_track_live() {
     .unwrap();
     assert_eq!(report.status, "frames", "{}", report.lines());
     assert!(report.processed >= 200);
-    assert_eq!(report.tracked_frames, report.processed, "{}", report.lines());
+    assert_eq!(
+        report.tracked_frames,
+        report.processed,
+        "{}",
+        report.lines()
+    );
     assert_eq!(report.latencies_ns.len() as u64, report.processed);
     let m = &report.metrics;
     assert!(m.capture.frames >= m.processed);
@@ -172,7 +174,11 @@ fn pixel_formats_roi_and_settings() {
             let f = cam.next_live().unwrap().unwrap();
             assert_eq!(f.pixel_format, format);
             assert_eq!(f.frame.image.dimensions(), (128, 64), "{format}");
-            assert_eq!(matches!(f.frame.image, FrameImage::Rgb(_)), colour, "{format}");
+            assert_eq!(
+                matches!(f.frame.image, FrameImage::Rgb(_)),
+                colour,
+                "{format}"
+            );
             assert_eq!(f.frame.camera_id, fake.id());
         }
         assert_eq!(cam.counters().incomplete, 0);
@@ -183,7 +189,10 @@ fn pixel_formats_roi_and_settings() {
         pixel_format: Some("Mono12Packed".into()),
         ..fast()
     };
-    let e = LiveCamera::open_spec(&spec, &bad).err().unwrap().to_string();
+    let e = LiveCamera::open_spec(&spec, &bad)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(
         e.contains(&fake.id()) && e.contains("`Mono12Packed`") && e.contains("not supported"),
         "{e}"
@@ -193,14 +202,23 @@ fn pixel_formats_roi_and_settings() {
         pixel_format: Some("BGR8".into()),
         ..fast()
     };
-    let e = LiveCamera::open_spec(&spec, &bgr).err().unwrap().to_string();
-    assert!(e.contains("`BGR8` is not offered") && e.contains("Mono16"), "{e}");
+    let e = LiveCamera::open_spec(&spec, &bgr)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("`BGR8` is not offered") && e.contains("Mono16"),
+        "{e}"
+    );
     // A frame rate outside the camera's bounds.
     let fps = CameraSettings {
         frame_rate_hz: Some(1e6),
         ..fast()
     };
-    let e = LiveCamera::open_spec(&spec, &fps).err().unwrap().to_string();
+    let e = LiveCamera::open_spec(&spec, &fps)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("frame rate") && e.contains(&fake.id()), "{e}");
 }
 
@@ -307,10 +325,16 @@ fn cli_cameras_capture_and_track() {
     let dir = tempfile::tempdir().unwrap();
     let out = Command::cargo_bin("vservo")
         .unwrap()
-        .args(["capture", "--camera", &spec, "--frames", "40", "--fps", "500", "--json"])
+        .args([
+            "capture", "--camera", &spec, "--frames", "40", "--fps", "500", "--json",
+        ])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(j["frames"], 40);
     assert_eq!(j["ids_increasing"], true);
@@ -329,8 +353,15 @@ fn cli_cameras_capture_and_track() {
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(text.contains("p50") && text.contains("p99") && text.contains("drops:"), "{text}");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("p50") && text.contains("p99") && text.contains("drops:"),
+        "{text}"
+    );
 
     // --mcap and --camera are exclusive; an unknown camera is a one-line error.
     let out = Command::cargo_bin("vservo")
@@ -347,6 +378,9 @@ fn cli_cameras_capture_and_track() {
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("not found") && err.contains(&fake.id()), "{err}");
+    assert!(
+        err.contains("not found") && err.contains(&fake.id()),
+        "{err}"
+    );
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
 }

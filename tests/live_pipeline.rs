@@ -130,12 +130,11 @@ fn a_slow_consumer_only_ever_gets_the_newest_frame() {
         expected_drops += burst - 1;
         let newest = next - 1;
         h.gate.send(()).unwrap(); // the slow stage finishes its frame ...
-        // ... and the next frame it starts is the newest one, never an older one.
+                                  // ... and the next frame it starts is the newest one, never an older one.
         assert_eq!(h.started.recv().unwrap(), newest);
         processed += 1;
         // The consumer side: outputs strictly increase.
-        if let Some(PipelineEvent::Output(p)) = h.pipeline.recv_timeout(Duration::from_secs(10))
-        {
+        if let Some(PipelineEvent::Output(p)) = h.pipeline.recv_timeout(Duration::from_secs(10)) {
             assert!(last_out.is_none_or(|l| p.output > l));
             assert_eq!(p.output, p.metrics.frame_id);
             last_out = Some(p.output);
@@ -177,7 +176,10 @@ fn a_failing_source_stops_the_command_stream() {
         Some(PipelineEvent::Failed(why)) => why,
         other => panic!("{other:?}"),
     };
-    assert!(reason.contains("scripted") && reason.contains("cable pulled"), "{reason}");
+    assert!(
+        reason.contains("scripted") && reason.contains("cable pulled"),
+        "{reason}"
+    );
     // The stage finishes frame 5 after the failure: its features are refused.
     h.gate.send(()).unwrap();
     assert_eq!(commands, vec![0, 1, 2, 3, 4]);

@@ -82,7 +82,10 @@ impl FakeCamera {
             }
             std::thread::sleep(Duration::from_millis(20));
         }
-        panic!("the fake camera {} did not show up in discovery within 10 s", cam.id());
+        panic!(
+            "the fake camera {} did not show up in discovery within 10 s",
+            cam.id()
+        );
     }
 
     /// Its device id.

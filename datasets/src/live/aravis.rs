@@ -170,6 +170,9 @@ impl AravisCamera {
     /// camera that is not found is an error listing the ids that were.
     pub fn open(selector: &AravisSelector, settings: &CameraSettings) -> Result<Self> {
         settings.validate()?;
+        // Discovery first (about 1 s for GigE Vision): opening a GigE camera by id without it
+        // (which Aravis allows, and which is faster) gave a camera that never streamed to a new
+        // process on loopback.
         let found = list_aravis();
         let Some(info) = selector.pick(&found).cloned() else {
             let list = if found.is_empty() {
@@ -186,8 +189,8 @@ impl AravisCamera {
                 format!("not found (found: {list})"),
             ));
         };
+        let camera = aravis::Camera::new(Some(&info.id)).map_err(gerr(&info.id, "cannot open"))?;
         let id = info.id.clone();
-        let camera = aravis::Camera::new(Some(&id)).map_err(gerr(&id, "cannot open"))?;
         if let Some(pf) = &settings.pixel_format {
             if encoding_of(pf).is_none() {
                 return Err(unsupported(&id, pf));

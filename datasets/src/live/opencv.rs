@@ -296,6 +296,75 @@ mod tests {
         );
     }
 
+    /// A white square moving 2 px per frame on grey, as the test's reference.
+    fn square(k: u32) -> RgbImage {
+        RgbImage::from_fn(64, 48, |x, y| {
+            let inside = (10 + 2 * k..20 + 2 * k).contains(&x) && (15..25).contains(&y);
+            if inside {
+                image::Rgb([250, 250, 250])
+            } else {
+                image::Rgb([40, 60, 80])
+            }
+        })
+    }
+
+    /// A video file written by OpenCV (MJPG in AVI, OpenCV's built-in encoder) reads back
+    /// through the same interface: 20 frames, RGB, increasing stamps and ids, then the end.
+    #[test]
+    fn mjpg_avi_file_reads_back() {
+        use opencv::core::Size;
+        let dir = std::env::temp_dir().join(format!("vservo-live-avi-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("clip.avi");
+        let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
+        let mut w = videoio::VideoWriter::new(
+            path.to_str().unwrap(),
+            fourcc,
+            25.0,
+            Size::new(64, 48),
+            true,
+        )
+        .unwrap();
+        assert!(w.is_opened().unwrap(), "no MJPG writer");
+        for k in 0..20 {
+            // RGB -> BGR bytes for OpenCV.
+            let bgr: Vec<u8> = square(k)
+                .pixels()
+                .flat_map(|p| [p[2], p[1], p[0]])
+                .collect();
+            let m = Mat::new_rows_cols_with_data(48, 64 * 3, &bgr).unwrap();
+            let m = m.reshape(3, 48).unwrap();
+            w.write(&m).unwrap();
+        }
+        w.release().unwrap();
+        let mut cam = OpenCvCamera::open(
+            &OpenCvTarget::Path(path.to_str().unwrap().into()),
+            &CameraSettings::default(),
+        )
+        .unwrap();
+        let mut n = 0u32;
+        let mut last_stamp = None;
+        while let Some(f) = cam.next_live().unwrap() {
+            assert_eq!(f.frame_id, u64::from(n));
+            assert_eq!(f.pixel_format, "BGR8");
+            let FrameImage::Rgb(c) = &f.frame.image else {
+                panic!("rgb expected")
+            };
+            assert_eq!(c.dimensions(), (64, 48));
+            // JPEG is lossy: the square's centre is bright, the background is the grey-blue.
+            let centre = c.get_pixel(15 + 2 * n, 20);
+            assert!(centre.0.iter().all(|&v| v > 200), "frame {n}: {centre:?}");
+            let bg = c.get_pixel(2, 40);
+            assert!((i32::from(bg[2]) - 80).abs() < 12 && (i32::from(bg[0]) - 40).abs() < 12);
+            assert!(last_stamp.is_none_or(|l| f.frame.stamp_ns > l));
+            last_stamp = Some(f.frame.stamp_ns);
+            n += 1;
+        }
+        assert_eq!(n, 20);
+        assert_eq!(cam.counters().frames, 20);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
     #[test]
     fn missing_files_are_clear_errors() {
         let e = OpenCvCamera::open(
