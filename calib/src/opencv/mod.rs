@@ -3,6 +3,19 @@
 //! calibration ([`stereo`]) and hand-eye calibration ([`hand_eye`]). OpenCV types never appear in
 //! the public API: images come in as [`GrayView`], results go out as calib types
 //! ([`crate::Camera`], `nalgebra::Isometry3` poses named `b_from_a`).
+//!
+//! ```
+//! use vservo_calib::opencv::{tag_bit_image, HandEyeMethod, Pattern, TagFamily};
+//!
+//! let p: Pattern = "chessboard:9x6:0.025".parse()?;
+//! assert_eq!(p.point_count(), 54);
+//! let tags: Pattern = "apriltag-grid:4x3:0.04:0.01:tag36h11".parse()?;
+//! assert_eq!(tags.object_points_m().len(), 48);
+//! let bits = tag_bit_image(TagFamily::Tag36h11, 0)?;
+//! assert_eq!((bits.total_width, bits.width_at_border), (10, 8));
+//! assert_eq!("daniilidis".parse::<HandEyeMethod>()?, HandEyeMethod::Daniilidis);
+//! # Ok::<(), vservo_calib::CalibError>(())
+//! ```
 
 pub mod apriltag;
 mod cv;
