@@ -365,6 +365,29 @@ mod tests {
         std::fs::remove_dir_all(&dir).ok();
     }
 
+    /// A GStreamer pipeline string (GStreamer's own test source), when OpenCV was built with
+    /// GStreamer and the base plugins are installed; skipped with the reason otherwise.
+    #[test]
+    fn gstreamer_pipeline() {
+        let target = OpenCvTarget::parse(
+            "gst:videotestsrc num-buffers=5 ! video/x-raw,width=64,height=48 ! videoconvert ! video/x-raw,format=BGR ! appsink",
+        );
+        let mut cam = match OpenCvCamera::open(&target, &CameraSettings::default()) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("skipped: no GStreamer capture here: {e}");
+                return;
+            }
+        };
+        let mut n = 0;
+        while let Some(f) = cam.next_live().unwrap() {
+            assert_eq!(f.frame.image.dimensions(), (64, 48));
+            assert_eq!(f.frame_id, n);
+            n += 1;
+        }
+        assert_eq!(n, 5);
+    }
+
     #[test]
     fn missing_files_are_clear_errors() {
         let e = OpenCvCamera::open(
