@@ -16,7 +16,7 @@ use vservo_calib::opencv::{
     GrayView, HandEyeCalibration, HandEyeMethod, HandEyeSetup, IntrinsicsCalibration,
     IntrinsicsOptions, Pattern, StereoCalibration, StereoOptions, TargetDetector, ViewInput,
 };
-use vservo_calib::{pose_distance, CameraInfo};
+use vservo_calib::{pose_distance, Camera, CameraInfo};
 
 /// The image files matching a glob, sorted by name; fails when none match.
 pub fn expand_glob(pattern: &str) -> Result<Vec<PathBuf>> {
@@ -73,15 +73,17 @@ pub fn detect_views(
     Ok((views, images))
 }
 
-/// `vservo calib intrinsics`: calibrate, write the camera_info YAML and the PNG report.
+/// `vservo calib intrinsics`: calibrate, write the camera_info YAML and the PNG report; with
+/// `leave_one_out`, also the cameras calibrated without each used view (stability check).
 pub fn cli_intrinsics(
     images_glob: &str,
     pattern: &str,
     out: &Path,
     report: Option<&Path>,
     options: &IntrinsicsOptions,
+    leave_one_out: bool,
     show_progress: bool,
-) -> Result<IntrinsicsCalibration> {
+) -> Result<(IntrinsicsCalibration, Vec<(String, Camera)>)> {
     let pattern: Pattern = pattern.parse()?;
     let files = expand_glob(images_glob)?;
     let (views, images) = detect_views(&files, pattern, show_progress)?;
@@ -100,7 +102,44 @@ pub fn cli_intrinsics(
         .unwrap_or_else(|| out.with_extension("png"));
     write_report(&report, &views, &images, &cal)
         .with_context(|| format!("report {}", report.display()))?;
-    Ok(cal)
+    let loo = if leave_one_out {
+        vservo_calib::opencv::leave_one_out(&views, &cal, options)?
+    } else {
+        Vec::new()
+    };
+    Ok((cal, loo))
+}
+
+/// The leave-one-out cameras and the spread of fx, fy (%) and cx, cy (px) around the full
+/// calibration.
+pub fn leave_one_out_summary(cal: &IntrinsicsCalibration, loo: &[(String, Camera)]) -> String {
+    let c = &cal.camera;
+    let mut s = String::new();
+    let (mut fx, mut fy, mut cx, mut cy) = (
+        (f64::INFINITY, f64::NEG_INFINITY),
+        (f64::INFINITY, f64::NEG_INFINITY),
+        (f64::INFINITY, f64::NEG_INFINITY),
+        (f64::INFINITY, f64::NEG_INFINITY),
+    );
+    let upd = |r: &mut (f64, f64), v: f64| {
+        r.0 = r.0.min(v);
+        r.1 = r.1.max(v);
+    };
+    for (name, l) in loo {
+        s += &format!(
+            "  without {name}: fx {:.3} fy {:.3} cx {:.3} cy {:.3}\n",
+            l.fx_px, l.fy_px, l.cx_px, l.cy_px
+        );
+        upd(&mut fx, 100.0 * (l.fx_px / c.fx_px - 1.0));
+        upd(&mut fy, 100.0 * (l.fy_px / c.fy_px - 1.0));
+        upd(&mut cx, l.cx_px - c.cx_px);
+        upd(&mut cy, l.cy_px - c.cy_px);
+    }
+    s += &format!(
+        "leave-one-out spread: fx {:+.2}..{:+.2} %, fy {:+.2}..{:+.2} %, cx {:+.2}..{:+.2} px, cy {:+.2}..{:+.2} px",
+        fx.0, fx.1, fy.0, fy.1, cx.0, cx.1, cy.0, cy.1
+    );
+    s
 }
 
 /// One line per view and the result, for the terminal.
@@ -658,6 +697,9 @@ pub enum CalibCommand {
         /// Fewest usable views.
         #[arg(long, default_value_t = 3)]
         min_views: usize,
+        /// Also calibrate without each used view and print the spread of the intrinsics.
+        #[arg(long)]
+        leave_one_out: bool,
     },
     /// A synchronised camera pair: both camera_info files (OUT_left.yaml, OUT_right.yaml) and
     /// right_from_left in OUT.
@@ -731,15 +773,28 @@ pub fn run_cli(args: CalibArgs) -> Result<()> {
             report,
             fix_k3,
             min_views,
+            leave_one_out,
         } => {
             let opts = IntrinsicsOptions {
                 fix_k3,
                 min_views,
                 ..IntrinsicsOptions::default()
             };
-            let cal = cli_intrinsics(&images, &pattern, &out, report.as_deref(), &opts, show)
-                .context("calib intrinsics")?;
-            println!("{}\n-> {}", summary(&cal), out.display());
+            let (cal, loo) = cli_intrinsics(
+                &images,
+                &pattern,
+                &out,
+                report.as_deref(),
+                &opts,
+                leave_one_out,
+                show,
+            )
+            .context("calib intrinsics")?;
+            println!("{}", summary(&cal));
+            if leave_one_out {
+                println!("{}", leave_one_out_summary(&cal, &loo));
+            }
+            println!("-> {}", out.display());
         }
         CalibCommand::Stereo {
             left,

@@ -88,12 +88,19 @@ fn calib_intrinsics_writes_camera_info_and_report() {
     let glob = format!("{}/view*.png", dir.path().display());
     let o = vservo()
         .args(["calib", "intrinsics", "--images", &glob])
-        .args(["--pattern", "chessboard:9x6:0.025", "--out"])
+        .args([
+            "--pattern",
+            "chessboard:9x6:0.025",
+            "--leave-one-out",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(stdout.matches("  without ").count(), 12, "{stdout}");
+    assert!(stdout.contains("leave-one-out spread: fx "), "{stdout}");
     assert!(
         stdout.contains("view99.png: rejected: pattern not found"),
         "{stdout}"
