@@ -287,3 +287,49 @@ fn visp_grid36_calibrates_and_is_stable() {
         assert!((l.cy_px - c.cy_px).abs() < 15.0, "{name}: cy {}", l.cy_px);
     }
 }
+
+/// An AprilTag grid (partial views allowed, points matched by tag id) calibrates too: the tag
+/// corners of the library are less precise than chessboard corners (about 0.1 px RMS), so the
+/// bounds are those of the acceptance except the RMS (< 0.2 px).
+#[test]
+fn rendered_apriltag_grid_calibrates() {
+    use vservo_calib::opencv::{tag_bit_image, TagFamily};
+    use vservo_datasets::TagBits;
+    let tags = (0..20)
+        .map(|k| {
+            let b = tag_bit_image(TagFamily::Tag36h11, k).unwrap();
+            TagBits {
+                total_width: b.total_width,
+                width_at_border: b.width_at_border,
+                white: b.white,
+            }
+        })
+        .collect();
+    let layout = TargetLayout::TagGrid {
+        cols: 5,
+        rows: 4,
+        tag_m: 0.03,
+        spacing_m: 0.009,
+        tags,
+    };
+    let pattern: Pattern = "apriltag-grid:5x4:0.03:0.009".parse().unwrap();
+    let views = rendered_views(&layout, pattern, &truth(), 12, 5);
+    let t = truth();
+    let cal =
+        calibrate_intrinsics(&views, &pattern.to_string(), &IntrinsicsOptions::default()).unwrap();
+    let c = &cal.camera;
+    println!(
+        "apriltag grid: {} views, fx {:+.4} %, fy {:+.4} %, cx {:+.3} px, cy {:+.3} px, RMS {:.4} px",
+        cal.used_views(),
+        100.0 * (c.fx_px / t.fx_px - 1.0),
+        100.0 * (c.fy_px / t.fy_px - 1.0),
+        c.cx_px - t.cx_px,
+        c.cy_px - t.cy_px,
+        cal.rms_px
+    );
+    assert_eq!(cal.used_views(), 12);
+    assert!((c.fx_px / t.fx_px - 1.0).abs() < 0.003);
+    assert!((c.fy_px / t.fy_px - 1.0).abs() < 0.003);
+    assert!((c.cx_px - t.cx_px).abs() < 1.0 && (c.cy_px - t.cy_px).abs() < 1.0);
+    assert!(cal.rms_px < 0.2, "RMS {}", cal.rms_px);
+}
