@@ -28,11 +28,11 @@ fn fast() -> CameraSettings {
     }
 }
 
-/// The edge tracker for the fake pattern: a segment on x + y = 600 in the middle of the 512x512
-/// image, searched ±95 px along its normal (±134 in x + y: at least one of the edges, 255 apart
-/// in x + y, is always inside).
+/// The edge tracker for the fake pattern: a segment on x + y = 700 in the 512x512 image, searched
+/// ±95 px along its normal (±134 in x + y: at least one of the edges, 255 apart in x + y, is
+/// always inside, and it stays at least 200 px long for the next 400 frames).
 fn edge_config() -> TrackerConfig {
-    toml::from_str("kind = \"line\"\ninit = [150.0, 450.0, 450.0, 150.0]\n[me]\nrange_px = 95\n")
+    toml::from_str("kind = \"line\"\ninit = [250.0, 450.0, 450.0, 250.0]\n[me]\nrange_px = 95\n")
         .expect("config")
 }
 
@@ -100,7 +100,10 @@ fn discover_capture_record_and_track_live() {
     let csv = dir.path().join("live.csv");
     let report = track_live(
         &format!("aravis:{}", fake.id()),
-        &fast(),
+        &CameraSettings {
+            frame_rate_hz: Some(250.0),
+            ..fast()
+        },
         &edge_config(),
         Some(200),
         &TrackLiveOutputs {
@@ -342,7 +345,7 @@ fn cli_cameras_capture_and_track() {
     let cfg = dir.path().join("edge.toml");
     std::fs::write(
         &cfg,
-        "kind = \"line\"\ninit = [150.0, 450.0, 450.0, 150.0]\n[me]\nrange_px = 95\n",
+        "kind = \"line\"\ninit = [250.0, 450.0, 450.0, 250.0]\n[me]\nrange_px = 95\n",
     )
     .unwrap();
     let out = Command::cargo_bin("vservo")

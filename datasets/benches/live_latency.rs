@@ -52,8 +52,8 @@ fn edge_tracker() -> vservo_datasets::live::ProcessFn<bool> {
     let init = |tr: &mut MeLineTracker, f: &Frame| {
         tr.init_from_points(
             f,
-            ImagePoint::new(150.0, 450.0),
-            ImagePoint::new(450.0, 150.0),
+            ImagePoint::new(250.0, 450.0),
+            ImagePoint::new(450.0, 250.0),
         )
     };
     // The edge leaves the image at the top-left corner after a few hundred frames: then the
