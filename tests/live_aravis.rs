@@ -225,6 +225,73 @@ fn pixel_formats_roi_and_settings() {
     assert!(e.contains("frame rate") && e.contains(&fake.id()), "{e}");
 }
 
+/// Settings read back from the camera, and a reader slower than the camera: with a pool of two
+/// buffers, the frames that found no free buffer never arrive and show up as frame-id gaps
+/// (`dropped`), while the ids of the delivered frames still increase. (The pause only makes the
+/// reader slow; nothing waits on it for synchronisation.)
+#[test]
+fn settings_read_back_and_a_slow_reader_counts_drops() {
+    let Some(fake) = FakeCamera::start("S") else {
+        return;
+    };
+    let s = CameraSettings {
+        exposure_us: Some(2500.0),
+        gain: Some(2.0),
+        buffers: 2,
+        ..fast()
+    };
+    let sel = vservo_datasets::live::aravis::AravisSelector::parse(&fake.id());
+    let mut cam = vservo_datasets::live::aravis::AravisCamera::open(&sel, &s).unwrap();
+    assert!((cam.exposure_us().unwrap() - 2500.0).abs() < 1.0);
+    assert!((cam.gain().unwrap() - 2.0).abs() < 1e-6);
+    assert!((cam.frame_rate_hz().unwrap() - 500.0).abs() < 1.0);
+    assert_eq!(cam.info().serial, fake.serial);
+    let first = cam.next_live().unwrap().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut last = first.frame_id;
+    for _ in 0..5 {
+        let f = cam.next_live().unwrap().unwrap();
+        assert!(f.frame_id > last);
+        last = f.frame_id;
+    }
+    let c = cam.counters();
+    assert_eq!(c.frames, 6);
+    assert!(c.dropped > 0, "{c:?}");
+    assert_eq!(last - first.frame_id, 5 + c.dropped, "{c:?}");
+}
+
+/// Lost packets (the simulator drops one GVSP packet in a thousand; a 512x512 frame has a few
+/// hundred packets): incomplete frames are counted and skipped, the delivered ones keep
+/// increasing ids, and delivered + incomplete + dropped accounts for every id in the range.
+#[test]
+fn lost_packets_are_counted_as_incomplete_frames() {
+    let Some(fake) = FakeCamera::start_with("P", &["-r", "1"]) else {
+        return;
+    };
+    let r = vservo::capture::capture(
+        &format!("aravis:{}", fake.id()),
+        &CameraSettings {
+            frame_rate_hz: Some(200.0),
+            ..fast()
+        },
+        120,
+        None,
+        false,
+    )
+    .unwrap();
+    assert!(r.ids_increasing && r.stamps_increasing, "{r:?}");
+    let c = r.counters;
+    assert!(c.incomplete > 0, "{c:?}");
+    assert_eq!(c.frames, 120);
+    // Incomplete frames after the last delivered one are not in the id range yet.
+    let span = r.last_id - r.first_id + 1;
+    assert!(span <= c.frames + c.incomplete + c.dropped, "{r:?}");
+    assert!(
+        span + c.incomplete >= c.frames + c.incomplete + c.dropped,
+        "{r:?}"
+    );
+}
+
 #[test]
 fn unknown_camera_lists_what_was_found() {
     let Some(fake) = FakeCamera::start("U") else {

@@ -33,6 +33,12 @@ impl FakeCamera {
     /// Start a fake camera with a serial made of `tag` and the process id, and wait until
     /// discovery sees it. `None` (with the reason printed) when the simulator is not installed.
     pub fn start(tag: &str) -> Option<Self> {
+        Self::start_with(tag, &[])
+    }
+
+    /// [`FakeCamera::start`] with more arguments for the simulator (`-r 1`: lose one GVSP
+    /// packet in a thousand).
+    pub fn start_with(tag: &str, extra: &[&str]) -> Option<Self> {
         if !installed() {
             eprintln!("skipped: {FAKE_BINARY} is not installed (Debian package aravis-tools)");
             return None;
@@ -62,6 +68,7 @@ impl FakeCamera {
         let serial = format!("{tag}{}", std::process::id());
         let child = Command::new(FAKE_BINARY)
             .args(["-i", "127.0.0.1", "-s", &serial])
+            .args(extra)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()

@@ -307,6 +307,18 @@ impl AravisCamera {
             .map_err(gerr(&self.id, "frame rate"))
     }
 
+    /// The exposure time the camera is set to, microseconds.
+    pub fn exposure_us(&self) -> Result<f64> {
+        self.camera
+            .exposure_time()
+            .map_err(gerr(&self.id, "exposure time"))
+    }
+
+    /// The gain the camera is set to.
+    pub fn gain(&self) -> Result<f64> {
+        self.camera.gain().map_err(gerr(&self.id, "gain"))
+    }
+
     /// Stop acquiring (also done on drop).
     pub fn stop(&mut self) {
         if self.acquiring {
@@ -383,6 +395,9 @@ impl LiveSource for AravisCamera {
                 continue;
             };
             if b.status() != aravis::BufferStatus::Success {
+                // Its id is known: it is counted as incomplete, not again as a gap.
+                let (_, skipped) = self.ids.next(b.frame_id());
+                self.counters.dropped += skipped;
                 self.counters.incomplete += 1;
                 self.stream.push_buffer(b);
                 continue;

@@ -12,7 +12,8 @@ pub struct CaptureCounters {
     /// Buffers that came back incomplete (missing packets, timeout, size mismatch...) and were
     /// not delivered.
     pub incomplete: u64,
-    /// Frames the camera numbered but that never arrived (gaps in the frame ids).
+    /// Frames the camera numbered but that never arrived (gaps in the frame ids, incomplete
+    /// buffers excluded).
     pub dropped: u64,
     /// Times the driver had no free buffer for a frame (the consumer was too slow to give
     /// buffers back), as the driver counts them.
