@@ -1,5 +1,6 @@
 //! Live capture from Aravis's fake GigE Vision camera (`arv-fake-gv-camera-0.8`, a child process
-//! serving on 127.0.0.1; skipped with a printed reason when it is not installed).
+//! serving on 127.0.0.1; skipped with a printed reason when it is not installed). Each test runs
+//! in its own network namespace with only loopback (see `live_common::isolated`).
 //!
 //! The fake camera's test pattern is a diagonal grey ramp, value (x + y + frame) mod 255: a
 //! bright-to-dark step edge along every line x + y = c with c + frame ≡ 0 (mod 255), moving by
@@ -38,6 +39,9 @@ fn edge_config() -> TrackerConfig {
 
 #[test]
 fn discover_capture_record_and_track_live() {
+    if !live_common::isolated("discover_capture_record_and_track_live") {
+        return;
+    }
     let Some(fake) = FakeCamera::start("C") else {
         return;
     };
@@ -152,6 +156,9 @@ fn discover_capture_record_and_track_live() {
 
 #[test]
 fn pixel_formats_roi_and_settings() {
+    if !live_common::isolated("pixel_formats_roi_and_settings") {
+        return;
+    }
     let Some(fake) = FakeCamera::start("F") else {
         return;
     };
@@ -231,6 +238,9 @@ fn pixel_formats_roi_and_settings() {
 /// reader slow; nothing waits on it for synchronisation.)
 #[test]
 fn settings_read_back_and_a_slow_reader_counts_drops() {
+    if !live_common::isolated("settings_read_back_and_a_slow_reader_counts_drops") {
+        return;
+    }
     let Some(fake) = FakeCamera::start("S") else {
         return;
     };
@@ -265,6 +275,9 @@ fn settings_read_back_and_a_slow_reader_counts_drops() {
 /// increasing ids, and delivered + incomplete + dropped accounts for every id in the range.
 #[test]
 fn lost_packets_are_counted_as_incomplete_frames() {
+    if !live_common::isolated("lost_packets_are_counted_as_incomplete_frames") {
+        return;
+    }
     let Some(fake) = FakeCamera::start_with("P", &["-r", "1"]) else {
         return;
     };
@@ -294,6 +307,9 @@ fn lost_packets_are_counted_as_incomplete_frames() {
 
 #[test]
 fn unknown_camera_lists_what_was_found() {
+    if !live_common::isolated("unknown_camera_lists_what_was_found") {
+        return;
+    }
     let Some(fake) = FakeCamera::start("U") else {
         return;
     };
@@ -322,6 +338,9 @@ fn unknown_camera_lists_what_was_found() {
 /// stops commanding (and the pipeline stops without hanging).
 #[test]
 fn killing_the_camera_stops_the_pipeline_and_the_commands() {
+    if !live_common::isolated("killing_the_camera_stops_the_pipeline_and_the_commands") {
+        return;
+    }
     let Some(mut fake) = FakeCamera::start("K") else {
         return;
     };
@@ -373,6 +392,9 @@ fn killing_the_camera_stops_the_pipeline_and_the_commands() {
 
 #[test]
 fn cli_cameras_capture_and_track() {
+    if !live_common::isolated("cli_cameras_capture_and_track") {
+        return;
+    }
     let Some(fake) = FakeCamera::start("L") else {
         return;
     };

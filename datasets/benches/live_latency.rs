@@ -8,9 +8,10 @@
 //! drops and the processed rate are printed from every recorded latency.
 //!
 //! `cargo bench -p vservo-datasets --bench live_latency` (skips the camera part, saying so, when
-//! `arv-fake-gv-camera-0.8` is not installed).
+//! `arv-fake-gv-camera-0.8` is not installed or no private network namespace can be made: the
+//! bench runs itself in one so that Aravis's discovery broadcasts stay on loopback).
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, Criterion};
 use image::GrayImage;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -168,7 +169,8 @@ fn bench(c: &mut Criterion) {
     });
     let base = report("in-memory baseline", baseline, start);
 
-    if let Some((_fake, id)) = start_fake() {
+    let isolated = std::env::var_os(NETNS_ENV).is_some_and(|v| v == "1");
+    if let Some((_fake, id)) = isolated.then(start_fake).flatten() {
         let settings = CameraSettings {
             frame_rate_hz: Some(1000.0),
             ..Default::default()
@@ -203,4 +205,36 @@ fn bench(c: &mut Criterion) {
 }
 
 criterion_group!(benches, bench);
-criterion_main!(benches);
+
+/// Set inside the private network namespace the bench re-runs itself in.
+const NETNS_ENV: &str = "VSERVO_LIVE_NETNS";
+
+/// Aravis's discovery broadcasts on every interface: the bench runs itself again in a network
+/// namespace with only loopback (`unshare --net`, root), or without the camera part when it
+/// cannot.
+fn main() {
+    if std::env::var_os(NETNS_ENV).is_none() {
+        let exe = std::env::current_exe().expect("bench binary path");
+        let status = Command::new("unshare")
+            .args([
+                "--net",
+                "--",
+                "sh",
+                "-c",
+                "ip link set lo up && exec \"$0\" \"$@\"",
+            ])
+            .arg(&exe)
+            .args(std::env::args_os().skip(1))
+            .env(NETNS_ENV, "1")
+            .status();
+        match status {
+            Ok(s) => std::process::exit(s.code().unwrap_or(1)),
+            Err(e) => {
+                println!("no private network namespace ({e}): the camera part is skipped");
+                std::env::set_var(NETNS_ENV, "unavailable");
+            }
+        }
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

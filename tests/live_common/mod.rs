@@ -1,9 +1,11 @@
 //! Shared by the live-camera tests: Aravis's fake GigE Vision camera as a child process.
 //!
-//! GigE Vision control always uses UDP port 3956, and the fake camera binds it on 127.0.0.1, so
-//! only one fake camera can serve at a time on this machine. [`FakeCamera::start`] takes a
-//! machine-wide lock first (a TCP listener on a fixed loopback port, released when the camera is
-//! dropped), so tests of several binaries and threads take turns instead of colliding.
+//! Aravis's GigE Vision discovery broadcasts on every network interface, so each test runs in
+//! its own network namespace with only loopback ([`isolated`] runs the test again under
+//! `unshare --net`): no packet leaves the machine, and since every namespace has its own
+//! 127.0.0.1, the tests run in parallel even though GigE Vision control always uses UDP port
+//! 3956. Inside a namespace [`FakeCamera::start`] still takes a lock (a TCP listener on a fixed
+//! loopback port, released when the camera is dropped) in case two cameras share one.
 
 #![allow(dead_code)]
 
@@ -14,6 +16,54 @@ use std::time::{Duration, Instant};
 /// The simulator's binary (Debian `aravis-tools`).
 pub const FAKE_BINARY: &str = "arv-fake-gv-camera-0.8";
 const LOCK_PORT: u16 = 39_561;
+
+/// Set in the environment of a test re-run inside its network namespace.
+const NETNS_ENV: &str = "VSERVO_LIVE_NETNS";
+
+/// Whether the calling test should go on here: `true` inside its private network namespace;
+/// otherwise the test `name` (a top-level test function of the calling binary) is run again in
+/// a new namespace (`unshare --net`, loopback brought up with `ip link set lo up`), its failure
+/// is a panic here, and `false` is returned. Skips (with the reason printed, returning `false`)
+/// when the simulator is not installed or no namespace can be made (not root).
+pub fn isolated(name: &str) -> bool {
+    if std::env::var_os(NETNS_ENV).is_some() {
+        return true;
+    }
+    if !installed() {
+        eprintln!("skipped: {FAKE_BINARY} is not installed (Debian package aravis-tools)");
+        return false;
+    }
+    let probe = Command::new("unshare")
+        .args(["--net", "--", "ip", "link", "set", "lo", "up"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status();
+    if !probe.map(|s| s.success()).unwrap_or(false) {
+        eprintln!(
+            "skipped: cannot make a private network namespace (`unshare --net` needs root and util-linux, `ip` iproute2); Aravis discovery would broadcast on every interface"
+        );
+        return false;
+    }
+    let exe = std::env::current_exe().expect("test binary path");
+    let status = Command::new("unshare")
+        .args([
+            "--net",
+            "--",
+            "sh",
+            "-c",
+            "ip link set lo up && exec \"$0\" \"$@\"",
+        ])
+        .arg(&exe)
+        .args(["--exact", name, "--nocapture", "--test-threads=1"])
+        .env(NETNS_ENV, "1")
+        .status()
+        .expect("run the test in its network namespace");
+    assert!(
+        status.success(),
+        "{name} failed in its network namespace ({status})"
+    );
+    false
+}
 
 /// A running fake camera, killed on drop.
 pub struct FakeCamera {
