@@ -17,6 +17,7 @@
 //! ```toml
 //! kind = "line"             # one straight edge, moving edges
 //! init = [100.0, 50.0, 400.0, 60.0]   # two points U1,V1,U2,V2 on it in the first frame
+//! reinit = false           # optional: start again from `init` when the line is lost
 //! [me]                      # optional MeParams fields
 //! range_px = 8
 //! ```
@@ -67,6 +68,10 @@ pub enum TrackerConfig {
         /// Moving-edge parameters.
         #[serde(default)]
         me: MeParams,
+        /// Start again from `init` in a frame where the line is lost (a live view whose edge
+        /// moves out of the image, as on Aravis's fake camera). Default false.
+        #[serde(default)]
+        reinit: bool,
     },
 }
 
@@ -90,7 +95,7 @@ pub fn load_config(path: &Path) -> Result<TrackerConfig> {
                 bail!("tracker config {}: a seed is not finite", path.display());
             }
         }
-        TrackerConfig::Line { init, me } => {
+        TrackerConfig::Line { init, me, .. } => {
             if init.iter().any(|v| !v.is_finite()) {
                 bail!("tracker config {}: `init` is not finite", path.display());
             }
@@ -112,7 +117,7 @@ pub struct TrackMcapStats {
 
 enum Tracker {
     Blobs(Box<BlobTracker>, Vec<ImagePoint>),
-    Line(Box<MeLineTracker>, [f64; 4]),
+    Line(Box<MeLineTracker>, [f64; 4], bool),
 }
 
 /// What [`FrameTracker::track`] found in one frame.
@@ -173,9 +178,9 @@ impl FrameTracker {
                     ),
                 )
             }
-            TrackerConfig::Line { init, me } => (
+            TrackerConfig::Line { init, me, reinit } => (
                 "frame,stamp_ns,a,b,c,rho,theta,sites,status",
-                Tracker::Line(Box::new(MeLineTracker::new(me.clone())?), *init),
+                Tracker::Line(Box::new(MeLineTracker::new(me.clone())?), *init, *reinit),
             ),
         };
         Ok(Self {
@@ -244,16 +249,17 @@ impl FrameTracker {
                     thickness: 6.0,
                 });
             }
-            Tracker::Line(tr, init) => {
-                let m = if k == 0 {
-                    tr.init_from_points(
-                        frame,
-                        ImagePoint::new(init[0], init[1]),
-                        ImagePoint::new(init[2], init[3]),
-                    )?
+            Tracker::Line(tr, init, reinit) => {
+                let p1 = ImagePoint::new(init[0], init[1]);
+                let p2 = ImagePoint::new(init[2], init[3]);
+                let mut m = if k == 0 {
+                    tr.init_from_points(frame, p1, p2)?
                 } else {
                     tr.track(frame)?
                 };
+                if *reinit && k > 0 && matches!(m, Tracked::Lost { .. }) {
+                    m = tr.init_from_points(frame, p1, p2)?;
+                }
                 match m {
                     Tracked::Tracked(l) => {
                         let (rho, theta) = l.line.to_polar();

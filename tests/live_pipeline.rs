@@ -240,3 +240,44 @@ fn the_end_of_a_source_is_finished_not_failed() {
     assert_eq!(got, vec![0]);
     assert_eq!(h.pipeline.stop().failure, None);
 }
+
+/// `reinit = true` of a line tracker file: a frame where the line is lost is followed by a new
+/// start from `init` (what a live view needs when its edge leaves the image).
+#[test]
+fn a_lost_line_starts_again_from_init_when_asked() {
+    use vservo::track_mcap::{FrameTracker, TrackerConfig};
+    let step = |edge: bool| {
+        Frame::new(
+            0,
+            "synthetic",
+            FrameImage::Gray(image::GrayImage::from_fn(80, 60, |x, _| {
+                image::Luma([if !edge {
+                    100
+                } else if x < 40 {
+                    30
+                } else {
+                    220
+                }])
+            })),
+        )
+    };
+    let cfg = |reinit: bool| -> TrackerConfig {
+        toml::from_str(&format!(
+            "kind = \"line\"\ninit = [39.5, 10.0, 39.5, 50.0]\nreinit = {reinit}\n"
+        ))
+        .unwrap()
+    };
+    let mut with = FrameTracker::new(&cfg(true)).unwrap();
+    assert_eq!(with.track(&step(true)).unwrap().tracked, 1);
+    assert_eq!(
+        with.track(&step(false)).unwrap().lost,
+        1,
+        "nothing to track"
+    );
+    let again = with.track(&step(true)).unwrap();
+    assert_eq!(again.tracked, 1, "{:?}", again.rows);
+    // The line found again is the step at x = 39.5 (between the dark and bright columns).
+    for p in &again.points {
+        assert!((p.u_px - 39.5).abs() < 0.6, "{p:?}");
+    }
+}
