@@ -24,11 +24,13 @@ use crate::scenario::{PreAlignScenario, RelativeErrorSpec, Side};
 use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::{DVector, Isometry3, Point3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
-use vservo_calib::{Camera, ImagePoint};
+use vservo_calib::{Camera, ImageLine, ImagePoint};
 use vservo_control::multitask::{
     multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MultiTaskCameras,
     MultiTaskFeatures, MultiTaskOptions, ObjectFeatureSet,
 };
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use vservo_control::{look_at, Robot};
 use vservo_datasets::objects::TIP_MARK_FROM_END_M;
 use vservo_datasets::HeldObject;
@@ -89,11 +91,20 @@ pub struct FullTaskScenario {
     pub socket: ObjectParams,
     /// Step 2 step budget.
     pub max_steps: usize,
-    /// Step 2 is done when every sub-task is active and every scaled error is below this (1 =
-    /// the switching thresholds) for `converged_steps` consecutive steps.
+    /// Step 2 is done when every sub-task is active and the mean error over the last
+    /// `converged_steps` frames is within this many times the switching thresholds.
     pub done_scaled_error: f64,
     /// See `done_scaled_error`.
     pub converged_steps: usize,
+    /// ... and the mean joint-velocity command of those frames is below this (Euclidean norm),
+    /// rad/s: the loop has settled where the active sub-tasks' least-squares error is minimal
+    /// (with ten rows and seven joints the error itself need not vanish).
+    #[serde(default = "default_done_joint_speed")]
+    pub done_joint_speed_rad_s: f64,
+}
+
+fn default_done_joint_speed() -> f64 {
+    1e-3
 }
 
 impl FullTaskScenario {
@@ -144,17 +155,56 @@ impl FullTaskScenario {
                 gain_lambda: 1.5,
                 ..MultiTaskOptions::default()
             },
-            plug: ObjectParams::plug(),
-            socket: socket_params(),
+            plug: ObjectParams {
+                tip_min_circularity: 0.05,
+                ..ObjectParams::plug()
+            },
+            socket: ObjectParams {
+                tip_min_circularity: 0.05,
+                ..socket_params()
+            },
             max_steps: 2500,
-            // A residual of 1-2 px stays in the fixed camera's co-point (see the issue note), so
-            // step 2 ends when every sub-task is active and within 2.5x its switching threshold
-            // for one second.
-            done_scaled_error: 2.5,
+            // Done when, over the last second, the mean error is within the switching thresholds
+            // and the mean command below 1 mrad/s (stopping at 2.5x the thresholds, as before,
+            // left up to 0.9 deg about the axis).
+            done_scaled_error: 1.0,
+            done_joint_speed_rad_s: 1e-3,
             converged_steps: 25,
         }
     }
 }
+
+impl FullTaskScenario {
+    /// A built-in full-task scenario by name (`plug-socket`), or a scenario file (JSON, as
+    /// `--print-scenario` writes it).
+    pub fn by_name_or_file(name: &str) -> Result<Self> {
+        match name {
+            "plug-socket" => Ok(Self::plug_socket()),
+            path => Self::load(std::path::Path::new(path)),
+        }
+    }
+
+    /// Read a full-task scenario file (JSON).
+    pub fn load(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("scenario {}: cannot read", path.display()))?;
+        let s: Self = serde_json::from_str(&text)
+            .map_err(|e| anyhow!("scenario {}: {e}", path.display()))?;
+        s.step1
+            .validate()
+            .with_context(|| format!("scenario {}", path.display()))?;
+        if !(s.done_scaled_error > 0.0) || s.max_steps == 0 {
+            bail!(
+                "scenario {}: done_scaled_error must be > 0 and max_steps >= 1",
+                path.display()
+            );
+        }
+        Ok(s)
+    }
+}
+
+/// Seed offset of the mobile camera's calibration-error draw.
+const MOBILE_CALIBRATION_STREAM: u64 = 0xCA1B_0000_0000_0002;
 
 /// The object turned about its own axis (tool z) by `spin_rad`: primitives and model points.
 pub fn spun(mut o: HeldObject, spin_rad: f64) -> HeldObject {
@@ -210,6 +260,11 @@ pub struct AlignLoop {
     pub mobile_camera: Camera,
     /// Its mount on the right arm.
     pub mount: MobileCameraMount,
+    /// The controller's model of the mobile camera (= `mobile_camera` unless the scenario has a
+    /// `calibration_error`).
+    pub model_mobile_camera: Camera,
+    /// The controller's model of the mount.
+    pub model_mount: MobileCameraMount,
     /// The active matrix (Eq. 30-31).
     pub active: ActiveMatrix,
     /// Steps done in step 2.
@@ -218,8 +273,10 @@ pub struct AlignLoop {
     pub start_s: f64,
     /// Why step 2 stopped, when it did.
     pub stopped: Option<String>,
-    /// Consecutive steps within the done tolerance.
+    /// `converged_steps` once the mean error of the last frames is within the done tolerance.
     done_count: usize,
+    /// Errors and commands of the last `converged_steps` frames with every sub-task active.
+    recent_errors: std::collections::VecDeque<(DVector<f64>, DVector<f64>)>,
     /// Plug and socket models in their tool frames.
     plug: HeldObject,
     socket: HeldObject,
@@ -296,6 +353,40 @@ fn features_from(
     Ok(ObjectFeatureSet::from_points(c, t, n, z[0], z[1], z[2])?)
 }
 
+/// Gaussian noise of standard deviation `sigma_px` on the image points an object measurement is
+/// made of: the region centroid and the tip mark get N(0, σ²) per coordinate; the centerline
+/// moves as the line through its two end points (±length/2 from the centroid) each moved by
+/// N(0, σ²) across it, i.e. ρ by N(0, σ²/2) and θ by N(0, 2σ²/L²).
+fn add_measurement_noise(
+    m: &mut ObjectMeasurement,
+    camera: &Camera,
+    sigma_px: f64,
+    rng: &mut ChaCha8Rng,
+) -> Result<()> {
+    use rand::Rng;
+    let normal =
+        rand_distr::Normal::new(0.0, sigma_px).map_err(|e| anyhow!("noise {sigma_px} px: {e}"))?;
+    m.centroid.u_px += rng.sample(normal);
+    m.centroid.v_px += rng.sample(normal);
+    if let Tracked::Tracked(n) = &mut m.tip {
+        n.u_px += rng.sample(normal);
+        n.v_px += rng.sample(normal);
+    }
+    let half = (0.5 * m.length_px).max(1.0);
+    let (e1, e2) = (rng.sample(normal), rng.sample(normal));
+    let line = &m.centerline;
+    // Rotate about the foot of the centroid by (e2 - e1) / L, then move across by (e1 + e2) / 2.
+    let d_theta = (e2 - e1) / (2.0 * half);
+    let foot_d = line.signed_distance_px(&m.centroid);
+    let (s, c) = line.theta_rad.sin_cos();
+    let foot = [m.centroid.u_px - foot_d * c, m.centroid.v_px - foot_d * s];
+    let theta = line.theta_rad + d_theta;
+    let rho = foot[0] * theta.cos() + foot[1] * theta.sin() + 0.5 * (e1 + e2);
+    m.centerline =
+        ImageLine::from_polar_px(rho, theta, camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px);
+    Ok(())
+}
+
 fn values(f: &ObjectFeatureSet) -> [f64; 5] {
     [f.rho_px, f.theta_rad, f.k_px, f.n.u_px, f.n.v_px]
 }
@@ -336,16 +427,35 @@ impl AlignLoop {
             link_from_cam: base_from_link.inverse() * cam_from_base.inverse(),
         };
         let start_s = world.step_count as f64 * world.scenario.control.dt_s;
+        let (model_mobile_camera, model_mount) = match &world.scenario.calibration_error {
+            Some(c) => {
+                let mut rng = ChaCha8Rng::seed_from_u64(world.seed ^ MOBILE_CALIBRATION_STREAM);
+                let cam = c.perturb_camera(&mobile_camera, &mut rng);
+                // The mount error is drawn in the link frame.
+                let cam_from_link = c.perturb_pose(&mount.link_from_cam.inverse(), &mut rng);
+                (
+                    cam,
+                    MobileCameraMount {
+                        link_index: mount.link_index,
+                        link_from_cam: cam_from_link.inverse(),
+                    },
+                )
+            }
+            None => (mobile_camera.clone(), mount),
+        };
         Ok(Self {
             world,
             scenario,
             mobile_camera,
             mount,
+            model_mobile_camera,
+            model_mount,
             active: ActiveMatrix::new(),
             steps: 0,
             start_s,
             stopped: None,
             done_count: 0,
+            recent_errors: std::collections::VecDeque::new(),
             plug,
             socket,
             right,
@@ -353,11 +463,21 @@ impl AlignLoop {
         })
     }
 
-    /// `cam_from_base` of the mobile camera at the current joints.
+    /// `cam_from_base` of the mobile camera at the current joints (the true mount).
     pub fn mobile_cam_from_base(&self) -> Result<Isometry3<f64>> {
         let arm = &self.world.arms[self.right];
         Ok(self
             .mount
+            .base_from_cam(arm.robot.chain(), &arm.robot.joint_positions()?)?
+            .inverse())
+    }
+
+    /// `cam_from_base` of the mobile camera at the current joints as the controller believes it
+    /// (the model mount).
+    pub fn model_mobile_cam_from_base(&self) -> Result<Isometry3<f64>> {
+        let arm = &self.world.arms[self.right];
+        Ok(self
+            .model_mount
             .base_from_cam(arm.robot.chain(), &arm.robot.joint_positions()?)?
             .inverse())
     }
@@ -416,14 +536,22 @@ impl AlignLoop {
         cam_from_base: &Isometry3<f64>,
         which: &str,
     ) -> Result<(ObjectFeatureSet, ObjectFeatureSet)> {
-        let mp = match measure_object(frame, camera, &self.scenario.plug, None)? {
+        let mut mp = match measure_object(frame, camera, &self.scenario.plug, None)? {
             Tracked::Tracked(m) => m,
             Tracked::Lost { reason } => bail!("plug lost in the {which} camera ({reason})"),
         };
-        let ms = match measure_object(frame, camera, &self.scenario.socket, None)? {
+        let mut ms = match measure_object(frame, camera, &self.scenario.socket, None)? {
             Tracked::Tracked(m) => m,
             Tracked::Lost { reason } => bail!("socket lost in the {which} camera ({reason})"),
         };
+        let sigma = self.world.scenario.measurement_noise_px;
+        if sigma > 0.0 {
+            // Frame stamps differ per step; the camera name separates the two cameras.
+            let index = frame.stamp_ns / 1000 + if which == "mobile" { 1 << 40 } else { 0 };
+            let mut rng = crate::pre_align::measurement_noise_rng(self.world.seed, index);
+            add_measurement_noise(&mut mp, camera, sigma, &mut rng)?;
+            add_measurement_noise(&mut ms, camera, sigma, &mut rng)?;
+        }
         let zp = self.depths(cam_from_base, self.right, &self.plug)?;
         let zs = self.depths(cam_from_base, self.left, &self.socket)?;
         let plug =
@@ -454,12 +582,17 @@ impl AlignLoop {
     /// The step-2 features of a fixed-camera and a mobile-camera frame (both objects measured in
     /// both).
     pub fn features_of(&self, fixed: &Frame, mobile: &Frame) -> Result<MultiTaskFeatures> {
-        let mobile_pose = self.mobile_cam_from_base()?;
-        let (pm, sm) = self.camera_features(mobile, &self.mobile_camera, &mobile_pose, "mobile")?;
+        let mobile_pose = self.model_mobile_cam_from_base()?;
+        let (pm, sm) = self.camera_features(
+            mobile,
+            &self.model_mobile_camera,
+            &mobile_pose,
+            "mobile",
+        )?;
         let (pf, sf) = self.camera_features(
             fixed,
-            &self.world.camera,
-            &self.world.cam_from_base,
+            &self.world.model_camera,
+            &self.world.model_cam_from_base,
             "fixed",
         )?;
         Ok(MultiTaskFeatures {
@@ -560,10 +693,10 @@ impl AlignLoop {
                 let e = feats.error();
                 let chain = self.world.arms[self.right].robot.chain();
                 let cameras = MultiTaskCameras {
-                    fixed: fixed_cam.clone(),
-                    fixed_cam_from_base: fixed_pose,
-                    mobile: self.mobile_camera.clone(),
-                    mobile_mount: self.mount,
+                    fixed: self.world.model_camera.clone(),
+                    fixed_cam_from_base: self.world.model_cam_from_base,
+                    mobile: self.model_mobile_camera.clone(),
+                    mobile_mount: self.model_mount,
                 };
                 let j = multitask_jacobian(
                     chain,
@@ -589,9 +722,38 @@ impl AlignLoop {
                 )
             }
         };
-        let finished = self.active.is_complete()
-            && scaled.iter().all(|s| *s <= self.scenario.done_scaled_error);
-        self.done_count = if finished { self.done_count + 1 } else { 0 };
+        // Done: every sub-task active and the mean error of the last `converged_steps` frames
+        // within `done_scaled_error` x the thresholds (the mean, so that measurement noise of
+        // the size of the thresholds does not keep the task from ending).
+        let window = self.scenario.converged_steps.max(1);
+        if error.iter().all(|v| v.is_finite()) && self.active.is_complete() {
+            self.recent_errors
+                .push_back((DVector::from_vec(error.clone()), qdot.clone()));
+            while self.recent_errors.len() > window {
+                self.recent_errors.pop_front();
+            }
+        } else {
+            self.recent_errors.clear();
+        }
+        let finished = self.recent_errors.len() == window && {
+            let mean = self
+                .recent_errors
+                .iter()
+                .fold(DVector::zeros(error.len()), |a, (e, _)| a + e)
+                / window as f64;
+            let mean_qdot = self
+                .recent_errors
+                .iter()
+                .fold(DVector::zeros(qdot.len()), |a, (_, v)| a + v)
+                / window as f64;
+            let th = &self.scenario.multitask.thresholds;
+            let mut ok = mean_qdot.norm() <= self.scenario.done_joint_speed_rad_s;
+            for task in vservo_control::multitask::SubTask::ORDER {
+                ok &= th.scaled_error(task, &mean)? <= self.scenario.done_scaled_error;
+            }
+            ok
+        };
+        self.done_count = if finished { window } else { 0 };
         let command = if self.stopped.is_some() || self.done() {
             zero.clone()
         } else {

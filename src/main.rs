@@ -345,13 +345,15 @@ fn run() -> Result<()> {
             Ok(())
         }
         Command::Demo(a) if matches!(a.demo, DemoName::PlugSocket) => {
-            let scenario = vservo::full_task::FullTaskScenario::plug_socket();
+            let scenario = vservo::full_task::FullTaskScenario::by_name_or_file(
+                a.scenario.as_deref().unwrap_or("plug-socket"),
+            )?;
             if a.print_scenario {
                 println!("{}", serde_json::to_string_pretty(&scenario)?);
                 return Ok(());
             }
-            if a.trials > 1 || a.scenario.is_some() || a.no_planning || a.camera.is_some() {
-                anyhow::bail!("demo plug-socket takes only --seed and --out for now (--trials, --scenario, --no-planning and --camera are for demo pre-align)");
+            if a.trials > 1 || a.no_planning || a.camera.is_some() {
+                anyhow::bail!("demo plug-socket takes only --scenario, --seed and --out for now (--trials, --no-planning and --camera are for demo pre-align)");
             }
             let out = a
                 .out

@@ -193,6 +193,12 @@ pub struct PreAlignLoop<R = SimRobot> {
     pub camera: Camera,
     /// Its pose.
     pub cam_from_base: Isometry3<f64>,
+    /// The controller's model of the fixed camera (= `camera` unless the scenario has a
+    /// `calibration_error`): planning, depths and interaction matrices use it, the renderer
+    /// draws with `camera`.
+    pub model_camera: Camera,
+    /// The controller's model of `cam_from_base`.
+    pub model_cam_from_base: Isometry3<f64>,
     /// The scene drawn by the renderer.
     pub scene: Scene,
     /// Both arms.
@@ -263,6 +269,19 @@ fn arm_chain(side: Side, torso_rad: f64) -> SerialChain {
         Side::Left => sda5f::left_arm(torso_rad),
         Side::Right => sda5f::right_arm(torso_rad),
     }
+}
+
+/// Seed offset of the calibration-error draw (its own stream: the start draws do not change).
+const CALIBRATION_ERROR_STREAM: u64 = 0xCA1B_0000_0000_0001;
+
+/// The generator of the measurement noise of frame `index` of trial `seed` (step 1 and step 2
+/// use distinct indices).
+pub fn measurement_noise_rng(seed: u64, index: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(
+        seed.wrapping_mul(0xD1B5_4A32_D192_ED03)
+            .wrapping_add(index.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+            ^ 0x0123_4567_89AB_CDEF,
+    )
 }
 
 /// A random pose offset: translation of a length uniform in `mm` along a random direction and a
@@ -392,10 +411,22 @@ impl PreAlignLoop<SimRobot> {
         scene.primitives.retain(
             |p| !matches!(p.shape, Shape::Cylinder { half_length_m, .. } if half_length_m <= 0.0),
         );
+        let (model_camera, model_cam_from_base) = match &scenario.calibration_error {
+            Some(c) => {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed ^ CALIBRATION_ERROR_STREAM);
+                (
+                    c.perturb_camera(&camera, &mut rng),
+                    c.perturb_pose(&cam_from_base, &mut rng),
+                )
+            }
+            None => (camera.clone(), cam_from_base),
+        };
         let mut lp = Self {
             scenario,
             camera,
             cam_from_base,
+            model_camera,
+            model_cam_from_base,
             scene,
             arms,
             step_count: 0,
@@ -459,6 +490,8 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
             scenario: self.scenario,
             camera: self.camera,
             cam_from_base: self.cam_from_base,
+            model_camera: self.model_camera,
+            model_cam_from_base: self.model_cam_from_base,
             scene: self.scene,
             arms,
             step_count: 0,
@@ -663,12 +696,12 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         let (ri, li) = (self.side_index(Side::Right)?, self.side_index(Side::Left)?);
         let qs = self.joint_positions()?;
         let cam_from_plate = |i: usize, q: &DVector<f64>| -> Result<Isometry3<f64>> {
-            Ok(self.cam_from_base
+            Ok(self.model_cam_from_base
                 * self.arms[i].robot.chain().forward(q)?
                 * self.arms[i].tool_from_plate)
         };
         let plan = DualArmPlan::new(
-            &self.camera.k_matrix(),
+            &self.model_camera.k_matrix(),
             &cam_from_plate(ri, &qs[ri])?,
             &cam_from_plate(ri, &self.arms[ri].taught_q)?,
             &cam_from_plate(li, &qs[li])?,
@@ -676,7 +709,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         )?;
         let points = |i: usize| -> Result<Vec<(ImagePoint, f64)>> {
             let arm = &self.arms[i];
-            let depths = arm.markers_cam(&qs[i], &self.cam_from_base)?;
+            let depths = arm.markers_cam(&qs[i], &self.model_cam_from_base)?;
             arm.current_px
                 .iter()
                 .zip(depths)
@@ -687,7 +720,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                 .collect()
         };
         let mut waypoints = plan.waypoints(
-            &self.camera,
+            &self.model_camera,
             &points(ri)?,
             &points(li)?,
             self.scenario.control.planning.waypoints,
@@ -773,10 +806,10 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
 
     /// Model-predicted pixels of an arm's markers at `q` (used only as tracker seeds).
     fn predicted_px(&self, arm: &ArmLoop<R>, q: &DVector<f64>) -> Result<Vec<ImagePoint>> {
-        arm.markers_cam(q, &self.cam_from_base)?
+        arm.markers_cam(q, &self.model_cam_from_base)?
             .iter()
             .map(|p| {
-                self.camera.project(p).map(|pr| pr.pixel).ok_or_else(|| {
+                self.model_camera.project(p).map(|pr| pr.pixel).ok_or_else(|| {
                     anyhow!(
                         "a marker of the {} arm is behind the camera",
                         arm.side.name()
@@ -812,7 +845,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
             let arm = &self.arms[i];
             let seeds = self.predicted_px(arm, &arm.taught_q)?;
             let depths: Vec<f64> = arm
-                .markers_cam(&arm.taught_q, &self.cam_from_base)?
+                .markers_cam(&arm.taught_q, &self.model_cam_from_base)?
                 .iter()
                 .map(|p| p.z)
                 .collect();
@@ -840,6 +873,25 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
             let arm = &mut self.arms[i];
             let found = arm.tracker.init_from_seeds(&frame, &seeds)?;
             arm.take_measurements(&found, "not found in the first frame");
+        }
+        Ok(())
+    }
+
+    /// Adds the scenario's `measurement_noise_px` to the current features (seeded by the trial
+    /// seed and the step: the same trial gives the same noise).
+    fn add_measurement_noise(&mut self) -> Result<()> {
+        let sigma = self.scenario.measurement_noise_px;
+        if sigma <= 0.0 {
+            return Ok(());
+        }
+        let mut rng = measurement_noise_rng(self.seed, self.step_count as u64);
+        let normal = rand_distr::Normal::new(0.0, sigma)
+            .map_err(|e| anyhow!("measurement_noise_px = {sigma}: {e}"))?;
+        for arm in &mut self.arms {
+            for p in arm.current_px.iter_mut().flatten() {
+                p.u_px += rng.sample(normal);
+                p.v_px += rng.sample(normal);
+            }
         }
         Ok(())
     }
@@ -887,6 +939,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                 let found = arm.tracker.track(frame)?;
                 arm.take_measurements(&found, &format!("lost at t = {t_s:.2} s"));
             }
+            self.add_measurement_noise()?;
         }
         // Both arms advance together when both are close to their current waypoint.
         let advance_px = self.scenario.control.planning.advance_px;
@@ -972,7 +1025,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
             };
         let depths: Vec<f64> = match self.scenario.control.depth {
             DepthSource::Current => arm
-                .markers_cam(q, &self.cam_from_base)?
+                .markers_cam(q, &self.model_cam_from_base)?
                 .iter()
                 .map(|p| p.z)
                 .collect(),
@@ -982,8 +1035,8 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         let chain = arm.robot.chain();
         let points: Vec<(ImagePoint, f64)> = current.iter().copied().zip(depths).collect();
         let js = eye_to_hand_point_jacobian(
-            &self.camera,
-            &self.cam_from_base,
+            &self.model_camera,
+            &self.model_cam_from_base,
             &chain.jacobian(q)?,
             &chain.forward(q)?,
             &points,

@@ -321,6 +321,111 @@ pub struct PreAlignScenario {
     /// ([`vservo_datasets::Scene::default`]).
     #[serde(default)]
     pub ambient: Option<f64>,
+    /// Calibration errors of the controller's camera models (the renderer keeps the true
+    /// cameras); `None`: the controller knows the cameras exactly.
+    #[serde(default)]
+    pub calibration_error: Option<CalibrationErrorSpec>,
+    /// Standard deviation of Gaussian noise added to every measured image point (marker
+    /// centroids; in step 2 the object's centroid, tip mark and centerline end points), pixels.
+    /// 0: only the renderer's grey-level noise.
+    #[serde(default)]
+    pub measurement_noise_px: f64,
+}
+
+/// Calibration errors of the camera models the controller uses (the renderer draws with the
+/// true cameras). Drawn once per trial from the trial seed: `fx, fy, cx, cy` each scaled by
+/// `1 + U(-intrinsics_fraction, intrinsics_fraction)`; the camera position moved by
+/// `U(-position_mm, position_mm)` per base axis; the camera turned by an angle
+/// `U(0, orientation_deg)` about a random axis. The distortion is kept.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CalibrationErrorSpec {
+    /// Relative error bound of fx, fy, cx, cy (0.03 = ±3 %).
+    pub intrinsics_fraction: f64,
+    /// Position error bound per axis, millimetres.
+    pub position_mm: f64,
+    /// Rotation error bound, degrees.
+    pub orientation_deg: f64,
+}
+
+impl Default for CalibrationErrorSpec {
+    fn default() -> Self {
+        Self {
+            intrinsics_fraction: 0.03,
+            position_mm: 5.0,
+            orientation_deg: 1.0,
+        }
+    }
+}
+
+impl CalibrationErrorSpec {
+    /// Checks that every bound is finite and non-negative (and the intrinsics bound < 0.5).
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [
+            ("intrinsics_fraction", self.intrinsics_fraction),
+            ("position_mm", self.position_mm),
+            ("orientation_deg", self.orientation_deg),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                bail!("`calibration_error.{name}` = {v} must be finite and >= 0");
+            }
+        }
+        if self.intrinsics_fraction >= 0.5 {
+            bail!(
+                "`calibration_error.intrinsics_fraction` = {} must be < 0.5",
+                self.intrinsics_fraction
+            );
+        }
+        Ok(())
+    }
+
+    /// The controller's model of `camera`: intrinsics off by the drawn fractions.
+    pub fn perturb_camera(&self, camera: &Camera, rng: &mut impl rand::Rng) -> Camera {
+        let f = self.intrinsics_fraction;
+        let mut scale = || {
+            if f > 0.0 {
+                1.0 + rng.gen_range(-f..=f)
+            } else {
+                1.0
+            }
+        };
+        Camera {
+            fx_px: camera.fx_px * scale(),
+            fy_px: camera.fy_px * scale(),
+            cx_px: camera.cx_px * scale(),
+            cy_px: camera.cy_px * scale(),
+            ..camera.clone()
+        }
+    }
+
+    /// The controller's model of a camera pose `cam_from_base`: the camera moved and turned in
+    /// the base frame by the drawn errors.
+    pub fn perturb_pose(
+        &self,
+        cam_from_base: &Isometry3<f64>,
+        rng: &mut impl rand::Rng,
+    ) -> Isometry3<f64> {
+        let p = self.position_mm / 1000.0;
+        let mut u = |b: f64| if b > 0.0 { rng.gen_range(-b..=b) } else { 0.0 };
+        let dt = Vector3::new(u(p), u(p), u(p));
+        let axis = loop {
+            let v = Vector3::new(u(1.0), u(1.0), u(1.0));
+            let n = v.norm();
+            if n > 0.1 && n <= 1.0 {
+                break v / n;
+            }
+            if self.orientation_deg == 0.0 {
+                break Vector3::z();
+            }
+        };
+        let angle = self.orientation_deg.to_radians() * u(1.0).abs();
+        let base_from_cam = cam_from_base.inverse();
+        let moved = Isometry3::from_parts(
+            (base_from_cam.translation.vector + dt).into(),
+            nalgebra::UnitQuaternion::from_scaled_axis(axis * angle) * base_from_cam.rotation,
+        );
+        moved.inverse()
+    }
 }
 
 impl PreAlignScenario {
@@ -363,6 +468,8 @@ impl PreAlignScenario {
             control: LoopSpec::default(),
             held_objects: Vec::new(),
             ambient: None,
+            calibration_error: None,
+            measurement_noise_px: 0.0,
         }
     }
 
@@ -438,6 +545,15 @@ impl PreAlignScenario {
             if !(0.0..=1.0).contains(&a) {
                 bail!("`ambient` = {a} is not in [0, 1]");
             }
+        }
+        if let Some(c) = &self.calibration_error {
+            c.validate()?;
+        }
+        if !(self.measurement_noise_px.is_finite() && self.measurement_noise_px >= 0.0) {
+            bail!(
+                "`measurement_noise_px` = {} must be finite and >= 0",
+                self.measurement_noise_px
+            );
         }
         self.law.validate().context("`law`")?;
         self.render.validate().context("`render`")?;

@@ -46,9 +46,8 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
         ["co-linear F", "co-point M", "co-point F"],
         "the paper's order"
     );
-    // Position: the issue's 1 mm per axis (seed 1 ends at (0.09, -0.45, 0.29) mm). Orientation:
-    // the paper's 2 deg; the issue's 0.5 deg is not reached on seed 1 (0.90 deg about base y,
-    // see the issue note).
+    // The issue's tolerance: 1 mm and 0.5 deg per axis (seed 1 ends at (0.34, -0.36, 0.38) mm,
+    // (0.03, -0.07, 0.11) deg).
     for k in 0..3 {
         assert!(
             out.final_position_error_mm[k].abs() < 1.0,
@@ -56,7 +55,7 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
             out.final_position_error_mm
         );
         assert!(
-            out.final_orientation_error_deg[k].abs() < 2.0,
+            out.final_orientation_error_deg[k].abs() < 0.5,
             "orientation axis {k}: {:?}",
             out.final_orientation_error_deg
         );

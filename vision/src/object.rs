@@ -78,6 +78,10 @@ pub struct ObjectParams {
     /// other object at the junction, a background behind a silhouette) are dropped. Default 0.2
     /// (at exact plug-socket alignment it lowers the tip-point bias from 2.7 to 0.7 px).
     pub tip_max_blend_residual: f64,
+    /// Smallest circularity `4 pi area / perimeter^2` of a tip-mark blob, in (0, 1]. A flat mark
+    /// seen at a grazing angle is a thin ellipse (circularity well below that of a disc), so
+    /// this only rejects slivers and specks. Default 0.2.
+    pub tip_min_circularity: f64,
     /// Smallest length / width ratio of the body (from its second moments) for the edge
     /// refinement; below it the centerline comes from the moments and the result is partial.
     pub min_elongation: f64,
@@ -111,6 +115,7 @@ impl Default for ObjectParams {
             min_area_px: 150.0,
             min_tip_area_px: 6.0,
             tip_max_blend_residual: 0.2,
+            tip_min_circularity: 0.2,
             min_elongation: 2.0,
             canny_low: 30.0,
             canny_high: 80.0,
@@ -163,6 +168,7 @@ impl ObjectParams {
             ("min_area_px", self.min_area_px),
             ("min_tip_area_px", self.min_tip_area_px),
             ("tip_max_blend_residual", self.tip_max_blend_residual),
+            ("tip_min_circularity", self.tip_min_circularity),
             ("min_elongation", self.min_elongation),
             ("canny_high", self.canny_high),
             ("hough_rho_px", self.hough_rho_px),
@@ -692,7 +698,7 @@ pub fn measure_object(
         min_area_px: params.min_tip_area_px,
         max_area_px: f64::MAX,
         max_blend_residual: Some(params.tip_max_blend_residual),
-        min_circularity: 0.2,
+        min_circularity: params.tip_min_circularity,
         max_bbox_px: u32::MAX,
         reject_border_blobs: true,
         ..BlobParams::default()
