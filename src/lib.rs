@@ -12,6 +12,7 @@ pub mod calib_cli;
 pub mod demo;
 pub mod detect_tags;
 pub mod full_task;
+pub mod full_task_trials;
 pub mod mcap_info;
 pub mod peg_in_hole;
 pub mod plots;

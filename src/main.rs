@@ -352,13 +352,35 @@ fn run() -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&scenario)?);
                 return Ok(());
             }
-            if a.trials > 1 || a.no_planning || a.camera.is_some() {
-                anyhow::bail!("demo plug-socket takes only --scenario, --seed and --out for now (--trials, --no-planning and --camera are for demo pre-align)");
+            if a.no_planning || a.camera.is_some() {
+                anyhow::bail!("demo plug-socket takes only --scenario, --seed, --trials and --out (--no-planning and --camera are for demo pre-align)");
             }
             let out = a
                 .out
                 .clone()
                 .unwrap_or_else(|| run_folder::default_run_dir("plug-socket"));
+            if a.trials == 0 {
+                anyhow::bail!("--trials must be at least 1");
+            }
+            if a.trials > 1 {
+                let spec = vservo::full_task_trials::RobustnessSpec::default();
+                let s =
+                    vservo::full_task_trials::run_trials(&scenario, &spec, &out, a.seed, a.trials)?;
+                println!(
+                    "{}: trials={} success={}/{} ({:.1} %) within 5 mm / 2 deg | median final error {:.3} mm / {:.3} deg | worst {:.3} mm / {:.3} deg | median time to converge {:.2} s | noise {} px, intrinsics +-{:.0} %, camera poses +-{} mm / {} deg",
+                    s.scenario, s.trials, s.successes, s.trials, 100.0 * s.success_rate,
+                    s.median_position_error_mm, s.median_orientation_error_deg,
+                    s.worst_position_error_mm, s.worst_orientation_error_deg,
+                    s.median_time_to_converge_s, spec.measurement_noise_px,
+                    100.0 * spec.calibration_error.intrinsics_fraction,
+                    spec.calibration_error.position_mm, spec.calibration_error.orientation_deg
+                );
+                for (class, n) in &s.failures {
+                    println!("  failed {n}x: {class}");
+                }
+                println!("run folder: {}", out.display());
+                return Ok(());
+            }
             let bar = indicatif::ProgressBar::new(
                 (scenario.step1.control.max_steps + scenario.max_steps) as u64,
             )

@@ -804,12 +804,15 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         ))
     }
 
-    /// Model-predicted pixels of an arm's markers at `q` (used only as tracker seeds).
+    /// Pixels of an arm's markers at `q`, used only as tracker seeds. They come from the true
+    /// camera, not the controller's model: they stand for the operator's clicks (or a detector)
+    /// that start a tracker; with calibration errors the model's prediction can be 25 px off,
+    /// more than the spacing of the markers.
     fn predicted_px(&self, arm: &ArmLoop<R>, q: &DVector<f64>) -> Result<Vec<ImagePoint>> {
-        arm.markers_cam(q, &self.model_cam_from_base)?
+        arm.markers_cam(q, &self.cam_from_base)?
             .iter()
             .map(|p| {
-                self.model_camera.project(p).map(|pr| pr.pixel).ok_or_else(|| {
+                self.camera.project(p).map(|pr| pr.pixel).ok_or_else(|| {
                     anyhow!(
                         "a marker of the {} arm is behind the camera",
                         arm.side.name()

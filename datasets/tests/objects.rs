@@ -226,6 +226,11 @@ fn clean_renders_centerline_and_tip_accuracy() {
         worst.refined_deg < 0.05 && worst.refined_px < 0.2,
         "{worst:?}"
     );
+    // The moments of the trimmed band alone (measured 0.024 deg / 0.110 px).
+    assert!(
+        worst.moments_deg < 0.05 && worst.moments_px < 0.2,
+        "{worst:?}"
+    );
     assert!(worst.tip_px < 0.3, "{worst:?}");
 }
 
@@ -247,6 +252,11 @@ fn noisy_blurred_renders_centerline_and_tip_accuracy() {
     println!("noisy worst: {worst:?}");
     assert!(
         worst.refined_deg < 0.3 && worst.refined_px < 1.0,
+        "{worst:?}"
+    );
+    // Moments alone (measured 0.062 deg / 0.114 px).
+    assert!(
+        worst.moments_deg < 0.3 && worst.moments_px < 1.0,
         "{worst:?}"
     );
     assert!(worst.tip_px < 0.5, "{worst:?}");

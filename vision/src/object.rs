@@ -13,7 +13,11 @@
 //!    `u cos θ + v sin θ = ρ` with `θ = α + π/2` (the angle of the line's NORMAL with the u axis,
 //!    which is also the angle of the line with the image's vertical axis, as in the paper),
 //!    direction `(−sin θ, cos θ)`, canonicalised to θ ∈ (−π/2, π/2] (ρ signed), so that
-//!    ρ = u_c cos θ + v_c sin θ (Eq. 10).
+//!    ρ = u_c cos θ + v_c sin θ (Eq. 10). The moments' centerline (`centerline_moments`) is
+//!    then re-computed from the same moments of the band between the region's two ends, each
+//!    trimmed by `end_trim_widths` body widths (two passes): the end faces make the whole
+//!    region asymmetric (0.17 deg worst on the rendered test views), the band is symmetric
+//!    about the centerline (0.024 deg).
 //! 3. **Hough refinement**: Canny edges of a body-colour "chroma" channel (the projection of RGB
 //!    on the body's mean colour minus its grey, so grey backgrounds and the shading of the body
 //!    scale but do not move it) inside the dilated region, OpenCV `HoughLines` restricted to
@@ -450,6 +454,57 @@ fn moments(win: &Window) -> Option<Moments> {
     })
 }
 
+/// The centerline from the moments (Eq. 9-10) of the region's band between its two ends, each
+/// end trimmed by `trim_px` along the axis: the end faces (ellipses seen obliquely, pins, a
+/// mark cut into the silhouette) make the whole region asymmetric, the band between two cuts
+/// across the axis is symmetric about the centerline. Two passes (the cuts follow the new
+/// axis). `None` when less than one trim length remains (a short body: use the whole region).
+fn band_moments_line(win: &Window, m: &Moments, ends: (f64, f64), trim_px: f64) -> Option<Line> {
+    let (w, x0, y0) = (win.rect.w as usize, win.rect.x as f64, win.rect.y as f64);
+    let (s_lo, s_hi) = (ends.0 + trim_px, ends.1 - trim_px);
+    if !(s_hi - s_lo > trim_px.max(2.0)) {
+        return None;
+    }
+    let (mut c, mut axis) = (m.c, m.axis);
+    // The band's limits stay those measured along the first axis, around the region centroid.
+    let c0 = m.c;
+    for _ in 0..2 {
+        let (mut n, mut su, mut sv, mut suu, mut svv, mut suv) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for (i, _) in win.mask.iter().enumerate().filter(|(_, &b)| b) {
+            let (u, v) = (x0 + (i % w) as f64, y0 + (i / w) as f64);
+            let s = (u - c0[0]) * axis[0] + (v - c0[1]) * axis[1];
+            if s < s_lo || s > s_hi {
+                continue;
+            }
+            let (du, dv) = (u - c0[0], v - c0[1]);
+            n += 1.0;
+            su += du;
+            sv += dv;
+            suu += du * du;
+            svv += dv * dv;
+            suv += du * dv;
+        }
+        if n < 3.0 {
+            return None;
+        }
+        let (mu, mv) = (su / n, sv / n);
+        let (m20, m02, m11) = (suu / n - mu * mu, svv / n - mv * mv, suv / n - mu * mv);
+        let alpha = 0.5 * (2.0 * m11).atan2(m20 - m02);
+        let a = [alpha.cos(), alpha.sin()];
+        axis = if a[0] * m.axis[0] + a[1] * m.axis[1] < 0.0 {
+            [-a[0], -a[1]]
+        } else {
+            a
+        };
+        c = [c0[0] + mu, c0[1] + mv];
+    }
+    let normal = [-axis[1], axis[0]];
+    Some(Line {
+        n: normal,
+        rho: normal[0] * c[0] + normal[1] * c[1],
+    })
+}
+
 /// Total-least-squares line through points; `None` for fewer than 2 distinct points.
 fn fit_line(pts: &[[f64; 2]]) -> Option<Line> {
     let n = pts.len() as f64;
@@ -638,10 +693,11 @@ pub fn measure_object(
     }
     let (s_min, s_max) = (s_min - 0.5, s_max + 0.5);
     let length = s_max - s_min;
-    let moments_line = Line {
-        n: m.normal,
-        rho: m.normal[0] * m.c[0] + m.normal[1] * m.c[1],
-    };
+    let moments_line = band_moments_line(&win, &m, (s_min, s_max), params.end_trim_widths * width)
+        .unwrap_or(Line {
+            n: m.normal,
+            rho: m.normal[0] * m.c[0] + m.normal[1] * m.c[1],
+        });
     let touches = bbox.x == 0 || bbox.y == 0 || bbox.x_end() >= w || bbox.y_end() >= h;
     let elongation = if width > 0.0 {
         length / width
