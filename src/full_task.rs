@@ -12,7 +12,7 @@
 //! * c (the centroid point of Eq. 38) and t (the terminal point) are taken ON the measured
 //!   centerline: c is the foot of the region centroid, t the foot of the tip mark n (Eq. 13 read as
 //!   in `vservo_control::multitask::terminal_from_tip`).
-//! * The tip marks sit [`TIP_MARK_FROM_END_M`] before each end face (a mark on the end face would
+//! * The tip marks sit [`vservo_datasets::objects::TIP_MARK_FROM_END_M`] before each end face (a mark on the end face would
 //!   be hidden by the other object at contact). At alignment the plug's mark and its foot are then
 //!   2 x 7 mm from the socket's along the axis, so the socket's t and n are shifted along its
 //!   centerline towards the plug by that length, scaled to pixels with the measured end diameter
@@ -23,16 +23,15 @@ use crate::pre_align::PreAlignLoop;
 use crate::scenario::{PreAlignScenario, RelativeErrorSpec, Side};
 use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::{DVector, Isometry3, Point3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use vservo_calib::{Camera, ImageLine, ImagePoint};
 use vservo_control::multitask::{
     multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MultiTaskCameras,
     MultiTaskFeatures, MultiTaskOptions, ObjectFeatureSet,
 };
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use vservo_control::{look_at, Robot};
-use vservo_datasets::objects::TIP_MARK_FROM_END_M;
 use vservo_datasets::HeldObject;
 use vservo_vision::{measure_object, Frame, FrameImage, ObjectMeasurement, ObjectParams, Tracked};
 
@@ -78,9 +77,12 @@ pub struct FullTaskScenario {
     /// The mobile camera.
     #[serde(default)]
     pub mobile: MobileCameraSpec,
-    /// Spin of the plug about the right tool's z axis, rad (puts its tip mark in view).
+    /// The objects (plug-socket or cup-lid; the right arm's object plays the plug's role).
+    #[serde(default)]
+    pub pair: ObjectPair,
+    /// Spin of the plug about its axis, rad (puts its tip mark in view).
     pub plug_spin_rad: f64,
-    /// Spin of the socket about the left tool's z axis, rad.
+    /// Spin of the socket about its axis, rad.
     pub socket_spin_rad: f64,
     /// The multi-task law and the sub-task thresholds.
     #[serde(default)]
@@ -98,9 +100,19 @@ pub struct FullTaskScenario {
     pub converged_steps: usize,
     /// ... and the mean joint-velocity command of those frames is below this (Euclidean norm),
     /// rad/s: the loop has settled where the active sub-tasks' least-squares error is minimal
-    /// (with ten rows and seven joints the error itself need not vanish).
+    /// (with ten rows and seven joints the error itself need not vanish). The mean command of
+    /// a window is the net joint motion over it divided by its duration, so with measurement
+    /// noise (the pose jitters) this must be larger (see `full_task_trials`).
     #[serde(default = "default_done_joint_speed")]
     pub done_joint_speed_rad_s: f64,
+    /// Gain of the posture term in the right arm's self-motion during step 2, 1/s
+    /// ([`hold_self_motion`]).
+    #[serde(default = "default_self_motion_posture_gain")]
+    pub self_motion_posture_gain: f64,
+}
+
+fn default_self_motion_posture_gain() -> f64 {
+    0.5
 }
 
 fn default_done_joint_speed() -> f64 {
@@ -125,9 +137,10 @@ impl FullTaskScenario {
         // plug's frame is the socket's turned half a turn about x, so the marks are on the same
         // side as the paper's co-point feature n needs.
         let mobile = MobileCameraSpec::default();
-        let socket_spin_rad = spin_towards_up(&s1.arms[0].taught_base_from_tool());
-        let plug_spin_rad = spin_towards_up(&s1.arms[1].taught_base_from_tool());
-        let (plug, socket) = objects(plug_spin_rad, socket_spin_rad);
+        let (plug0, socket0) = ObjectPair::PlugSocket.objects(0.0, 0.0);
+        let socket_spin_rad = spin_towards_up(&s1.arms[0].taught_base_from_tool(), &socket0);
+        let plug_spin_rad = spin_towards_up(&s1.arms[1].taught_base_from_tool(), &plug0);
+        let (plug, socket) = ObjectPair::PlugSocket.objects(plug_spin_rad, socket_spin_rad);
         s1.held_objects = plug.primitives;
         s1.held_objects.extend(socket.primitives);
         if let Some(rel) = s1.start.relative_error.as_mut() {
@@ -136,6 +149,10 @@ impl FullTaskScenario {
                 ..RelativeErrorSpec::default()
             };
         }
+        // Keep each elbow near its taught posture in the self-motion step 1 leaves free: the
+        // mobile camera sits on the forearm (without it 2 of 10 Monte-Carlo trials ended step 1
+        // with the forearm camera looking at the table).
+        s1.law.posture_gain = 0.5;
         // The paper's rotation error tilts the marker plates by up to ~70 deg at the start.
         s1.blobs.min_circularity = 0.3;
         // Room light: with light from above only (ambient 0.3, the renderer's default) the
@@ -149,6 +166,7 @@ impl FullTaskScenario {
             name: "plug-socket".into(),
             step1: s1,
             mobile,
+            pair: ObjectPair::PlugSocket,
             plug_spin_rad,
             socket_spin_rad,
             multitask: MultiTaskOptions {
@@ -169,6 +187,7 @@ impl FullTaskScenario {
             // left up to 0.9 deg about the axis).
             done_scaled_error: 1.0,
             done_joint_speed_rad_s: 1e-3,
+            self_motion_posture_gain: 0.5,
             converged_steps: 25,
         }
     }
@@ -188,8 +207,8 @@ impl FullTaskScenario {
     pub fn load(path: &std::path::Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("scenario {}: cannot read", path.display()))?;
-        let s: Self = serde_json::from_str(&text)
-            .map_err(|e| anyhow!("scenario {}: {e}", path.display()))?;
+        let s: Self =
+            serde_json::from_str(&text).map_err(|e| anyhow!("scenario {}: {e}", path.display()))?;
         s.step1
             .validate()
             .with_context(|| format!("scenario {}", path.display()))?;
@@ -206,9 +225,35 @@ impl FullTaskScenario {
 /// Seed offset of the mobile camera's calibration-error draw.
 const MOBILE_CALIBRATION_STREAM: u64 = 0xCA1B_0000_0000_0002;
 
-/// The object turned about its own axis (tool z) by `spin_rad`: primitives and model points.
+/// The object's frame in its tool frame: origin at the terminal point, z along its axis (start
+/// to terminal), x towards its tip mark (the mark's direction across the axis).
+pub fn tool_from_object(o: &HeldObject) -> Isometry3<f64> {
+    let z = o.axis_dir();
+    let radial = (o.tip_mark_m - o.terminal_m) - z * (o.tip_mark_m - o.terminal_m).dot(&z);
+    let x = radial.try_normalize(1e-12).unwrap_or_else(|| {
+        z.cross(&Vector3::x())
+            .try_normalize(1e-12)
+            .unwrap_or(Vector3::y())
+    });
+    let y = z.cross(&x);
+    let rot = nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]);
+    Isometry3::from_parts(
+        o.terminal_m.coords.into(),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    )
+}
+
+/// The object turned about its own axis by `spin_rad`: primitives and model points (for an
+/// object whose axis is the tool's z axis, a turn about tool z).
 pub fn spun(mut o: HeldObject, spin_rad: f64) -> HeldObject {
-    let r = Isometry3::rotation(Vector3::z() * spin_rad);
+    let axis = nalgebra::Unit::new_normalize(o.axis_dir());
+    let t = o.terminal_m.coords;
+    let r = Isometry3::from_parts(t.into(), UnitQuaternion::identity())
+        * Isometry3::from_parts(
+            nalgebra::Translation3::identity(),
+            UnitQuaternion::from_axis_angle(&axis, spin_rad),
+        )
+        * Isometry3::from_parts((-t).into(), UnitQuaternion::identity());
     for p in &mut o.primitives {
         p.frame_from_primitive = r * p.frame_from_primitive;
     }
@@ -219,10 +264,11 @@ pub fn spun(mut o: HeldObject, spin_rad: f64) -> HeldObject {
     o
 }
 
-/// The spin about the tool z axis that turns the object's tip mark (+x) towards base +z (the
-/// cameras look down on the workspace) at a tool pose.
-pub fn spin_towards_up(base_from_tool: &Isometry3<f64>) -> f64 {
-    let up = base_from_tool.rotation.inverse() * Vector3::z();
+/// The spin about the object's axis that turns its tip mark towards base +z (the cameras look
+/// down on the workspace) at a tool pose.
+pub fn spin_towards_up(base_from_tool: &Isometry3<f64>, o: &HeldObject) -> f64 {
+    let f = tool_from_object(o);
+    let up = f.rotation.inverse() * (base_from_tool.rotation.inverse() * Vector3::z());
     up.y.atan2(up.x)
 }
 
@@ -287,6 +333,30 @@ pub struct AlignLoop {
 /// Colour of the socket's tip mark: yellow, so that the two tip marks, which come within a few
 /// pixels of each other near alignment, are never confused.
 pub const SOCKET_TIP_RGB: [u8; 3] = [240, 220, 30];
+
+/// Which pair of objects the full task aligns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObjectPair {
+    /// Plug (right arm) and socket (left arm), section 6.2.
+    #[default]
+    PlugSocket,
+    /// Lid (right arm, the moving "plug" role) and cup (left arm, held still), section 6.3.
+    CupLid,
+}
+
+impl ObjectPair {
+    /// (moving object on the right tool, still object on the left tool), spun about their axes.
+    pub fn objects(self, right_spin_rad: f64, left_spin_rad: f64) -> (HeldObject, HeldObject) {
+        match self {
+            ObjectPair::PlugSocket => objects(right_spin_rad, left_spin_rad),
+            ObjectPair::CupLid => (
+                spun(HeldObject::lid("right_tool", "lid/"), right_spin_rad),
+                spun(HeldObject::cup("left_tool", "cup/"), left_spin_rad),
+            ),
+        }
+    }
+}
 
 /// The plug (right tool) and the socket (left tool, yellow tip mark), spun about their axes.
 pub fn objects(plug_spin_rad: f64, socket_spin_rad: f64) -> (HeldObject, HeldObject) {
@@ -382,8 +452,14 @@ fn add_measurement_noise(
     let foot = [m.centroid.u_px - foot_d * c, m.centroid.v_px - foot_d * s];
     let theta = line.theta_rad + d_theta;
     let rho = foot[0] * theta.cos() + foot[1] * theta.sin() + 0.5 * (e1 + e2);
-    m.centerline =
-        ImageLine::from_polar_px(rho, theta, camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px);
+    m.centerline = ImageLine::from_polar_px(
+        rho,
+        theta,
+        camera.fx_px,
+        camera.fy_px,
+        camera.cx_px,
+        camera.cy_px,
+    );
     Ok(())
 }
 
@@ -408,7 +484,9 @@ impl AlignLoop {
         let mobile_camera = Camera::from_hfov(ms.hfov_deg, ms.width_px, ms.height_px)?;
         // Mount: at the taught pose the camera sits at `eye_from_tool_base_m` from the tool and
         // looks at the midpoint of the two terminal points.
-        let (plug, socket) = objects(scenario.plug_spin_rad, scenario.socket_spin_rad);
+        let (plug, socket) = scenario
+            .pair
+            .objects(scenario.plug_spin_rad, scenario.socket_spin_rad);
         let r = &world.arms[right];
         let l = &world.arms[left];
         let tool_r = r.taught_base_from_tool;
@@ -487,17 +565,9 @@ impl AlignLoop {
         let r = &self.world.arms[self.right];
         let l = &self.world.arms[self.left];
         // Object frames: at the terminal point, z along the axis, x towards the tip mark.
-        let at = |arm: &crate::pre_align::ArmLoop,
-                  spin: f64,
-                  p: &Point3<f64>|
-         -> Result<Isometry3<f64>> {
-            Ok(arm.base_from_tool()?
-                * Isometry3::translation(p.x, p.y, p.z)
-                * Isometry3::rotation(Vector3::z() * spin))
-        };
         Ok((
-            at(r, self.scenario.plug_spin_rad, &self.plug.terminal_m)?,
-            at(l, self.scenario.socket_spin_rad, &self.socket.terminal_m)?,
+            r.base_from_tool()? * tool_from_object(&self.plug),
+            l.base_from_tool()? * tool_from_object(&self.socket),
         ))
     }
 
@@ -556,39 +626,60 @@ impl AlignLoop {
         let zs = self.depths(cam_from_base, self.left, &self.socket)?;
         let plug =
             features_from(&mp, zp, None).with_context(|| format!("plug in the {which} camera"))?;
-        // The tip marks sit TIP_MARK_FROM_END_M before each end face, so at alignment the plug's
-        // mark (and its foot on the axis) are 2 x that from the socket's, towards the plug. The
-        // image of that rigid offset comes from the socket model, the robot model and the
-        // calibration (the same knowledge the depths come from).
+        // The tip marks sit TIP_MARK_FROM_END_M before each end face (and at each object's
+        // radius), so at alignment the plug's mark and its foot on the axis are not where the
+        // socket's are (plug-socket: 2 x 7 mm along the axis, towards the plug). The image of
+        // that rigid offset comes from the object models, the robot model and the calibration
+        // (the same knowledge the depths come from).
         let base_from_tool = self.world.arms[self.left].base_from_tool()?;
-        let axis = self.socket.axis_dir();
-        let offset = axis * (2.0 * TIP_MARK_FROM_END_M);
-        let foot3 = Point3::new(0.0, 0.0, self.socket.tip_mark_m.coords.dot(&axis));
-        let shift_of = |p: Point3<f64>| -> Result<[f64; 2]> {
+        let (socket_mark, socket_foot, plug_mark, plug_foot) = self.marks_at_alignment();
+        let shift_of = |from: Point3<f64>, to: Point3<f64>| -> Result<[f64; 2]> {
             let a = camera
-                .project(&(cam_from_base * base_from_tool * p))
+                .project(&(cam_from_base * base_from_tool * from))
                 .ok_or_else(|| anyhow!("socket behind the {which} camera"))?;
             let b = camera
-                .project(&(cam_from_base * base_from_tool * (p + offset)))
+                .project(&(cam_from_base * base_from_tool * to))
                 .ok_or_else(|| anyhow!("socket behind the {which} camera"))?;
             Ok([b.pixel.u_px - a.pixel.u_px, b.pixel.v_px - a.pixel.v_px])
         };
-        let shift = (shift_of(foot3)?, shift_of(self.socket.tip_mark_m)?);
+        let shift = (
+            shift_of(socket_foot, plug_foot)?,
+            shift_of(socket_mark, plug_mark)?,
+        );
         let socket = features_from(&ms, zs, Some(shift))
             .with_context(|| format!("socket in the {which} camera"))?;
         Ok((plug, socket))
+    }
+
+    /// In the socket's (left) tool frame: the socket's tip mark and its foot on the socket's
+    /// axis, and where the plug's tip mark and its foot on that axis are at exact alignment.
+    fn marks_at_alignment(&self) -> (Point3<f64>, Point3<f64>, Point3<f64>, Point3<f64>) {
+        let s = tool_from_object(&self.socket);
+        let p = tool_from_object(&self.plug);
+        let facing = Isometry3::from_parts(
+            nalgebra::Translation3::identity(),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+        );
+        // socket tool <- socket object <- (facing) plug object <- plug tool.
+        let plug_mark = s * facing * p.inverse() * self.plug.tip_mark_m;
+        let foot = |q: Point3<f64>| -> Point3<f64> {
+            let local = s.inverse() * q;
+            s * Point3::new(0.0, 0.0, local.z)
+        };
+        (
+            self.socket.tip_mark_m,
+            foot(self.socket.tip_mark_m),
+            plug_mark,
+            foot(plug_mark),
+        )
     }
 
     /// The step-2 features of a fixed-camera and a mobile-camera frame (both objects measured in
     /// both).
     pub fn features_of(&self, fixed: &Frame, mobile: &Frame) -> Result<MultiTaskFeatures> {
         let mobile_pose = self.model_mobile_cam_from_base()?;
-        let (pm, sm) = self.camera_features(
-            mobile,
-            &self.model_mobile_camera,
-            &mobile_pose,
-            "mobile",
-        )?;
+        let (pm, sm) =
+            self.camera_features(mobile, &self.model_mobile_camera, &mobile_pose, "mobile")?;
         let (pf, sf) = self.camera_features(
             fixed,
             &self.world.model_camera,
@@ -630,10 +721,7 @@ impl AlignLoop {
         let facing =
             s.rotation * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
         let base_from_plug = Isometry3::from_parts(s.translation, facing);
-        let t = &self.plug.terminal_m;
-        let tool_from_plug = Isometry3::translation(t.x, t.y, t.z)
-            * Isometry3::rotation(Vector3::z() * self.scenario.plug_spin_rad);
-        let target = base_from_plug * tool_from_plug.inverse();
+        let target = base_from_plug * tool_from_object(&self.plug).inverse();
         let arm = &mut self.world.arms[self.right];
         let chain = arm.robot.chain().clone();
         let q0 = arm.robot.joint_positions()?;
@@ -714,12 +802,16 @@ impl AlignLoop {
                     &self.scenario.multitask,
                 )?;
                 let shown = [values(&pm), values(&sm), values(&pf), values(&sf)];
-                (
-                    cmd.qdot_rad_s,
-                    cmd.scaled_errors,
-                    e.iter().copied().collect(),
-                    shown,
-                )
+                let taught = &self.world.arms[self.right].taught_q;
+                let qdot = hold_self_motion(
+                    chain,
+                    &q,
+                    &cmd.qdot_rad_s,
+                    taught,
+                    self.scenario.self_motion_posture_gain,
+                    self.scenario.multitask.max_joint_speed_fraction,
+                )?;
+                (qdot, cmd.scaled_errors, e.iter().copied().collect(), shown)
             }
         };
         // Done: every sub-task active and the mean error of the last `converged_steps` frames
@@ -801,6 +893,8 @@ impl AlignLoop {
 pub struct FullTaskOutcome {
     /// Step 1 (pre-alignment) result.
     pub step1: crate::demo::RunOutcome,
+    /// Control periods of the posture restoration between the steps ([`restore_posture`]).
+    pub posture_steps: usize,
     /// Step 2 records.
     pub step2: Vec<AlignRecord>,
     /// Switch instants of the sub-tasks (name, time s).
@@ -821,13 +915,108 @@ pub struct FullTaskOutcome {
     pub last_frames: (Frame, Frame),
 }
 
+/// The step-2 command plus a posture term in the self-motion of the right arm:
+/// `q̇ = q̇_task + (I − P) k_p (q_taught − q)` with `P = J⁺J` of the right tool's 6 × 7 Jacobian,
+/// then scaled to `max_speed_fraction` of the joint speed limits. The self-motion of the 7-joint
+/// arm moves only its forearm, i.e. the mobile camera, which changes the plug's and the socket's
+/// mobile features nearly alike: J_Rs2 sees it as a weakly observable direction, and measurement
+/// noise (0.5 px) made it drift until the socket left the mobile view (2 of 10 trials); the
+/// posture term pulls it back. (Removing the task's self-motion instead, `P q̇_task`, left
+/// 0.73 deg about the axis on seed 1: the task uses that direction.) `posture_gain = 0` returns
+/// the task command. Not in the paper.
+pub fn hold_self_motion(
+    chain: &vservo_control::SerialChain,
+    q: &DVector<f64>,
+    qdot_task: &DVector<f64>,
+    taught_q: &DVector<f64>,
+    posture_gain: f64,
+    max_speed_fraction: f64,
+) -> Result<DVector<f64>> {
+    let j6 = chain.jacobian(q)?;
+    let n = q.len();
+    let j = nalgebra::DMatrix::from_iterator(6, n, j6.iter().copied());
+    let jp = vservo_control::law::pseudo_inverse(&j, 1e-9)?;
+    let p = &jp * &j;
+    let null = nalgebra::DMatrix::identity(n, n) - &p;
+    let mut out = qdot_task + null * ((taught_q - q) * posture_gain);
+    let mut scale: f64 = 1.0;
+    for (i, v) in out.iter().enumerate() {
+        let lim = max_speed_fraction * chain.joints[i].max_velocity_rad_s;
+        if v.abs() > lim && lim > 0.0 {
+            scale = scale.min(lim / v.abs());
+        }
+    }
+    out *= scale;
+    if !out.iter().all(|v| v.is_finite()) {
+        bail!("non-finite step-2 command");
+    }
+    Ok(out)
+}
+
+/// Between the steps: each arm moves in the null space of its tool Jacobian (the tool, the held
+/// object and the markers stay where step 1 left them) back towards its taught joint posture.
+/// Step 1 servoes the tool pose only, and a 7-joint arm can reach it with its elbow elsewhere
+/// (seen in 2 of 10 Monte-Carlo trials), which points the forearm's mobile camera away from
+/// the objects. Runs until the null-space part of the posture error is below 1 mrad or
+/// `max_steps` periods; returns the periods used. Not in the paper (its trials start from
+/// taught poses whose elbow the operator chose).
+pub fn restore_posture(world: &mut PreAlignLoop, max_steps: usize) -> Result<usize> {
+    let dt = world.scenario.control.dt_s;
+    let gain = 2.0; // 1/s
+    let tol = world.scenario.law.pinv_tolerance;
+    for k in 0..max_steps {
+        let mut worst: f64 = 0.0;
+        let mut commands = Vec::new();
+        for arm in &world.arms {
+            let chain = arm.robot.chain();
+            let q = arm.robot.joint_positions()?;
+            let j6 = chain.jacobian(&q)?;
+            let j = nalgebra::DMatrix::from_iterator(6, j6.ncols(), j6.iter().copied());
+            let jp = vservo_control::law::pseudo_inverse(&j, tol)?;
+            let n = q.len();
+            let projector = nalgebra::DMatrix::identity(n, n) - &jp * &j;
+            let step = projector * (&arm.taught_q - &q);
+            worst = worst.max(step.amax());
+            let mut qdot = step * gain;
+            // At most 0.2 of each joint's speed limit, as the control laws.
+            let mut scale: f64 = 1.0;
+            for (i, v) in qdot.iter().enumerate() {
+                let lim = 0.2 * chain.joints[i].max_velocity_rad_s;
+                if v.abs() > lim && lim > 0.0 {
+                    scale = scale.min(lim / v.abs());
+                }
+            }
+            qdot *= scale;
+            commands.push(qdot);
+        }
+        if worst < 1e-3 {
+            return Ok(k);
+        }
+        for (arm, qdot) in world.arms.iter_mut().zip(&commands) {
+            if !qdot.iter().all(|v| v.is_finite()) {
+                bail!("non-finite posture command for the {} arm", arm.side.name());
+            }
+            arm.robot.command_joint_velocities(qdot)?;
+            arm.robot.advance(dt)?;
+            arm.robot.stop()?;
+        }
+        world.step_count += 1;
+    }
+    Ok(max_steps)
+}
+
 /// Run step 1 then step 2.
 pub fn run_full_task(
     scenario: &FullTaskScenario,
     seed: u64,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<FullTaskOutcome> {
-    let (step1, world) = crate::demo::run_trial_keep(&scenario.step1, seed, progress)?;
+    let (step1, mut world) = crate::demo::run_trial_keep(&scenario.step1, seed, progress)?;
+    let posture_steps = if step1.summary.converged {
+        restore_posture(&mut world, 250)?
+    } else {
+        0
+    };
     let mut al = AlignLoop::new(world, scenario.clone())?;
     // Initial relative error: re-created from the step 1 start joints.
     let (ip, ir) = {
@@ -898,6 +1087,7 @@ pub fn run_full_task(
     let converged = al.done() && status == "ok";
     Ok(FullTaskOutcome {
         step1,
+        posture_steps,
         step2: records,
         switches,
         converged,
@@ -967,7 +1157,15 @@ pub fn write_full_task_folder(
         start_s: 0.0,
         end_s: t1,
     }];
-    let mut starts: Vec<(String, f64)> = vec![("co-planar M".into(), t1)];
+    let t2 = t1 + out.posture_steps as f64 * dt;
+    if out.posture_steps > 0 {
+        phases.push(Phase {
+            name: "posture".into(),
+            start_s: t1,
+            end_s: t2,
+        });
+    }
+    let mut starts: Vec<(String, f64)> = vec![("co-planar M".into(), t2)];
     starts.extend(out.switches.iter().cloned());
     for (k, (name, t)) in starts.iter().enumerate() {
         let end = starts.get(k + 1).map_or(t_end, |n| n.1);

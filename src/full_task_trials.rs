@@ -41,9 +41,9 @@ impl Default for RobustnessSpec {
 }
 
 /// The scenario of the trials: random directions of the paper's initial error, the
-/// perturbations of `spec`, and step-1 thresholds that noise lets converge (the marker
-/// convergence threshold and the waypoint advance at least 4 sigma of the noise; step 2 then
-/// removes what step 1 leaves).
+/// perturbations of `spec`, and thresholds that noise lets converge (step 1: the marker
+/// convergence threshold and the waypoint advance at least 4 sigma of the noise, step 2 then
+/// removes what step 1 leaves; step 2: the settling tolerance on the mean command).
 pub fn trial_scenario(base: &FullTaskScenario, spec: &RobustnessSpec) -> FullTaskScenario {
     let mut s = base.clone();
     if let Some(rel) = s.step1.start.relative_error.as_mut() {
@@ -54,6 +54,16 @@ pub fn trial_scenario(base: &FullTaskScenario, spec: &RobustnessSpec) -> FullTas
     let floor = 4.0 * spec.measurement_noise_px;
     s.step1.control.converged_px = s.step1.control.converged_px.max(floor);
     s.step1.control.planning.advance_px = s.step1.control.planning.advance_px.max(floor);
+    // The settling test of step 2 compares the mean command of one second with a tolerance;
+    // that mean is the net joint motion over the second, and with noise the pose jitters
+    // (0.5 px: about 0.3 mm / 0.75 deg about the axis, joints about 0.013 rad): 0.1 rad/s per
+    // px of noise.
+    s.done_joint_speed_rad_s = s
+        .done_joint_speed_rad_s
+        .max(0.1 * spec.measurement_noise_px);
+    // With noise and a wrong mobile-camera mount the self-motion drifts faster: a stiffer
+    // posture term (2 /s; without noise it slows the final settling, so it is not the default).
+    s.self_motion_posture_gain = s.self_motion_posture_gain.max(2.0);
     s
 }
 

@@ -217,6 +217,11 @@ struct DemoArgs {
     /// Do not write run.mcap.
     #[arg(long)]
     no_record: bool,
+    /// plug-socket: run this one seed with the Monte-Carlo perturbations of --trials (random
+    /// error directions, 0.5 px measurement noise, calibration errors), e.g. to look at a
+    /// failed trial.
+    #[arg(long)]
+    perturbed: bool,
     /// How recorded frames are stored: raw (bit-exact), png (lossless) or jpeg (lossy).
     #[arg(long, value_enum, default_value_t = FramesArg::Raw)]
     frames: FramesArg,
@@ -381,6 +386,14 @@ fn run() -> Result<()> {
                 println!("run folder: {}", out.display());
                 return Ok(());
             }
+            let scenario = if a.perturbed {
+                vservo::full_task_trials::trial_scenario(
+                    &scenario,
+                    &vservo::full_task_trials::RobustnessSpec::default(),
+                )
+            } else {
+                scenario
+            };
             let bar = indicatif::ProgressBar::new(
                 (scenario.step1.control.max_steps + scenario.max_steps) as u64,
             )

@@ -16,8 +16,8 @@ use rand_chacha::ChaCha8Rng;
 use vservo_calib::{Camera, ImagePoint};
 use vservo_control::ik::{solve_ik, IkOptions};
 use vservo_control::{
-    eye_to_hand_point_jacobian, ibvs_step, look_at, rpy_isometry, sda5f, DualArmPlan,
-    PlannedWaypoints, SerialChain, SimRobot, SteppedRobot,
+    eye_to_hand_point_jacobian, look_at, rpy_isometry, sda5f, DualArmPlan, PlannedWaypoints,
+    SerialChain, SimRobot, SteppedRobot,
 };
 use vservo_datasets::{
     marker_layout_m, marker_plate, render, FramePoses, Material, Primitive, RenderOptions,
@@ -1051,7 +1051,14 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                 .zip(&target)
                 .flat_map(|(c, d)| [c.u_px - d.u_px, c.v_px - d.v_px]),
         );
-        let cmd = ibvs_step(&DMatrix::from(js), &e, q, chain, &self.scenario.law)?;
+        let cmd = vservo_control::law::ibvs_step_with_posture(
+            &DMatrix::from(js),
+            &e,
+            q,
+            chain,
+            &self.scenario.law,
+            Some(&arm.taught_q),
+        )?;
         if !cmd.qdot_rad_s.iter().all(|v| v.is_finite()) {
             bail!("non-finite command for the {} arm", arm.side.name());
         }

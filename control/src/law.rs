@@ -36,6 +36,12 @@ pub struct IbvsOptions {
     pub pinv_tolerance: f64,
     /// Joint speeds are scaled to at most this fraction of the URDF speed limits, in (0, 1].
     pub max_joint_speed_fraction: f64,
+    /// Gain of an optional posture term added to the null-space gradient,
+    /// `α += k_p (q_posture − q)` (1/s, ≥ 0; 0 = the paper's law). Used only by
+    /// [`ibvs_step_with_posture`] with a posture: a 7-joint arm servoing a 6-DOF tool pose has a
+    /// one-dimensional self-motion the task does not fix, and the term keeps the elbow near a
+    /// taught posture. Not in the papers.
+    pub posture_gain: f64,
 }
 
 impl Default for IbvsOptions {
@@ -46,6 +52,7 @@ impl Default for IbvsOptions {
             p_norm: 6.0,
             pinv_tolerance: 1e-6,
             max_joint_speed_fraction: 0.5,
+            posture_gain: 0.0,
         }
     }
 }
@@ -84,6 +91,9 @@ impl IbvsOptions {
                 self.max_joint_speed_fraction,
                 "in (0, 1]",
             );
+        }
+        if !(self.posture_gain.is_finite() && self.posture_gain >= 0.0) {
+            return bad("posture_gain", self.posture_gain, "finite and >= 0");
         }
         Ok(())
     }
@@ -247,6 +257,20 @@ pub fn ibvs_step(
     chain: &SerialChain,
     opts: &IbvsOptions,
 ) -> Result<JointCommand> {
+    ibvs_step_with_posture(jacobian, error, q, chain, opts, None)
+}
+
+/// [`ibvs_step`] with the null-space gradient `α = −k ∇H + k_p (q_posture − q)`
+/// ([`IbvsOptions::posture_gain`]); `posture = None` or `posture_gain = 0` is [`ibvs_step`].
+/// Fails as [`ibvs_step`], and on a posture of the wrong size or non-finite.
+pub fn ibvs_step_with_posture(
+    jacobian: &DMatrix<f64>,
+    error: &DVector<f64>,
+    q: &DVector<f64>,
+    chain: &SerialChain,
+    opts: &IbvsOptions,
+    posture: Option<&DVector<f64>>,
+) -> Result<JointCommand> {
     opts.validate()?;
     let n = chain.dof();
     if jacobian.ncols() != n {
@@ -261,7 +285,13 @@ pub fn ibvs_step(
     let (pinv, jacobian_rank) = pseudo_inverse_and_rank(jacobian, opts.pinv_tolerance)?;
     let task = -(&pinv * error) * opts.gain_lambda;
     let grad = joint_limit_gradient(q, &chain.lower_limits(), &chain.upper_limits(), opts.p_norm)?;
-    let alpha = grad * -opts.joint_limit_gain_k;
+    let mut alpha = grad * -opts.joint_limit_gain_k;
+    if let Some(qp) = posture {
+        check_vector("posture q", qp, n)?;
+        if opts.posture_gain > 0.0 {
+            alpha += (qp - q) * opts.posture_gain;
+        }
+    }
     let null_space = &alpha - &pinv * (jacobian * &alpha);
     let raw = task + null_space;
     check_finite("IBVS joint velocities", raw.iter())?;
@@ -284,6 +314,42 @@ pub fn ibvs_step(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn posture_term_moves_only_in_the_null_space_and_towards_the_posture() {
+        let chain = right_arm(0.0);
+        let q = q_star();
+        let qp = DVector::from_vec(vec![1.2, 0.1, 0.4, -0.9, 0.2, 0.6, 0.9]);
+        let j6 = chain.jacobian(&q).unwrap();
+        let j = DMatrix::from_iterator(6, 7, j6.iter().copied());
+        let opts = IbvsOptions {
+            joint_limit_gain_k: 0.0,
+            posture_gain: 1.0,
+            max_joint_speed_fraction: 1.0,
+            ..IbvsOptions::default()
+        };
+        let zero = DVector::zeros(6);
+        let cmd = ibvs_step_with_posture(&j, &zero, &q, &chain, &opts, Some(&qp)).unwrap();
+        // No tool motion, and the posture error shrinks to first order.
+        assert!(
+            (&j * &cmd.qdot_rad_s).amax() < 1e-9,
+            "{}",
+            &j * &cmd.qdot_rad_s
+        );
+        assert!(cmd.qdot_rad_s.dot(&(&qp - &q)) > 1e-6);
+        // Without a posture, or with gain 0, it is ibvs_step.
+        let plain = ibvs_step(&j, &zero, &q, &chain, &opts).unwrap();
+        assert_eq!(plain.qdot_rad_s.amax(), 0.0);
+        let off = IbvsOptions {
+            posture_gain: 0.0,
+            ..opts
+        };
+        let none = ibvs_step_with_posture(&j, &zero, &q, &chain, &off, Some(&qp)).unwrap();
+        assert_eq!(none.qdot_rad_s, plain.qdot_rad_s);
+        assert!(
+            ibvs_step_with_posture(&j, &zero, &q, &chain, &opts, Some(&DVector::zeros(3))).is_err()
+        );
+    }
     use crate::eye_to_hand::eye_to_hand_point_jacobian;
     use crate::eye_to_hand::tests::observe;
     use crate::robot::{Robot, SimRobot};

@@ -94,6 +94,7 @@ impl MultiTaskOptions {
             p_norm: self.p_norm,
             pinv_tolerance: self.pinv_tolerance,
             max_joint_speed_fraction: self.max_joint_speed_fraction,
+            posture_gain: 0.0,
         };
         o.validate()?;
         self.thresholds.validate()?;
