@@ -1,15 +1,19 @@
-//! Replay throughput of recorded frames (issue 7): frames per second read from a zstd-chunked
-//! MCAP file and decoded to `Frame`s by `McapFrames`, for raw 640x480 mono8, 640x480 rgb8 and
-//! 2592x2048 mono8. Baseline in the same process: the `mcap` crate's own `MessageStream` over the
-//! same file (decompression and message framing only, no image decoding); the ratio printed is
-//! ours / baseline. Target: >= 1000 frames/s for raw VGA.
+//! Replay throughput of recorded frames (issue 7): frames per second read from an MCAP file
+//! (zstd chunks, or uncompressed chunks for `*_nocomp`) and decoded to `Frame`s by
+//! `McapFrames`, for raw 640x480 mono8, 640x480 rgb8 and 2592x2048 mono8. Baselines in the same
+//! process: a plain memcpy of the decoded pixel bytes (n frames x w x h x channels, into a
+//! reused buffer: the floor of any replay that hands out owned frames) and the `mcap` crate's
+//! own `MessageStream` over the same file (decompression and message framing only, no image
+//! decoding); the ratios printed are ours / baseline time. Target: >= 1000 frames/s for raw VGA.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use image::{GrayImage, RgbImage};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
-use vservo_datasets::mcap::{FrameCompression, McapFile, McapFrames, McapWriter};
+use vservo_datasets::mcap::{
+    ChunkCompression, FrameCompression, McapFile, McapFrames, McapWriteOptions, McapWriter,
+};
 use vservo_datasets::FrameSource;
 use vservo_vision::{Frame, FrameImage};
 
@@ -44,13 +48,21 @@ fn frame(k: u64, w: u32, h: u32, rgb: bool, rng: &mut ChaCha8Rng) -> Frame {
     Frame::new(k * 33_000_000, "cam", image)
 }
 
-fn recording(w: u32, h: u32, rgb: bool, n: u64) -> Vec<u8> {
+fn recording(w: u32, h: u32, rgb: bool, n: u64, zstd: bool) -> Vec<u8> {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let path = std::env::temp_dir().join(format!(
-        "vservo-bench-{}-{w}x{h}-{rgb}.mcap",
+        "vservo-bench-{}-{w}x{h}-{rgb}-{zstd}.mcap",
         std::process::id()
     ));
-    let mut wr = McapWriter::create(&path).expect("bench file");
+    let opts = McapWriteOptions {
+        compression: if zstd {
+            ChunkCompression::Zstd
+        } else {
+            ChunkCompression::None
+        },
+        ..McapWriteOptions::default()
+    };
+    let mut wr = McapWriter::create_with(&path, opts).expect("bench file");
     for k in 0..n {
         wr.write_frame(
             "/cam/image_raw",
@@ -82,20 +94,41 @@ fn baseline(bytes: &[u8]) -> usize {
         .sum()
 }
 
+/// Copy `n` frames of `frame_bytes` from `src` into `dst` (the memcpy baseline).
+fn memcpy(src: &[u8], dst: &mut [u8], n: u64) -> usize {
+    let f = dst.len();
+    for k in 0..n as usize {
+        let at = (k * f) % (src.len() - f + 1);
+        dst.copy_from_slice(&src[at..at + f]);
+        std::hint::black_box(&dst);
+    }
+    n as usize
+}
+
 fn bench(c: &mut Criterion) {
     let cases = [
-        ("vga_mono8", 640, 480, false, 100u64),
-        ("vga_rgb8", 640, 480, true, 100),
-        ("5mp_mono8", 2592, 2048, false, 10),
+        ("vga_mono8", 640, 480, false, 100u64, true),
+        ("vga_rgb8", 640, 480, true, 100, true),
+        ("vga_rgb8_nocomp", 640, 480, true, 100, false),
+        ("5mp_mono8", 2592, 2048, false, 10, true),
     ];
     let mut g = c.benchmark_group("mcap_replay");
     g.sample_size(10);
-    for (name, w, h, rgb, n) in cases {
-        let bytes = recording(w, h, rgb, n);
+    for (name, w, h, rgb, n, zstd) in cases {
+        let bytes = recording(w, h, rgb, n, zstd);
         let file = McapFile::from_bytes("bench.mcap", bytes.clone()).expect("valid");
         assert_eq!(ours(&file), n as usize);
+        let frame_bytes = (w * h * if rgb { 3 } else { 1 }) as usize;
+        // The decoded pixel bytes of every frame, as a source for the memcpy baseline.
+        let pixels: Vec<u8> = (0..frame_bytes * n as usize)
+            .map(|i| bytes[i % bytes.len()])
+            .collect();
+        let mut dst = vec![0u8; frame_bytes];
         g.throughput(Throughput::Elements(n));
         g.bench_function(format!("{name}/vservo"), |b| b.iter(|| ours(&file)));
+        g.bench_function(format!("{name}/memcpy"), |b| {
+            b.iter(|| memcpy(&pixels, &mut dst, n))
+        });
         g.bench_function(format!("{name}/mcap_message_stream"), |b| {
             b.iter(|| baseline(&bytes))
         });
@@ -111,10 +144,17 @@ fn bench(c: &mut Criterion) {
             baseline(&bytes);
         }
         let base_s = t.elapsed().as_secs_f64() / reps as f64;
+        let t = Instant::now();
+        for _ in 0..reps {
+            memcpy(&pixels, &mut dst, n);
+        }
+        let copy_s = t.elapsed().as_secs_f64() / reps as f64;
         println!(
-            "{name}: {:.0} frames/s decoded ({:.1} MB file), mcap MessageStream {:.0} messages/s, ratio ours/baseline time {:.2}",
+            "{name}: {:.0} frames/s decoded ({:.1} MB file); memcpy {:.0} frames/s, ratio ours/memcpy time {:.2}; mcap MessageStream {:.0} messages/s, ratio ours/MessageStream time {:.2}",
             n as f64 / ours_s,
             bytes.len() as f64 / 1e6,
+            n as f64 / copy_s,
+            ours_s / copy_s,
             n as f64 / base_s,
             ours_s / base_s
         );

@@ -221,7 +221,17 @@ impl<'f> McapFrames<'f> {
 
     /// The next frame with the message it came from.
     pub fn next_with_message(&mut self) -> Result<Option<(Frame, McapMessage)>> {
-        let Some(m) = self.messages.next() else {
+        // With `keep_message` the message is always there.
+        Ok(self
+            .next_decoded(true)?
+            .and_then(|(f, m)| m.map(|m| (f, m))))
+    }
+
+    /// The next frame, and the message it came from when `keep_message` (the payload is copied
+    /// only then; the pixels are copied once, from the decompressed chunk into the frame).
+    fn next_decoded(&mut self, keep_message: bool) -> Result<Option<(Frame, Option<McapMessage>)>> {
+        let path = self.file.path();
+        let Some(m) = self.messages.next_ref() else {
             if self.frames == 0 {
                 let topics: Vec<String> = self
                     .messages
@@ -231,7 +241,7 @@ impl<'f> McapFrames<'f> {
                     .collect();
                 let seen = topics.contains(&self.topic);
                 return Err(DatasetsError::Mcap {
-                    path: self.file.path().to_path_buf(),
+                    path: path.to_path_buf(),
                     problem: if seen {
                         format!("topic `{}` has no message", self.topic)
                     } else {
@@ -250,16 +260,18 @@ impl<'f> McapFrames<'f> {
             return Ok(None);
         };
         let m = m?;
-        let d = decode_image(&m.channel, &m.data).map_err(|p| DatasetsError::Mcap {
-            path: self.file.path().to_path_buf(),
+        let d = decode_image(m.channel, m.data).map_err(|p| DatasetsError::Mcap {
+            path: path.to_path_buf(),
             problem: format!(
                 "topic `{}` message {} (log time {} ns): {p}",
                 self.topic, self.frames, m.log_time
             ),
         })?;
+        let owned = keep_message.then(|| m.to_owned_message());
+        let log_time = m.log_time;
         self.frames += 1;
         let stamp = if d.stamp_ns == 0 {
-            m.log_time
+            log_time
         } else {
             d.stamp_ns
         };
@@ -268,12 +280,12 @@ impl<'f> McapFrames<'f> {
         } else {
             d.frame_id
         };
-        Ok(Some((Frame::new(stamp, id, d.image), m)))
+        Ok(Some((Frame::new(stamp, id, d.image), owned)))
     }
 }
 
 impl FrameSource for McapFrames<'_> {
     fn next_frame(&mut self) -> Result<Option<Frame>> {
-        Ok(self.next_with_message()?.map(|(f, _)| f))
+        Ok(self.next_decoded(false)?.map(|(f, _)| f))
     }
 }

@@ -53,7 +53,7 @@ pub use frames::{
 };
 pub use pixels::{debayer, BayerPattern, FrameCompression};
 pub use reader::{
-    Attachment, ChannelInfo, McapFile, McapInfo, McapMessage, Messages, ReadMode, SchemaInfo,
-    TopicInfo,
+    Attachment, ChannelInfo, McapFile, McapInfo, McapMessage, MessageRef, Messages, ReadMode,
+    SchemaInfo, TopicInfo,
 };
 pub use writer::{ChunkCompression, McapWriteOptions, McapWriter, SchemaSpec};

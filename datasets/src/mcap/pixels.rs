@@ -164,7 +164,10 @@ pub fn decode_raw(
     };
     let rgb = |order: [usize; 3]| -> RgbImage {
         let mut buf = Vec::with_capacity(w * h * 3);
-        if bpp == 3 && order == [0, 1, 2] {
+        if bpp == 3 && order == [0, 1, 2] && step == w * 3 {
+            // Tightly packed rgb8: one copy.
+            buf.extend_from_slice(&data[..w * h * 3]);
+        } else if bpp == 3 && order == [0, 1, 2] {
             let mut f = |r: &[u8], _y: usize| buf.extend_from_slice(r);
             rows(&mut f);
         } else {

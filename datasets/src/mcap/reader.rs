@@ -78,6 +78,59 @@ pub struct McapMessage {
     pub data: Vec<u8>,
 }
 
+/// One message borrowed from the reader's buffers (see [`Messages::next_ref`]): the payload is a
+/// slice of the decompressed chunk or of the file, valid until the next call.
+#[derive(Debug, Clone, Copy)]
+pub struct MessageRef<'a> {
+    /// Its channel.
+    pub channel: &'a Arc<ChannelInfo>,
+    /// Sequence number.
+    pub sequence: u32,
+    /// Log time, ns.
+    pub log_time: u64,
+    /// Publish time, ns.
+    pub publish_time: u64,
+    /// Serialized message.
+    pub data: &'a [u8],
+}
+
+impl MessageRef<'_> {
+    /// An owned copy.
+    pub fn to_owned_message(&self) -> McapMessage {
+        McapMessage {
+            channel: self.channel.clone(),
+            sequence: self.sequence,
+            log_time: self.log_time,
+            publish_time: self.publish_time,
+            data: self.data.to_vec(),
+        }
+    }
+}
+
+/// Where a queued message's payload is: a byte range of the current decompressed chunk or of
+/// the file.
+#[derive(Debug, Clone, Copy)]
+enum DataAt {
+    Chunk(usize, usize),
+    File(usize, usize),
+}
+
+/// A message waiting in the queue, its payload not yet copied.
+#[derive(Debug, Clone)]
+struct Pending {
+    channel: Arc<ChannelInfo>,
+    sequence: u32,
+    log_time: u64,
+    publish_time: u64,
+    at: DataAt,
+}
+
+/// Byte offset of `inner` in `outer` (`inner` is a sub-slice of `outer`).
+fn offset_in(outer: &[u8], inner: &[u8]) -> (usize, usize) {
+    let start = (inner.as_ptr() as usize).saturating_sub(outer.as_ptr() as usize);
+    (start, start + inner.len())
+}
+
 /// Counts and time range of one topic.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TopicInfo {
@@ -593,7 +646,17 @@ pub struct Messages<'f> {
     file: &'f McapFile,
     cursor: Cursor,
     chunks: Vec<records::ChunkIndex>,
-    queue: VecDeque<McapMessage>,
+    queue: VecDeque<Pending>,
+    /// The message handed out by [`Messages::next_ref`].
+    current: Option<Pending>,
+    /// The records of the current chunk (reused from chunk to chunk: no allocation per chunk).
+    chunk_buf: Vec<u8>,
+    /// zstd context, reused.
+    zstd: Option<zstd::bulk::Decompressor<'static>>,
+    /// The prefetch thread (indexed reading of compressed chunks), started on first use.
+    worker: Option<PrefetchWorker>,
+    /// The chunk index the prefetch thread is decompressing.
+    in_flight: Option<usize>,
     schemas: HashMap<u16, Arc<SchemaInfo>>,
     channels: HashMap<u16, Arc<ChannelInfo>>,
     topics: Option<HashSet<String>>,
@@ -640,6 +703,11 @@ impl<'f> Messages<'f> {
             cursor: Cursor::Linear(MAGIC.len()),
             chunks: Vec::new(),
             queue: VecDeque::new(),
+            current: None,
+            chunk_buf: Vec::new(),
+            zstd: None,
+            worker: None,
+            in_flight: None,
             schemas: HashMap::new(),
             channels: HashMap::new(),
             topics,
@@ -720,8 +788,8 @@ impl<'f> Messages<'f> {
     fn message(
         &self,
         header: records::MessageHeader,
-        data: &[u8],
-    ) -> std::result::Result<Option<McapMessage>, Problem> {
+        at: DataAt,
+    ) -> std::result::Result<Option<Pending>, Problem> {
         let Some(ch) = self.channels.get(&header.channel_id) else {
             return Err(format!(
                 "message {} refers to channel {} that was not defined before it",
@@ -731,50 +799,126 @@ impl<'f> Messages<'f> {
         if !self.wanted(ch) || self.channels_only {
             return Ok(None);
         }
-        Ok(Some(McapMessage {
+        Ok(Some(Pending {
             channel: ch.clone(),
             sequence: header.sequence,
             log_time: header.log_time,
             publish_time: header.publish_time,
-            data: data.to_vec(),
+            at,
         }))
     }
 
     /// Decode one chunk into the queue (all or nothing).
+    /// Index of the first chunk at or after `from` that may hold a wanted message.
+    fn next_wanted_chunk(&self, from: usize) -> Option<usize> {
+        (from..self.chunks.len()).find(|&k| {
+            let ci = &self.chunks[k];
+            self.wanted_ids.as_ref().is_none_or(|ids| {
+                ci.message_index_offsets.is_empty()
+                    || ci.message_index_offsets.keys().any(|id| ids.contains(id))
+            })
+        })
+    }
+
+    /// Start decompressing chunk `k` (indexed reading) on the prefetch thread, when it is a
+    /// valid compressed chunk; anything wrong with it is left for [`Messages::read_chunk`] to
+    /// report when it is reached.
+    fn prefetch(&mut self, k: usize, out: Vec<u8>) {
+        let b = self.file.bytes();
+        let Some(ci) = self.chunks.get(k) else {
+            return;
+        };
+        let pos = usize::try_from(ci.chunk_start_offset).unwrap_or(usize::MAX);
+        let Ok(Some((op::CHUNK, body, _))) = frame_at(b, pos) else {
+            return;
+        };
+        let Ok((header, data)) = parse_chunk(pos, body) else {
+            return;
+        };
+        if header.compression.is_empty() || check_chunk_header(pos, &header).is_err() {
+            return;
+        }
+        let worker = match &self.worker {
+            Some(w) => w,
+            None => {
+                let Some(w) = PrefetchWorker::start() else {
+                    return;
+                };
+                self.worker.insert(w)
+            }
+        };
+        let job = PrefetchJob {
+            pos,
+            header,
+            data: data.to_vec(),
+            out,
+        };
+        if worker.jobs.send(job).is_ok() {
+            self.in_flight = Some(k);
+        }
+    }
+
     fn read_chunk(
         &mut self,
         pos: usize,
         header: ChunkHeader,
         data: &[u8],
+        index: Option<usize>,
     ) -> std::result::Result<(), Problem> {
         let compression = header.compression.clone();
-        if !matches!(compression.as_str(), "" | "zstd" | "lz4") {
-            return Err(format!(
-                "chunk at byte {pos}: unsupported compression `{compression}` (supported: none, zstd, lz4)"
-            ));
-        }
-        let (c, u) = (header.compressed_size, header.uncompressed_size);
-        if compression.is_empty() && c != u {
-            return Err(format!(
-                "chunk at byte {pos}: uncompressed chunk declares {u} bytes of records but holds {c}"
-            ));
-        }
-        if u > max_uncompressed_chunk(c) {
-            return Err(format!(
-                "chunk at byte {pos}: declared uncompressed size {u} bytes is absurd for {c} compressed bytes (limit {})",
-                max_uncompressed_chunk(c)
-            ));
-        }
+        check_chunk_header(pos, &header)?;
         self.chunk_compressions.push(if compression.is_empty() {
             "none".into()
         } else {
             compression
         });
-        let records = decompress_chunk(pos, &header, data)?;
+        // Uncompressed chunks are read in place; others are decompressed into `chunk_buf` (taken
+        // out while the records are parsed, put back after).
+        let in_place = header.compression.is_empty();
+        let prefetched = match (self.in_flight.take(), &self.worker) {
+            (Some(f), Some(w)) => {
+                let r = w.done.recv().ok();
+                // Always Some(f) == index (same chunk order); a result for another chunk is
+                // dropped rather than used.
+                r.filter(|_| index == Some(f))
+            }
+            _ => None,
+        };
+        let buf = match prefetched {
+            Some(r) => r?,
+            None => {
+                let mut buf = std::mem::take(&mut self.chunk_buf);
+                if in_place {
+                    check_chunk_crc(pos, &header, data)?;
+                } else {
+                    decompress_chunk(pos, &header, data, &mut self.zstd, &mut buf)?;
+                }
+                buf
+            }
+        };
+        // Decompress the next chunk on the prefetch thread while this one is parsed and decoded
+        // (into the previous chunk's buffer).
+        if let Some(k) = index {
+            if let Some(next) = self.next_wanted_chunk(k + 1) {
+                let spare = if self.chunk_buf.capacity() > 0 {
+                    std::mem::take(&mut self.chunk_buf)
+                } else {
+                    Vec::new()
+                };
+                self.prefetch(next, spare);
+            }
+        }
+        let file_bytes = self.file.bytes();
+        let records: &[u8] = if in_place { data } else { &buf };
+        let base = if in_place {
+            offset_in(file_bytes, data).0
+        } else {
+            0
+        };
         let mut parsed = Vec::new();
         let mut at = 0usize;
         while let Some((opcode, body, next)) =
-            frame_at(&records, at).map_err(|e| format!("inside the chunk at byte {pos}: {e}"))?
+            frame_at(records, at).map_err(|e| format!("inside the chunk at byte {pos}: {e}"))?
         {
             if matches!(opcode, op::SCHEMA | op::CHANNEL | op::MESSAGE) {
                 parsed.push(::mcap::parse_record(opcode, body).map_err(|e| {
@@ -786,25 +930,42 @@ impl<'f> Messages<'f> {
             }
             at = next;
         }
-        let records = parsed;
         let mut out = Vec::new();
-        for r in records {
+        let mut result = Ok(());
+        for r in parsed {
             match r {
                 Record::Schema { header, data } => self.add_schema(header, &data),
-                Record::Channel(c) => self
-                    .add_channel(c)
-                    .map_err(|e| format!("chunk at byte {pos}: {e}"))?,
+                Record::Channel(c) => {
+                    if let Err(e) = self.add_channel(c) {
+                        result = Err(format!("chunk at byte {pos}: {e}"));
+                        break;
+                    }
+                }
                 Record::Message { header, data } => {
-                    if let Some(m) = self
-                        .message(header, &data)
-                        .map_err(|e| format!("chunk at byte {pos}: {e}"))?
-                    {
-                        out.push(m);
+                    let std::borrow::Cow::Borrowed(data) = data else {
+                        result = Err(format!("chunk at byte {pos}: message not parsed in place"));
+                        break;
+                    };
+                    let (a, b) = offset_in(records, data);
+                    let at = if in_place {
+                        DataAt::File(base + a, base + b)
+                    } else {
+                        DataAt::Chunk(a, b)
+                    };
+                    match self.message(header, at) {
+                        Ok(Some(m)) => out.push(m),
+                        Ok(None) => {}
+                        Err(e) => {
+                            result = Err(format!("chunk at byte {pos}: {e}"));
+                            break;
+                        }
                     }
                 }
                 _ => {}
             }
         }
+        self.chunk_buf = buf;
+        result?;
         self.queue.extend(out);
         Ok(())
     }
@@ -816,23 +977,17 @@ impl<'f> Messages<'f> {
         while self.queue.is_empty() && !self.done {
             match self.cursor {
                 Cursor::Indexed(k) => {
-                    let Some(ci) = self.chunks.get(k).cloned() else {
+                    let Some(k) = self.next_wanted_chunk(k) else {
                         self.done = true;
                         break;
                     };
+                    let ci = &self.chunks[k];
                     self.cursor = Cursor::Indexed(k + 1);
-                    if let Some(ids) = &self.wanted_ids {
-                        if !ci.message_index_offsets.is_empty()
-                            && !ci.message_index_offsets.keys().any(|id| ids.contains(id))
-                        {
-                            continue;
-                        }
-                    }
                     let pos = usize::try_from(ci.chunk_start_offset).unwrap_or(usize::MAX);
                     match frame_at(b, pos)? {
                         Some((op::CHUNK, body, _)) => {
                             let (header, data) = parse_chunk(pos, body)?;
-                            self.read_chunk(pos, header, data)?;
+                            self.read_chunk(pos, header, data, Some(k))?;
                         }
                         _ => {
                             return Err(format!(
@@ -856,8 +1011,12 @@ impl<'f> Messages<'f> {
                             match rec {
                                 Record::Schema { header, data } => self.add_schema(header, &data),
                                 Record::Channel(c) => self.add_channel(c)?,
-                                Record::Message { header, data } => {
-                                    if let Some(m) = self.message(header, &data)? {
+                                Record::Message {
+                                    header,
+                                    data: std::borrow::Cow::Borrowed(data),
+                                } => {
+                                    let (a, e) = offset_in(b, data);
+                                    if let Some(m) = self.message(header, DataAt::File(a, e))? {
                                         self.queue.push_back(m);
                                     }
                                 }
@@ -866,7 +1025,7 @@ impl<'f> Messages<'f> {
                         }
                         op::CHUNK => {
                             let (header, data) = parse_chunk(pos, body)?;
-                            self.read_chunk(pos, header, data)?;
+                            self.read_chunk(pos, header, data, None)?;
                         }
                         op::DATA_END | op::FOOTER => {
                             self.done = true;
@@ -880,38 +1039,122 @@ impl<'f> Messages<'f> {
     }
 }
 
-/// The records of a chunk, decompressed (the size was checked against
-/// [`max_uncompressed_chunk`] before) and checked against the chunk's CRC when it has one.
+/// A chunk to decompress on the prefetch thread.
+struct PrefetchJob {
+    pos: usize,
+    header: ChunkHeader,
+    /// The compressed bytes (copied: the thread does not borrow the file).
+    data: Vec<u8>,
+    /// A buffer to decompress into (its capacity is reused).
+    out: Vec<u8>,
+}
+
+/// A thread decompressing the next chunk while the current one is consumed; it ends when the
+/// job channel is dropped with its [`Messages`].
+struct PrefetchWorker {
+    jobs: std::sync::mpsc::Sender<PrefetchJob>,
+    done: std::sync::mpsc::Receiver<std::result::Result<Vec<u8>, Problem>>,
+}
+
+impl PrefetchWorker {
+    /// `None` when no thread can be started (reading then stays on the calling thread).
+    fn start() -> Option<Self> {
+        let (jobs, rx) = std::sync::mpsc::channel::<PrefetchJob>();
+        let (tx, done) = std::sync::mpsc::channel();
+        std::thread::Builder::new()
+            .name("mcap-prefetch".into())
+            .spawn(move || {
+                let mut ctx = None;
+                for mut job in rx {
+                    let r =
+                        decompress_chunk(job.pos, &job.header, &job.data, &mut ctx, &mut job.out)
+                            .map(|()| job.out);
+                    if tx.send(r).is_err() {
+                        break;
+                    }
+                }
+            })
+            .ok()?;
+        Some(Self { jobs, done })
+    }
+}
+
+/// Check a chunk header before decompressing: known compression, sizes that make sense.
+fn check_chunk_header(pos: usize, header: &ChunkHeader) -> std::result::Result<(), Problem> {
+    let compression = header.compression.as_str();
+    if !matches!(compression, "" | "zstd" | "lz4") {
+        return Err(format!(
+            "chunk at byte {pos}: unsupported compression `{compression}` (supported: none, zstd, lz4)"
+        ));
+    }
+    let (c, u) = (header.compressed_size, header.uncompressed_size);
+    if compression.is_empty() && c != u {
+        return Err(format!(
+            "chunk at byte {pos}: uncompressed chunk declares {u} bytes of records but holds {c}"
+        ));
+    }
+    if u > max_uncompressed_chunk(c) {
+        return Err(format!(
+            "chunk at byte {pos}: declared uncompressed size {u} bytes is absurd for {c} compressed bytes (limit {})",
+            max_uncompressed_chunk(c)
+        ));
+    }
+    Ok(())
+}
+
+/// Decompress the records of a chunk into `out` (cleared first; its capacity is reused), the
+/// size having been checked against [`max_uncompressed_chunk`] before, and check them against
+/// the chunk's CRC when it has one.
 fn decompress_chunk(
     pos: usize,
     header: &ChunkHeader,
     data: &[u8],
-) -> std::result::Result<Vec<u8>, Problem> {
+    zstd_ctx: &mut Option<zstd::bulk::Decompressor<'static>>,
+    out: &mut Vec<u8>,
+) -> std::result::Result<(), Problem> {
     use std::io::Read;
     let u = usize::try_from(header.uncompressed_size)
         .map_err(|_| format!("chunk at byte {pos}: uncompressed size overflows"))?;
-    let out = match header.compression.as_str() {
-        "" => data.to_vec(),
-        "zstd" => zstd::bulk::decompress(data, u)
-            .map_err(|e| format!("chunk at byte {pos}: zstd: {e}"))?,
+    out.clear();
+    match header.compression.as_str() {
+        "" => out.extend_from_slice(data),
+        "zstd" => {
+            let ctx = match zstd_ctx {
+                Some(c) => c,
+                None => zstd_ctx.insert(
+                    zstd::bulk::Decompressor::new()
+                        .map_err(|e| format!("chunk at byte {pos}: zstd: {e}"))?,
+                ),
+            };
+            out.reserve(u);
+            ctx.decompress_to_buffer(data, out)
+                .map_err(|e| format!("chunk at byte {pos}: zstd: {e}"))?;
+        }
         _ => {
-            let mut out = Vec::new();
             lz4::Decoder::new(data)
                 .map_err(|e| format!("chunk at byte {pos}: lz4: {e}"))?
                 .take(u as u64 + 1)
-                .read_to_end(&mut out)
+                .read_to_end(out)
                 .map_err(|e| format!("chunk at byte {pos}: lz4: {e}"))?;
-            out
         }
-    };
+    }
     if out.len() != u {
         return Err(format!(
             "chunk at byte {pos}: decompresses to {} bytes, its header says {u}",
             out.len()
         ));
     }
+    check_chunk_crc(pos, header, out)
+}
+
+/// Check decompressed chunk records against the chunk's CRC (0 = not computed).
+fn check_chunk_crc(
+    pos: usize,
+    header: &ChunkHeader,
+    records: &[u8],
+) -> std::result::Result<(), Problem> {
     if header.uncompressed_crc != 0 {
-        let crc = crc32fast::hash(&out);
+        let crc = crc32fast::hash(records);
         if crc != header.uncompressed_crc {
             return Err(format!(
                 "chunk at byte {pos}: bad CRC (stored {:#010x}, computed {crc:#010x})",
@@ -919,7 +1162,7 @@ fn decompress_chunk(
             ));
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 fn parse_chunk(pos: usize, body: &[u8]) -> std::result::Result<(ChunkHeader, &[u8]), Problem> {
@@ -940,8 +1183,154 @@ impl Iterator for Messages<'_> {
         if let Err(p) = self.fill() {
             return Some(Err(self.fail(p)));
         }
-        let m = self.queue.pop_front()?;
+        let p = self.queue.pop_front()?;
         self.yielded += 1;
-        Some(Ok(m))
+        let data = self.payload(&p);
+        Some(Ok(McapMessage {
+            channel: p.channel.clone(),
+            sequence: p.sequence,
+            log_time: p.log_time,
+            publish_time: p.publish_time,
+            data: data.to_vec(),
+        }))
+    }
+}
+
+impl Messages<'_> {
+    fn payload(&self, p: &Pending) -> &[u8] {
+        let (src, a, b) = match p.at {
+            DataAt::Chunk(a, b) => (self.chunk_buf.as_slice(), a, b),
+            DataAt::File(a, b) => (self.file.bytes(), a, b),
+        };
+        src.get(a..b).unwrap_or_default()
+    }
+
+    /// The next message without copying its payload (the same sequence as
+    /// [`Iterator::next`]): the returned slice points into the decompressed chunk (or the
+    /// memory-mapped file for uncompressed chunks and top-level messages) and is valid until the
+    /// next call. After an error it returns `None`.
+    pub fn next_ref(&mut self) -> Option<Result<MessageRef<'_>>> {
+        self.current = None;
+        if let Err(p) = self.fill() {
+            return Some(Err(self.fail(p)));
+        }
+        let p = self.queue.pop_front()?;
+        self.yielded += 1;
+        self.current = Some(p);
+        let p = self.current.as_ref()?;
+        Some(Ok(MessageRef {
+            channel: &p.channel,
+            sequence: p.sequence,
+            log_time: p.log_time,
+            publish_time: p.publish_time,
+            data: self.payload(p),
+        }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mcap::{ChunkCompression, FrameCompression, McapWriteOptions, McapWriter};
+    use crate::source::FrameSource;
+    use image::RgbImage;
+    use rand::{Rng, SeedableRng};
+    use vservo_vision::{Frame, FrameImage};
+
+    /// `n` noisy rgb8 frames in zstd chunks of about one frame each.
+    fn recording(n: u64, name: &str) -> (Vec<u8>, Vec<Frame>) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let path = std::env::temp_dir().join(format!(
+            "vservo-reader-test-{}-{name}.mcap",
+            std::process::id()
+        ));
+        let opts = McapWriteOptions {
+            compression: ChunkCompression::Zstd,
+            chunk_size: 8_000,
+            ..McapWriteOptions::default()
+        };
+        let mut wr = McapWriter::create_with(&path, opts).expect("create");
+        let mut frames = Vec::new();
+        for k in 0..n {
+            let img = RgbImage::from_fn(48, 32, |x, y| {
+                image::Rgb([(x * 5 + y) as u8, rng.gen(), (k * 7) as u8])
+            });
+            let f = Frame::new(1 + k * 1000, "cam", FrameImage::Rgb(img));
+            wr.write_frame("/cam", &f, FrameCompression::Raw)
+                .expect("frame");
+            frames.push(f);
+        }
+        wr.finish().expect("finish");
+        let bytes = std::fs::read(&path).expect("read");
+        let _ = std::fs::remove_file(&path);
+        (bytes, frames)
+    }
+
+    #[test]
+    fn prefetched_chunks_give_the_frames_and_next_ref_agrees_with_next() {
+        let (bytes, truth) = recording(9, "ok");
+        let file = McapFile::from_bytes("r.mcap", bytes).expect("valid");
+        assert_eq!(file.mode(), ReadMode::Indexed);
+        let chunks = file.summary.as_ref().map_or(0, |s| s.chunk_indexes.len());
+        assert!(chunks >= 5, "{chunks} chunks");
+        let mut src = crate::mcap::McapFrames::new(&file, Some("/cam")).expect("topic");
+        let mut got = Vec::new();
+        while let Some(f) = src.next_frame().expect("frame") {
+            got.push(f);
+        }
+        assert_eq!(got.len(), truth.len());
+        for (g, t) in got.iter().zip(&truth) {
+            assert_eq!(g.image, t.image);
+            assert_eq!(g.stamp_ns, t.stamp_ns);
+        }
+        let owned: Vec<McapMessage> = file.messages().map(|m| m.expect("message")).collect();
+        let mut refs = file.messages();
+        let mut k = 0;
+        while let Some(m) = refs.next_ref() {
+            let m = m.expect("message");
+            assert_eq!(m.data, owned[k].data.as_slice());
+            assert_eq!(m.log_time, owned[k].log_time);
+            k += 1;
+        }
+        assert_eq!(k, owned.len());
+    }
+
+    #[test]
+    fn damage_in_a_prefetched_chunk_is_reported_after_the_frames_before_it() {
+        let (mut bytes, _) = recording(9, "damaged");
+        let file = McapFile::from_bytes("r.mcap", bytes.clone()).expect("valid");
+        let mut idx = file
+            .summary
+            .as_ref()
+            .expect("summary")
+            .chunk_indexes
+            .clone();
+        idx.sort_by_key(|c| c.chunk_start_offset);
+        // Damage the compressed records of the fourth chunk (read while the third is consumed).
+        let c = &idx[3];
+        let end = (c.chunk_start_offset + c.chunk_length) as usize;
+        let at = end - (c.compressed_size as usize) / 2;
+        for b in &mut bytes[at..at + 8] {
+            *b ^= 0x5a;
+        }
+        // Every chunk holds at least one frame.
+        let before = 3;
+        let file = McapFile::from_bytes("r.mcap", bytes).expect("summary intact");
+        let mut src = crate::mcap::McapFrames::new(&file, Some("/cam")).expect("topic");
+        let mut n = 0;
+        let e = loop {
+            match src.next_frame() {
+                Ok(Some(_)) => n += 1,
+                Ok(None) => panic!("no error after {n} frames"),
+                Err(e) => break e.to_string(),
+            }
+        };
+        assert!(n >= before, "{n} frames before the damage");
+        let pos = c.chunk_start_offset;
+        assert!(
+            e.contains(&format!("chunk at byte {pos}")) && !e.contains('\n'),
+            "{e}"
+        );
+        eprintln!("{n} frames, then: {e}");
     }
 }
