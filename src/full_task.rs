@@ -194,11 +194,77 @@ impl FullTaskScenario {
 }
 
 impl FullTaskScenario {
-    /// A built-in full-task scenario by name (`plug-socket`), or a scenario file (JSON, as
-    /// `--print-scenario` writes it).
+    /// The cup-lid task of section 6.3: the left arm holds the cup "in vertical" (its axis,
+    /// the left tool's x axis, up, tilted 5 deg towards the head camera), the right arm holds
+    /// the lid "in parallel" (its axis along the right tool's z axis) above it, 50 mm from the
+    /// rim, 10 mm aside and turned 8 deg at the pre-alignment pose; the paper's initial error
+    /// (97.5, 215.8, 81.8) mm / (43.6, -17.2, -0.4) deg. The lid takes the plug's (moving)
+    /// role, the cup the socket's. Tip marks: blue on the yellow lid, magenta on the red cup,
+    /// both turned towards the head camera.
+    pub fn cup_lid() -> Self {
+        let mut base = Self::plug_socket();
+        let s1 = &mut base.step1;
+        s1.name = "cup-lid-step1".into();
+        // Poses and IK seeds from a scan of IK solutions (joint-limit margins > 0.4 rad).
+        s1.arms[0].taught_tool_xyz_m = [0.45, 0.11, 0.72];
+        s1.arms[0].taught_tool_rpy_deg = [-80.0373, -85.0, 180.0];
+        s1.arms[0].ik_seed_rad = vec![0.46, -1.36, 1.41, -0.99, 1.75, 1.33, -1.11];
+        s1.arms[1].taught_tool_xyz_m = [0.4598, -0.074, 1.0487];
+        s1.arms[1].taught_tool_rpy_deg = [-171.9698, -4.9512, -0.6976];
+        s1.arms[1].ik_seed_rad = vec![2.93, -1.43, -2.09, -0.25, 0.06, -1.43, -2.6];
+        // The cup stands lower than the socket: the table goes down with it.
+        s1.table_height_m = 0.6;
+        s1.camera.target_base_m = [0.47, -0.05, 0.85];
+        if let Some(rel) = s1.start.relative_error.as_mut() {
+            rel.position_mm = [97.5, 215.8, 81.8];
+            rel.orientation_deg = [43.6, -17.2, -0.4];
+            rel.plug_terminal_m = vservo_datasets::objects::LID_TERMINAL_M;
+            rel.socket_terminal_m = vservo_datasets::objects::CUP_TERMINAL_PARALLEL_M;
+        }
+        let eye = s1.camera.eye_base_m;
+        let towards_eye = |spec: &crate::scenario::ArmSpec, o: &HeldObject| -> f64 {
+            let t = spec.taught_base_from_tool();
+            let f = t * tool_from_object(o);
+            let d: Vector3<f64> = Vector3::from(eye) - f.translation.vector;
+            let local: Vector3<f64> = f.rotation.inverse() * d;
+            local.y.atan2(local.x)
+        };
+        let (lid0, cup0) = ObjectPair::CupLid.objects(0.0, 0.0);
+        let lid_spin = towards_eye(&s1.arms[1], &lid0);
+        let cup_spin = towards_eye(&s1.arms[0], &cup0);
+        let (lid, cup) = ObjectPair::CupLid.objects(lid_spin, cup_spin);
+        s1.held_objects = lid.primitives;
+        s1.held_objects.extend(cup.primitives);
+        base.name = "cup-lid".into();
+        base.pair = ObjectPair::CupLid;
+        base.plug_spin_rad = lid_spin;
+        base.socket_spin_rad = cup_spin;
+        base.mobile.eye_from_tool_base_m = [0.25, -0.15, -0.10];
+        base.plug = ObjectParams {
+            body_hsv_low: [20, 120, 40],
+            body_hsv_high: [34, 255, 255],
+            tip_hsv_low: [100, 100, 60],
+            tip_hsv_high: [128, 255, 255],
+            tip_min_circularity: 0.05,
+            ..ObjectParams::plug()
+        };
+        base.socket = ObjectParams {
+            body_hsv_low: [172, 120, 40],
+            body_hsv_high: [8, 255, 255],
+            tip_hsv_low: [140, 100, 60],
+            tip_hsv_high: [166, 255, 255],
+            tip_min_circularity: 0.05,
+            ..ObjectParams::plug()
+        };
+        base
+    }
+
+    /// A built-in full-task scenario by name (`plug-socket`, `cup-lid`), or a scenario file
+    /// (JSON, as `--print-scenario` writes it).
     pub fn by_name_or_file(name: &str) -> Result<Self> {
         match name {
             "plug-socket" => Ok(Self::plug_socket()),
+            "cup-lid" => Ok(Self::cup_lid()),
             path => Self::load(std::path::Path::new(path)),
         }
     }
@@ -350,32 +416,36 @@ impl ObjectPair {
     pub fn objects(self, right_spin_rad: f64, left_spin_rad: f64) -> (HeldObject, HeldObject) {
         match self {
             ObjectPair::PlugSocket => objects(right_spin_rad, left_spin_rad),
-            ObjectPair::CupLid => (
-                spun(HeldObject::lid("right_tool", "lid/"), right_spin_rad),
-                spun(HeldObject::cup("left_tool", "cup/"), left_spin_rad),
-            ),
+            ObjectPair::CupLid => {
+                let mut lid = HeldObject::lid("right_tool", "lid/");
+                recolour_tip(&mut lid, "lid/tip", LID_TIP_RGB);
+                (
+                    spun(lid, right_spin_rad),
+                    spun(HeldObject::cup("left_tool", "cup/"), left_spin_rad),
+                )
+            }
         }
     }
+}
+
+/// Colour of the lid's tip mark (blue: the lid is yellow, the cup's mark magenta).
+pub const LID_TIP_RGB: [u8; 3] = [30, 70, 220];
+
+/// Gives the primitive `name` of `o` (its tip mark) the colour `rgb`.
+fn recolour_tip(o: &mut HeldObject, name: &str, rgb: [u8; 3]) {
+    for p in o.primitives.iter_mut().filter(|p| p.name == name) {
+        p.material = match p.material.clone() {
+            vservo_datasets::Material::Lambert { .. } => vservo_datasets::Material::Lambert { rgb },
+            _ => vservo_datasets::Material::Flat { rgb },
+        };
+    }
+    o.tip_rgb = rgb;
 }
 
 /// The plug (right tool) and the socket (left tool, yellow tip mark), spun about their axes.
 pub fn objects(plug_spin_rad: f64, socket_spin_rad: f64) -> (HeldObject, HeldObject) {
     let mut socket = HeldObject::socket("left_tool", "socket/");
-    for p in socket
-        .primitives
-        .iter_mut()
-        .filter(|p| p.name == "socket/tip")
-    {
-        p.material = match p.material.clone() {
-            vservo_datasets::Material::Lambert { .. } => vservo_datasets::Material::Lambert {
-                rgb: SOCKET_TIP_RGB,
-            },
-            _ => vservo_datasets::Material::Flat {
-                rgb: SOCKET_TIP_RGB,
-            },
-        };
-    }
-    socket.tip_rgb = SOCKET_TIP_RGB;
+    recolour_tip(&mut socket, "socket/tip", SOCKET_TIP_RGB);
     (
         spun(HeldObject::plug("right_tool", "plug/"), plug_spin_rad),
         spun(socket, socket_spin_rad),

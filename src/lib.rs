@@ -6,9 +6,9 @@
 //! and robots ([`vservo_control`]), all on the camera models of [`vservo_calib`]. It owns the
 //! scenario files, the closed loops, the run folders (CSV, JSON, plots) and the CLI.
 
+pub mod calib_cli;
 pub mod cameras;
 pub mod capture;
-pub mod calib_cli;
 pub mod demo;
 pub mod detect_tags;
 pub mod full_task;

@@ -178,6 +178,9 @@ enum DemoName {
     /// The full plug-socket task: step 1 (pre-alignment with planning from the paper's initial
     /// error), then step 2 (multi-task IBVS with the fixed and the mobile camera).
     PlugSocket,
+    /// The full cup-lid task (section 6.3): as plug-socket with the cup held vertically by the
+    /// left arm and the lid by the right arm.
+    CupLid,
     /// The three-phase peg-in-hole assembly of uncalibrated-peg-in-hole: KR210 on a rotation
     /// plate, uncalibrated adaptive servoing of the rod to O_m, PTP insertion into the probe
     /// (compared with IBVS on the same coarse calibration).
@@ -349,9 +352,14 @@ fn run() -> Result<()> {
             println!("run folder: {}", out.display());
             Ok(())
         }
-        Command::Demo(a) if matches!(a.demo, DemoName::PlugSocket) => {
+        Command::Demo(a) if matches!(a.demo, DemoName::PlugSocket | DemoName::CupLid) => {
+            let demo_name = if matches!(a.demo, DemoName::CupLid) {
+                "cup-lid"
+            } else {
+                "plug-socket"
+            };
             let scenario = vservo::full_task::FullTaskScenario::by_name_or_file(
-                a.scenario.as_deref().unwrap_or("plug-socket"),
+                a.scenario.as_deref().unwrap_or(demo_name),
             )?;
             if a.print_scenario {
                 println!("{}", serde_json::to_string_pretty(&scenario)?);
@@ -363,7 +371,7 @@ fn run() -> Result<()> {
             let out = a
                 .out
                 .clone()
-                .unwrap_or_else(|| run_folder::default_run_dir("plug-socket"));
+                .unwrap_or_else(|| run_folder::default_run_dir(demo_name));
             if a.trials == 0 {
                 anyhow::bail!("--trials must be at least 1");
             }
@@ -397,7 +405,7 @@ fn run() -> Result<()> {
             let bar = indicatif::ProgressBar::new(
                 (scenario.step1.control.max_steps + scenario.max_steps) as u64,
             )
-            .with_prefix("plug-socket");
+            .with_prefix(demo_name);
             let outcome = vservo::full_task::run_full_task(&scenario, a.seed, Some(&bar))?;
             bar.finish_and_clear();
             let s = vservo::full_task::write_full_task_folder(&out, &scenario, a.seed, &outcome)?;

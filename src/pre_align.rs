@@ -330,7 +330,7 @@ impl PreAlignLoop<SimRobot> {
         scene.primitives.push(Primitive {
             name: "table".into(),
             frame: "world".into(),
-            frame_from_primitive: Isometry3::translation(0.6, 0.0, 0.75),
+            frame_from_primitive: Isometry3::translation(0.6, 0.0, scenario.table_height_m),
             shape: Shape::Plane {
                 half_width_m: Some(0.5),
                 half_height_m: Some(0.8),

@@ -330,6 +330,13 @@ pub struct PreAlignScenario {
     /// 0: only the renderer's grey-level noise.
     #[serde(default)]
     pub measurement_noise_px: f64,
+    /// Height of the table top in the base frame, metres.
+    #[serde(default = "default_table_height")]
+    pub table_height_m: f64,
+}
+
+fn default_table_height() -> f64 {
+    0.75
 }
 
 /// Calibration errors of the camera models the controller uses (the renderer draws with the
@@ -470,6 +477,7 @@ impl PreAlignScenario {
             ambient: None,
             calibration_error: None,
             measurement_noise_px: 0.0,
+            table_height_m: default_table_height(),
         }
     }
 
