@@ -22,9 +22,9 @@ pub mod camera;
 pub mod camera_info;
 pub mod error;
 pub mod geometry;
-pub mod pose;
 #[cfg(feature = "opencv")]
 pub mod opencv;
+pub mod pose;
 
 pub use camera::{Camera, Distortion, Projection, MIN_DEPTH_M};
 pub use camera_info::CameraInfo;
