@@ -334,6 +334,40 @@ mod tests {
     }
 
     #[test]
+    fn calibration_errors_stay_within_their_bounds() {
+        use rand::SeedableRng;
+        let spec = CalibrationErrorSpec::default();
+        let cam = vservo_calib::Camera::from_hfov(70.0, 640, 480).unwrap();
+        let pose = vservo_control::look_at(
+            nalgebra::Point3::new(0.1, 0.2, 1.5),
+            nalgebra::Point3::new(0.5, 0.0, 1.0),
+            nalgebra::Vector3::z(),
+        )
+        .unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let (mut worst_mm, mut worst_deg, mut worst_frac) = (0.0f64, 0.0f64, 0.0f64);
+        for _ in 0..200 {
+            let c = spec.perturb_camera(&cam, &mut rng);
+            for (a, b) in [
+                (c.fx_px, cam.fx_px),
+                (c.fy_px, cam.fy_px),
+                (c.cx_px, cam.cx_px),
+                (c.cy_px, cam.cy_px),
+            ] {
+                worst_frac = worst_frac.max((a / b - 1.0).abs());
+            }
+            let p = spec.perturb_pose(&pose, &mut rng);
+            let (a, b) = (p.inverse(), pose.inverse());
+            let d = (a.translation.vector - b.translation.vector).abs().max() * 1000.0;
+            worst_mm = worst_mm.max(d);
+            worst_deg = worst_deg.max((a.rotation * b.rotation.inverse()).angle().to_degrees());
+        }
+        assert!(worst_frac <= 0.03 + 1e-12 && worst_frac > 0.02, "{worst_frac}");
+        assert!(worst_mm <= 5.0 + 1e-9 && worst_mm > 4.0, "{worst_mm}");
+        assert!(worst_deg <= 1.0 + 1e-9 && worst_deg > 0.8, "{worst_deg}");
+    }
+
+    #[test]
     fn trial_scenario_applies_the_perturbations() {
         let base = FullTaskScenario::plug_socket();
         let s = trial_scenario(&base, &RobustnessSpec::default());
