@@ -362,7 +362,10 @@ mod tests {
             worst_mm = worst_mm.max(d);
             worst_deg = worst_deg.max((a.rotation * b.rotation.inverse()).angle().to_degrees());
         }
-        assert!(worst_frac <= 0.03 + 1e-12 && worst_frac > 0.02, "{worst_frac}");
+        assert!(
+            worst_frac <= 0.03 + 1e-12 && worst_frac > 0.02,
+            "{worst_frac}"
+        );
         assert!(worst_mm <= 5.0 + 1e-9 && worst_mm > 4.0, "{worst_mm}");
         assert!(worst_deg <= 1.0 + 1e-9 && worst_deg > 0.8, "{worst_deg}");
     }
