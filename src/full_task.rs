@@ -863,6 +863,15 @@ impl AlignLoop {
                     &feats,
                     self.scenario.multitask.mobile_desired,
                 )?;
+                // The sub-tasks act through the tool's motion only: J_Rs2 restricted to the row
+                // space of the tool Jacobian (J_Rs2 J_tool⁺ J_tool). The self-motion, which
+                // moves only the forearm camera and is weakly and (with a wrong mount) wrongly
+                // observed by J_Rs2, is left to the posture term of `hold_self_motion`.
+                let j = if self.scenario.self_motion_posture_gain > 0.0 {
+                    &j * tool_row_space_projector(chain, &q)?
+                } else {
+                    j
+                };
                 let cmd = multitask_step(
                     &j,
                     &e,
@@ -1021,6 +1030,18 @@ pub fn hold_self_motion(
         bail!("non-finite step-2 command");
     }
     Ok(out)
+}
+
+/// `J⁺J` of the tool's 6 × n Jacobian at `q`: the projector onto the joint motions that move
+/// the tool (its complement is the self-motion of a redundant arm).
+pub fn tool_row_space_projector(
+    chain: &vservo_control::SerialChain,
+    q: &DVector<f64>,
+) -> Result<nalgebra::DMatrix<f64>> {
+    let j6 = chain.jacobian(q)?;
+    let j = nalgebra::DMatrix::from_iterator(6, q.len(), j6.iter().copied());
+    let jp = vservo_control::law::pseudo_inverse(&j, 1e-9)?;
+    Ok(&jp * &j)
 }
 
 /// Between the steps: each arm moves in the null space of its tool Jacobian (the tool, the held
