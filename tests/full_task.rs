@@ -46,8 +46,8 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
         ["co-linear F", "co-point M", "co-point F"],
         "the paper's order"
     );
-    // The tolerance: 1 mm and 0.5 deg per axis (seed 1 ends at (0.34, -0.36, 0.38) mm,
-    // (0.03, -0.07, 0.11) deg).
+    // The tolerance: 1 mm and 0.5 deg per axis (seed 1 ends at (0.19, -0.45, 0.43) mm,
+    // (-0.08, 0.46, 0.07) deg: the rotation about the objects' axis is the weak one).
     for k in 0..3 {
         assert!(
             out.final_position_error_mm[k].abs() < 1.0,
