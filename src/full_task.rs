@@ -1046,11 +1046,15 @@ pub fn tool_row_space_projector(
 
 /// Between the steps: each arm moves in the null space of its tool Jacobian (the tool, the held
 /// object and the markers stay where step 1 left them) back towards its taught joint posture.
-/// Step 1 servoes the tool pose only, and a 7-joint arm can reach it with its elbow elsewhere
-/// (seen in 2 of 10 Monte-Carlo trials), which points the forearm's mobile camera away from
-/// the objects. Runs until the null-space part of the posture error is below 1 mrad or
-/// `max_steps` periods; returns the periods used. Not in the paper (its trials start from
-/// taught poses whose elbow the operator chose).
+/// Step 1 servoes the tool pose only, and a 7-joint arm can reach it with its elbow elsewhere,
+/// which points the forearm's mobile camera away from the objects (2 of 10 Monte-Carlo trials
+/// before the step-1 posture term). This is a descent along the self-motion only: it removes a
+/// residual elbow offset, but it could not bring back the elbow of those two trials, which
+/// stopped at a local minimum far from the taught joints - the step-1 posture term
+/// ([`vservo_control::IbvsOptions::posture_gain`]) is what fixed them. Runs until the
+/// null-space part of the posture error is below 1 mrad or `max_steps` periods; returns the
+/// periods used. Not in the paper (its trials start from taught poses whose elbow the operator
+/// chose).
 pub fn restore_posture(world: &mut PreAlignLoop, max_steps: usize) -> Result<usize> {
     let dt = world.scenario.control.dt_s;
     let gain = 2.0; // 1/s
