@@ -7,16 +7,26 @@ use vservo::track_live::{track_live, TrackLiveOutputs};
 use vservo::track_mcap::TrackerConfig;
 use vservo_datasets::live::CameraSettings;
 
-/// 30 frames, 80x60, a bright 12x12 square moving 1 px per frame to the right.
+/// 30 frames, 80x60, a bright 12x12 square moving to the right by 1 px every third frame.
+///
+/// The whole motion (9 px) is smaller than the blob tracker's largest accepted jump (20 px), so
+/// the square is tracked however many frames the newest-frame-wins queue drops: which frames
+/// the consumer sees depends on thread scheduling, the result must not.
 fn write_sequence(dir: &Path) -> String {
     for k in 0..30u32 {
+        let s = shift_px(k);
         let img = image::GrayImage::from_fn(80, 60, |x, y| {
-            let inside = (10 + k..22 + k).contains(&x) && (20..32).contains(&y);
+            let inside = (10 + s..22 + s).contains(&x) && (20..32).contains(&y);
             image::Luma([if inside { 230 } else { 30 }])
         });
         img.save(dir.join(format!("img_{k:03}.png"))).unwrap();
     }
     dir.join("img_%03d.png").to_string_lossy().into_owned()
+}
+
+/// The square's shift in frame `k`, pixels.
+fn shift_px(k: u32) -> u32 {
+    k / 3
 }
 
 #[test]
@@ -52,16 +62,16 @@ fn an_image_sequence_is_tracked_live() {
         "{}",
         report.lines()
     );
-    // The centroid of each processed frame is the square's centre (k + 15.5, 25.5) for the
+    // The centroid of each processed frame is the square's centre (shift + 15.5, 25.5) for the
     // frame's index k, which the stamps (25 Hz clock of the sequence) give.
     let text = std::fs::read_to_string(&csv).unwrap();
     for line in text.lines().skip(1) {
         let c: Vec<&str> = line.split(',').collect();
         let stamp: u64 = c[1].parse().unwrap();
-        let k = (stamp / 40_000_000) as f64;
+        let k = (stamp / 40_000_000) as u32;
         let (u, v): (f64, f64) = (c[3].parse().unwrap(), c[4].parse().unwrap());
         assert!(
-            (u - (k + 15.5)).abs() < 1e-6 && (v - 25.5).abs() < 1e-6,
+            (u - (shift_px(k) as f64 + 15.5)).abs() < 1e-6 && (v - 25.5).abs() < 1e-6,
             "{line}"
         );
     }
