@@ -381,10 +381,36 @@ impl PegInHoleWorld {
             &self.cam_from_world,
             &opts,
         )?;
-        let gray = image::DynamicImage::ImageRgb8(out.image).to_luma8();
+        let gray = to_luma8_fast(&out.image);
         let stamp = (index as f64 * self.scenario.dt_s * 1e9).round() as u64;
         Ok(Frame::new(stamp, "magazine", FrameImage::Gray(gray)))
     }
+}
+
+/// `image`'s `to_luma8` of every RGB triple, indexed by `(r << 16) | (g << 8) | b` (built once
+/// per process by converting an image that holds each triple once).
+fn luma_table() -> &'static [u8] {
+    static TABLE: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let all = image::RgbImage::from_fn(4096, 4096, |u, v| {
+            let i = (v << 12) | u;
+            image::Rgb([(i >> 16) as u8, (i >> 8) as u8, i as u8])
+        });
+        image::DynamicImage::ImageRgb8(all).to_luma8().into_raw()
+    })
+}
+
+/// The same grey image as `DynamicImage::ImageRgb8(rgb).to_luma8()`, pixel for pixel (a table
+/// of its per-pixel conversion), several times faster on a 2592 × 2048 frame.
+pub fn to_luma8_fast(rgb: &image::RgbImage) -> image::GrayImage {
+    let t = luma_table();
+    let data: Vec<u8> = rgb
+        .as_raw()
+        .chunks_exact(3)
+        .map(|p| t[(usize::from(p[0]) << 16) | (usize::from(p[1]) << 8) | usize::from(p[2])])
+        .collect();
+    image::GrayImage::from_raw(rgb.width(), rgb.height(), data)
+        .unwrap_or_else(|| image::GrayImage::new(rgb.width(), rgb.height()))
 }
 
 fn approach_pose(s: &PegInHoleScenario, world_from_om: &Isometry3<f64>) -> Isometry3<f64> {

@@ -23,7 +23,11 @@
 //! otherwise, and for unbounded planes); each 8×8 tile keeps the primitives whose rectangle
 //! overlaps its own. A tile whose list is a single plane that provably covers the whole tile
 //! rectangle with one square (checker) and one colour is filled without tracing its pixels
-//! (margin 1e-9 against rounding, so the result equals per-pixel tracing).
+//! (margin 1e-9 against rounding, so the result equals per-pixel tracing). A bounded primitive
+//! is also kept off the tiles that its bounding capsule cannot reach (see [`Capsule`]): a long
+//! thin rod crossing the image diagonally covers most of its bounding rectangle's tiles
+//! otherwise. Both culls are conservative, so they change which rays are traced but not one
+//! pixel of the image.
 //!
 //! Post-processing, in this order on the 8-bit anti-aliased image: separable Gaussian blur
 //! (borders replicated), then Gaussian noise per channel from `ChaCha8Rng::seed_from_u64(seed)`
@@ -121,8 +125,83 @@ struct Prepared {
     light_local: Vector3<f64>,
     material: Material,
     rect: NormRect,
+    /// Bounding capsule in the camera frame (`None`: no capsule cull).
+    capsule: Option<Capsule>,
     /// `1 / square_m` of a checker material (0 otherwise).
     inv_square: f64,
+}
+
+/// A capsule (the points within `radius` of the segment `a`-`b`, camera frame) that contains a
+/// bounded primitive: the segment runs along the longest local half-extent `h_k` of its box
+/// (`±h_k`), the radius is the norm of the other two half-extents, so the capsule contains the
+/// box and the shape.
+///
+/// Tile test. Every sphere of the capsule has its centre `C` on the segment and, when both ends
+/// are more than `radius` in front of the camera, `C_z ≥ z_min = min(a_z, b_z) > radius`. A ray
+/// `p = (x, y, 1)` meets the sphere only if `|p × C| ≤ radius |p|`; with `p = C / C_z + δ` (`δ`
+/// in the normalised plane, so `|δ × C| ≥ |δ| C_z`) that gives `|δ| ≤ radius |p| / C_z`. The
+/// projected centres `C / C_z` lie on the projected segment, so a ray of the tile rectangle hits
+/// the primitive only if its normalised point is within `radius · max|p| / z_min` of the projected
+/// segment. A tile whose centre is farther than that plus its half-diagonal is skipped.
+#[derive(Debug, Clone, Copy)]
+struct Capsule {
+    /// Projected segment ends on the normalised plane.
+    a: [f64; 2],
+    b: [f64; 2],
+    /// `radius / z_min`.
+    radius_over_z: f64,
+}
+
+impl Capsule {
+    fn new(shape: &Shape, cam_from_prim: &Isometry3<f64>) -> Option<Capsule> {
+        let h = shape.local_half_extents_m()?;
+        let k = (0..3).max_by(|&i, &j| h[i].total_cmp(&h[j]))?;
+        let radius = (0..3)
+            .filter(|&i| i != k)
+            .map(|i| h[i] * h[i])
+            .sum::<f64>()
+            .sqrt();
+        let mut end = Vector3::zeros();
+        end[k] = h[k];
+        let pa = cam_from_prim * Point3::from(end);
+        let pb = cam_from_prim * Point3::from(-end);
+        let z_min = pa.z.min(pb.z);
+        // The camera centre well outside every sphere of the capsule.
+        if !(z_min > radius * (1.0 + 1e-6) + MIN_DEPTH_M) || !radius.is_finite() {
+            return None;
+        }
+        Some(Capsule {
+            a: [pa.x / pa.z, pa.y / pa.z],
+            b: [pb.x / pb.z, pb.y / pb.z],
+            radius_over_z: radius / z_min,
+        })
+    }
+
+    /// False only when no ray of the normalised rectangle `r` can meet the capsule.
+    fn may_hit(&self, r: &NormRect) -> bool {
+        if !r.iter().all(|c| c.is_finite()) {
+            return true;
+        }
+        let c = [0.5 * (r[0] + r[1]), 0.5 * (r[2] + r[3])];
+        let half_diag = 0.5 * (r[1] - r[0]).hypot(r[3] - r[2]);
+        let max_x = r[0].abs().max(r[1].abs());
+        let max_y = r[2].abs().max(r[3].abs());
+        let p_max = (1.0 + max_x * max_x + max_y * max_y).sqrt();
+        let (ab, ac) = (
+            [self.b[0] - self.a[0], self.b[1] - self.a[1]],
+            [c[0] - self.a[0], c[1] - self.a[1]],
+        );
+        let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+        let s = if len2 > 0.0 {
+            ((ab[0] * ac[0] + ab[1] * ac[1]) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let dist = (ac[0] - s * ab[0]).hypot(ac[1] - s * ab[1]);
+        let reach = self.radius_over_z * p_max + half_diag;
+        // Relative margin against rounding.
+        dist <= reach * (1.0 + 1e-6) + 1e-9
+    }
 }
 
 /// Rectangle that contains every normalised point.
@@ -177,6 +256,7 @@ fn prepare(
     scene: &Scene,
     poses: &FramePoses,
     cam_from_world: &Isometry3<f64>,
+    capsule_cull: bool,
 ) -> Result<Vec<Prepared>> {
     let l = Vector3::from(scene.light_dir_world).normalize();
     scene
@@ -193,6 +273,11 @@ fn prepare(
                 light_local: world_from_prim.rotation.inverse() * l,
                 material: p.material.clone(),
                 rect: bounding_rect(&p.shape, &cam_from_prim),
+                capsule: if capsule_cull {
+                    Capsule::new(&p.shape, &cam_from_prim)
+                } else {
+                    None
+                },
                 inv_square: match p.material {
                     Material::Checker { square_m, .. } => 1.0 / square_m,
                     _ => 0.0,
@@ -489,7 +574,10 @@ impl TileLists {
                     prims
                         .iter()
                         .enumerate()
-                        .filter(|(_, p)| rect_overlaps(&p.rect, &tr))
+                        .filter(|(_, p)| {
+                            rect_overlaps(&p.rect, &tr)
+                                && p.capsule.as_ref().is_none_or(|c| c.may_hit(&tr))
+                        })
                         .map(|(i, _)| i as u32),
                 );
                 offsets.push(items.len());
@@ -535,6 +623,19 @@ pub fn render(
     cam_from_world: &Isometry3<f64>,
     opts: &RenderOptions,
 ) -> Result<Rendered> {
+    render_culled(scene, poses, camera, cam_from_world, opts, true)
+}
+
+/// [`render`]; `fast = false` turns off the capsule cull and the skipping of empty tiles (the
+/// plain algorithm: the reference of the test that they change no pixel).
+fn render_culled(
+    scene: &Scene,
+    poses: &FramePoses,
+    camera: &Camera,
+    cam_from_world: &Isometry3<f64>,
+    opts: &RenderOptions,
+    fast: bool,
+) -> Result<Rendered> {
     camera
         .validate()
         .map_err(|e| DatasetsError::InvalidCamera {
@@ -550,7 +651,7 @@ pub fn render(
     if let Some((name, _)) = poses.iter().find(|(_, p)| !isometry_is_finite(p)) {
         return Err(DatasetsError::InvalidPose { name: name.clone() });
     }
-    let prims = prepare(scene, poses, cam_from_world)?;
+    let prims = prepare(scene, poses, cam_from_world, fast)?;
     let rays = Rays::for_camera(camera);
     let tiles = TileLists::build(&rays, camera, &prims);
     let (w, h) = (camera.width_px, camera.height_px);
@@ -558,14 +659,26 @@ pub fn render(
     let ambient = scene.ambient;
     let background = rgb_f(scene.background_rgb);
 
-    // Pass 1: one sample per pixel centre.
+    // Pass 1: one sample per pixel centre. Every pixel of a tile with an empty primitive list
+    // is background (id and colour), as the image starts; such tiles are skipped.
     let bg_u8 = background.map(to_u8);
     let mut ids = vec![BACKGROUND_ID; wu * hu];
-    let mut pixels = vec![0u8; 3 * wu * hu];
+    let mut pixels = vec![bg_u8[0]; 3 * wu * hu];
+    if bg_u8[1..] != [bg_u8[0]; 2] {
+        pixels
+            .chunks_exact_mut(3)
+            .for_each(|p| p.copy_from_slice(&bg_u8));
+    }
     let (tiles_x, tiles_y) = tile_counts(camera);
+    let (txu, tyu) = (tiles_x as usize, tiles_y as usize);
+    let mut touched = vec![false; txu * tyu];
     for ty in 0..tiles_y {
         for tx in 0..tiles_x {
             let list = tiles.list(tx * TILE_PX, ty * TILE_PX);
+            if list.is_empty() && fast {
+                continue;
+            }
+            touched[ty as usize * txu + tx as usize] = true;
             let uniform = uniform_tile(&prims, list, &rays.tile_rect(tx, ty), ambient)
                 .map(|(id, c)| (id, c.map(to_u8)))
                 .or_else(|| list.is_empty().then_some((BACKGROUND_ID, bg_u8)));
@@ -592,28 +705,42 @@ pub fn render(
         }
     }
 
-    // Pass 2: mark pixels whose id differs from an 8-neighbour.
+    // Pass 2: mark pixels whose id differs from an 8-neighbour. Two background pixels never
+    // differ, so only the pairs with a pixel in a touched tile are compared.
     let mut edge = vec![false; wu * hu];
-    for v in 0..hu {
-        for u in 0..wu {
-            let i = v * wu + u;
-            let id = ids[i];
-            let mut check = |j: usize| {
-                if ids[j] != id {
-                    edge[i] = true;
-                    edge[j] = true;
-                }
-            };
-            if u + 1 < wu {
-                check(i + 1);
+    let tile_px = TILE_PX as usize;
+    for ty in 0..tyu {
+        for tx in 0..txu {
+            if !touched[ty * txu + tx] {
+                continue;
             }
-            if v + 1 < hu {
-                check(i + wu);
-                if u + 1 < wu {
-                    check(i + wu + 1);
+            for v in ty * tile_px..((ty + 1) * tile_px).min(hu) {
+                for u in tx * tile_px..((tx + 1) * tile_px).min(wu) {
+                    let i = v * wu + u;
+                    let id = ids[i];
+                    for vv in v.saturating_sub(1)..(v + 2).min(hu) {
+                        for uu in u.saturating_sub(1)..(u + 2).min(wu) {
+                            let j = vv * wu + uu;
+                            if ids[j] != id {
+                                edge[i] = true;
+                                edge[j] = true;
+                            }
+                        }
+                    }
                 }
-                if u > 0 {
-                    check(i + wu - 1);
+            }
+        }
+    }
+    // Tiles that may hold a non-background or edge pixel: the touched ones and their
+    // neighbours (an edge pixel outside a touched tile is next to one).
+    let mut active = vec![false; txu * tyu];
+    for ty in 0..tyu {
+        for tx in 0..txu {
+            if touched[ty * txu + tx] {
+                for a in ty.saturating_sub(1)..(ty + 2).min(tyu) {
+                    for b in tx.saturating_sub(1)..(tx + 2).min(txu) {
+                        active[a * txu + b] = true;
+                    }
                 }
             }
         }
@@ -635,8 +762,17 @@ pub fn render(
     let mut visible_area = vec![0.0f64; prims.len()];
     let mut front_centres = vec![0usize; prims.len()];
     let mut counts = vec![0u32; prims.len()];
+    // Raster order as before (the coverage sums keep their order); the pixels of inactive
+    // tiles are background and not edges, so nothing happens there.
+    let columns = |v: u32| {
+        let row = (v / TILE_PX) as usize * txu;
+        let active = &active;
+        (0..tiles_x)
+            .filter(move |&tx| active[row + tx as usize])
+            .flat_map(move |tx| tx * TILE_PX..((tx + 1) * TILE_PX).min(w))
+    };
     for v in 0..h {
-        for u in 0..w {
+        for u in columns(v) {
             let i = v as usize * wu + u as usize;
             if let Some(p) = prim_of_id(ids[i]) {
                 front_centres[p] += 1;
@@ -849,5 +985,216 @@ fn blur(img: &mut [f32], w: usize, h: usize, sigma: f64) {
             }
             img[3 * (v * w + u)..3 * (v * w + u) + 3].copy_from_slice(&acc);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rod::{cam_from_rod_edge_on, rod_cam_from_world, rod_camera, rod_scene};
+    use crate::scene::Primitive;
+    use crate::ROD_FRAME;
+    use nalgebra::{Translation3, UnitQuaternion};
+    use rand::Rng;
+    use vservo_calib::Distortion;
+
+    fn both(
+        scene: &Scene,
+        poses: &FramePoses,
+        camera: &Camera,
+        cam_from_world: &Isometry3<f64>,
+        opts: &RenderOptions,
+    ) -> (Rendered, Rendered) {
+        (
+            render_culled(scene, poses, camera, cam_from_world, opts, true).unwrap(),
+            render_culled(scene, poses, camera, cam_from_world, opts, false).unwrap(),
+        )
+    }
+
+    /// The capsule cull and the skipped empty tiles change no pixel and no marker truth: the
+    /// rod of the peg-in-hole scene at random poses (full 2592 × 2048 camera, with and without
+    /// anti-aliasing, noise and blur), and random scenes of every bounded shape (markers,
+    /// checkers, a distorted camera, primitives partly behind the camera).
+    #[test]
+    fn fast_render_equals_the_plain_algorithm_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(71);
+        let cam = rod_camera().unwrap();
+        let cam_from_world = rod_cam_from_world();
+        let world_from_cam = cam_from_world.inverse();
+        for k in 0..4 {
+            let tip = Vector3::new(
+                rng.gen_range(-0.3..0.4),
+                rng.gen_range(-0.3..0.3),
+                rng.gen_range(0.8..1.4),
+            );
+            let axis = Vector3::new(
+                rng.gen_range(-0.5..0.5),
+                rng.gen_range(-0.5..0.5),
+                rng.gen_range(-0.2..0.4),
+            );
+            let mut poses = FramePoses::new();
+            poses.insert(
+                ROD_FRAME.into(),
+                world_from_cam * cam_from_rod_edge_on(tip, axis),
+            );
+            let opts = RenderOptions {
+                supersample: 1 + k % 2,
+                noise_sigma_grey: if k >= 2 { 1.5 } else { 0.0 },
+                blur_sigma_px: if k == 3 { 0.8 } else { 0.0 },
+                seed: k as u64,
+            };
+            let (fast, plain) = both(&rod_scene(), &poses, &cam, &cam_from_world, &opts);
+            assert!(fast == plain, "rod pose {k}");
+            // the rod is in view
+            let lit = fast.image.pixels().filter(|p| p.0[0] > 100).count();
+            assert!(lit > 10_000, "rod pose {k}: {lit} lit pixels");
+        }
+        let mut small = Camera::from_hfov(70.0, 160, 120).unwrap();
+        for k in 0..12 {
+            if k % 3 == 2 {
+                small.distortion = Distortion {
+                    k1: -0.2,
+                    k2: 0.05,
+                    ..Distortion::default()
+                };
+            } else {
+                small.distortion = Distortion::default();
+            }
+            let n = rng.gen_range(1..6);
+            let primitives = (0..n)
+                .map(|i| {
+                    let shape = match rng.gen_range(0..5) {
+                        0 => Shape::Sphere {
+                            radius_m: rng.gen_range(0.02..0.3),
+                        },
+                        1 => Shape::Box {
+                            half_extents_m: [
+                                rng.gen_range(0.01..0.3),
+                                rng.gen_range(0.01..0.3),
+                                rng.gen_range(0.01..0.6),
+                            ],
+                        },
+                        2 => Shape::Cylinder {
+                            radius_m: rng.gen_range(0.005..0.1),
+                            half_length_m: rng.gen_range(0.05..1.0),
+                        },
+                        3 => Shape::Disc {
+                            radius_m: rng.gen_range(0.02..0.3),
+                        },
+                        _ => Shape::Plane {
+                            half_width_m: Some(rng.gen_range(0.05..0.5)),
+                            half_height_m: Some(rng.gen_range(0.05..0.5)),
+                        },
+                    };
+                    let material = if rng.gen_bool(0.3) {
+                        Material::Checker {
+                            rgb_a: [200, 40, 40],
+                            rgb_b: [20, 200, 90],
+                            square_m: 0.05,
+                        }
+                    } else {
+                        Material::Lambert {
+                            rgb: [rng.gen(), rng.gen(), rng.gen()],
+                        }
+                    };
+                    // some poses close to or partly behind the camera
+                    let pose = Isometry3::from_parts(
+                        Translation3::new(
+                            rng.gen_range(-0.6..0.6),
+                            rng.gen_range(-0.5..0.5),
+                            rng.gen_range(-0.2..2.5),
+                        ),
+                        UnitQuaternion::from_scaled_axis(Vector3::new(
+                            rng.gen_range(-3.0..3.0),
+                            rng.gen_range(-3.0..3.0),
+                            rng.gen_range(-3.0..3.0),
+                        )),
+                    );
+                    Primitive {
+                        name: format!("p{i}"),
+                        frame: "world".into(),
+                        frame_from_primitive: pose,
+                        shape,
+                        material,
+                        is_marker: i == 0,
+                    }
+                })
+                .collect();
+            let scene = Scene {
+                primitives,
+                ..Scene::default()
+            };
+            let opts = RenderOptions {
+                supersample: 1 + k as u32 % 3,
+                noise_sigma_grey: if k % 2 == 0 { 1.0 } else { 0.0 },
+                ..RenderOptions::default()
+            };
+            let (fast, plain) = both(
+                &scene,
+                &FramePoses::new(),
+                &small,
+                &Isometry3::identity(),
+                &opts,
+            );
+            assert!(fast == plain, "random scene {k}: {scene:?}");
+        }
+    }
+
+    /// The capsule test itself: no tile that a primitive's ray hits is ever culled, checked
+    /// ray by ray on a dense grid against the exact intersection.
+    #[test]
+    fn capsule_never_culls_a_hit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(72);
+        let mut culled = 0usize;
+        for _ in 0..200 {
+            let shape = Shape::Cylinder {
+                radius_m: rng.gen_range(0.005..0.2),
+                half_length_m: rng.gen_range(0.05..1.0),
+            };
+            let cam_from_prim = Isometry3::from_parts(
+                Translation3::new(
+                    rng.gen_range(-0.5..0.5),
+                    rng.gen_range(-0.5..0.5),
+                    rng.gen_range(0.3..2.0),
+                ),
+                UnitQuaternion::from_scaled_axis(Vector3::new(
+                    rng.gen_range(-3.0..3.0),
+                    rng.gen_range(-3.0..3.0),
+                    rng.gen_range(-3.0..3.0),
+                )),
+            );
+            let Some(c) = Capsule::new(&shape, &cam_from_prim) else {
+                continue;
+            };
+            let prim_from_cam = cam_from_prim.inverse();
+            let o = Point3::from(prim_from_cam.translation.vector);
+            let step = 0.02;
+            for i in 0..60 {
+                for j in 0..60 {
+                    let r = [
+                        -0.6 + i as f64 * step,
+                        -0.6 + (i + 1) as f64 * step,
+                        -0.6 + j as f64 * step,
+                        -0.6 + (j + 1) as f64 * step,
+                    ];
+                    if c.may_hit(&r) {
+                        continue;
+                    }
+                    culled += 1;
+                    for a in 0..5 {
+                        for b in 0..5 {
+                            let x = r[0] + (r[1] - r[0]) * a as f64 / 4.0;
+                            let y = r[2] + (r[3] - r[2]) * b as f64 / 4.0;
+                            let d = prim_from_cam.rotation * Vector3::new(x, y, 1.0);
+                            assert!(
+                                intersect(&shape, &o, &d, MIN_DEPTH_M).is_none(),
+                                "culled tile {r:?} is hit at ({x}, {y})"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        assert!(culled > 100_000, "{culled}");
     }
 }
