@@ -7,6 +7,11 @@
 //! - a chunk's declared uncompressed size is at most [`max_uncompressed_chunk`] of its compressed
 //!   size (which itself fits in the file), so a crafted small file cannot make the reader
 //!   allocate gigabytes;
+//! - every string length declared inside a record must fit in that record's body before the
+//!   record is parsed ([`check_record_lengths`]): the `mcap` crate reserves a string's declared
+//!   length up front, so a 4-byte length of 2^31 in a 100-byte file would otherwise allocate
+//!   2 GiB (found by cargo-fuzz); a summary section with such a record is ignored (linear
+//!   reading);
 //! - a chunk whose CRC does not match is an error naming its offset;
 //! - a damaged or truncated file yields every complete message before the damage, then one error
 //!   that says at which byte it stopped and how many messages were read.
@@ -221,7 +226,7 @@ impl McapFile {
             summary: None,
         };
         f.check_magic()?;
-        f.summary = ::mcap::Summary::read(f.bytes()).ok().flatten();
+        f.summary = read_summary(f.bytes());
         Ok(f)
     }
 
@@ -233,7 +238,7 @@ impl McapFile {
             summary: None,
         };
         f.check_magic()?;
-        f.summary = ::mcap::Summary::read(f.bytes()).ok().flatten();
+        f.summary = read_summary(f.bytes());
         Ok(f)
     }
 
@@ -478,7 +483,7 @@ impl McapFile {
                 break;
             }
             if opcode == op::METADATA {
-                let rec = ::mcap::parse_record(opcode, body)
+                let rec = parse_record(opcode, body)
                     .map_err(|e| self.err(format!("record at byte {pos}: {e}")))?;
                 f(rec);
             }
@@ -573,7 +578,7 @@ fn convert_channel(c: &::mcap::Channel<'_>) -> ChannelInfo {
 
 fn header_profile(b: &[u8]) -> Option<String> {
     match frame_at(b, MAGIC.len()) {
-        Ok(Some((op::HEADER, body, _))) => match ::mcap::parse_record(op::HEADER, body) {
+        Ok(Some((op::HEADER, body, _))) => match parse_record(op::HEADER, body) {
             Ok(Record::Header(h)) => Some(h.profile),
             _ => None,
         },
@@ -611,6 +616,162 @@ fn frame_at(b: &[u8], pos: usize) -> std::result::Result<Option<Framed<'_>>, Pro
     }
     let end = pos + 9 + len as usize;
     Ok(Some((opcode, &b[pos + 9..end], end)))
+}
+
+/// Walks the length-prefixed fields of a record body without allocating.
+struct FieldWalk<'a> {
+    body: &'a [u8],
+    at: usize,
+}
+
+impl FieldWalk<'_> {
+    fn skip(&mut self, n: usize, what: &str) -> std::result::Result<(), Problem> {
+        if self.body.len() - self.at < n {
+            return Err(format!(
+                "{what} at byte {} of the record needs {n} bytes, {} remain",
+                self.at,
+                self.body.len() - self.at
+            ));
+        }
+        self.at += n;
+        Ok(())
+    }
+
+    fn u32(&mut self, what: &str) -> std::result::Result<u32, Problem> {
+        let at = self.at;
+        self.skip(4, what)?;
+        let mut l = [0u8; 4];
+        l.copy_from_slice(&self.body[at..at + 4]);
+        Ok(u32::from_le_bytes(l))
+    }
+
+    /// A `u32`-length-prefixed string or byte array.
+    fn prefixed(&mut self, what: &str) -> std::result::Result<(), Problem> {
+        let at = self.at;
+        let len = self.u32(what)? as u64;
+        let rest = (self.body.len() - self.at) as u64;
+        if len > rest {
+            return Err(format!(
+                "{what} at byte {at} of the record declares {len} bytes, {rest} remain"
+            ));
+        }
+        self.at += len as usize;
+        Ok(())
+    }
+
+    /// A map of strings to strings (`u32` byte length, then key/value strings).
+    fn string_map(&mut self, what: &str) -> std::result::Result<(), Problem> {
+        let at = self.at;
+        let len = self.u32(what)? as usize;
+        let rest = self.body.len() - self.at;
+        if len > rest {
+            return Err(format!(
+                "{what} at byte {at} of the record declares {len} bytes, {rest} remain"
+            ));
+        }
+        let end = self.at + len;
+        let mut inner = FieldWalk {
+            body: &self.body[..end],
+            at: self.at,
+        };
+        while inner.at < end {
+            inner.prefixed(what)?;
+            inner.prefixed(what)?;
+        }
+        self.at = end;
+        Ok(())
+    }
+}
+
+/// Check that every string, byte array and string map declared inside a record body fits in
+/// the body, before the `mcap` crate parses it (it reserves a string's declared length, up to
+/// 4 GiB, before reading). Records without such fields pass.
+pub fn check_record_lengths(opcode: u8, body: &[u8]) -> std::result::Result<(), Problem> {
+    let mut w = FieldWalk { body, at: 0 };
+    let n = opcode_name(opcode);
+    match opcode {
+        op::HEADER => {
+            w.prefixed(&format!("{n} profile"))?;
+            w.prefixed(&format!("{n} library"))?;
+        }
+        op::SCHEMA => {
+            w.skip(2, &format!("{n} id"))?;
+            w.prefixed(&format!("{n} name"))?;
+            w.prefixed(&format!("{n} encoding"))?;
+            w.prefixed(&format!("{n} data"))?;
+        }
+        op::CHANNEL => {
+            w.skip(4, &format!("{n} ids"))?;
+            w.prefixed(&format!("{n} topic"))?;
+            w.prefixed(&format!("{n} message encoding"))?;
+            w.string_map(&format!("{n} metadata"))?;
+        }
+        op::CHUNK => {
+            w.skip(28, &format!("{n} header"))?;
+            w.prefixed(&format!("{n} compression"))?;
+        }
+        op::CHUNK_INDEX => {
+            w.skip(32, &format!("{n} offsets"))?;
+            w.prefixed(&format!("{n} message index offsets"))?;
+            w.skip(8, &format!("{n} message index length"))?;
+            w.prefixed(&format!("{n} compression"))?;
+        }
+        op::ATTACHMENT => {
+            w.skip(16, &format!("{n} times"))?;
+            w.prefixed(&format!("{n} name"))?;
+            w.prefixed(&format!("{n} media type"))?;
+        }
+        op::ATTACHMENT_INDEX => {
+            w.skip(40, &format!("{n} offsets"))?;
+            w.prefixed(&format!("{n} name"))?;
+            w.prefixed(&format!("{n} media type"))?;
+        }
+        op::METADATA => {
+            w.prefixed(&format!("{n} name"))?;
+            w.string_map(&format!("{n} map"))?;
+        }
+        op::METADATA_INDEX => {
+            w.skip(16, &format!("{n} offsets"))?;
+            w.prefixed(&format!("{n} name"))?;
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
+/// [`check_record_lengths`], then the `mcap` crate's record parser.
+fn parse_record(opcode: u8, body: &[u8]) -> std::result::Result<Record<'_>, Problem> {
+    check_record_lengths(opcode, body)?;
+    ::mcap::parse_record(opcode, body).map_err(|e| e.to_string())
+}
+
+/// The summary of a file through the `mcap` crate, when the footer points to a summary section
+/// whose records all frame within the file and pass [`check_record_lengths`]; `None` otherwise
+/// (the file is then read linearly).
+fn read_summary(b: &[u8]) -> Option<::mcap::Summary> {
+    // Footer record: opcode, length 20, summary start, summary offset start, CRC; then magic.
+    let footer_at = b.len().checked_sub(MAGIC.len() + 9 + 20)?;
+    if footer_at < MAGIC.len() || b[footer_at] != op::FOOTER {
+        return None;
+    }
+    let mut s = [0u8; 8];
+    s.copy_from_slice(&b[footer_at + 9..footer_at + 17]);
+    let start = u64::from_le_bytes(s);
+    if start == 0 {
+        return None;
+    }
+    let start = usize::try_from(start).ok()?;
+    if start < MAGIC.len() || start > footer_at {
+        return None;
+    }
+    let section = &b[..footer_at];
+    let mut pos = start;
+    while pos < footer_at {
+        let (opcode, body, next) = frame_at(section, pos).ok()??;
+        check_record_lengths(opcode, body).ok()?;
+        pos = next;
+    }
+    ::mcap::Summary::read(b).ok().flatten()
 }
 
 fn opcode_name(opcode: u8) -> String {
@@ -921,7 +1082,7 @@ impl<'f> Messages<'f> {
             frame_at(records, at).map_err(|e| format!("inside the chunk at byte {pos}: {e}"))?
         {
             if matches!(opcode, op::SCHEMA | op::CHANNEL | op::MESSAGE) {
-                parsed.push(::mcap::parse_record(opcode, body).map_err(|e| {
+                parsed.push(parse_record(opcode, body).map_err(|e| {
                     format!(
                         "chunk at byte {pos}: {} record at byte {at} of the chunk: {e}",
                         opcode_name(opcode)
@@ -1005,7 +1166,7 @@ impl<'f> Messages<'f> {
                     self.cursor = Cursor::Linear(next);
                     match opcode {
                         op::SCHEMA | op::CHANNEL | op::MESSAGE => {
-                            let rec = ::mcap::parse_record(opcode, body).map_err(|e| {
+                            let rec = parse_record(opcode, body).map_err(|e| {
                                 format!("{} record at byte {pos}: {e}", opcode_name(opcode))
                             })?;
                             match rec {
@@ -1166,7 +1327,7 @@ fn check_chunk_crc(
 }
 
 fn parse_chunk(pos: usize, body: &[u8]) -> std::result::Result<(ChunkHeader, &[u8]), Problem> {
-    match ::mcap::parse_record(op::CHUNK, body) {
+    match parse_record(op::CHUNK, body) {
         Ok(Record::Chunk {
             header,
             data: std::borrow::Cow::Borrowed(data),
@@ -1332,5 +1493,156 @@ mod tests {
             "{e}"
         );
         eprintln!("{n} frames, then: {e}");
+    }
+
+    /// The read path of `datasets/fuzz` (`fuzz_one`): summary, info, metadata, attachments,
+    /// every image topic, every message. Errors are fine; a panic fails the test.
+    fn read_everything(name: &str, data: &[u8]) {
+        let Ok(file) = McapFile::from_bytes(name, data.to_vec()) else {
+            return;
+        };
+        let _ = file.info();
+        let _ = file.metadata();
+        let _ = file.attachments();
+        if let Ok(channels) = file.channels() {
+            for ch in &channels {
+                if crate::mcap::image_schema(ch).is_ok() {
+                    if let Ok(mut src) = crate::mcap::McapFrames::new(&file, Some(&ch.topic)) {
+                        while let Ok(Some(_)) = src.next_frame() {}
+                    }
+                }
+            }
+        }
+        for m in file.messages().flatten() {
+            let _ = crate::mcap::decode_calibration(&m.channel, &m.data);
+        }
+    }
+
+    fn record(opcode: u8, body: &[u8]) -> Vec<u8> {
+        let mut r = vec![opcode];
+        r.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        r.extend_from_slice(body);
+        r
+    }
+
+    /// cargo-fuzz (libFuzzer, ASan) input: a chunk record whose compression string declares
+    /// 2^31 bytes; the `mcap` crate reserved them before finding the body too short
+    /// (`out-of-memory (malloc(2155905152))`). Minimised by libFuzzer.
+    const FUZZ_OOM_CHUNK_STRING: &[u8] =
+        include_bytes!("../../fuzz/regressions/oom-chunk-compression-string.mcap");
+
+    /// The same crash minimised by libFuzzer (`-minimize_crash=1`): a header record whose profile
+    /// string declares 3.6 GB in a 4-byte body.
+    const FUZZ_OOM_HEADER_STRING: &[u8] = &[
+        0x89, 0x4d, 0x43, 0x41, 0x50, 0x30, 0x0d, 0x0a, 0x01, 0x04, 0, 0, 0, 0, 0, 0, 0, 0xff,
+        0x7a, 0xd7, 0xd4,
+    ];
+
+    #[test]
+    fn fuzz_regressions_read_without_panic_or_huge_allocation() {
+        read_everything("fuzz.mcap", FUZZ_OOM_HEADER_STRING);
+        let e = check_record_lengths(op::HEADER, &FUZZ_OOM_HEADER_STRING[17..]).expect_err("long");
+        assert_eq!(
+            e,
+            "header profile at byte 0 of the record declares 3570891519 bytes, 0 remain"
+        );
+        // The stored crashing input, and its string lengths rejected by the guard.
+        read_everything("fuzz.mcap", FUZZ_OOM_CHUNK_STRING);
+        let file = McapFile::from_bytes("fuzz.mcap", FUZZ_OOM_CHUNK_STRING.to_vec()).expect("magic");
+        let errors: Vec<String> = file
+            .messages()
+            .filter_map(|m| m.err().map(|e| e.to_string()))
+            .collect();
+        assert!(
+            errors.len() == 1
+                && errors[0].starts_with("mcap fuzz.mcap: chunk record at byte 50: ")
+                && errors[0].contains("declares 2155905152 bytes")
+                && !errors[0].contains('\n'),
+            "{errors:?}"
+        );
+    }
+
+    #[test]
+    fn declared_string_lengths_must_fit_in_the_record() {
+        // Chunk whose compression string declares 2 GiB inside a 40-byte body.
+        let mut body = vec![0u8; 28];
+        body.extend_from_slice(&0x8000_0000u32.to_le_bytes());
+        body.extend_from_slice(b"zstd\0\0\0\0\0\0\0\0");
+        let e = check_record_lengths(op::CHUNK, &body).expect_err("too long");
+        assert_eq!(
+            e,
+            "chunk compression at byte 28 of the record declares 2147483648 bytes, 12 remain"
+        );
+        let mut file = MAGIC.to_vec();
+        let mut header = Vec::new();
+        for s in ["ros2", "x"] {
+            header.extend_from_slice(&(s.len() as u32).to_le_bytes());
+            header.extend_from_slice(s.as_bytes());
+        }
+        file.extend(record(op::HEADER, &header));
+        file.extend(record(op::CHUNK, &body));
+        file.extend(record(op::DATA_END, &[0; 4]));
+        file.extend_from_slice(MAGIC);
+        let f = McapFile::from_bytes("crafted.mcap", file).expect("magic");
+        let e = f
+            .messages()
+            .find_map(|m| m.err())
+            .expect("an error")
+            .to_string();
+        assert!(
+            e.starts_with("mcap crafted.mcap: ") && e.contains("declares 2147483648 bytes"),
+            "{e}"
+        );
+        // A channel whose metadata map holds a key declaring more than the map.
+        let mut ch = vec![1, 0, 1, 0];
+        for s in ["/t", "cdr"] {
+            ch.extend_from_slice(&(s.len() as u32).to_le_bytes());
+            ch.extend_from_slice(s.as_bytes());
+        }
+        ch.extend_from_slice(&8u32.to_le_bytes());
+        ch.extend_from_slice(&u32::MAX.to_le_bytes());
+        ch.extend_from_slice(b"abcd");
+        let e = check_record_lengths(op::CHANNEL, &ch).expect_err("key too long");
+        assert_eq!(
+            e,
+            "channel metadata at byte 21 of the record declares 4294967295 bytes, 4 remain"
+        );
+        // Valid records pass (every record the writer produces).
+        let (bytes, _) = recording(2, "lengths");
+        let mut pos = MAGIC.len();
+        let mut n = 0;
+        while let Ok(Some((opcode, body, next))) = frame_at(&bytes, pos) {
+            check_record_lengths(opcode, body).expect("valid record");
+            n += 1;
+            pos = next;
+        }
+        assert!(n > 5, "{n} records");
+    }
+
+    #[test]
+    fn a_summary_with_an_absurd_string_length_is_ignored() {
+        let (mut bytes, truth) = recording(3, "summary");
+        // The first channel record of the summary section: its topic declares 2^31 bytes.
+        let footer_at = bytes.len() - MAGIC.len() - 29;
+        let mut s = [0u8; 8];
+        s.copy_from_slice(&bytes[footer_at + 9..footer_at + 17]);
+        let mut pos = u64::from_le_bytes(s) as usize;
+        loop {
+            let (opcode, _, next) = frame_at(&bytes, pos).expect("frame").expect("record");
+            if opcode == op::CHANNEL {
+                break;
+            }
+            pos = next;
+        }
+        bytes[pos + 9 + 4..pos + 9 + 8].copy_from_slice(&0x8000_0000u32.to_le_bytes());
+        let file = McapFile::from_bytes("s.mcap", bytes).expect("magic");
+        assert_eq!(file.mode(), ReadMode::Linear);
+        let mut src = crate::mcap::McapFrames::new(&file, Some("/cam")).expect("topic");
+        let mut n = 0;
+        while let Some(f) = src.next_frame().expect("frame") {
+            assert_eq!(f.image, truth[n].image);
+            n += 1;
+        }
+        assert_eq!(n, truth.len());
     }
 }

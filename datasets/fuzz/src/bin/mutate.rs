@@ -4,7 +4,8 @@
 //! under `artifacts/` and counted.
 //!
 //! `cargo run --bin mutate -- SECONDS [SEED]`; `cargo run --bin mutate -- --run FILE...` re-runs
-//! saved inputs with panic messages.
+//! saved inputs with panic messages; `cargo run --bin mutate -- --seeds DIR` writes the seed
+//! recordings into DIR (the libFuzzer seed corpus).
 
 use image::{GrayImage, RgbImage};
 use rand::{Rng, SeedableRng};
@@ -199,6 +200,15 @@ fn main() {
             let data = std::fs::read(p).expect("readable input");
             println!("{p}: {} frames", vservo_datasets_fuzz::fuzz_one(&data));
         }
+        return;
+    }
+    if args.get(1).map(String::as_str) == Some("--seeds") {
+        // Write the seed recordings (the libFuzzer seed corpus) into a directory.
+        let dir = std::path::PathBuf::from(args.get(2).map(String::as_str).unwrap_or("corpus"));
+        std::fs::create_dir_all(&dir).expect("corpus dir");
+        let seeds = seeds(&dir);
+        let total: usize = seeds.iter().map(Vec::len).sum();
+        println!("{} seeds, {total} bytes in {}", seeds.len(), dir.display());
         return;
     }
     let secs: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(60);
