@@ -137,16 +137,33 @@ pub fn run_trial_recorded(
     progress: Option<&ProgressBar>,
     record: Option<&crate::record::RecordOptions>,
 ) -> Result<(RunOutcome, PreAlignLoop)> {
+    let (outcome, lp, recorder) = run_trial_recording(scenario, seed, progress, |lp, taught| {
+        record
+            .map(|r| {
+                crate::record::RunRecorder::create(r, scenario, seed, lp, taught)
+                    .with_context(|| format!("recording {}", r.path.display()))
+            })
+            .transpose()
+    })?;
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
+    Ok((outcome, lp))
+}
+
+/// [`run_trial_keep`] with the recorder made by `start` from the loop and its taught frame
+/// (`None`: no recording); the recorder is handed back unfinished (the full task records
+/// step 2 into the same file).
+pub fn run_trial_recording(
+    scenario: &PreAlignScenario,
+    seed: u64,
+    progress: Option<&ProgressBar>,
+    start: impl FnOnce(&PreAlignLoop, &Frame) -> Result<Option<crate::record::RunRecorder>>,
+) -> Result<(RunOutcome, PreAlignLoop, Option<crate::record::RunRecorder>)> {
     let mut lp = PreAlignLoop::new(scenario.clone(), seed)?;
     let taught_frame = lp.taught_frame()?;
     let first_frame = lp.render_at(&lp.joint_positions()?, 0)?;
-    let mut recorder = match record {
-        Some(r) => Some(
-            crate::record::RunRecorder::create(r, scenario, seed, &lp, &taught_frame)
-                .with_context(|| format!("recording {}", r.path.display()))?,
-        ),
-        None => None,
-    };
+    let mut recorder = start(&lp, &taught_frame)?;
     let initial: Vec<(f64, f64)> = lp
         .arms
         .iter()
@@ -182,9 +199,6 @@ pub fn run_trial_recorded(
             );
             break;
         }
-    }
-    if let Some(r) = recorder {
-        r.finish()?;
     }
     let stops: Vec<String> = lp.arms.iter().filter_map(|a| a.stopped.clone()).collect();
     if !stops.is_empty() {
@@ -289,6 +303,7 @@ pub fn run_trial_recorded(
             plan,
         },
         lp,
+        recorder,
     ))
 }
 
