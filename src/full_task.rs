@@ -385,6 +385,8 @@ pub struct AlignLoop {
     pub start_s: f64,
     /// Why step 2 stopped, when it did.
     pub stopped: Option<String>,
+    /// The fixed and mobile frames of the last step (what [`crate::record`] records).
+    pub last_frames: Option<(Frame, Frame)>,
     /// `converged_steps` once the mean error of the last frames is within the done tolerance.
     done_count: usize,
     /// Errors and commands of the last `converged_steps` frames with every sub-task active.
@@ -602,6 +604,7 @@ impl AlignLoop {
             steps: 0,
             start_s,
             stopped: None,
+            last_frames: None,
             done_count: 0,
             recent_errors: std::collections::VecDeque::new(),
             plug,
@@ -830,6 +833,7 @@ impl AlignLoop {
         let q = qs[self.right].clone();
         let zero = DVector::zeros(q.len());
         let measured = self.features_of(&ff, &fm);
+        self.last_frames = Some((ff, fm));
         let (qdot, scaled, error, feats) = match measured {
             Err(e) => {
                 // A lost feature stops the arm: zero command and a status, never a guess.
@@ -1106,13 +1110,32 @@ pub fn run_full_task(
     seed: u64,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<FullTaskOutcome> {
-    let (step1, mut world) = crate::demo::run_trial_keep(&scenario.step1, seed, progress)?;
+    run_full_task_recorded(scenario, seed, progress, None)
+}
+
+/// [`run_full_task`], recording both steps as MCAP when `record` is given
+/// ([`crate::record::full_task_step1`], [`crate::record::FullTaskRecorder`]).
+pub fn run_full_task_recorded(
+    scenario: &FullTaskScenario,
+    seed: u64,
+    progress: Option<&indicatif::ProgressBar>,
+    record: Option<&crate::record::RecordOptions>,
+) -> Result<FullTaskOutcome> {
+    let (step1, mut world, recorder) =
+        crate::demo::run_trial_recording(&scenario.step1, seed, progress, |lp, taught| {
+            record
+                .map(|r| crate::record::full_task_step1(r, scenario, seed, lp, taught))
+                .transpose()
+        })?;
     let posture_steps = if step1.summary.converged {
         restore_posture(&mut world, 250)?
     } else {
         0
     };
     let mut al = AlignLoop::new(world, scenario.clone())?;
+    let mut recorder = recorder
+        .map(|r| crate::record::FullTaskRecorder::start(r, &al))
+        .transpose()?;
     // Initial relative error: re-created from the step 1 start joints.
     let (ip, ir) = {
         let saved: Vec<DVector<f64>> = al.world.joint_positions()?;
@@ -1145,7 +1168,14 @@ pub fn run_full_task(
                 status = format!("step 2: budget of {} steps exhausted", scenario.max_steps);
                 break;
             }
+            let q_before = match recorder {
+                Some(_) => al.world.joint_positions()?,
+                None => Vec::new(),
+            };
             records.push(al.step()?);
+            if let (Some(r), Some(last)) = (recorder.as_mut(), records.last()) {
+                r.record_step(&al, &q_before, last)?;
+            }
             if let Some(p) = progress {
                 p.inc(1);
             }
@@ -1180,6 +1210,9 @@ pub fn run_full_task(
         .world
         .render_camera(&al.mobile_camera.clone(), &mp, &qs, idx)?;
     let converged = al.done() && status == "ok";
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
     Ok(FullTaskOutcome {
         step1,
         posture_steps,

@@ -547,3 +547,347 @@ pub fn read_run_metadata(file: &vservo_datasets::mcap::McapFile) -> Result<Recor
         image_topic: get("image_topic")?,
     })
 }
+
+/// Clip the infinite line through `p` with direction `d` to the image `[0, w] × [0, h]`
+/// (Liang–Barsky); `None` when the line misses the image.
+fn clip_line(p: [f64; 2], d: [f64; 2], w: f64, h: f64) -> Option<[[f64; 2]; 2]> {
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    for (pk, dk, max) in [(p[0], d[0], w), (p[1], d[1], h)] {
+        if dk.abs() < 1e-12 {
+            if pk < 0.0 || pk > max {
+                return None;
+            }
+            continue;
+        }
+        let (a, b) = ((0.0 - pk) / dk, (max - pk) / dk);
+        lo = lo.max(a.min(b));
+        hi = hi.min(a.max(b));
+    }
+    (lo.is_finite() && hi.is_finite() && lo <= hi).then(|| {
+        [
+            [p[0] + lo * d[0], p[1] + lo * d[1]],
+            [p[0] + hi * d[0], p[1] + hi * d[1]],
+        ]
+    })
+}
+
+/// The annotations of the step-2 features of one object in one camera: the centerline
+/// `u cos θ + v sin θ = ρ` across the image, the terminal point `t = ρ ν + k d` (Eq. 39,
+/// `ν = (cos θ, sin θ)`, `d = (−sin θ, cos θ)`) and the tip point `n`.
+fn object_annotations(
+    ann: &mut ImageAnnotations,
+    t_ns: u64,
+    f: &[f64; 5],
+    size: (u32, u32),
+    color: Color,
+) {
+    let [rho, theta, k, nu, nv] = *f;
+    if !f.iter().all(|v| v.is_finite()) {
+        return;
+    }
+    let (c, s) = (theta.cos(), theta.sin());
+    let foot = [rho * c, rho * s];
+    let d = [-s, c];
+    if let Some([a, b]) = clip_line(foot, d, size.0 as f64, size.1 as f64) {
+        ann.points.push(PointsAnnotation {
+            stamp_ns: t_ns,
+            kind: PointsType::LineList,
+            points: vec![to_foxglove(a[0], a[1]), to_foxglove(b[0], b[1])],
+            outline_color: color,
+            fill_color: Color::default(),
+            thickness: 1.5,
+        });
+    }
+    let term = [foot[0] + k * d[0], foot[1] + k * d[1]];
+    ann.points.push(PointsAnnotation {
+        stamp_ns: t_ns,
+        kind: PointsType::Points,
+        points: vec![to_foxglove(term[0], term[1]), to_foxglove(nu, nv)],
+        outline_color: color,
+        fill_color: color,
+        thickness: 6.0,
+    });
+}
+
+/// Demo name of a full-task scenario's object pair.
+pub fn full_task_demo_name(scenario: &crate::full_task::FullTaskScenario) -> &'static str {
+    match scenario.pair {
+        crate::full_task::ObjectPair::PlugSocket => "plug-socket",
+        crate::full_task::ObjectPair::CupLid => "cup-lid",
+    }
+}
+
+/// The step-1 recorder of `demo plug-socket` / `demo cup-lid`: cameras 0 = the fixed head
+/// camera, 1 = the mobile camera; step 1 is recorded as `demo pre-align` records it, then
+/// [`FullTaskRecorder`] goes on with step 2 in the same file.
+pub fn full_task_step1(
+    opts: &RecordOptions,
+    scenario: &crate::full_task::FullTaskScenario,
+    seed: u64,
+    lp: &PreAlignLoop,
+    taught_frame: &Frame,
+) -> Result<RunRecorder> {
+    let info = RunInfo {
+        demo: full_task_demo_name(scenario).into(),
+        seed,
+        scenario_json: serde_json::to_string(scenario)?,
+        extra: BTreeMap::new(),
+    };
+    let rec = Recorder::create(
+        opts,
+        &info,
+        &[
+            scenario.step1.camera.id.as_str(),
+            scenario.mobile.id.as_str(),
+        ],
+    )
+    .with_context(|| format!("recording {}", opts.path.display()))?;
+    RunRecorder::start(rec, lp, taught_frame)
+}
+
+/// Step 2 of a full-task recording: both cameras' frames
+/// ([`crate::full_task::AlignLoop::last_frames`]), the plug's and socket's lines, terminal and
+/// tip points drawn on each, the 10-entry task error (Eq. 29) and the scaled sub-task errors,
+/// both arms' joint states, the right arm's command (the left arm is held: zero command).
+pub struct FullTaskRecorder {
+    rec: Recorder,
+    step1_steps: usize,
+}
+
+impl FullTaskRecorder {
+    /// Continue the step-1 recording with step 2: the mobile camera's calibration at the start
+    /// of step 2.
+    pub fn start(step1: RunRecorder, al: &crate::full_task::AlignLoop) -> Result<Self> {
+        let mut rec = step1.into_recorder();
+        rec.camera_info(1, &al.mobile_camera, (al.start_s * 1e9) as u64)?;
+        Ok(Self {
+            rec,
+            step1_steps: al.world.step_count,
+        })
+    }
+
+    /// Record the step `al` just did (`q_before`: the joints at its frames).
+    pub fn record_step(
+        &mut self,
+        al: &crate::full_task::AlignLoop,
+        q_before: &[nalgebra::DVector<f64>],
+        r: &crate::full_task::AlignRecord,
+    ) -> Result<()> {
+        let (ff, fm) = al
+            .last_frames
+            .as_ref()
+            .context("recording step 2: the step kept no frames")?;
+        let t = ff.stamp_ns;
+        let names = ["plug_mobile", "socket_mobile", "plug_fixed", "socket_fixed"];
+        let plug = Color::rgb8(40, 220, 40);
+        let socket = Color::rgb8(255, 150, 20);
+        let mut anns = Vec::new();
+        for (cam, frame) in [(0usize, ff), (1, fm)] {
+            let size = frame.image.dimensions();
+            let (p, s) = if cam == 0 { (2, 3) } else { (0, 1) };
+            let mut ann = ImageAnnotations::default();
+            object_annotations(&mut ann, t, &r.features[p], size, plug);
+            object_annotations(&mut ann, t, &r.features[s], size, socket);
+            ann.texts.push(text(
+                t,
+                [10.0, 20.0],
+                format!(
+                    "step 2 [{}] scaled errors {:.2} {:.2} {:.2} {:.2}",
+                    r.active.join(", "),
+                    r.scaled_errors[0],
+                    r.scaled_errors[1],
+                    r.scaled_errors[2],
+                    r.scaled_errors[3]
+                ),
+                Color::rgb8(255, 255, 255),
+            ));
+            anns.push((cam, ann));
+        }
+        let step = self.step1_steps + al.steps - 1;
+        let mut features = serde_json::Map::new();
+        for (n, f) in names.iter().zip(&r.features) {
+            features.insert(n.to_string(), serde_json::json!(f));
+        }
+        let zero: Vec<Vec<f64>> = q_before.iter().map(|q| vec![0.0; q.len()]).collect();
+        let sides: Vec<&str> = al.world.arms.iter().map(|a| a.side.name()).collect();
+        let q: Vec<Vec<f64>> = q_before
+            .iter()
+            .map(|q| q.iter().copied().collect())
+            .collect();
+        let joints = sides
+            .iter()
+            .enumerate()
+            .map(|(k, side)| JointSample {
+                side,
+                q_rad: &q[k],
+                qdot_rad_s: if *side == "right" {
+                    &r.qdot_rad_s
+                } else {
+                    &zero[k]
+                },
+            })
+            .collect();
+        self.rec.record(&StepPayload {
+            t_ns: t,
+            frames: vec![(0, ff), (1, fm)],
+            annotations: anns,
+            features: serde_json::json!({
+                "phase": "step2", "t_s": r.t_s, "step": step,
+                "frame_index": al.world.step_count + al.steps,
+                "active": r.active, "objects": features,
+                "relative_position_mm": r.relative_position_mm,
+                "relative_orientation_deg": r.relative_orientation_deg,
+            }),
+            task_error: serde_json::json!({
+                "phase": "step2", "t_s": r.t_s, "step": step, "error": r.error,
+                "scaled_errors": r.scaled_errors,
+            }),
+            joints,
+        })
+    }
+
+    /// Write the summary and close the file.
+    pub fn finish(self) -> Result<()> {
+        self.rec.finish()
+    }
+}
+
+/// A `demo peg-in-hole` recording (the first trial's adaptive method, phase 2): the 2592 × 2048
+/// grey frames of the magazine camera, its calibration, the rod features (the two edge
+/// segments, the end-face segment, the contour points `y_p1`, `y_p2` (Eq. 9) and the vanishing
+/// point `y_v` (Eq. 8)) as features and annotations, the phase errors, the KR210's joint
+/// states and joint-velocity commands.
+pub struct PegRecorder {
+    rec: Recorder,
+}
+
+fn image_point(p: &vservo_calib::ImagePoint) -> [f64; 2] {
+    [p.u_px, p.v_px]
+}
+
+impl PegRecorder {
+    /// Create the file: metadata, scenario, the camera calibration at t = 0.
+    pub fn create(
+        opts: &RecordOptions,
+        scenario: &crate::peg_in_hole::PegInHoleScenario,
+        seed: u64,
+        camera: &Camera,
+    ) -> Result<Self> {
+        let info = RunInfo {
+            demo: "peg-in-hole".into(),
+            seed,
+            scenario_json: serde_json::to_string(scenario)?,
+            extra: [("method".to_string(), "adaptive".to_string())].into(),
+        };
+        let mut rec = Recorder::create(opts, &info, &["magazine"])
+            .with_context(|| format!("recording {}", opts.path.display()))?;
+        rec.camera_info(0, camera, 0)?;
+        Ok(Self { rec })
+    }
+
+    /// Record one phase-2 step: its frame, what the tracker saw, the step record and the joint
+    /// velocities commanded after it.
+    pub fn record_step(
+        &mut self,
+        step: usize,
+        frame: &Frame,
+        tracked: &vservo_vision::Tracked<vservo_vision::RodFeatures>,
+        r: &crate::peg_in_hole::StepRecord,
+        qdot_rad_s: &[f64],
+    ) -> Result<()> {
+        let t = frame.stamp_ns;
+        let mut ann = ImageAnnotations::default();
+        let green = Color::rgb8(40, 220, 40);
+        let features = match tracked {
+            vservo_vision::Tracked::Tracked(f) => {
+                let mut lines = Vec::new();
+                for l in f.edges.iter().chain(std::iter::once(&f.end_face)) {
+                    for p in &l.extremities {
+                        lines.push(to_foxglove(p.u_px, p.v_px));
+                    }
+                }
+                ann.points.push(PointsAnnotation {
+                    stamp_ns: t,
+                    kind: PointsType::LineList,
+                    points: lines,
+                    outline_color: Color::rgb8(255, 255, 0),
+                    fill_color: Color::default(),
+                    thickness: 3.0,
+                });
+                let mut pts: Vec<[f64; 2]> = f
+                    .contour_points
+                    .iter()
+                    .map(|p| to_foxglove(p.u_px, p.v_px))
+                    .collect();
+                let vp = f.vanishing.point.filter(|_| !f.vanishing.at_infinity);
+                let (w, h) = frame.image.dimensions();
+                let size = (w as f64, h as f64);
+                if let Some(v) = vp
+                    .filter(|v| (0.0..size.0).contains(&v.u_px) && (0.0..size.1).contains(&v.v_px))
+                {
+                    pts.push(to_foxglove(v.u_px, v.v_px));
+                }
+                ann.points.push(PointsAnnotation {
+                    stamp_ns: t,
+                    kind: PointsType::Points,
+                    points: pts,
+                    outline_color: green,
+                    fill_color: green,
+                    thickness: 12.0,
+                });
+                let seg = |l: &vservo_vision::MeLine| {
+                    serde_json::json!({
+                        "extremities_px": [image_point(&l.extremities[0]), image_point(&l.extremities[1])],
+                        "sites": l.sites,
+                    })
+                };
+                serde_json::json!({
+                    "tracked": true,
+                    "contour_px": [image_point(&f.contour_points[0]), image_point(&f.contour_points[1])],
+                    "vanishing_px": vp.map(|v| image_point(&v)),
+                    "vanishing_direction": f.vanishing.direction,
+                    "edges": [seg(&f.edges[0]), seg(&f.edges[1])],
+                    "end_face": seg(&f.end_face),
+                })
+            }
+            vservo_vision::Tracked::Lost { reason } => {
+                serde_json::json!({"tracked": false, "lost": reason.to_string()})
+            }
+        };
+        ann.texts.push(text(
+            t,
+            [20.0, 40.0],
+            format!(
+                "{}: |dy_v| {:.2} px, collinearity {:.2} px, longitudinal {:.2} px",
+                r.phase, r.vanishing_error_px, r.translation_error_px, r.longitudinal_error_px
+            ),
+            Color::rgb8(255, 255, 255),
+        ));
+        self.rec.record(&StepPayload {
+            t_ns: t,
+            frames: vec![(0, frame)],
+            annotations: vec![(0, ann)],
+            features: serde_json::json!({
+                "t_s": r.t_s, "step": step, "phase": r.phase, "rod": features,
+            }),
+            task_error: serde_json::json!({
+                "t_s": r.t_s, "step": step, "phase": r.phase,
+                "vanishing_error_px": r.vanishing_error_px,
+                "translation_error_px": r.translation_error_px,
+                "longitudinal_error_px": r.longitudinal_error_px,
+                "lyapunov": r.lyapunov, "parameter_error": r.parameter_error,
+                "tip_error_mm": r.tip_error_mm, "twist": r.twist,
+            }),
+            joints: vec![JointSample {
+                side: "kr210",
+                q_rad: &r.q_rad,
+                qdot_rad_s,
+            }],
+        })
+    }
+
+    /// Write the summary and close the file.
+    pub fn finish(self) -> Result<()> {
+        self.rec.finish()
+    }
+}
