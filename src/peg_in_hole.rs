@@ -86,9 +86,10 @@ impl Default for PegInHoleScenario {
             name: "peg-in-hole".into(),
             layout: PegInHoleLayout::default(),
             servo: UncalibratedConfig {
-                threshold_transl_px: 0.5,
                 max_linear_m_s: 0.03,
                 max_angular_rad_s: 0.03,
+                width_gain_per_s: 1.0,
+                threshold_width_px: 0.01,
                 ..UncalibratedConfig::default()
             },
             dt_s: 0.05,
@@ -571,6 +572,7 @@ fn run_method(
     q0: &DVector<f64>,
     seed: u64,
     progress: Option<&indicatif::ProgressBar>,
+    mut recorder: Option<&mut crate::record::PegRecorder>,
 ) -> Result<MethodOutcome> {
     let s = &world.scenario;
     let chain = &world.chain;
@@ -727,6 +729,16 @@ fn run_method(
             twist: std::array::from_fn(|i| twist[i]),
             q_rad: q.iter().copied().collect(),
         });
+        if let (Some(r), Some(last)) = (recorder.as_mut(), records.last()) {
+            // The joint velocities this frame's twist is commanded as (zero on the last frame).
+            let qd: Vec<f64> = match stop {
+                Some(_) => vec![0.0; q.len()],
+                None => twist_to_joint_velocities(chain, &q, &twist, 1e-3)
+                    .map(|v| v.iter().copied().collect())
+                    .unwrap_or_else(|_| vec![0.0; q.len()]),
+            };
+            r.record_step(k, &frame, &tracked, last, &qd)?;
+        }
         if let Some(r) = stop {
             match r {
                 Ok(()) => {
@@ -859,9 +871,28 @@ fn ibvs_twist(
 pub fn sample_targets(world: &PegInHoleWorld) -> Result<AlignmentTargets> {
     let frame = world.render_frame(&world.world_from_om, 0, 0)?;
     let mut tracker = RodTracker::new(RodParams::default())?;
-    let Tracked::Tracked(f) = tracker.init_auto(&frame)? else {
+    let Tracked::Tracked(mut f) = tracker.init_auto(&frame)? else {
         bail!("desired features at O_m: the rod tracker found no rod");
     };
+    // The moving-edge state after the automatic initialisation is not the one the servo ends
+    // in: the contour points move by a few 0.01 px over the first tracked frames (0.047 px of
+    // rod width, 1.3 mm along the viewing ray), so the targets are read once the tracker has
+    // settled on the O_m frame (changes below 1e-4 px, at most 200 frames).
+    for _ in 0..200 {
+        let Tracked::Tracked(g) = tracker.track(&frame)? else {
+            bail!("desired features at O_m: the rod tracker lost the rod on a still frame");
+        };
+        let moved = (0..2)
+            .map(|i| {
+                (g.contour_points[i].u_px - f.contour_points[i].u_px)
+                    .hypot(g.contour_points[i].v_px - f.contour_points[i].v_px)
+            })
+            .fold(0.0, f64::max);
+        f = g;
+        if moved < 1e-4 {
+            break;
+        }
+    }
     let img = rod_image(&f);
     let vp = img
         .vanishing_px
@@ -883,6 +914,18 @@ pub fn run_trial(
     with_ibvs: bool,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<TrialOutcome> {
+    run_trial_recorded(world, targets, seed, with_ibvs, progress, None)
+}
+
+/// [`run_trial`], recording the adaptive method's phase 2 into `recorder` when given.
+pub fn run_trial_recorded(
+    world: &PegInHoleWorld,
+    targets: &AlignmentTargets,
+    seed: u64,
+    with_ibvs: bool,
+    progress: Option<&indicatif::ProgressBar>,
+    recorder: Option<&mut crate::record::PegRecorder>,
+) -> Result<TrialOutcome> {
     let s = &world.scenario;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let e_tip = rng.gen_range(-s.layout.plate_tip_error_max_m..s.layout.plate_tip_error_max_m);
@@ -903,6 +946,7 @@ pub fn run_trial(
         &world.q_approach,
         seed,
         progress,
+        recorder,
     )?;
     let ibvs = if with_ibvs {
         run_method(
@@ -915,6 +959,7 @@ pub fn run_trial(
             &world.q_approach,
             seed,
             progress,
+            None,
         )?
     } else {
         MethodOutcome {
@@ -1066,6 +1111,18 @@ pub fn demo_peg_in_hole(
     seed: u64,
     trials: usize,
 ) -> Result<PegInHoleSummary> {
+    demo_peg_in_hole_recorded(scenario, out, seed, trials, None)
+}
+
+/// [`demo_peg_in_hole`], recording the first trial's adaptive phase 2 as MCAP when `record` is
+/// given ([`crate::record::PegRecorder`]).
+pub fn demo_peg_in_hole_recorded(
+    scenario: &PegInHoleScenario,
+    out: &Path,
+    seed: u64,
+    trials: usize,
+    record: Option<&crate::record::RecordOptions>,
+) -> Result<PegInHoleSummary> {
     if trials == 0 {
         bail!("--trials must be at least 1");
     }
@@ -1077,6 +1134,11 @@ pub fn demo_peg_in_hole(
     let workers = scenario.threads.clamp(1, trials);
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results = std::sync::Mutex::new(Vec::new());
+    let recorder = std::sync::Mutex::new(
+        record
+            .map(|r| crate::record::PegRecorder::create(r, scenario, seed, &world.camera))
+            .transpose()?,
+    );
     std::thread::scope(|scope| {
         for _ in 0..workers {
             scope.spawn(|| loop {
@@ -1084,13 +1146,21 @@ pub fn demo_peg_in_hole(
                 if i >= trials {
                     break;
                 }
-                let r = run_trial(
+                let mut rec = match i {
+                    0 => recorder.lock().ok().and_then(|mut g| g.take()),
+                    _ => None,
+                };
+                let r = run_trial_recorded(
                     &world,
                     &targets,
                     seed + i as u64,
                     i < scenario.ibvs_trials,
                     Some(&bar),
+                    rec.as_mut(),
                 );
+                if let (Some(rec), Ok(mut g)) = (rec, recorder.lock()) {
+                    *g = Some(rec);
+                }
                 if let Ok(o) = &r {
                     let line = |m: &MethodOutcome| {
                         format!(
@@ -1123,6 +1193,12 @@ pub fn demo_peg_in_hole(
             });
         }
     });
+    if let Some(r) = recorder
+        .into_inner()
+        .map_err(|_| anyhow!("a trial thread panicked"))?
+    {
+        r.finish()?;
+    }
     let mut results = results
         .into_inner()
         .map_err(|_| anyhow!("a trial thread panicked"))?;

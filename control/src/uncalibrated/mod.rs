@@ -51,6 +51,6 @@ pub use model::{
 };
 pub use servo::{
     collinearity_error, longitudinal_error, scale_twist, twist_to_joint_velocities,
-    vanishing_error, AlignmentPhase, AlignmentTargets, RodImage, RodModel, ServoStatus, ServoStep,
-    StopReason, UncalibratedConfig, UncalibratedServo,
+    vanishing_error, width_error, AlignmentPhase, AlignmentTargets, RodImage, RodModel,
+    ServoStatus, ServoStep, StopReason, UncalibratedConfig, UncalibratedServo,
 };

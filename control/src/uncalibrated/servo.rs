@@ -79,6 +79,14 @@ pub struct UncalibratedConfig {
     pub max_linear_m_s: f64,
     /// ... and this angular speed, rad/s.
     pub max_angular_rad_s: f64,
+    /// Gain of the width (depth) term, 1/s; 0 = the paper's law alone. See
+    /// [`width_error`] and [`UncalibratedServo::step`]: a deviation from the paper, added to
+    /// the collinearity and longitudinal phases because the along-ray depth of the tip is seen
+    /// only through the rod's image width, a mode that Eq. 12 converges about 10⁴ times slower
+    /// than the others (hours at the paper's gains).
+    pub width_gain_per_s: f64,
+    /// With the width term on, longitudinal → aligned also needs `|Δw|` below this, px.
+    pub threshold_width_px: f64,
 }
 
 impl Default for UncalibratedConfig {
@@ -109,6 +117,8 @@ impl Default for UncalibratedConfig {
             min_conditioning: 1e-6,
             max_linear_m_s: 0.1,
             max_angular_rad_s: 0.2,
+            width_gain_per_s: 0.0,
+            threshold_width_px: 0.01,
         }
     }
 }
@@ -135,6 +145,13 @@ impl UncalibratedConfig {
         pos("max_linear_m_s", self.max_linear_m_s)?;
         pos("max_angular_rad_s", self.max_angular_rad_s)?;
         pos("min_conditioning", self.min_conditioning)?;
+        pos("threshold_width_px", self.threshold_width_px)?;
+        if !(self.width_gain_per_s.is_finite() && self.width_gain_per_s >= 0.0) {
+            return Err(ControlError::InvalidInput {
+                what: "UncalibratedConfig::width_gain_per_s".into(),
+                problem: format!("{} must be finite and >= 0", self.width_gain_per_s),
+            });
+        }
         if self.window == 0 || self.sample_every_steps == 0 {
             return Err(ControlError::InvalidInput {
                 what: "UncalibratedConfig::window / sample_every_steps".into(),
@@ -298,6 +315,8 @@ pub struct ServoStep {
     pub collinearity_error_px: f64,
     /// `max_i |Δy_pi|` (Eq. 9), px.
     pub longitudinal_error_px: f64,
+    /// Width error `Δw` ([`width_error`]), px.
+    pub width_error_px: f64,
 }
 
 /// `Δy_v = y_v − y_vdes` (Eq. 8).
@@ -321,6 +340,35 @@ pub fn collinearity_error(
     }
     let t = d / n;
     diff - t * t.dot(&diff)
+}
+
+/// Unit normal of the desired edge line through `y_vdes` and `y_pdi` (`None` when they
+/// coincide); the normals of both lines point the same way.
+fn desired_line_normal(i: usize, targets: &AlignmentTargets) -> Option<Vector2<f64>> {
+    let d = |k: usize| {
+        let d = targets.contour_px[k] - targets.vanishing_px;
+        let n = d.norm();
+        (n > 0.0).then(|| Vector2::new(-d.y, d.x) / n)
+    };
+    let n0 = d(0)?;
+    let ni = d(i)?;
+    Some(if ni.dot(&n0) < 0.0 { -ni } else { ni })
+}
+
+/// The width error `Δw = n₁ᵀ Δy_d1 − n₂ᵀ Δy_d2`, px: how much farther apart the contour points
+/// are, across the desired edge lines (`n_i` their normals), than the desired edges at the
+/// same place along the rod. The desired edges meet at `y_vdes`, so `Δw` does not change when
+/// the rod slides along its axis at the desired attitude; it is the (only) image of the tip's
+/// displacement along the viewing ray (about 0.034 px per mm at 1.1 m for the 16 mm rod).
+/// Not in the paper (see [`UncalibratedConfig::width_gain_per_s`]). NaN when a desired line is
+/// degenerate.
+pub fn width_error(contour_px: &[Vector2<f64>; 2], targets: &AlignmentTargets) -> f64 {
+    let e = |i: usize| {
+        desired_line_normal(i, targets).map_or(f64::NAN, |n| {
+            n.dot(&(contour_px[i] - targets.contour_px[i]))
+        })
+    };
+    e(0) - e(1)
 }
 
 /// `Δy_pi = y_pi − y_pdi` (Eq. 9).
@@ -417,6 +465,7 @@ impl UncalibratedServo {
             vanishing_error_px: v,
             collinearity_error_px: c,
             longitudinal_error_px: l,
+            width_error_px: f64::NAN,
         }
     }
 
@@ -448,6 +497,9 @@ impl UncalibratedServo {
         let long = (0..2)
             .map(|i| longitudinal_error(&img.contour_px[i], i, &self.targets).norm())
             .fold(0.0, f64::max);
+        let dw = width_error(&img.contour_px, &self.targets);
+        let width_ok =
+            self.config.width_gain_per_s == 0.0 || dw.abs() < self.config.threshold_width_px;
         // Bad measurements stop the arm.
         let (w, h) = (
             f64::from(self.config.image_width_px),
@@ -484,7 +536,9 @@ impl UncalibratedServo {
                 AlignmentPhase::Collinearity if coll < self.config.threshold_transl_px => {
                     AlignmentPhase::Longitudinal
                 }
-                AlignmentPhase::Longitudinal if long < self.config.threshold_longitudinal_px => {
+                AlignmentPhase::Longitudinal
+                    if long < self.config.threshold_longitudinal_px && width_ok =>
+                {
                     AlignmentPhase::Aligned
                 }
                 _ => break,
@@ -501,6 +555,7 @@ impl UncalibratedServo {
                 vanishing_error_px: vp_err,
                 collinearity_error_px: coll,
                 longitudinal_error_px: long,
+                width_error_px: dw,
             };
         }
         // The active features and their errors (Eq. 10, 11).
@@ -571,6 +626,9 @@ impl UncalibratedServo {
         for &(k, y, dy) in &active {
             twist += self.estimators[k].control_term(base_from_ee, &y, &dy, gains.k1);
         }
+        if self.config.width_gain_per_s > 0.0 && self.phase != AlignmentPhase::Attitude {
+            twist += self.width_term(base_from_ee, &img, dw);
+        }
         let twist = scale_twist(
             &twist,
             self.config.max_linear_m_s,
@@ -592,7 +650,42 @@ impl UncalibratedServo {
             vanishing_error_px: vp_err,
             collinearity_error_px: coll,
             longitudinal_error_px: long,
+            width_error_px: dw,
         }
+    }
+
+    /// The width term (not in the paper): the translation `v = −k_w Ĵ_wᵀ Δw / |Ĵ_w|²` along
+    /// the estimated gradient of the width error, `Ĵ_w = n₁ᵀ L̂₁ − n₂ᵀ L̂₂` (translation
+    /// columns), `L̂_i = Â_i / ĉ_zi` the estimated interaction matrix of contour point `i`
+    /// (Eq. 6 and 4 with `M̂_i`). `Ĵ_w` points about along the viewing ray of the tip, where Eq.
+    /// 12 barely moves the rod; an error of its direction (a wrong `M̂`) moves the points
+    /// sideways, which Eq. 12 then corrects. Zero when `Δw` or the gradient is unusable.
+    fn width_term(&self, base_from_ee: &Isometry3<f64>, img: &RodImage, dw: f64) -> Vector6<f64> {
+        let mut j = Vector3::zeros();
+        for i in 0..2 {
+            let (Some(n), est) = (
+                desired_line_normal(i, &self.targets),
+                &self.estimators[i + 1],
+            ) else {
+                return Vector6::zeros();
+            };
+            let a = super::model::a_matrix(
+                &est.m_hat(),
+                &est.feature,
+                base_from_ee,
+                &img.contour_px[i],
+            );
+            let z = est.depth_hat(base_from_ee);
+            let row = n.transpose() * a.fixed_columns::<3>(0) / z;
+            let sign = if i == 0 { 1.0 } else { -1.0 };
+            j += row.transpose() * sign;
+        }
+        let n2 = j.norm_squared();
+        if !(dw.is_finite() && n2.is_finite() && n2 > 0.0) {
+            return Vector6::zeros();
+        }
+        let v = -j * (self.config.width_gain_per_s * dw / n2);
+        Vector6::new(v.x, v.y, v.z, 0.0, 0.0, 0.0)
     }
 
     /// The update law Eq. 15 for the features of the last [`Self::step`], with the twist the
