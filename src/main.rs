@@ -152,6 +152,15 @@ struct RunArgs {
     /// is executed for one camera period, then the loop waits for rest).
     #[arg(long)]
     no_settle: bool,
+    /// Record the run as MCAP to this file (default: run.mcap in the run folder).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Do not write run.mcap.
+    #[arg(long)]
+    no_record: bool,
+    /// How recorded frames are stored: raw (bit-exact), png (lossless) or jpeg (lossy).
+    #[arg(long, value_enum, default_value_t = FramesArg::Raw)]
+    frames: FramesArg,
 }
 
 #[derive(Args)]
@@ -214,7 +223,8 @@ struct DemoArgs {
     /// Print the scenario as JSON and exit.
     #[arg(long)]
     print_scenario: bool,
-    /// Record the run as MCAP to this file (default: run.mcap in the run folder; pre-align only).
+    /// Record the run as MCAP to this file (default: run.mcap in the run folder; with --trials,
+    /// the first trial; plug-socket / cup-lid record single runs only).
     #[arg(long)]
     record: Option<PathBuf>,
     /// Do not write run.mcap.
@@ -320,6 +330,26 @@ struct TrackLineArgs {
     params: Option<PathBuf>,
 }
 
+/// The recording of a demo: `--record FILE` (default `run.mcap` in the run folder) unless
+/// `--no-record`, frames as `--frames`.
+fn demo_record_options(
+    a: &DemoArgs,
+    out: &std::path::Path,
+) -> Option<vservo::record::RecordOptions> {
+    (!a.no_record).then(|| vservo::record::RecordOptions {
+        path: a.record.clone().unwrap_or_else(|| out.join("run.mcap")),
+        frames: frame_compression(a.frames),
+    })
+}
+
+fn frame_compression(f: FramesArg) -> vservo_datasets::mcap::FrameCompression {
+    match f {
+        FramesArg::Raw => vservo_datasets::mcap::FrameCompression::Raw,
+        FramesArg::Png => vservo_datasets::mcap::FrameCompression::Png,
+        FramesArg::Jpeg => vservo_datasets::mcap::FrameCompression::Jpeg,
+    }
+}
+
 fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
@@ -341,7 +371,17 @@ fn run() -> Result<()> {
                 .out
                 .clone()
                 .unwrap_or_else(|| run_folder::default_run_dir("peg-in-hole"));
-            let s = vservo::peg_in_hole::demo_peg_in_hole(&scenario, &out, a.seed, a.trials)?;
+            let record = demo_record_options(&a, &out);
+            let s = vservo::peg_in_hole::demo_peg_in_hole_recorded(
+                &scenario,
+                &out,
+                a.seed,
+                a.trials,
+                record.as_ref(),
+            )?;
+            if let Some(r) = &record {
+                println!("recording: {}", r.path.display());
+            }
             println!(
                 "{}: trials={} adaptive: converged={}/{} inserted={}/{} min_clearance={:.3}mm | ibvs (coarse calibration): converged={}/{} inserted={}/{} min_clearance={:.3}mm | first trial status={}",
                 s.scenario, s.trials,
@@ -406,8 +446,17 @@ fn run() -> Result<()> {
                 (scenario.step1.control.max_steps + scenario.max_steps) as u64,
             )
             .with_prefix(demo_name);
-            let outcome = vservo::full_task::run_full_task(&scenario, a.seed, Some(&bar))?;
+            let record = demo_record_options(&a, &out);
+            let outcome = vservo::full_task::run_full_task_recorded(
+                &scenario,
+                a.seed,
+                Some(&bar),
+                record.as_ref(),
+            )?;
             bar.finish_and_clear();
+            if let Some(r) = &record {
+                println!("recording: {}", r.path.display());
+            }
             let s = vservo::full_task::write_full_task_folder(&out, &scenario, a.seed, &outcome)?;
             println!(
                 "{}: converged={} steps={} sim_time={:.2}s position_error_mm=[{:.3}, {:.3}, {:.3}] orientation_error_deg=[{:.3}, {:.3}, {:.3}] switches={:?} status={}",
@@ -592,6 +641,11 @@ fn run() -> Result<()> {
             a.seed,
             a.safety.as_deref(),
             !a.no_settle,
+            // An empty path: run.mcap in the run folder (chosen by cli_run).
+            (!a.no_record).then(|| vservo::record::RecordOptions {
+                path: a.record.clone().unwrap_or_default(),
+                frames: frame_compression(a.frames),
+            }),
         ),
         Command::RsiTiming(a) => vservo::run::cli_rsi_timing(a.cycles),
         Command::TrackLine(a) => {

@@ -343,11 +343,32 @@ impl RunRecorder {
         lp: &PreAlignLoop<R>,
         taught_frame: &Frame,
     ) -> Result<Self> {
+        Self::create_with(
+            opts,
+            "pre-align",
+            BTreeMap::new(),
+            scenario,
+            seed,
+            lp,
+            taught_frame,
+        )
+    }
+
+    /// [`RunRecorder::create`] with another demo name (`run`) and more metadata entries.
+    pub fn create_with<R>(
+        opts: &RecordOptions,
+        demo: &str,
+        extra: BTreeMap<String, String>,
+        scenario: &PreAlignScenario,
+        seed: u64,
+        lp: &PreAlignLoop<R>,
+        taught_frame: &Frame,
+    ) -> Result<Self> {
         let info = RunInfo {
-            demo: "pre-align".into(),
+            demo: demo.into(),
             seed,
             scenario_json: serde_json::to_string(scenario)?,
-            extra: BTreeMap::new(),
+            extra,
         };
         let rec = Recorder::create(opts, &info, &[scenario.camera.id.as_str()])?;
         Self::start(rec, lp, taught_frame)

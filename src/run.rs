@@ -115,6 +115,8 @@ pub struct RunOptions {
     pub fake_rsi: FakeKukaConfig,
     /// Faults of the fake MotoROS controller.
     pub fake_motoros: FakeMotorosConfig,
+    /// Record the run as MCAP ([`crate::record::RunRecorder`], demo `run`).
+    pub record: Option<crate::record::RecordOptions>,
 }
 
 impl Default for RunOptions {
@@ -125,6 +127,7 @@ impl Default for RunOptions {
             settle: true,
             fake_rsi: FakeKukaConfig::default(),
             fake_motoros: FakeMotorosConfig::default(),
+            record: None,
         }
     }
 }
@@ -277,7 +280,7 @@ pub fn run_with_robot(
         }
     };
     let mut lp = lp.with_robots(robots)?;
-    let outcome = drive(&mut lp, scenario, seed, progress, interrupt);
+    let outcome = drive(&mut lp, scenario, seed, progress, interrupt, opts);
     // The drivers stop (ramp to rest, stop element / STOP_TRAJ_MODE) when the loop is dropped.
     let mut reply_ns = Vec::new();
     for a in &lp.arms {
@@ -335,9 +338,25 @@ fn drive<R: SteppedRobot>(
     seed: u64,
     progress: Option<&ProgressBar>,
     interrupt: Option<&AtomicBool>,
+    opts: &RunOptions,
 ) -> Result<RunOutcome> {
     let taught_frame = lp.taught_frame()?;
     let first_frame = lp.render_at(&lp.joint_positions()?, 0)?;
+    let mut recorder = match &opts.record {
+        Some(r) => Some(
+            crate::record::RunRecorder::create_with(
+                r,
+                "run",
+                [("robot".to_string(), format!("{:?}", opts.robot))].into(),
+                scenario,
+                seed,
+                lp,
+                &taught_frame,
+            )
+            .with_context(|| format!("recording {}", r.path.display()))?,
+        ),
+        None => None,
+    };
     let initial: Vec<(f64, f64)> = lp
         .arms
         .iter()
@@ -350,8 +369,18 @@ fn drive<R: SteppedRobot>(
             status = "interrupted (Ctrl-C): robots stopped".into();
             break;
         }
-        let rec = match lp.step() {
-            Ok(r) => r,
+        let step = lp.step_count;
+        let stepped = match lp.next_frame() {
+            Ok(f) => lp.step_on_frame(f.as_ref()).map(|r| (f, r)),
+            Err(e) => Err(e),
+        };
+        let rec = match stepped {
+            Ok((f, r)) => {
+                if let Some(w) = recorder.as_mut() {
+                    w.record_step(step, f.as_ref().unwrap_or(&first_frame), &r)?;
+                }
+                r
+            }
             Err(e) => {
                 for a in &mut lp.arms {
                     let _ = a.robot.stop();
@@ -377,6 +406,9 @@ fn drive<R: SteppedRobot>(
     }
     for a in &mut lp.arms {
         let _ = a.robot.stop();
+    }
+    if let Some(r) = recorder {
+        r.finish()?;
     }
     let stops: Vec<String> = lp.arms.iter().filter_map(|a| a.stopped.clone()).collect();
     if !stops.is_empty() {
@@ -469,6 +501,7 @@ pub fn cli_run(
     seed: u64,
     safety: Option<&std::path::Path>,
     settle: bool,
+    record: Option<crate::record::RecordOptions>,
 ) -> Result<()> {
     let robot: RobotUrl = robot.parse()?;
     let scenario = PreAlignScenario::by_name_or_file(scenario)?;
@@ -483,15 +516,23 @@ pub fn cli_run(
         }
         None => SafetyConfig::default(),
     };
+    let out = out
+        .map(std::path::Path::to_path_buf)
+        .unwrap_or_else(|| crate::run_folder::default_run_dir("run"));
+    // A recording without a file name goes into the run folder.
+    let record = record.map(|mut r| {
+        if r.path.as_os_str().is_empty() {
+            r.path = out.join("run.mcap");
+        }
+        r
+    });
     let opts = RunOptions {
         robot,
         safety,
         settle,
+        record,
         ..RunOptions::default()
     };
-    let out = out
-        .map(std::path::Path::to_path_buf)
-        .unwrap_or_else(|| crate::run_folder::default_run_dir("run"));
     let interrupt: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
     // A second handler cannot be installed in the same process; then Ctrl-C just kills it.
     let _ = ctrlc::set_handler(move || interrupt.store(true, Ordering::SeqCst));
