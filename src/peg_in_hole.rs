@@ -86,9 +86,10 @@ impl Default for PegInHoleScenario {
             name: "peg-in-hole".into(),
             layout: PegInHoleLayout::default(),
             servo: UncalibratedConfig {
-                threshold_transl_px: 0.5,
                 max_linear_m_s: 0.03,
                 max_angular_rad_s: 0.03,
+                width_gain_per_s: 1.0,
+                threshold_width_px: 0.01,
                 ..UncalibratedConfig::default()
             },
             dt_s: 0.05,
@@ -870,9 +871,28 @@ fn ibvs_twist(
 pub fn sample_targets(world: &PegInHoleWorld) -> Result<AlignmentTargets> {
     let frame = world.render_frame(&world.world_from_om, 0, 0)?;
     let mut tracker = RodTracker::new(RodParams::default())?;
-    let Tracked::Tracked(f) = tracker.init_auto(&frame)? else {
+    let Tracked::Tracked(mut f) = tracker.init_auto(&frame)? else {
         bail!("desired features at O_m: the rod tracker found no rod");
     };
+    // The moving-edge state after the automatic initialisation is not the one the servo ends
+    // in: the contour points move by a few 0.01 px over the first tracked frames (0.047 px of
+    // rod width, 1.3 mm along the viewing ray), so the targets are read once the tracker has
+    // settled on the O_m frame (changes below 1e-4 px, at most 200 frames).
+    for _ in 0..200 {
+        let Tracked::Tracked(g) = tracker.track(&frame)? else {
+            bail!("desired features at O_m: the rod tracker lost the rod on a still frame");
+        };
+        let moved = (0..2)
+            .map(|i| {
+                (g.contour_points[i].u_px - f.contour_points[i].u_px)
+                    .hypot(g.contour_points[i].v_px - f.contour_points[i].v_px)
+            })
+            .fold(0.0, f64::max);
+        f = g;
+        if moved < 1e-4 {
+            break;
+        }
+    }
     let img = rod_image(&f);
     let vp = img
         .vanishing_px
