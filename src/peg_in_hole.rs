@@ -93,7 +93,7 @@ impl Default for PegInHoleScenario {
                 ..UncalibratedConfig::default()
             },
             dt_s: 0.05,
-            max_servo_steps: 400,
+            max_servo_steps: 600,
             approach_retract_m: 0.03,
             approach_rotation_deg: [0.8, -0.6, 0.5],
             intrinsics_error_max: 0.10,

@@ -160,7 +160,18 @@ fn run(
     dt: f64,
     max_steps: usize,
 ) -> Run {
-    let cfg = test_config();
+    run_cfg(test_config(), s, m0, adapt, pose0, dt, max_steps)
+}
+
+fn run_cfg(
+    cfg: UncalibratedConfig,
+    s: &Setup,
+    m0: &Matrix3x4<f64>,
+    adapt: bool,
+    pose0: Isometry3<f64>,
+    dt: f64,
+    max_steps: usize,
+) -> Run {
     let mut servo = UncalibratedServo::new(cfg, m0, &s.rod, targets(s)).unwrap();
     let mut pose = pose0;
     let mut switches = Vec::new();
@@ -463,4 +474,92 @@ fn non_finite_update_inputs_are_rejected_and_config_is_validated() {
     .unwrap();
     let back = chain.jacobian(&q).unwrap() * qd;
     assert!((back - Vector6::new(0.1, 0.0, 0.0, 0.0, 0.0, 0.05)).norm() < 1e-9);
+}
+
+fn ray_of_tip(s: &Setup) -> Vector3<f64> {
+    let tip = s.desired * nalgebra::Point3::origin();
+    (tip.coords - cam_from_base().inverse().translation.vector).normalize()
+}
+
+/// The width error (not in the paper) is zero when the rod slides along its axis at the
+/// desired pose, and its gradient `Ĵ_w` with the true `M` matches central differences of the
+/// width error of the projected points and points along the viewing ray of the tip.
+#[test]
+fn width_error_and_its_gradient_match_the_projected_rod() {
+    let s = setup();
+    let t = targets(&s);
+    let slide = |d: f64| s.desired * Isometry3::translation(0.0, 0.0, d);
+    for d in [-0.05, -0.01, 0.02, 0.1] {
+        let w = width_error(&image(&s, &slide(d)).contour_px, &t);
+        assert!(w.abs() < 1e-6, "slide {d}: {w}");
+    }
+    let servo = UncalibratedServo::new(test_config(), &s.m_true, &s.rod, t).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(81);
+    let ray = ray_of_tip(&s);
+    for _ in 0..20 {
+        let pose = start(
+            &s,
+            Vector3::new(
+                rng.gen_range(-0.01..0.01),
+                rng.gen_range(-0.01..0.01),
+                rng.gen_range(-0.01..0.01),
+            ),
+            Vector3::new(1.0, -1.0, 0.5),
+            rng.gen_range(0.0..0.5),
+        );
+        let j = servo.width_gradient(&pose, &image(&s, &pose)).unwrap();
+        let h = 1e-5;
+        for k in 0..3 {
+            let mut e = Vector3::zeros();
+            e[k] = h;
+            let at = |sgn: f64| {
+                let p = Translation3::from(e * sgn) * pose;
+                width_error(&image(&s, &p).contour_px, &t)
+            };
+            let fd = (at(1.0) - at(-1.0)) / (2.0 * h);
+            assert!((fd - j[k]).abs() < 1e-3 * j.norm(), "{k}: {fd} vs {}", j[k]);
+        }
+        // about 38 px/m, nearly along the ray
+        assert!(j.norm() > 30.0 && j.norm() < 50.0, "{}", j.norm());
+        assert!(j.dot(&ray).abs() / j.norm() > 0.95, "{j} vs ray {ray}");
+    }
+}
+
+/// With the coarse `M` and the adaptive law, a 2 mm start error along the viewing ray stays with
+/// the paper's law alone (the width mode), and the width term removes it.
+#[test]
+fn width_term_converges_the_tip_along_the_viewing_ray() {
+    let s = setup();
+    let mut rng = ChaCha8Rng::seed_from_u64(82);
+    let m0 = coarse_m(&mut rng);
+    let pose0 = start(
+        &s,
+        Vector3::new(0.02, -0.015, 0.01),
+        Vector3::new(1.0, 2.0, -0.5),
+        1.0,
+    );
+    let ray = ray_of_tip(&s);
+    let along = |p: &Isometry3<f64>| {
+        let tip = |q: &Isometry3<f64>| q * nalgebra::Point3::origin();
+        (tip(p) - tip(&s.desired)).dot(&ray) * 1e3
+    };
+    let paper = run(&s, &m0, true, pose0, 0.01, 6000);
+    let cfg = UncalibratedConfig {
+        width_gain_per_s: 1.0,
+        ..UncalibratedConfig::default()
+    };
+    let with_width = run_cfg(cfg, &s, &m0, true, pose0, 0.01, 6000);
+    eprintln!(
+        "paper law: {:?} after {:.2} s, along ray {:.3} mm; with the width term: {:?} after {:.2} s, along ray {:.3} mm, tip error {:.3} mm",
+        paper.status,
+        paper.t_s,
+        along(&paper.final_pose),
+        with_width.status,
+        with_width.t_s,
+        along(&with_width.final_pose),
+        tip_error_mm(&s, &with_width.final_pose)
+    );
+    assert_eq!(with_width.status, ServoStatus::Aligned);
+    assert!(along(&paper.final_pose).abs() > 1.0);
+    assert!(along(&with_width.final_pose).abs() < 0.3);
 }

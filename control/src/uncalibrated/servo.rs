@@ -654,40 +654,6 @@ impl UncalibratedServo {
         }
     }
 
-    /// The width term (not in the paper): the translation `v = −k_w Ĵ_wᵀ Δw / |Ĵ_w|²` along
-    /// the estimated gradient of the width error, `Ĵ_w = n₁ᵀ L̂₁ − n₂ᵀ L̂₂` (translation
-    /// columns), `L̂_i = Â_i / ĉ_zi` the estimated interaction matrix of contour point `i`
-    /// (Eq. 6 and 4 with `M̂_i`). `Ĵ_w` points about along the viewing ray of the tip, where Eq.
-    /// 12 barely moves the rod; an error of its direction (a wrong `M̂`) moves the points
-    /// sideways, which Eq. 12 then corrects. Zero when `Δw` or the gradient is unusable.
-    fn width_term(&self, base_from_ee: &Isometry3<f64>, img: &RodImage, dw: f64) -> Vector6<f64> {
-        let mut j = Vector3::zeros();
-        for i in 0..2 {
-            let (Some(n), est) = (
-                desired_line_normal(i, &self.targets),
-                &self.estimators[i + 1],
-            ) else {
-                return Vector6::zeros();
-            };
-            let a = super::model::a_matrix(
-                &est.m_hat(),
-                &est.feature,
-                base_from_ee,
-                &img.contour_px[i],
-            );
-            let z = est.depth_hat(base_from_ee);
-            let row = n.transpose() * a.fixed_columns::<3>(0) / z;
-            let sign = if i == 0 { 1.0 } else { -1.0 };
-            j += row.transpose() * sign;
-        }
-        let n2 = j.norm_squared();
-        if !(dw.is_finite() && n2.is_finite() && n2 > 0.0) {
-            return Vector6::zeros();
-        }
-        let v = -j * (self.config.width_gain_per_s * dw / n2);
-        Vector6::new(v.x, v.y, v.z, 0.0, 0.0, 0.0)
-    }
-
     /// The update law Eq. 15 for the features of the last [`Self::step`], with the twist the
     /// robot executed over `dt_s` (after its own scaling); stores a window sample every
     /// `sample_every_steps` steps. Does nothing when the last step was not `Running`.
@@ -745,6 +711,50 @@ impl UncalibratedServo {
             v += self.estimators[k].lyapunov(m_true, base_from_ee, &dy, &gains)?;
         }
         Ok(v)
+    }
+
+    /// The width term (not in the paper): the translation `v = −k_w Ĵ_wᵀ Δw / |Ĵ_w|²` along
+    /// the estimated gradient [`Self::width_gradient`] of the width error. `Ĵ_w` points about
+    /// along the viewing ray of the tip, where Eq. 12 barely moves the rod; an error of its
+    /// direction (a wrong `M̂`) moves the points sideways, which Eq. 12 then corrects. Zero when
+    /// `Δw` or the gradient is unusable.
+    fn width_term(&self, base_from_ee: &Isometry3<f64>, img: &RodImage, dw: f64) -> Vector6<f64> {
+        let Some(j) = self.width_gradient(base_from_ee, img) else {
+            return Vector6::zeros();
+        };
+        let n2 = j.norm_squared();
+        if !(dw.is_finite() && n2.is_finite() && n2 > 0.0) {
+            return Vector6::zeros();
+        }
+        let v = -j * (self.config.width_gain_per_s * dw / n2);
+        Vector6::new(v.x, v.y, v.z, 0.0, 0.0, 0.0)
+    }
+
+    /// `Ĵ_w = n₁ᵀ L̂₁ − n₂ᵀ L̂₂` (translation columns, px/m): the estimated gradient of
+    /// [`width_error`] with respect to the end-effector translation, `L̂_i = Â_i / ĉ_zi` the
+    /// interaction matrix of contour point `i` from its estimate (Eq. 6 and 4 with `M̂_i`),
+    /// `n_i` the normals of the desired edge lines. `None` when a desired line is degenerate.
+    pub fn width_gradient(
+        &self,
+        base_from_ee: &Isometry3<f64>,
+        img: &RodImage,
+    ) -> Option<Vector3<f64>> {
+        let mut j = Vector3::zeros();
+        for i in 0..2 {
+            let n = desired_line_normal(i, &self.targets)?;
+            let est = &self.estimators[i + 1];
+            let a = super::model::a_matrix(
+                &est.m_hat(),
+                &est.feature,
+                base_from_ee,
+                &img.contour_px[i],
+            );
+            let z = est.depth_hat(base_from_ee);
+            let row = n.transpose() * a.fixed_columns::<3>(0) / z;
+            let sign = if i == 0 { 1.0 } else { -1.0 };
+            j += row.transpose() * sign;
+        }
+        Some(j)
     }
 }
 
