@@ -199,8 +199,15 @@ impl FullTaskScenario {
     /// the lid "in parallel" (its axis along the right tool's z axis) above it, 50 mm from the
     /// rim, 10 mm aside and turned 8 deg at the pre-alignment pose; the paper's initial error
     /// (97.5, 215.8, 81.8) mm / (43.6, -17.2, -0.4) deg. The lid takes the plug's (moving)
-    /// role, the cup the socket's. Tip marks: blue on the yellow lid, magenta on the red cup,
-    /// both turned towards the head camera.
+    /// role, the cup the socket's. Tip marks (6 mm radius): blue on the lid's top face, 10 mm
+    /// in from the rim, and magenta on the cup's side, 40 mm below the rim, each turned towards
+    /// the bisector of the directions to the head camera and to the mobile camera, which sits
+    /// beside the objects on the head camera's side. The right arm's marker plate sits above
+    /// and to the left of its tool (`plate_shift_base_m`), clear of the lid and of the arm.
+    ///
+    /// State: step 1 converges and step 2 starts with every feature measured in both cameras,
+    /// but step 2 does not converge yet (the lid's region, handle and disc, gives a wrong
+    /// centerline when the handle leaves the mobile image; see issue 4's note).
     pub fn cup_lid() -> Self {
         let mut base = Self::plug_socket();
         let s1 = &mut base.step1;
@@ -212,6 +219,12 @@ impl FullTaskScenario {
         s1.arms[1].taught_tool_xyz_m = [0.4598, -0.074, 1.0487];
         s1.arms[1].taught_tool_rpy_deg = [-171.9698, -4.9512, -0.6976];
         s1.arms[1].ik_seed_rad = vec![2.93, -1.43, -2.09, -0.25, 0.06, -1.43, -2.6];
+        // The right tool points down at the lid: its plate sits above and to the left of the
+        // tool (seen from the head camera), clear of the lid below and of the arm's links.
+        s1.arms[1].plate_shift_base_m = [0.0, 0.08, 0.08];
+        // Step 1 only pre-aligns: 0.1 px is ample (the cup's plate, smaller and farther away,
+        // jitters by 0.03-0.05 px with the image noise, above the default 0.02 px).
+        s1.control.converged_px = 0.1;
         // The cup stands lower than the socket: the table goes down with it.
         s1.table_height_m = 0.6;
         s1.camera.target_base_m = [0.47, -0.05, 0.85];
@@ -221,17 +234,26 @@ impl FullTaskScenario {
             rel.plug_terminal_m = vservo_datasets::objects::LID_TERMINAL_M;
             rel.socket_terminal_m = vservo_datasets::objects::CUP_TERMINAL_PARALLEL_M;
         }
-        let eye = s1.camera.eye_base_m;
-        let towards_eye = |spec: &crate::scenario::ArmSpec, o: &HeldObject| -> f64 {
+        // The mobile camera sits beside the objects on the head camera's side (on the far side
+        // no tip mark could face both cameras: the marks turn about the vertical axes).
+        base.mobile.eye_from_tool_base_m = [-0.05, -0.25, 0.0];
+        let head_eye = Point3::from(s1.camera.eye_base_m);
+        let mobile_eye = Point3::from(
+            s1.arms[1].taught_base_from_tool().translation.vector
+                + Vector3::from(base.mobile.eye_from_tool_base_m),
+        );
+        // Turn each tip mark towards the bisector of the directions to the two cameras.
+        let towards_eyes = |spec: &crate::scenario::ArmSpec, o: &HeldObject| -> f64 {
             let t = spec.taught_base_from_tool();
             let f = t * tool_from_object(o);
-            let d: Vector3<f64> = Vector3::from(eye) - f.translation.vector;
+            let p = Point3::from(f.translation.vector);
+            let d: Vector3<f64> = (head_eye - p).normalize() + (mobile_eye - p).normalize();
             let local: Vector3<f64> = f.rotation.inverse() * d;
             local.y.atan2(local.x)
         };
         let (lid0, cup0) = ObjectPair::CupLid.objects(0.0, 0.0);
-        let lid_spin = towards_eye(&s1.arms[1], &lid0);
-        let cup_spin = towards_eye(&s1.arms[0], &cup0);
+        let lid_spin = towards_eyes(&s1.arms[1], &lid0);
+        let cup_spin = towards_eyes(&s1.arms[0], &cup0);
         let (lid, cup) = ObjectPair::CupLid.objects(lid_spin, cup_spin);
         s1.held_objects = lid.primitives;
         s1.held_objects.extend(cup.primitives);
@@ -239,7 +261,6 @@ impl FullTaskScenario {
         base.pair = ObjectPair::CupLid;
         base.plug_spin_rad = lid_spin;
         base.socket_spin_rad = cup_spin;
-        base.mobile.eye_from_tool_base_m = [0.25, -0.15, -0.10];
         base.plug = ObjectParams {
             body_hsv_low: [20, 120, 40],
             body_hsv_high: [34, 255, 255],
@@ -421,13 +442,52 @@ impl ObjectPair {
             ObjectPair::CupLid => {
                 let mut lid = HeldObject::lid("right_tool", "lid/");
                 recolour_tip(&mut lid, "lid/tip", LID_TIP_RGB);
-                (
-                    spun(lid, right_spin_rad),
-                    spun(HeldObject::cup("left_tool", "cup/"), left_spin_rad),
-                )
+                // Both cameras look down on the lid: its mark goes on the top face, 10 mm in
+                // from the rim (on the 15 mm rim the head camera hardly sees it).
+                let top_z = lid.terminal_m.z - 0.015;
+                place_tip_mark(
+                    &mut lid,
+                    Point3::new(0.032, 0.0, top_z - TIP_MARK_LIFT_M),
+                    -Vector3::z(),
+                    CUP_LID_TIP_RADIUS_M,
+                );
+                // The cup's mark 40 mm below the rim, where the lid above does not hide it.
+                let mut cup = HeldObject::cup("left_tool", "cup/");
+                let (dir, t, r) = (cup.axis_dir(), cup.terminal_m, cup.radius_m);
+                let radial = Vector3::z();
+                place_tip_mark(
+                    &mut cup,
+                    t - 0.04 * dir + (r + TIP_MARK_LIFT_M) * radial,
+                    radial,
+                    CUP_LID_TIP_RADIUS_M,
+                );
+                (spun(lid, right_spin_rad), spun(cup, left_spin_rad))
             }
         }
     }
+}
+
+/// Radius of the cup's and the lid's tip marks, m (the objects are farther from the head camera
+/// than the plug and the socket).
+pub const CUP_LID_TIP_RADIUS_M: f64 = 0.006;
+
+/// Height of a tip mark above its surface, m (as the datasets objects).
+const TIP_MARK_LIFT_M: f64 = vservo_datasets::objects::TIP_MARK_LIFT_M;
+
+/// Moves the tip mark of `o` (the primitive named `*tip`) to `centre_m` (object frame) facing
+/// `normal` (unit), with radius `radius_m`.
+fn place_tip_mark(o: &mut HeldObject, centre_m: Point3<f64>, normal: Vector3<f64>, radius_m: f64) {
+    let rot = UnitQuaternion::rotation_between(&Vector3::z(), &normal).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    });
+    let pose = Isometry3::from_parts(centre_m.coords.into(), rot);
+    for p in o.primitives.iter_mut().filter(|p| p.name.ends_with("tip")) {
+        p.frame_from_primitive = pose;
+        p.shape = vservo_datasets::Shape::Disc { radius_m };
+    }
+    o.tip_mark_m = centre_m;
+    o.frame_from_tip_mark = pose;
+    o.tip_mark_radius_m = radius_m;
 }
 
 /// Colour of the lid's tip mark (blue: the lid is yellow, the cup's mark magenta).

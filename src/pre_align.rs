@@ -245,7 +245,8 @@ fn segment_pose(a: &Vector3<f64>, b: &Vector3<f64>) -> Isometry3<f64> {
 }
 
 /// The plate mount: centre `plate_lift_toward_camera_m` from the tool origin towards the camera
-/// centre and normal (+z) pointing at the camera, both when the tool is at its taught pose.
+/// centre, then shifted by `plate_shift_base_m` (base axes), and normal (+z) pointing at the
+/// camera, all when the tool is at its taught pose.
 fn plate_mount(
     spec: &ArmSpec,
     taught: &Isometry3<f64>,
@@ -256,7 +257,9 @@ fn plate_mount(
     let towards = (eye_base - tool_base)
         .try_normalize(1e-9)
         .context("the camera is at the tool origin")?;
-    let centre_base = tool_base + towards * spec.plate_lift_toward_camera_m;
+    let centre_base = tool_base
+        + towards * spec.plate_lift_toward_camera_m
+        + Vector3::from(spec.plate_shift_base_m);
     // look_at gives cam_from_world for a camera at `centre` looking at `eye` (its z axis); we
     // want the plate's +z to point at the eye, so use the inverse of that pose.
     let plate_as_cam = look_at(centre_base, eye_base, Vector3::z()).context("plate orientation")?;

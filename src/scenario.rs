@@ -118,6 +118,11 @@ pub struct ArmSpec {
     /// camera (as seen at the taught pose), metres, and turned so that its markers face the
     /// camera there; the mount is rigid afterwards.
     pub plate_lift_toward_camera_m: f64,
+    /// ... and shifted by this from there (base axes at the taught pose), metres: e.g. a plate
+    /// above and beside a tool that points down keeps the held object below it and the arm's
+    /// links out of the plate's way (the cup-lid task's lid). Default zero.
+    #[serde(default)]
+    pub plate_shift_base_m: [f64; 3],
 }
 
 /// Marker geometry shared by both plates.
@@ -452,6 +457,7 @@ impl PreAlignScenario {
                     taught_tool_rpy_deg: [90.0, 0.0, 30.0],
                     ik_seed_rad: seed.clone(),
                     plate_lift_toward_camera_m: 0.07,
+                    plate_shift_base_m: [0.0; 3],
                 },
                 ArmSpec {
                     side: Side::Right,
@@ -459,6 +465,7 @@ impl PreAlignScenario {
                     taught_tool_rpy_deg: [-90.0, 0.0, -30.0],
                     ik_seed_rad: seed,
                     plate_lift_toward_camera_m: 0.07,
+                    plate_shift_base_m: [0.0; 3],
                 },
             ],
             markers: MarkerSpec::default(),

@@ -117,3 +117,25 @@ fn step2_errors_at_exact_alignment_are_small() {
         assert!(mean[i].abs() < 0.003, "row {i}: {:.5} rad", mean[i]);
     }
 }
+
+/// The cup-lid setup: a start with every marker visible exists from the paper's initial error
+/// (the constructor fails otherwise), and at the taught pose (where step 2 starts) every object
+/// feature (centerline, terminal point, tip mark) is measured in both cameras (`measure_now`
+/// fails on a lost feature). The closed loop of cup-lid does not converge yet (issue 4's note).
+#[test]
+fn cup_lid_starts_and_is_measured_in_both_cameras() {
+    use vservo::full_task::AlignLoop;
+    let scenario = FullTaskScenario::cup_lid();
+    let lp = vservo::pre_align::PreAlignLoop::new(scenario.step1.clone(), 1).unwrap();
+    let mut al = AlignLoop::new(lp, scenario).unwrap();
+    for arm in al.world.arms.iter_mut() {
+        arm.robot =
+            vservo_control::SimRobot::new(arm.robot.chain().clone(), arm.taught_q.clone()).unwrap();
+    }
+    let e = al.measure_now(100).unwrap().error();
+    assert!(e.iter().all(|x| x.is_finite()), "{e:?}");
+    eprintln!(
+        "cup-lid step-2 error at the taught pose: {:.3?}",
+        e.as_slice()
+    );
+}
