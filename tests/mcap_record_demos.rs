@@ -169,7 +169,8 @@ fn plug_socket_records_both_steps_and_both_cameras() {
         sc.clone(),
     )
     .unwrap();
-    for k in 0..n2 as usize {
+    assert_eq!(mobile_frames.len() as u64, n2);
+    for (k, mobile_frame) in mobile_frames.iter().enumerate() {
         let s = n1 as usize + k;
         assert_eq!(feats[s]["phase"], "step2");
         let idx = feats[s]["frame_index"].as_u64().unwrap();
@@ -195,13 +196,9 @@ fn plug_socket_records_both_steps_and_both_cameras() {
             FrameImage::Rgb(fixed.image),
             "fixed {k}"
         );
-        assert_eq!(
-            mobile_frames[k].image,
-            FrameImage::Rgb(mob.image),
-            "mobile {k}"
-        );
+        assert_eq!(mobile_frame.image, FrameImage::Rgb(mob.image), "mobile {k}");
         let t = (out.step2[k].t_s * 1e9) as u64;
-        assert_eq!((head_frames[s].stamp_ns, mobile_frames[k].stamp_ns), (t, t));
+        assert_eq!((head_frames[s].stamp_ns, mobile_frame.stamp_ns), (t, t));
         // Commands: the right arm's step-2 command exactly, the left arm held.
         assert_eq!(right_cmd[s].velocity, out.step2[k].qdot_rad_s);
         assert!(left_cmd[s].velocity.iter().all(|v| *v == 0.0));

@@ -7,7 +7,8 @@
 //! - [`McapFrames`]: the frames of one image topic as a [`crate::FrameSource`]
 //!   (`sensor_msgs/msg/Image`, `sensor_msgs/msg/CompressedImage`, `foxglove.RawImage`,
 //!   `foxglove.CompressedImage`; mono8, mono16, rgb8, bgr8, rgba8, bgra8, the four Bayer
-//!   mosaics, PNG and JPEG).
+//!   mosaics, PNG and JPEG). mono16 / 16UC1 is reduced to 8 bits (the high byte of each pixel,
+//!   either endianness), because a [`vservo_vision::Frame`] holds 8-bit images.
 //! - [`McapWriter`]: zstd-chunked output with frames, calibrations, joint states,
 //!   `foxglove.ImageAnnotations`, JSON messages, attachments and metadata.
 //!

@@ -1548,7 +1548,8 @@ mod tests {
         );
         // The stored crashing input, and its string lengths rejected by the guard.
         read_everything("fuzz.mcap", FUZZ_OOM_CHUNK_STRING);
-        let file = McapFile::from_bytes("fuzz.mcap", FUZZ_OOM_CHUNK_STRING.to_vec()).expect("magic");
+        let file =
+            McapFile::from_bytes("fuzz.mcap", FUZZ_OOM_CHUNK_STRING.to_vec()).expect("magic");
         let errors: Vec<String> = file
             .messages()
             .filter_map(|m| m.err().map(|e| e.to_string()))
