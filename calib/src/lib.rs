@@ -18,6 +18,7 @@
 //! # Ok::<(), vservo_calib::CalibError>(())
 //! ```
 
+pub mod board;
 pub mod camera;
 pub mod camera_info;
 pub mod error;

@@ -214,39 +214,18 @@ impl TargetLayout {
     /// top-left, top-right, bottom-right, bottom-left (of the bit image).
     pub fn feature_points_m(&self) -> Vec<Point3<f64>> {
         let (cols, rows) = self.grid();
-        let mut out = Vec::new();
-        match self {
+        match *self {
             TargetLayout::Chessboard { square_m: s, .. }
             | TargetLayout::Circles { spacing_m: s, .. } => {
-                for j in 0..rows {
-                    for i in 0..cols {
-                        out.push(Point3::new(i as f64 * s, j as f64 * s, 0.0));
-                    }
-                }
+                vservo_calib::board::grid_points_m(cols, rows, s)
             }
             TargetLayout::AsymmetricCircles { spacing_m: s, .. } => {
-                for j in 0..rows {
-                    for i in 0..cols {
-                        out.push(Point3::new((2 * i + j % 2) as f64 * s, j as f64 * s, 0.0));
-                    }
-                }
+                vservo_calib::board::asymmetric_grid_points_m(cols, rows, s)
             }
             TargetLayout::TagGrid {
                 tag_m, spacing_m, ..
-            } => {
-                let p = tag_m + spacing_m;
-                for r in 0..rows {
-                    for c in 0..cols {
-                        let (x, y) = (c as f64 * p, r as f64 * p);
-                        out.push(Point3::new(x, y, 0.0));
-                        out.push(Point3::new(x + tag_m, y, 0.0));
-                        out.push(Point3::new(x + tag_m, y + tag_m, 0.0));
-                        out.push(Point3::new(x, y + tag_m, 0.0));
-                    }
-                }
-            }
+            } => vservo_calib::board::tag_grid_corners_m(cols, rows, tag_m, spacing_m),
         }
-        out
     }
 
     /// The printed sheet `[x0, x1] × [y0, y1]` in the target frame, metres.

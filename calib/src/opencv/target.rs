@@ -286,38 +286,17 @@ impl Pattern {
     /// tag as printed.
     pub fn object_points_m(&self) -> Vec<Point3<f64>> {
         let (cols, rows) = self.grid();
-        let mut out = Vec::with_capacity(self.point_count());
         match *self {
             Pattern::Chessboard { square_m: s, .. } | Pattern::Circles { spacing_m: s, .. } => {
-                for j in 0..rows {
-                    for i in 0..cols {
-                        out.push(Point3::new(i as f64 * s, j as f64 * s, 0.0));
-                    }
-                }
+                crate::board::grid_points_m(cols, rows, s)
             }
             Pattern::AsymmetricCircles { spacing_m: s, .. } => {
-                for j in 0..rows {
-                    for i in 0..cols {
-                        out.push(Point3::new((2 * i + j % 2) as f64 * s, j as f64 * s, 0.0));
-                    }
-                }
+                crate::board::asymmetric_grid_points_m(cols, rows, s)
             }
             Pattern::AprilTagGrid {
                 tag_m, spacing_m, ..
-            } => {
-                let p = tag_m + spacing_m;
-                for r in 0..rows {
-                    for c in 0..cols {
-                        let (x, y) = (c as f64 * p, r as f64 * p);
-                        out.push(Point3::new(x, y, 0.0));
-                        out.push(Point3::new(x + tag_m, y, 0.0));
-                        out.push(Point3::new(x + tag_m, y + tag_m, 0.0));
-                        out.push(Point3::new(x, y + tag_m, 0.0));
-                    }
-                }
-            }
+            } => crate::board::tag_grid_corners_m(cols, rows, tag_m, spacing_m),
         }
-        out
     }
 }
 
