@@ -416,6 +416,9 @@ fn run() -> Result<()> {
                 anyhow::bail!("--trials must be at least 1");
             }
             if a.trials > 1 {
+                if a.record.is_some() {
+                    anyhow::bail!("demo {demo_name} --trials N is not recorded; record one trial with --perturbed --seed S --record FILE");
+                }
                 let spec = vservo::full_task_trials::RobustnessSpec::default();
                 let s =
                     vservo::full_task_trials::run_trials(&scenario, &spec, &out, a.seed, a.trials)?;
