@@ -13,7 +13,18 @@
 //! Choices (see the issue note): the servo's end-effector frame is a TCP at the rod tip; the
 //! plate moves the tip perpendicular to the camera's viewing ray (the plate axis lies behind the
 //! robot on the ray's horizontal projection), because the depth along that ray is observed only
-//! through the 42 px width of the rod.
+//! through the 45 px width of the rod.
+//!
+//! Deviations from the paper in the default scenario (see the issue note for the numbers):
+//! - the width term (`width_gain_per_s` 1/s, aligned when the 20-frame mean `|Δw|` is below
+//!   0.005 px): the along-ray depth of the tip is seen only through the rod width, 0.034 px/mm
+//!   at 1.1 m, a mode that Eq. 12 corrects about 10⁴ times more slowly than the others, while the
+//!   probe's radial clearance is 1 mm and the probe axis is the rod axis at `O_m`, perpendicular to
+//!   that ray (edge-on end face), so every along-ray millimetre is a lateral millimetre at the
+//!   probe;
+//! - the attitude switch compares the 20-frame mean of `Δy_v` with 20 px instead of the current
+//!   `|Δy_v|` with 1 px: with 1 grey level of noise the far vanishing point jitters by about
+//!   30 px (20 px there is about 0.06° of rod direction, 0.1 mm at the probe).
 
 use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::{
@@ -28,8 +39,8 @@ use vservo_calib::Camera;
 use vservo_control::kinematics::SerialChain;
 use vservo_control::uncalibrated::{
     a_matrix, depth, longitudinal_error, projection_matrix, scale_twist, twist_to_joint_velocities,
-    vanishing_error, AlignmentPhase, AlignmentTargets, BodyFeature, RodImage, RodModel,
-    ServoStatus, UncalibratedConfig, UncalibratedServo,
+    vanishing_error, width_error, AlignmentPhase, AlignmentTargets, BodyFeature, RodImage,
+    RodModel, ServoStatus, UncalibratedConfig, UncalibratedServo,
 };
 use vservo_control::{kr210, solve_ik, IkOptions, Robot, SimRobot};
 use vservo_datasets::peg_in_hole::{insertion_check, InsertionCheck, PegInHoleLayout};
@@ -89,7 +100,10 @@ impl Default for PegInHoleScenario {
                 max_linear_m_s: 0.03,
                 max_angular_rad_s: 0.03,
                 width_gain_per_s: 1.0,
-                threshold_width_px: 0.01,
+                threshold_width_px: 0.005,
+                width_switch_frames: 20,
+                threshold_v_px: 20.0,
+                vanishing_switch_frames: 20,
                 ..UncalibratedConfig::default()
             },
             dt_s: 0.05,
@@ -142,6 +156,10 @@ pub struct StepRecord {
     pub translation_error_px: f64,
     /// Longitudinal error `max |Δy_pi|` (Eq. 9), px.
     pub longitudinal_error_px: f64,
+    /// Width error `Δw` (`vservo_control::uncalibrated::width_error`), px.
+    pub width_error_px: f64,
+    /// Tip error along the camera's viewing ray of the tip at `O_m`, mm.
+    pub tip_along_ray_mm: f64,
     /// Lyapunov function Eq. 16 (adaptive only), with the true `M`.
     pub lyapunov: f64,
     /// `|θ̂ − θ| / |θ|` of the vanishing point, point 1 and point 2 (adaptive only).
@@ -613,6 +631,9 @@ fn run_method(
             Tracked::Lost { reason } => Err(reason.to_string()),
         };
         let tip_err = world_from_rod.translation.vector - world.world_from_om.translation.vector;
+        let ray_om = (world.world_from_om.translation.vector
+            - world.cam_from_world.inverse().translation.vector)
+            .normalize();
         // The command of this frame.
         let (twist, phase, vp_err, coll, long, v, stop) = match method {
             Method::Adaptive => {
@@ -719,6 +740,10 @@ fn run_method(
             vanishing_error_px: vp_err,
             translation_error_px: coll,
             longitudinal_error_px: long,
+            width_error_px: measured
+                .as_ref()
+                .map_or(f64::NAN, |img| width_error(&img.contour_px, targets)),
+            tip_along_ray_mm: tip_err.dot(&ray_om) * 1e3,
             lyapunov: v,
             parameter_error: if method == Method::Adaptive {
                 param_err
@@ -1346,6 +1371,8 @@ fn write_steps_csv(path: &Path, records: &[StepRecord]) -> Result<()> {
         "tip_err_x_mm",
         "tip_err_y_mm",
         "tip_err_z_mm",
+        "width_error_px",
+        "tip_along_ray_mm",
     ]
     .iter()
     .map(|s| s.to_string())
@@ -1365,6 +1392,7 @@ fn write_steps_csv(path: &Path, records: &[StepRecord]) -> Result<()> {
             .iter()
             .chain(r.parameter_error.iter())
             .chain(r.tip_error_mm.iter())
+            .chain([r.width_error_px, r.tip_along_ray_mm].iter())
             .chain(r.twist.iter())
             .chain(r.q_rad.iter())
             .map(|v| format!("{v:.6e}")),

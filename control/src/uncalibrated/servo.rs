@@ -53,6 +53,11 @@ pub struct UncalibratedConfig {
     pub longitudinal: FeatureGains,
     /// `threshold_v`: attitude → collinearity when `|Δy_v|` is below it, px (paper: 1).
     pub threshold_v_px: f64,
+    /// The attitude switch compares the mean of `Δy_v` over this many frames (the current one
+    /// and the ones before it in the attitude phase) with `threshold_v` (1 = the paper's
+    /// instantaneous test). The vanishing point of two nearly parallel edges is far from the
+    /// image and jitters by tens of pixels with 1 grey level of image noise.
+    pub vanishing_switch_frames: usize,
     /// `threshold_transl`: collinearity → longitudinal when both `|Δy_di|` are below it, px
     /// (paper: 0.1).
     pub threshold_transl_px: f64,
@@ -87,6 +92,9 @@ pub struct UncalibratedConfig {
     pub width_gain_per_s: f64,
     /// With the width term on, longitudinal → aligned also needs `|Δw|` below this, px.
     pub threshold_width_px: f64,
+    /// ... as the mean over this many frames of the longitudinal phase (`Δw` jitters by about
+    /// 0.01 px with 1 grey level of image noise).
+    pub width_switch_frames: usize,
 }
 
 impl Default for UncalibratedConfig {
@@ -105,6 +113,7 @@ impl Default for UncalibratedConfig {
             collinearity: paper(2e-7),
             longitudinal: paper(2e-7),
             threshold_v_px: 1.0,
+            vanishing_switch_frames: 1,
             threshold_transl_px: 0.1,
             threshold_longitudinal_px: 1.0,
             window: 20,
@@ -119,6 +128,7 @@ impl Default for UncalibratedConfig {
             max_angular_rad_s: 0.2,
             width_gain_per_s: 0.0,
             threshold_width_px: 0.01,
+            width_switch_frames: 1,
         }
     }
 }
@@ -152,7 +162,11 @@ impl UncalibratedConfig {
                 problem: format!("{} must be finite and >= 0", self.width_gain_per_s),
             });
         }
-        if self.window == 0 || self.sample_every_steps == 0 {
+        if self.window == 0
+            || self.sample_every_steps == 0
+            || self.vanishing_switch_frames == 0
+            || self.width_switch_frames == 0
+        {
             return Err(ControlError::InvalidInput {
                 what: "UncalibratedConfig::window / sample_every_steps".into(),
                 problem: "must be at least 1".into(),
@@ -401,6 +415,10 @@ pub struct UncalibratedServo {
     phase: AlignmentPhase,
     steps: usize,
     pending: Option<Pending>,
+    /// The last `Δy_v` of the attitude phase (at most `vanishing_switch_frames`).
+    vp_history: std::collections::VecDeque<Vector2<f64>>,
+    /// The last `Δw` of the longitudinal phase (at most `width_switch_frames`).
+    dw_history: std::collections::VecDeque<f64>,
 }
 
 impl UncalibratedServo {
@@ -427,6 +445,8 @@ impl UncalibratedServo {
             phase: AlignmentPhase::Attitude,
             steps: 0,
             pending: None,
+            vp_history: std::collections::VecDeque::new(),
+            dw_history: std::collections::VecDeque::new(),
         })
     }
 
@@ -498,8 +518,18 @@ impl UncalibratedServo {
             .map(|i| longitudinal_error(&img.contour_px[i], i, &self.targets).norm())
             .fold(0.0, f64::max);
         let dw = width_error(&img.contour_px, &self.targets);
-        let width_ok =
-            self.config.width_gain_per_s == 0.0 || dw.abs() < self.config.threshold_width_px;
+        if self.phase == AlignmentPhase::Longitudinal && dw.is_finite() {
+            if self.dw_history.len() == self.config.width_switch_frames {
+                self.dw_history.pop_front();
+            }
+            self.dw_history.push_back(dw);
+        } else {
+            self.dw_history.clear();
+        }
+        let width_ok = self.config.width_gain_per_s == 0.0
+            || (self.dw_history.len() == self.config.width_switch_frames
+                && (self.dw_history.iter().sum::<f64>() / self.dw_history.len() as f64).abs()
+                    < self.config.threshold_width_px);
         // Bad measurements stop the arm.
         let (w, h) = (
             f64::from(self.config.image_width_px),
@@ -525,11 +555,28 @@ impl UncalibratedServo {
                 );
             }
         }
+        // The mean Δy_v of the attitude switch.
+        let vp_switch_err = match img.vanishing_px.filter(|_| vp_ok) {
+            Some(v) if self.phase == AlignmentPhase::Attitude => {
+                if self.vp_history.len() == self.config.vanishing_switch_frames {
+                    self.vp_history.pop_front();
+                }
+                self.vp_history
+                    .push_back(vanishing_error(&v, &self.targets));
+                let n = self.vp_history.len();
+                (n == self.config.vanishing_switch_frames)
+                    .then(|| (self.vp_history.iter().sum::<Vector2<f64>>() / n as f64).norm())
+            }
+            _ => {
+                self.vp_history.clear();
+                None
+            }
+        };
         // Phase switches.
         let start = self.phase;
         loop {
             let next = match self.phase {
-                AlignmentPhase::Attitude => match vp_err {
+                AlignmentPhase::Attitude => match vp_switch_err {
                     Some(e) if e < self.config.threshold_v_px => AlignmentPhase::Collinearity,
                     _ => break,
                 },
