@@ -1,18 +1,16 @@
 //! The peg-in-hole assembly of uncalibrated-peg-in-hole on rendered frames: one seeded trial
-//! (plate error and coarse calibration drawn from the seed), the uncalibrated adaptive servo and
-//! classical IBVS with the same coarse calibration, phase 3 and the insertion check. The frames
-//! are rendered at full size (2592 × 2048) but with 1 × 1 anti-aliasing in this test only (the
-//! CLI default is 2 × 2), to keep the debug test time down. The 50-trial numbers are in the
-//! issue note (`vservo demo peg-in-hole --trials 50`). Frame budget 300 per method (15 s;
-//! the adaptive servo needs about 13 s here).
+//! (plate error and coarse calibration drawn from the seed), the uncalibrated adaptive servo
+//! (with the width term, see `UncalibratedConfig::width_gain_per_s`) and classical IBVS with the
+//! same coarse calibration, phase 3 and the insertion check. The frames are rendered as in the
+//! CLI (2592 × 2048, 2 × 2 anti-aliasing, 1 grey level of noise). The 50-trial numbers are in
+//! the issue note (`vservo demo peg-in-hole --trials 50`). Frame budget 400 per method (20 s).
 
 use nalgebra::Vector3;
 use vservo::peg_in_hole::{run_trial, PegInHoleScenario, PegInHoleWorld};
 
 fn scenario() -> PegInHoleScenario {
     PegInHoleScenario {
-        supersample: 1,
-        max_servo_steps: 300,
+        max_servo_steps: 400,
         ..PegInHoleScenario::default()
     }
 }
@@ -52,8 +50,16 @@ fn adaptive_servo_aligns_the_rod_on_rendered_frames_and_is_compared_with_ibvs() 
         "{}",
         a.om_error_across_ray_mm
     );
+    // With the width term the tip is also in place along the viewing ray, and the rod enters
+    // the 18 mm opening.
+    assert!(
+        a.om_error_along_ray_mm.abs() < 0.7,
+        "{}",
+        a.om_error_along_ray_mm
+    );
     let ins = a.insertion.expect("phase 3 ran");
     assert!(ins.tilt_deg < 0.5, "{ins:?}");
+    assert!(ins.inserted, "{ins:?}");
     // the clearance is the geometry's: 1 mm radial minus the lateral error at the bore
     let lateral = ins.lateral_entry_mm.max(ins.lateral_bottom_mm);
     let expected = 9.0 - 8.0 / ins.tilt_deg.to_radians().cos() - lateral;
@@ -117,5 +123,16 @@ fn cli_rejects_bad_input_with_one_line() {
     assert!(
         err.contains("dt_s") && err.trim().lines().count() == 1,
         "{err}"
+    );
+}
+
+#[test]
+fn fast_grey_conversion_equals_to_luma8() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(91);
+    let img = image::RgbImage::from_fn(300, 200, |_, _| image::Rgb(rng.gen()));
+    assert_eq!(
+        vservo::peg_in_hole::to_luma8_fast(&img),
+        image::DynamicImage::ImageRgb8(img.clone()).to_luma8()
     );
 }
