@@ -205,9 +205,8 @@ impl FullTaskScenario {
     /// beside the objects on the head camera's side. The right arm's marker plate sits above
     /// and to the left of its tool (`plate_shift_base_m`), clear of the lid and of the arm.
     ///
-    /// State: step 1 converges and step 2 starts with every feature measured in both cameras,
-    /// but step 2 does not converge yet (the lid's region, handle and disc, gives a wrong
-    /// centerline when the handle leaves the mobile image; see issue 4's note).
+    /// State: seed 1 converges within the paper's 5 mm / 2 deg, not yet within the issue's
+    /// 1 mm / 0.5 deg (tests/full_task.rs).
     pub fn cup_lid() -> Self {
         let mut base = Self::plug_socket();
         let s1 = &mut base.step1;
@@ -242,18 +241,21 @@ impl FullTaskScenario {
             s1.arms[1].taught_base_from_tool().translation.vector
                 + Vector3::from(base.mobile.eye_from_tool_base_m),
         );
-        // Turn each tip mark towards the bisector of the directions to the two cameras.
-        let towards_eyes = |spec: &crate::scenario::ArmSpec, o: &HeldObject| -> f64 {
+        // Turn each tip mark towards a weighted bisector of the directions to the two cameras
+        // (weight `head_weight` on the head camera: the cup's mark, on its side, must not graze
+        // the head camera's silhouette).
+        let towards_eyes = |spec: &crate::scenario::ArmSpec, o: &HeldObject, head_weight: f64| {
             let t = spec.taught_base_from_tool();
             let f = t * tool_from_object(o);
             let p = Point3::from(f.translation.vector);
-            let d: Vector3<f64> = (head_eye - p).normalize() + (mobile_eye - p).normalize();
+            let d: Vector3<f64> =
+                head_weight * (head_eye - p).normalize() + (mobile_eye - p).normalize();
             let local: Vector3<f64> = f.rotation.inverse() * d;
             local.y.atan2(local.x)
         };
         let (lid0, cup0) = ObjectPair::CupLid.objects(0.0, 0.0);
-        let lid_spin = towards_eyes(&s1.arms[1], &lid0);
-        let cup_spin = towards_eyes(&s1.arms[0], &cup0);
+        let lid_spin = towards_eyes(&s1.arms[1], &lid0, 1.0);
+        let cup_spin = towards_eyes(&s1.arms[0], &cup0, 2.0);
         let (lid, cup) = ObjectPair::CupLid.objects(lid_spin, cup_spin);
         s1.held_objects = lid.primitives;
         s1.held_objects.extend(cup.primitives);
@@ -451,13 +453,13 @@ impl ObjectPair {
                     -Vector3::z(),
                     CUP_LID_TIP_RADIUS_M,
                 );
-                // The cup's mark 40 mm below the rim, where the lid above does not hide it.
+                // The cup's mark 90 mm below the rim, where the lid above does not hide it.
                 let mut cup = HeldObject::cup("left_tool", "cup/");
                 let (dir, t, r) = (cup.axis_dir(), cup.terminal_m, cup.radius_m);
                 let radial = Vector3::z();
                 place_tip_mark(
                     &mut cup,
-                    t - 0.04 * dir + (r + TIP_MARK_LIFT_M) * radial,
+                    t - 0.09 * dir + (r + TIP_MARK_LIFT_M) * radial,
                     radial,
                     CUP_LID_TIP_RADIUS_M,
                 );

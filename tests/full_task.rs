@@ -118,24 +118,42 @@ fn step2_errors_at_exact_alignment_are_small() {
     }
 }
 
-/// The cup-lid setup: a start with every marker visible exists from the paper's initial error
-/// (the constructor fails otherwise), and at the taught pose (where step 2 starts) every object
-/// feature (centerline, terminal point, tip mark) is measured in both cameras (`measure_now`
-/// fails on a lost feature). The closed loop of cup-lid does not converge yet (issue 4's note).
+/// The cup-lid task (section 6.3) from the paper's initial error, seed 1: both steps converge,
+/// the sub-tasks switch in the paper's order, no joint limit is crossed, and the result is
+/// within the paper's tolerance of 5 mm / 2 deg per axis. It is NOT within the issue's 1 mm /
+/// 0.5 deg yet: seed 1 ends at (-0.54, 1.15, 0.26) mm, (0.92, 0.15, 1.81) deg, the last being
+/// the rotation about the common (vertical) axis of the lid and the cup; at exact alignment the
+/// terminal-point rows k are biased by 1.3 px (mobile) and 2.0 px (fixed), the measured ends of
+/// the regions not being the images of the hidden terminal points (issue 4's note).
 #[test]
-fn cup_lid_starts_and_is_measured_in_both_cameras() {
-    use vservo::full_task::AlignLoop;
+fn cup_lid_full_task_aligns_within_the_papers_tolerance() {
     let scenario = FullTaskScenario::cup_lid();
-    let lp = vservo::pre_align::PreAlignLoop::new(scenario.step1.clone(), 1).unwrap();
-    let mut al = AlignLoop::new(lp, scenario).unwrap();
-    for arm in al.world.arms.iter_mut() {
-        arm.robot =
-            vservo_control::SimRobot::new(arm.robot.chain().clone(), arm.taught_q.clone()).unwrap();
-    }
-    let e = al.measure_now(100).unwrap().error();
-    assert!(e.iter().all(|x| x.is_finite()), "{e:?}");
+    let out = run_full_task(&scenario, 1, None).unwrap();
     eprintln!(
-        "cup-lid step-2 error at the taught pose: {:.3?}",
-        e.as_slice()
+        "cup-lid: status {} | switches {:?} | initial {:.1?} mm {:.1?} deg | final {:.3?} mm {:.3?} deg",
+        out.status, out.switches, out.initial_position_error_mm, out.initial_orientation_error_deg,
+        out.final_position_error_mm, out.final_orientation_error_deg
     );
+    assert!(out.converged, "{}", out.status);
+    let names: Vec<&str> = out.switches.iter().map(|s| s.0.as_str()).collect();
+    assert_eq!(
+        names,
+        ["co-linear F", "co-point M", "co-point F"],
+        "the paper's order"
+    );
+    for k in 0..3 {
+        assert!(
+            out.final_position_error_mm[k].abs() < 5.0,
+            "position axis {k}: {:?}",
+            out.final_position_error_mm
+        );
+        assert!(
+            out.final_orientation_error_deg[k].abs() < 2.0,
+            "orientation axis {k}: {:?}",
+            out.final_orientation_error_deg
+        );
+    }
+    for r in &out.step2 {
+        assert!(r.limit_margin_rad > 0.0, "joint limit crossed");
+    }
 }

@@ -233,7 +233,8 @@ impl HeldObject {
     }
 
     /// The cup of section 6.3, held "in vertical" by the left arm: a red cylinder (radius
-    /// 40 mm, 100 mm tall) whose axis is tool +x, at z = [`CUP_TERMINAL_PARALLEL_M`] along the
+    /// 30 mm, 220 mm tall: longer than wide also where the lid hides its top, so that its image
+    /// region has a clear major axis) whose axis is tool +x, at z = [`CUP_TERMINAL_PARALLEL_M`] along the
     /// tool axis; its terminal point is the centre of the open rim at x =
     /// [`CUP_TERMINAL_VERTICAL_M`] (so `axis_start_m` → `terminal_m` is the cup's axis, not the
     /// tool's). Tip mark on the side at +z (away from the gripper). A cylinder, not a box: the
@@ -243,9 +244,9 @@ impl HeldObject {
         body(BodySpec {
             frame,
             prefix,
-            start: Point3::new(CUP_TERMINAL_VERTICAL_M - 0.1, 0.0, z),
+            start: Point3::new(CUP_TERMINAL_VERTICAL_M - 0.22, 0.0, z),
             terminal: Point3::new(CUP_TERMINAL_VERTICAL_M, 0.0, z),
-            radius_m: 0.04,
+            radius_m: 0.03,
             body_rgb: CUP_RGB,
             radial: Vector3::z(),
         })
