@@ -331,7 +331,7 @@ impl PegInHoleWorld {
         let tip = world_from_om.translation.vector - plate_axis_world;
         let tip_radius_m = tip.x.hypot(tip.y);
         let mut chain = kr210::kr210_l150();
-        chain.last_from_tool = chain.last_from_tool * tool0_from_rod();
+        chain.last_from_tool *= tool0_from_rod();
         chain.name = "kr210_l150_rod_tip".into();
         let approach = approach_pose(&scenario, &world_from_om);
         let seeds: Vec<DVector<f64>> = [
@@ -872,7 +872,7 @@ fn ibvs_twist(
     let mut e = DVector::zeros(6);
     for (i, f) in features.iter().enumerate() {
         let z = depth(m0, &f.homogeneous(base_from_tcp));
-        if !(z > 0.0) {
+        if !z.is_finite() || z <= 0.0 {
             bail!("coarse depth of feature {i} is not positive");
         }
         let a = a_matrix(m0, f, base_from_tcp, &ys[i]) / z;
@@ -1429,7 +1429,8 @@ fn write_plots(dir: &Path, o: &TrialOutcome) -> Result<()> {
             v.iter().copied().fold(0.0, f64::max).max(1.0),
         )
     };
-    let figs: [(&str, &str, &dyn Fn(&StepRecord) -> f64); 3] = [
+    type Figure<'a> = (&'a str, &'a str, &'a dyn Fn(&StepRecord) -> f64);
+    let figs: [Figure; 3] = [
         (
             "vanishing_point_error.png",
             "Image error of the vanishing point |Δy_v| (Fig. 8)",

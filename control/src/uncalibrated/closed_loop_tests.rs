@@ -563,3 +563,40 @@ fn width_term_converges_the_tip_along_the_viewing_ray() {
     assert!(along(&paper.final_pose).abs() > 1.0);
     assert!(along(&with_width.final_pose).abs() < 0.3);
 }
+
+/// A far vanishing point that jitters by ±30 px (image noise) never passes the paper's
+/// instantaneous 1 px attitude test; the mean over 20 frames against 20 px does, and a window
+/// of 0 frames is rejected.
+#[test]
+fn attitude_switch_on_the_mean_of_a_jittering_vanishing_point() {
+    let s = setup();
+    let t = targets(&s);
+    let pose = s.desired;
+    let run_switch = |cfg: UncalibratedConfig| {
+        let mut servo = UncalibratedServo::new(cfg, &s.m_true, &s.rod, t).unwrap();
+        for k in 0..200 {
+            let mut img = image(&s, &pose);
+            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+            img.vanishing_px = img
+                .vanishing_px
+                .map(|v| v + Vector2::new(30.0, -20.0) * sign);
+            let step = servo.step(&pose, Ok(&img));
+            if step.phase != AlignmentPhase::Attitude {
+                return Some(k);
+            }
+        }
+        None
+    };
+    assert_eq!(run_switch(UncalibratedConfig::default()), None);
+    let mean = UncalibratedConfig {
+        threshold_v_px: 20.0,
+        vanishing_switch_frames: 20,
+        ..UncalibratedConfig::default()
+    };
+    assert_eq!(run_switch(mean.clone()), Some(19));
+    let zero = UncalibratedConfig {
+        vanishing_switch_frames: 0,
+        ..mean
+    };
+    assert!(zero.validate().is_err());
+}
