@@ -2,7 +2,8 @@
 //! its longitudinal phase: two contour-point features, the controller Eq. 12, the update law
 //! Eq. 15 with a window of k = 1, 20, 100 stored samples per feature. Prints the cost of each
 //! step against a baseline in the same process: the controller term of Eq. 12 alone (no
-//! parameter update).
+//! parameter update). Also the same step with the width term of the peg-in-hole scenario
+//! (`width_gain_per_s`, not in the paper), k = 20.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector2, Vector3};
@@ -44,7 +45,12 @@ fn scene() -> Scene {
 
 /// A servo in the longitudinal phase with `k` samples stored per point.
 fn servo(s: &Scene, k: usize) -> UncalibratedServo {
+    servo_cfg(s, k, 0.0)
+}
+
+fn servo_cfg(s: &Scene, k: usize, width_gain_per_s: f64) -> UncalibratedServo {
     let cfg = UncalibratedConfig {
+        width_gain_per_s,
         window: k,
         sample_every_steps: 1,
         threshold_v_px: 1e9,
@@ -79,6 +85,10 @@ fn bench(c: &mut Criterion) {
             b.iter(|| adaptive_step(black_box(&mut sv), &s))
         });
     }
+    let mut sv = servo_cfg(&s, 20, 1.0);
+    c.bench_function("adaptive_step_k20_width_term", |b| {
+        b.iter(|| adaptive_step(black_box(&mut sv), &s))
+    });
     let mut sv = servo(&s, 20);
     c.bench_function("controller_eq12_only", |b| {
         b.iter(|| sv.step(black_box(&s.pose), Ok(&s.img)))
@@ -92,15 +102,16 @@ fn bench(c: &mut Criterion) {
         black_box(sv.step(black_box(&s.pose), Ok(&s.img)));
     }
     let base = t0.elapsed().as_secs_f64() / n as f64;
-    for k in [1usize, 20, 100] {
-        let mut sv = servo(&s, k);
+    for (k, wg) in [(1usize, 0.0), (20, 0.0), (100, 0.0), (20, 1.0)] {
+        let mut sv = servo_cfg(&s, k, wg);
         let t0 = Instant::now();
         for _ in 0..n {
             adaptive_step(black_box(&mut sv), &s);
         }
         let t = t0.elapsed().as_secs_f64() / n as f64;
         println!(
-            "adaptive step, 2 points, k = {k}: {:.2} us; baseline controller Eq. 12 only {:.2} us; ratio {:.1}",
+            "adaptive step, 2 points, k = {k}{}: {:.2} us; baseline controller Eq. 12 only {:.2} us; ratio {:.1}",
+            if wg > 0.0 { ", width term" } else { "" },
             t * 1e6,
             base * 1e6,
             t / base
