@@ -385,8 +385,8 @@ fn run() -> Result<()> {
             println!(
                 "{}: trials={} adaptive: converged={}/{} inserted={}/{} min_clearance={:.3}mm | ibvs (coarse calibration): converged={}/{} inserted={}/{} min_clearance={:.3}mm | first trial status={}",
                 s.scenario, s.trials,
-                s.adaptive.converged, s.trials, s.adaptive.inserted, s.trials, s.adaptive.min_clearance_mm,
-                s.ibvs.converged, s.trials, s.ibvs.inserted, s.trials, s.ibvs.min_clearance_mm,
+                s.adaptive.converged, s.adaptive.trials, s.adaptive.inserted, s.adaptive.trials, s.adaptive.min_clearance_mm,
+                s.ibvs.converged, s.ibvs.trials, s.ibvs.inserted, s.ibvs.trials, s.ibvs.min_clearance_mm,
                 s.status
             );
             println!("run folder: {}", out.display());
