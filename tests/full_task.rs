@@ -1,7 +1,7 @@
 //! The full plug-socket task (issue 4): step 1 with planning from the paper's initial error, then
 //! the multi-task IBVS of step 2 on object features measured in the fixed and the mobile camera.
 
-use vservo::full_task::{run_full_task, FullTaskScenario};
+use vservo::full_task::{run_full_task, FullTaskOutcome, FullTaskScenario};
 
 #[test]
 fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
@@ -38,31 +38,9 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
         eprintln!("last error {:.3?}", r.error);
         eprintln!("last features {:.2?}", r.features);
     }
-    assert!(out.converged, "{}", out.status);
-    let names: Vec<&str> = out.switches.iter().map(|s| s.0.as_str()).collect();
-    assert_eq!(names.len(), 3, "three switches after co-planar: {names:?}");
-    assert_eq!(
-        names,
-        ["co-linear F", "co-point M", "co-point F"],
-        "the paper's order"
-    );
     // The issue's tolerance: 1 mm and 0.5 deg per axis (seed 1 ends at (0.19, -0.45, 0.43) mm,
     // (-0.08, 0.46, 0.07) deg: the rotation about the objects' axis is the weak one).
-    for k in 0..3 {
-        assert!(
-            out.final_position_error_mm[k].abs() < 1.0,
-            "position axis {k}: {:?}",
-            out.final_position_error_mm
-        );
-        assert!(
-            out.final_orientation_error_deg[k].abs() < 0.5,
-            "orientation axis {k}: {:?}",
-            out.final_orientation_error_deg
-        );
-    }
-    for r in &out.step2 {
-        assert!(r.limit_margin_rad > 0.0, "joint limit crossed");
-    }
+    assert_aligned(&out, 1.0, 0.5);
 }
 
 /// At exact alignment every step-2 error should vanish: what the measurements report there is
@@ -134,6 +112,12 @@ fn cup_lid_full_task_aligns_within_the_papers_tolerance() {
         out.status, out.switches, out.initial_position_error_mm, out.initial_orientation_error_deg,
         out.final_position_error_mm, out.final_orientation_error_deg
     );
+    assert_aligned(&out, 5.0, 2.0);
+}
+
+/// Both steps converged, the sub-tasks switched in the paper's order, every per-axis error is
+/// within `position_mm` / `orientation_deg`, and no joint limit was crossed in step 2.
+fn assert_aligned(out: &FullTaskOutcome, position_mm: f64, orientation_deg: f64) {
     assert!(out.converged, "{}", out.status);
     let names: Vec<&str> = out.switches.iter().map(|s| s.0.as_str()).collect();
     assert_eq!(
@@ -143,12 +127,12 @@ fn cup_lid_full_task_aligns_within_the_papers_tolerance() {
     );
     for k in 0..3 {
         assert!(
-            out.final_position_error_mm[k].abs() < 5.0,
+            out.final_position_error_mm[k].abs() < position_mm,
             "position axis {k}: {:?}",
             out.final_position_error_mm
         );
         assert!(
-            out.final_orientation_error_deg[k].abs() < 2.0,
+            out.final_orientation_error_deg[k].abs() < orientation_deg,
             "orientation axis {k}: {:?}",
             out.final_orientation_error_deg
         );
