@@ -267,7 +267,13 @@ fn settings_read_back_and_a_slow_reader_counts_drops() {
     let c = cam.counters();
     assert_eq!(c.frames, 6);
     assert!(c.dropped > 0, "{c:?}");
-    assert_eq!(last - first.frame_id, 5 + c.dropped, "{c:?}");
+    // Every id between the first and the last delivered frame is delivered (5), a gap
+    // (`dropped`) or an incomplete frame whose id was known (at most `incomplete`): under load
+    // the simulator's frames can arrive incomplete too.
+    let span = last - first.frame_id;
+    assert!(span >= 5 + c.dropped, "{c:?}");
+    assert!(span <= 5 + c.dropped + c.incomplete, "{c:?}");
+    assert!(span < 20_000, "no spurious 16-bit wrap: {c:?}");
 }
 
 /// Lost packets (the simulator drops one GVSP packet in a thousand; a 512x512 frame has a few

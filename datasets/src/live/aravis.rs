@@ -122,7 +122,27 @@ impl FrameIdUnwrapper {
             return (raw, 0);
         };
         self.last_raw = Some(raw);
-        let step = if last <= 0xffff && raw <= 0xffff {
+        let step = Self::raw_step(last, raw);
+        // A repeated or backwards id (camera restarted): keep increasing by one.
+        let step = if step == 0 || step > 1 << 62 { 1 } else { step };
+        self.unwrapped += step;
+        (self.unwrapped, step - 1)
+    }
+
+    /// Whether `raw`, the id of a buffer that failed (incomplete, aborted, timed out), can be
+    /// trusted: a failed buffer may carry no id (0) or a stale one, which would look like a wrap
+    /// of the 16-bit counter and add 65536 to every later id. Trusted: ids strictly ahead of the
+    /// last one by less than half the 16-bit range.
+    pub fn plausible_next(&self, raw: u64) -> bool {
+        match self.last_raw {
+            None => raw != 0,
+            Some(last) => raw != 0 && (1..0x8000).contains(&Self::raw_step(last, raw)),
+        }
+    }
+
+    /// Ids from `last` to `raw`: modulo 2^16 (skipping 0) for 16-bit block ids, plain otherwise.
+    fn raw_step(last: u64, raw: u64) -> u64 {
+        if last <= 0xffff && raw <= 0xffff {
             let mut d = raw.wrapping_sub(last) & 0xffff;
             if raw < last && d > 0 {
                 d -= 1; // 0 is not a valid 16-bit block id
@@ -130,11 +150,7 @@ impl FrameIdUnwrapper {
             d
         } else {
             raw.wrapping_sub(last)
-        };
-        // A repeated or backwards id (camera restarted): keep increasing by one.
-        let step = if step == 0 || step > 1 << 62 { 1 } else { step };
-        self.unwrapped += step;
-        (self.unwrapped, step - 1)
+        }
     }
 }
 
@@ -395,9 +411,12 @@ impl LiveSource for AravisCamera {
                 continue;
             };
             if b.status() != aravis::BufferStatus::Success {
-                // Its id is known: it is counted as incomplete, not again as a gap.
-                let (_, skipped) = self.ids.next(b.frame_id());
-                self.counters.dropped += skipped;
+                // When its id is plausible it is counted as incomplete, not again as a gap;
+                // otherwise (no id, a stale one) its slot shows up as a gap at the next frame.
+                if self.ids.plausible_next(b.frame_id()) {
+                    let (_, skipped) = self.ids.next(b.frame_id());
+                    self.counters.dropped += skipped;
+                }
                 self.counters.incomplete += 1;
                 self.stream.push_buffer(b);
                 continue;
@@ -432,6 +451,26 @@ impl Drop for AravisCamera {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn failed_buffers_without_a_plausible_id_do_not_wrap_the_ids() {
+        let mut u = FrameIdUnwrapper::default();
+        assert_eq!(u.next(150), (150, 0));
+        // An incomplete buffer with no id (0) or a stale one is not fed to the unwrapper...
+        assert!(!u.plausible_next(0));
+        assert!(!u.plausible_next(140));
+        assert!(!u.plausible_next(150));
+        // ... one just ahead is.
+        assert!(u.plausible_next(151));
+        assert!(u.plausible_next(1000));
+        // The next good frame then counts the failed one's slot as a gap, without a wrap.
+        assert_eq!(u.next(152), (152, 1));
+        // Across the 16-bit wrap (0 skipped).
+        let mut w = FrameIdUnwrapper::default();
+        w.next(0xfffe);
+        assert!(w.plausible_next(0xffff) && w.plausible_next(1) && w.plausible_next(2));
+        assert!(!w.plausible_next(0xfff0));
+    }
 
     #[test]
     fn frame_ids_unwrap_16_bit_block_ids() {
