@@ -200,9 +200,11 @@ impl FullTaskScenario {
     /// rim, 10 mm aside and turned 8 deg at the pre-alignment pose; the paper's initial error
     /// (97.5, 215.8, 81.8) mm / (43.6, -17.2, -0.4) deg. The lid takes the plug's (moving)
     /// role, the cup the socket's. Tip marks (6 mm radius): blue on the lid's top face, 10 mm
-    /// in from the rim, and magenta on the cup's side, 40 mm below the rim, each turned towards
-    /// the bisector of the directions to the head camera and to the mobile camera, which sits
-    /// beside the objects on the head camera's side. The right arm's marker plate sits above
+    /// in from the rim, and magenta on the cup's side, 90 mm below the rim, each turned towards
+    /// a bisector of the directions to the head camera and to the mobile camera (the head
+    /// camera weighted twice for the cup), the mobile camera sitting beside the objects on the
+    /// head camera's side. The cup (30 mm radius, 220 mm tall) is ours: the paper gives only the
+    /// distances to the terminal points. The right arm's marker plate sits above
     /// and to the left of its tool (`plate_shift_base_m`), clear of the lid and of the arm.
     ///
     /// State: seed 1 converges within the paper's 5 mm / 2 deg, not yet within the issue's
