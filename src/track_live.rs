@@ -181,8 +181,7 @@ pub fn track_live_from<S: LiveSource + 'static>(
             Some(PipelineEvent::Failed(why)) => break format!("failed: {why}"),
         }
     };
-    let latencies_ns = pipeline.latencies_ns();
-    let metrics = pipeline.stop();
+    let (metrics, latencies_ns) = pipeline.stop_with_latencies();
     let mut s = sinks
         .lock()
         .map_err(|_| anyhow::anyhow!("track: output sinks poisoned"))?;

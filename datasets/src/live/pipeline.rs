@@ -356,6 +356,14 @@ impl<P: Send + 'static> Pipeline<P> {
         self.metrics()
     }
 
+    /// [`Pipeline::stop`], also returning every latency ([`Pipeline::latencies_ns`]) taken after
+    /// the threads ended, so that the two agree (a frame processed between a
+    /// `latencies_ns()` call and `stop()` would be in the metrics only).
+    pub fn stop_with_latencies(mut self) -> (PipelineMetrics, Vec<u64>) {
+        self.shutdown();
+        (self.metrics(), self.latencies_ns())
+    }
+
     fn shutdown(&mut self) {
         self.stop.store(true, Ordering::Release);
         // The processing thread must not wait for frames that will not come.
