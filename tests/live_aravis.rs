@@ -191,7 +191,10 @@ fn pixel_formats_roi_and_settings() {
             );
             assert_eq!(f.frame.camera_id, fake.id());
         }
-        assert_eq!(cam.counters().incomplete, 0);
+        // Incomplete frames (UDP packets lost when the machine is loaded) are skipped and
+        // counted; they are not asserted to be zero here (lost_packets_... covers them).
+        let c = cam.counters();
+        assert_eq!(c.frames, 3, "{format}: {c:?}");
     }
 
     // A format the pipeline cannot convert: a clear error naming the camera and the format.
