@@ -248,13 +248,16 @@ impl Recorder {
         &self.cameras
     }
 
+    /// Camera `cam`, or an error naming the index.
+    fn camera(&self, cam: usize) -> Result<&RecordedCamera> {
+        self.cameras
+            .get(cam)
+            .with_context(|| format!("recording: no camera {cam}"))
+    }
+
     /// Write the calibration of camera `cam` at `t_ns`.
     pub fn camera_info(&mut self, cam: usize, camera: &Camera, t_ns: u64) -> Result<()> {
-        let c = self
-            .cameras
-            .get(cam)
-            .with_context(|| format!("recording: no camera {cam}"))?
-            .clone();
+        let c = self.camera(cam)?.clone();
         self.w
             .write_camera_info(&c.info_topic, &camera_info(camera, &c.id, t_ns), t_ns)?;
         Ok(())
@@ -264,22 +267,14 @@ impl Recorder {
     pub fn record(&mut self, p: &StepPayload<'_>) -> Result<()> {
         let t = p.t_ns;
         for (cam, frame) in &p.frames {
-            let topic = &self
-                .cameras
-                .get(*cam)
-                .with_context(|| format!("recording: no camera {cam}"))?
-                .image_topic;
+            let topic = self.camera(*cam)?.image_topic.clone();
             let mut f = (*frame).clone();
             f.stamp_ns = t;
-            self.w.write_frame(topic, &f, self.compression)?;
+            self.w.write_frame(&topic, &f, self.compression)?;
         }
         for (cam, ann) in &p.annotations {
-            let topic = &self
-                .cameras
-                .get(*cam)
-                .with_context(|| format!("recording: no camera {cam}"))?
-                .annotations_topic;
-            self.w.write_annotations(topic, ann, t)?;
+            let topic = self.camera(*cam)?.annotations_topic.clone();
+            self.w.write_annotations(&topic, ann, t)?;
         }
         for j in &p.joints {
             let names = joint_names(j.side, j.q_rad.len().max(j.qdot_rad_s.len()));
