@@ -471,8 +471,8 @@ impl ObjectPair {
     }
 }
 
-/// Radius of the cup's and the lid's tip marks, m (the objects are farther from the head camera
-/// than the plug and the socket).
+/// Radius of the cup's and the lid's tip marks, m: a choice, 1.5x the plug's and socket's
+/// 4 mm marks; not compared against the smaller marks on cup-lid.
 pub const CUP_LID_TIP_RADIUS_M: f64 = 0.006;
 
 /// Height of a tip mark above its surface, m (as the datasets objects).
