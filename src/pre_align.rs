@@ -274,6 +274,52 @@ fn arm_chain(side: Side, torso_rad: f64) -> SerialChain {
     }
 }
 
+/// Sub-steps of [`ik_by_continuation`].
+const CONTINUATION_STEPS: usize = 20;
+/// Largest joint change of one continuation sub-step, radians: more is a jump to another IK
+/// branch.
+const CONTINUATION_MAX_JUMP_RAD: f64 = 0.5;
+
+/// Joint positions at `target` reached from the taught configuration the way the arm would get
+/// there: IK along the straight pose path from `taught` to `target` (translation interpolated,
+/// rotation slerped, [`CONTINUATION_STEPS`] sub-steps), each sub-step seeded with the previous
+/// solution. The result is on the taught configuration's IK branch and connected to it within
+/// the joint limits. A single IK from the taught joints can land on another branch (a wrist half
+/// a turn away) from which the straight path back needs a joint past its limit: the servo then
+/// stalls at that limit. Fails when a sub-step has no solution or jumps by more than
+/// [`CONTINUATION_MAX_JUMP_RAD`].
+pub fn ik_by_continuation(
+    chain: &SerialChain,
+    taught: &Isometry3<f64>,
+    taught_q: &DVector<f64>,
+    target: &Isometry3<f64>,
+) -> Result<DVector<f64>> {
+    let mut q = taught_q.clone();
+    for k in 1..=CONTINUATION_STEPS {
+        let f = k as f64 / CONTINUATION_STEPS as f64;
+        let pose = Isometry3::from_parts(
+            Translation3::from(
+                taught
+                    .translation
+                    .vector
+                    .lerp(&target.translation.vector, f),
+            ),
+            taught.rotation.slerp(&target.rotation, f),
+        );
+        let next = solve_ik(chain, &pose, &q, &IkOptions::default())
+            .with_context(|| format!("IK continuation to the start, sub-step {k}"))?;
+        let jump = (&next - &q).amax();
+        if jump > CONTINUATION_MAX_JUMP_RAD {
+            bail!(
+                "IK continuation to the start, sub-step {k}: the joints jump by {jump:.2} rad \
+                 (another IK branch)"
+            );
+        }
+        q = next;
+    }
+    Ok(q)
+}
+
 /// Seed offset of the calibration-error draw (its own stream: the start draws do not change).
 const CALIBRATION_ERROR_STREAM: u64 = 0xCA1B_0000_0000_0001;
 
@@ -634,11 +680,11 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                 ok = true;
                 for (i, target) in targets {
                     let arm = &self.arms[i];
-                    match solve_ik(
+                    match ik_by_continuation(
                         arm.robot.chain(),
-                        &target,
+                        &arm.taught_base_from_tool,
                         &arm.taught_q,
-                        &IkOptions::default(),
+                        &target,
                     ) {
                         Ok(q) if self.markers_visible(arm, &q, 10.0)? => qs[i] = q,
                         Ok(_) => {
@@ -1054,18 +1100,74 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                 .zip(&target)
                 .flat_map(|(c, d)| [c.u_px - d.u_px, c.v_px - d.v_px]),
         );
-        let cmd = vservo_control::law::ibvs_step_with_posture(
-            &DMatrix::from(js),
-            &e,
-            q,
-            chain,
-            &self.scenario.law,
-            Some(&arm.taught_q),
-        )?;
-        if !cmd.qdot_rad_s.iter().all(|v| v.is_finite()) {
+        let js = DMatrix::from(js);
+        let qdot = if self.scenario.control.saturate_joint_limits {
+            saturated_command(
+                &js,
+                &e,
+                q,
+                chain,
+                &self.scenario.law,
+                &arm.taught_q,
+                self.scenario.control.dt_s,
+            )?
+        } else {
+            vservo_control::law::ibvs_step_with_posture(
+                &js,
+                &e,
+                q,
+                chain,
+                &self.scenario.law,
+                Some(&arm.taught_q),
+            )?
+            .qdot_rad_s
+        };
+        if !qdot.iter().all(|v| v.is_finite()) {
             bail!("non-finite command for the {} arm", arm.side.name());
         }
-        Ok(cmd.qdot_rad_s)
+        Ok(qdot)
+    }
+}
+
+/// The IBVS command (Eq. 26 / 28 with the posture term) with joint-limit saturation: while the
+/// command would carry a joint past its limit within one period `dt_s`, that joint is taken out
+/// of the task (its column of `js` zeroed) and the command recomputed, so the remaining joints
+/// carry the task; a saturated joint then moves only by its null-space terms (the joint-limit
+/// gradient and the posture term, both pointing away from the limit), and never further into
+/// the limit. Without joints at their limits this is the plain law.
+pub fn saturated_command(
+    js: &DMatrix<f64>,
+    e: &DVector<f64>,
+    q: &DVector<f64>,
+    chain: &SerialChain,
+    law: &vservo_control::IbvsOptions,
+    posture: &DVector<f64>,
+    dt_s: f64,
+) -> Result<DVector<f64>> {
+    let n = chain.dof();
+    let mut saturated = vec![false; n];
+    let mut j = js.clone();
+    loop {
+        let mut qdot =
+            vservo_control::law::ibvs_step_with_posture(&j, e, q, chain, law, Some(posture))?
+                .qdot_rad_s;
+        let past = |k: usize, v: f64| {
+            let next = q[k] + v * dt_s;
+            (v > 0.0 && next > chain.joints[k].upper_rad)
+                || (v < 0.0 && next < chain.joints[k].lower_rad)
+        };
+        for k in (0..n).filter(|&k| saturated[k]) {
+            if past(k, qdot[k]) {
+                qdot[k] = 0.0;
+            }
+        }
+        match (0..n).find(|&k| !saturated[k] && past(k, qdot[k])) {
+            Some(k) => {
+                saturated[k] = true;
+                j.column_mut(k).fill(0.0);
+            }
+            None => return Ok(qdot),
+        }
     }
 }
 

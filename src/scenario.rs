@@ -263,6 +263,53 @@ pub struct LoopSpec {
     pub depth: DepthSource,
     /// Visual path planning.
     pub planning: PlanningSpec,
+    /// Joint-limit saturation: a joint whose command would carry it past its limit within one
+    /// period is taken out of the task (its Jacobian column zeroed, the command recomputed), so
+    /// the other joints carry the task and the null-space terms move it off the limit. Without
+    /// it the simulated arm clamps the joint and the remaining command no longer moves the
+    /// features towards their targets (the arm can stall at the limit).
+    pub saturate_joint_limits: bool,
+    /// Marker acceptance limits from the model's prediction of each marker's image (see
+    /// [`MarkerAcceptance`]); `None`: the fixed limits of `blobs`.
+    pub marker_acceptance: Option<MarkerAcceptance>,
+    /// Smallest number of tracked markers an arm keeps servoing on: with fewer than all four
+    /// (a marker hidden by the other arm's object, say) the arm servoes on the visible ones and
+    /// waits for the hidden one to reappear (convergence still needs every marker); below this
+    /// it stops. 4 (the default): the first lost marker stops the arm.
+    pub min_tracked_markers: usize,
+}
+
+/// Marker acceptance limits that follow the predicted image of each marker: the controller's
+/// model (robot kinematics, calibrated camera) predicts each marker's depth and tilt, so its
+/// image area `π r² fx fy cos θ / (d² cos³ α)` (θ: angle of the plate normal to the viewing ray,
+/// d: distance, α: angle of the ray to the optical axis) and its axis ratio `cos θ` (a disc seen
+/// obliquely is an ellipse). Each frame the arm's tracker accepts blobs whose area is at least
+/// `min_area_fraction` of the smallest predicted area (but not below `min_area_floor_px`) and
+/// whose circularity is at least `min_circularity_fraction` of the smallest predicted axis
+/// ratio (not below `min_circularity_floor`). A hidden marker's visible part still falls below
+/// these limits and is reported lost.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MarkerAcceptance {
+    /// Accepted area over the predicted area, lower bound.
+    pub min_area_fraction: f64,
+    /// Absolute lower bound of the accepted area, pixels.
+    pub min_area_floor_px: f64,
+    /// Accepted circularity over the predicted axis ratio, lower bound.
+    pub min_circularity_fraction: f64,
+    /// Absolute lower bound of the accepted circularity.
+    pub min_circularity_floor: f64,
+}
+
+impl Default for MarkerAcceptance {
+    fn default() -> Self {
+        Self {
+            min_area_fraction: 0.4,
+            min_area_floor_px: 6.0,
+            min_circularity_fraction: 0.5,
+            min_circularity_floor: 0.08,
+        }
+    }
 }
 
 impl Default for LoopSpec {
@@ -274,6 +321,9 @@ impl Default for LoopSpec {
             converged_steps: 5,
             depth: DepthSource::Current,
             planning: PlanningSpec::default(),
+            saturate_joint_limits: true,
+            marker_acceptance: None,
+            min_tracked_markers: 4,
         }
     }
 }
