@@ -83,17 +83,51 @@ impl<R: SteppedRobot> ArmLoop<R> {
     /// Store the tracker's output as the current features; the first lost marker stops the arm
     /// with a status naming it (`what` says when it was lost).
     pub fn take_measurements(&mut self, found: &[Tracked<Blob>], what: &str) {
+        self.take_measurements_min(found, what, found.len());
+    }
+
+    /// [`take_measurements`](Self::take_measurements) that stops the arm only when fewer than
+    /// `min_tracked` markers are tracked (a hidden marker is `None` in `current_px` meanwhile;
+    /// the status names the first lost marker and how many were tracked).
+    pub fn take_measurements_min(
+        &mut self,
+        found: &[Tracked<Blob>],
+        what: &str,
+        min_tracked: usize,
+    ) {
         self.current_px = found
             .iter()
             .map(|m| m.tracked().map(|b| b.centroid))
             .collect();
+        let tracked = found.iter().filter(|m| m.is_tracked()).count();
+        if tracked >= min_tracked.min(found.len()) {
+            return;
+        }
         if let Some((k, r)) = found
             .iter()
             .enumerate()
             .find_map(|(k, m)| m.lost_reason().map(|r| (k, r)))
         {
-            self.stopped = Some(format!("marker {}/{k} {what} ({r})", self.side.name()));
+            let count = if tracked + 1 < found.len() {
+                format!("; {tracked} of {} markers tracked", found.len())
+            } else {
+                String::new()
+            };
+            self.stopped = Some(format!(
+                "marker {}/{k} {what} ({r}{count})",
+                self.side.name()
+            ));
         }
+    }
+
+    /// Largest distance of a tracked feature to its target (hidden markers are skipped; 0 when
+    /// none is tracked).
+    pub fn max_visible_error_to_px(&self, targets: &[ImagePoint]) -> f64 {
+        self.current_px
+            .iter()
+            .zip(targets)
+            .filter_map(|(c, d)| c.map(|c| c.distance_px(d)))
+            .fold(0.0, f64::max)
     }
 
     /// Largest distance of a current feature to a target feature set (infinite when lost).
@@ -922,6 +956,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         let frame = self.render_at(&qs, 0)?;
         for i in 0..self.arms.len() {
             let seeds = self.predicted_px(&self.arms[i], &qs[i])?;
+            self.prepare_tracker(i, &qs[i])?;
             let arm = &mut self.arms[i];
             let found = arm.tracker.init_from_seeds(&frame, &seeds)?;
             arm.take_measurements(&found, "not found in the first frame");
@@ -984,12 +1019,15 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         let qs = self.joint_positions()?;
         let t_s = self.step_count as f64 * self.scenario.control.dt_s;
         if let Some(frame) = frame {
-            for arm in &mut self.arms {
-                if arm.stopped.is_some() {
+            let min_tracked = self.scenario.control.min_tracked_markers;
+            for i in 0..self.arms.len() {
+                if self.arms[i].stopped.is_some() {
                     continue;
                 }
+                self.prepare_tracker(i, &qs[i])?;
+                let arm = &mut self.arms[i];
                 let found = arm.tracker.track(frame)?;
-                arm.take_measurements(&found, &format!("lost at t = {t_s:.2} s"));
+                arm.take_measurements_min(&found, &format!("lost at t = {t_s:.2} s"), min_tracked);
             }
             self.add_measurement_noise()?;
         }
@@ -997,7 +1035,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         let advance_px = self.scenario.control.planning.advance_px;
         if !self.on_final_waypoint() {
             let worst = (0..self.arms.len())
-                .map(|i| self.arms[i].max_error_to_px(&self.target_px(i)))
+                .map(|i| self.arms[i].max_visible_error_to_px(&self.target_px(i)))
                 .fold(0.0, f64::max);
             if let Some(plan) = self.plan.as_mut() {
                 if worst < advance_px {
@@ -1062,6 +1100,98 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         })
     }
 
+    /// The controller's prediction of arm `i`'s marker images at joints `q` (model camera and
+    /// pose): per marker the pixel, the image area `π r² fx fy cos θ / (d² cos³ α)` (θ: plate
+    /// normal to viewing ray, d: distance, α: ray to optical axis; a small disc's solid angle
+    /// times the pixel density at that ray) and the axis ratio `cos θ` of its ellipse.
+    pub fn expected_marker_images(
+        &self,
+        i: usize,
+        q: &DVector<f64>,
+    ) -> Result<Vec<(Option<ImagePoint>, f64, f64)>> {
+        let arm = &self.arms[i];
+        let cam_from_plate =
+            self.model_cam_from_base * arm.robot.chain().forward(q)? * arm.tool_from_plate;
+        let normal = cam_from_plate.rotation * Vector3::z();
+        let r = self.scenario.markers.radius_m;
+        let cam = &self.model_camera;
+        Ok(arm
+            .markers_plate_m
+            .iter()
+            .map(|m| {
+                let p = cam_from_plate * m;
+                let d = p.coords.norm();
+                let ray = p.coords / d.max(1e-12);
+                let cos_theta = normal.dot(&ray).abs();
+                let cos_alpha = ray.z.max(1e-6);
+                let area = std::f64::consts::PI * r * r * cam.fx_px * cam.fy_px * cos_theta
+                    / (d * d * cos_alpha.powi(3));
+                let px = cam.project(&p).map(|pr| pr.pixel);
+                (px, area, cos_theta)
+            })
+            .collect())
+    }
+
+    /// Before tracking arm `i` at joints `q`: acceptance limits from the predicted marker images
+    /// (`control.marker_acceptance`) and, for a hidden marker, its search anchor moved to its
+    /// predicted pixel (model projection shifted by the mean offset of the tracked markers
+    /// from their predictions, which absorbs most of the calibration error).
+    fn prepare_tracker(&mut self, i: usize, q: &DVector<f64>) -> Result<()> {
+        let acc = self.scenario.control.marker_acceptance;
+        let hidden = self.arms[i].current_px.iter().any(|c| c.is_none());
+        if acc.is_none() && !hidden {
+            return Ok(());
+        }
+        let expected = self.expected_marker_images(i, q)?;
+        if let Some(acc) = acc {
+            let min_area = expected.iter().map(|e| e.1).fold(f64::INFINITY, f64::min);
+            let min_ratio = expected.iter().map(|e| e.2).fold(f64::INFINITY, f64::min);
+            let base = &self.scenario.blobs;
+            let mut p = base.clone();
+            p.min_area_px = (acc.min_area_fraction * min_area)
+                .max(acc.min_area_floor_px)
+                .min(base.max_area_px);
+            p.min_circularity = (acc.min_circularity_fraction * min_ratio)
+                .max(acc.min_circularity_floor)
+                .clamp(0.0, 1.0);
+            if p.min_area_px.is_finite() && p.min_circularity.is_finite() {
+                self.arms[i].tracker.set_params(p)?;
+            }
+        }
+        if hidden {
+            let arm = &self.arms[i];
+            let offsets: Vec<(f64, f64)> = arm
+                .current_px
+                .iter()
+                .zip(&expected)
+                .filter_map(|(c, e)| match (c, e.0) {
+                    (Some(c), Some(x)) => Some((c.u_px - x.u_px, c.v_px - x.v_px)),
+                    _ => None,
+                })
+                .collect();
+            if !offsets.is_empty() {
+                let k = offsets.len() as f64;
+                let du = offsets.iter().map(|o| o.0).sum::<f64>() / k;
+                let dv = offsets.iter().map(|o| o.1).sum::<f64>() / k;
+                let lost: Vec<(usize, ImagePoint)> = arm
+                    .current_px
+                    .iter()
+                    .zip(&expected)
+                    .enumerate()
+                    .filter_map(|(m, (c, e))| match (c, e.0) {
+                        (None, Some(x)) => Some((m, ImagePoint::new(x.u_px + du, x.v_px + dv))),
+                        _ => None,
+                    })
+                    .collect();
+                let arm = &mut self.arms[i];
+                for (m, at) in lost {
+                    arm.tracker.reanchor_lost(m, at);
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The joint-velocity command of arm `i` at joints `q`: Eq. 26 (left) / Eq. 28 (right) with
     /// the task Jacobian of Eq. 23; zero when the arm is stopped or converged.
     fn arm_command(&self, i: usize, q: &DVector<f64>) -> Result<DVector<f64>> {
@@ -1070,12 +1200,21 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         if arm.stopped.is_some() || self.converged() {
             return Ok(DVector::zeros(n));
         }
-        let current: Vec<ImagePoint> =
-            match arm.current_px.iter().copied().collect::<Option<Vec<_>>>() {
-                Some(c) => c,
-                None => return Ok(DVector::zeros(n)),
-            };
-        let depths: Vec<f64> = match self.scenario.control.depth {
+        // The tracked markers (all four, or the visible ones while one is hidden, see
+        // `min_tracked_markers`).
+        let visible: Vec<usize> = (0..arm.current_px.len())
+            .filter(|&k| arm.current_px[k].is_some())
+            .collect();
+        let needed = self
+            .scenario
+            .control
+            .min_tracked_markers
+            .clamp(3, arm.current_px.len().max(3));
+        if visible.len() < needed.min(arm.current_px.len()) {
+            return Ok(DVector::zeros(n));
+        }
+        let current: Vec<ImagePoint> = visible.iter().filter_map(|&k| arm.current_px[k]).collect();
+        let all_depths: Vec<f64> = match self.scenario.control.depth {
             DepthSource::Current => arm
                 .markers_cam(q, &self.model_cam_from_base)?
                 .iter()
@@ -1083,7 +1222,9 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                 .collect(),
             DepthSource::Desired => arm.desired_depth_m.clone(),
         };
-        let target = self.target_px(i);
+        let depths: Vec<f64> = visible.iter().map(|&k| all_depths[k]).collect();
+        let all_targets = self.target_px(i);
+        let target: Vec<ImagePoint> = visible.iter().map(|&k| all_targets[k]).collect();
         let chain = arm.robot.chain();
         let points: Vec<(ImagePoint, f64)> = current.iter().copied().zip(depths).collect();
         let js = eye_to_hand_point_jacobian(

@@ -550,6 +550,12 @@ impl PreAlignScenario {
             ..PlanningSpec::default()
         };
         s.control.max_steps = 3000;
+        // The paper's rotations tilt the plates by up to 75 deg (a marker is then an ellipse of
+        // axis ratio 0.26 and a quarter of its face-on area), and on the way the other arm's
+        // object can hide a marker for a while: acceptance limits from the predicted marker
+        // images, and servoing on three markers while the fourth is hidden.
+        s.control.marker_acceptance = Some(MarkerAcceptance::default());
+        s.control.min_tracked_markers = 3;
         // Waypoint tracking needs a stiffer loop than the final regulation: with λ dt = 0.24 a
         // waypoint step of a few pixels is regulated below 1 px in about six frames, as in the paper.
         s.law.gain_lambda = 6.0;

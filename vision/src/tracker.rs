@@ -65,6 +65,31 @@ impl BlobTracker {
         &self.params
     }
 
+    /// Replace the parameters (e.g. acceptance limits that follow a predicted blob size), keeping
+    /// the tracks. Errors when `params` are invalid (the old ones are kept).
+    pub fn set_params(&mut self, params: BlobParams) -> Result<()> {
+        params.validate()?;
+        self.params = params;
+        Ok(())
+    }
+
+    /// Move the search anchor of blob `index` to `at` (a predicted position) when it is lost:
+    /// with `full_frame_fallback` the next [`track`](Self::track) re-acquires it near `at`
+    /// instead of near its last good position, and its area is not compared with the area it
+    /// had before it was lost. Does nothing for a tracked blob or an index out of range; returns
+    /// whether the anchor moved.
+    pub fn reanchor_lost(&mut self, index: usize, at: ImagePoint) -> bool {
+        match self.tracks.get_mut(index) {
+            Some(t) if t.lost && at.is_finite() => {
+                t.anchor = at;
+                t.displacement_px = (0.0, 0.0);
+                t.anchor_area_px = None;
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// Number of tracked (or lost) blobs.
     pub fn len(&self) -> usize {
         self.tracks.len()
