@@ -1,0 +1,143 @@
+//! Step 1 (pre-alignment) robustness: joint-limit saturation, IK continuation of the starts,
+//! marker acceptance from the predicted marker images and servoing while a marker is hidden.
+//! Seeded trials of the plug-socket Monte-Carlo run (`vservo demo plug-socket --trials`).
+
+use nalgebra::{DMatrix, DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use vservo::full_task::FullTaskScenario;
+use vservo::full_task_trials::{trial_scenario, RobustnessSpec};
+use vservo::pre_align::{ik_by_continuation, saturated_command, PreAlignLoop};
+use vservo::scenario::PreAlignScenario;
+use vservo_control::{sda5f, IbvsOptions};
+
+fn trial_step1() -> PreAlignScenario {
+    trial_scenario(&FullTaskScenario::plug_socket(), &RobustnessSpec::default()).step1
+}
+
+#[test]
+fn saturated_command_never_crosses_a_limit_and_is_the_plain_law_inside() {
+    let chain = sda5f::right_arm(0.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let opts = IbvsOptions {
+        gain_lambda: 6.0,
+        posture_gain: 0.5,
+        ..IbvsOptions::default()
+    };
+    let dt = 0.04;
+    let posture = DVector::from_vec(vec![-0.7, -0.57, 1.69, -0.28, -0.47, -1.40, 0.56]);
+    let mut saturated_cases = 0;
+    for trial in 0..200 {
+        // Joints anywhere inside the limits, one of them at (or very near) a limit half the time.
+        let mut q = DVector::from_fn(7, |j, _| {
+            let (lo, hi) = (chain.joints[j].lower_rad, chain.joints[j].upper_rad);
+            rng.gen_range(lo + 0.3..hi - 0.3)
+        });
+        if trial % 2 == 0 {
+            let j = rng.gen_range(0..7);
+            q[j] = if rng.gen_bool(0.5) {
+                chain.joints[j].upper_rad - rng.gen_range(0.0..0.01)
+            } else {
+                chain.joints[j].lower_rad + rng.gen_range(0.0..0.01)
+            };
+        }
+        let js = DMatrix::from_fn(8, 7, |_, _| rng.gen_range(-300.0..300.0));
+        let e = DVector::from_fn(8, |_, _| rng.gen_range(-20.0..20.0));
+        let qdot = saturated_command(&js, &e, &q, &chain, &opts, &posture, dt).unwrap();
+        let plain =
+            vservo_control::law::ibvs_step_with_posture(&js, &e, &q, &chain, &opts, Some(&posture))
+                .unwrap()
+                .qdot_rad_s;
+        let mut crosses_plain = false;
+        for j in 0..7 {
+            let next = q[j] + qdot[j] * dt;
+            assert!(qdot[j].is_finite());
+            assert!(
+                next <= chain.joints[j].upper_rad + 1e-12
+                    && next >= chain.joints[j].lower_rad - 1e-12,
+                "trial {trial}: joint {j} {} -> {next}",
+                q[j]
+            );
+            let np = q[j] + plain[j] * dt;
+            crosses_plain |= np > chain.joints[j].upper_rad || np < chain.joints[j].lower_rad;
+        }
+        if crosses_plain {
+            saturated_cases += 1;
+        } else {
+            assert!((&qdot - &plain).amax() < 1e-12, "trial {trial}");
+        }
+    }
+    assert!(saturated_cases > 10, "{saturated_cases} saturated cases");
+}
+
+#[test]
+fn ik_continuation_reaches_the_target_on_the_taught_branch() {
+    let chain = sda5f::left_arm(0.0);
+    let taught_q = DVector::from_vec(vec![0.05, -0.66, 0.73, -0.75, 2.56, 1.28, 1.04]);
+    let taught = chain.forward(&taught_q).unwrap();
+    let target = Isometry3::from_parts(
+        Translation3::from(taught.translation.vector + Vector3::new(-0.03, -0.05, 0.03)),
+        UnitQuaternion::from_scaled_axis(Vector3::new(0.1, 0.3, -0.2)) * taught.rotation,
+    );
+    let q = ik_by_continuation(&chain, &taught, &taught_q, &target).unwrap();
+    let reached = chain.forward(&q).unwrap();
+    assert!((reached.translation.vector - target.translation.vector).norm() < 1e-6);
+    assert!((reached.rotation * target.rotation.inverse()).angle() < 1e-6);
+    assert!(chain.within_limits(&q));
+    // On the taught branch: no joint half a turn away from the taught one.
+    assert!((&q - &taught_q).amax() < 1.5, "{q}");
+}
+
+/// Seed 29 of the trials starts with the left plate seen at about 74 deg: its markers are
+/// ellipses of axis ratio 0.27. A fixed circularity limit of 0.3 lost one in the first frame;
+/// the predicted-image limits accept them, and the loop starts with every marker tracked.
+#[test]
+fn tilted_markers_are_ellipses_not_failures() {
+    let mut fixed = trial_step1();
+    fixed.control.marker_acceptance = None;
+    let lp = PreAlignLoop::new(fixed, 29).unwrap();
+    let stop = lp.arms[0]
+        .stopped
+        .clone()
+        .expect("fixed limits lose a tilted marker");
+    assert!(stop.contains("circularity"), "{stop}");
+
+    let lp = PreAlignLoop::new(trial_step1(), 29).unwrap();
+    for a in &lp.arms {
+        assert!(a.stopped.is_none(), "{:?}", a.stopped);
+        assert!(a.current_px.iter().all(|c| c.is_some()));
+    }
+    let expected = lp
+        .expected_marker_images(0, &lp.joint_positions().unwrap()[0])
+        .unwrap();
+    let ratio = expected.iter().map(|e| e.2).fold(1.0, f64::min);
+    assert!(ratio < 0.35, "predicted axis ratio {ratio}");
+}
+
+/// Seed 95: the socket hides a plug marker about 1 s into the run. The hidden marker is reported
+/// lost (its feature is `None`), the arm keeps servoing on three markers, and with
+/// `min_tracked_markers = 4` the same run stops the arm with the marker named.
+#[test]
+fn a_hidden_marker_is_reported_lost_while_the_arm_servoes_on_three() {
+    let run = |min_tracked: usize| {
+        let mut s = trial_step1();
+        s.control.min_tracked_markers = min_tracked;
+        let mut lp = PreAlignLoop::new(s, 95).unwrap();
+        let mut hidden_steps = 0;
+        for _ in 0..60 {
+            lp.step().unwrap();
+            if lp.arms[1].current_px.iter().any(|c| c.is_none()) && lp.arms[1].stopped.is_none() {
+                hidden_steps += 1;
+            }
+            if lp.arms.iter().any(|a| a.stopped.is_some()) {
+                break;
+            }
+        }
+        (hidden_steps, lp.arms[1].stopped.clone())
+    };
+    let (hidden, stopped) = run(3);
+    assert!(stopped.is_none(), "{stopped:?}");
+    assert!(hidden > 0, "the marker was never hidden");
+    let (_, stopped) = run(4);
+    let s = stopped.expect("with 4 markers required the arm stops");
+    assert!(s.starts_with("marker right/0 lost"), "{s}");
+}
