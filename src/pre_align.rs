@@ -243,6 +243,8 @@ pub struct PreAlignLoop<R = SimRobot> {
     pub seed: u64,
     /// Consecutive steps below the convergence threshold.
     below_count: usize,
+    /// Step of the last waypoint switch (0 before the first).
+    progress_step: usize,
     /// The visual path plan, when planning.
     pub plan: Option<PlanState>,
 }
@@ -308,8 +310,13 @@ fn arm_chain(side: Side, torso_rad: f64) -> SerialChain {
     }
 }
 
+/// A joint closer than this to a limit counts as at the limit for `control.stall_s`, radians.
+const STALL_LIMIT_MARGIN_RAD: f64 = 0.01;
+
 /// Sub-steps of [`ik_by_continuation`].
 const CONTINUATION_STEPS: usize = 20;
+/// Null-space posture iterations before each continuation sub-step.
+const CONTINUATION_POSTURE_ITERATIONS: usize = 5;
 /// Largest joint change of one continuation sub-step, radians: more is a jump to another IK
 /// branch.
 const CONTINUATION_MAX_JUMP_RAD: f64 = 0.5;
@@ -330,6 +337,19 @@ pub fn ik_by_continuation(
 ) -> Result<DVector<f64>> {
     let mut q = taught_q.clone();
     for k in 1..=CONTINUATION_STEPS {
+        // Self-motion towards the taught posture first (as the servo's posture term does): the
+        // arm's one redundant degree of freedom keeps the elbow where it was taught instead of
+        // drifting into a joint limit along the path.
+        for _ in 0..CONTINUATION_POSTURE_ITERATIONS {
+            let j6 = chain.jacobian(&q)?;
+            let j = DMatrix::from_iterator(6, j6.ncols(), j6.iter().copied());
+            let pinv = vservo_control::pseudo_inverse(&j, 1e-6)?;
+            let pull = taught_q - &q;
+            let step = (&pull - &pinv * (&j * &pull)) * 0.5;
+            let amax = step.amax();
+            let scale = if amax > 0.05 { 0.05 / amax } else { 1.0 };
+            q = chain.clamp_to_limits(&(&q + step * scale))?;
+        }
         let f = k as f64 / CONTINUATION_STEPS as f64;
         let pose = Isometry3::from_parts(
             Translation3::from(
@@ -352,6 +372,55 @@ pub fn ik_by_continuation(
         q = next;
     }
     Ok(q)
+}
+
+/// Seed offset of the IK seeds [`start_configuration`] tries (its own stream: the start draws
+/// do not change).
+const START_BRANCH_STREAM: u64 = 0x57A2_7B2A_0000_0001;
+/// Random IK seeds [`start_configuration`] tries.
+const START_BRANCH_SEEDS: usize = 8;
+
+/// The joint configuration of an arm at its start pose `target`: the first of
+///
+/// 1. the configuration reached from the taught one along the straight pose path
+///    ([`ik_by_continuation`] from `taught_q`), i.e. where the arm is after moving there;
+/// 2. an IK solution (from the taught joints, then from [`START_BRANCH_SEEDS`] random seeds
+///    drawn from `branch_seed`) from which the straight pose path back to `taught` stays within
+///    the joint limits ([`ik_by_continuation`] from it to `taught`);
+/// 3. the IK solution from the taught joints.
+///
+/// The flag is false in case 3.
+/// Step 1's visual path plan interpolates the pose on that straight path: from a configuration
+/// of case 3 the arm meets a joint limit on its way (the trial then fails there). The start pose
+/// is the same in every case, only the IK branch differs. Fails when the pose has no IK solution.
+pub fn start_configuration(
+    chain: &SerialChain,
+    taught: &Isometry3<f64>,
+    taught_q: &DVector<f64>,
+    target: &Isometry3<f64>,
+    branch_seed: u64,
+) -> Result<(DVector<f64>, bool)> {
+    if let Ok(q) = ik_by_continuation(chain, taught, taught_q, target) {
+        return Ok((q, true));
+    }
+    let plain = solve_ik(chain, target, taught_q, &IkOptions::default())?;
+    let connected = |q: &DVector<f64>| ik_by_continuation(chain, target, q, taught).is_ok();
+    if connected(&plain) {
+        return Ok((plain, true));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(branch_seed);
+    for _ in 0..START_BRANCH_SEEDS {
+        let seed = DVector::from_fn(chain.dof(), |j, _| {
+            let (lo, hi) = (chain.joints[j].lower_rad, chain.joints[j].upper_rad);
+            rng.gen_range(lo..=hi)
+        });
+        if let Ok(q) = solve_ik(chain, target, &seed, &IkOptions::default()) {
+            if connected(&q) {
+                return Ok((q, true));
+            }
+        }
+    }
+    Ok((plain, false))
 }
 
 /// Seed offset of the calibration-error draw (its own stream: the start draws do not change).
@@ -515,6 +584,7 @@ impl PreAlignLoop<SimRobot> {
             step_count: 0,
             seed,
             below_count: 0,
+            progress_step: 0,
             plan: None,
         };
         let starts = match lp.scenario.start.relative_error.clone() {
@@ -580,6 +650,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
             step_count: 0,
             seed: self.seed,
             below_count: 0,
+            progress_step: 0,
             plan: None,
         };
         lp.init_trackers()?;
@@ -696,7 +767,14 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
             let base_from_cam = self.cam_from_base.inverse();
             let mut qs = vec![DVector::zeros(0); self.arms.len()];
             let mut ok = false;
-            for f in [0.5, 0.65, 0.35, 0.8, 0.2, 1.0, 0.0] {
+            // First only splits from which both arms can move straight back to their taught
+            // poses within the joint limits (the path step 1 plans; see `start_configuration`),
+            // then any split: the relative error is the same, only its share per arm differs.
+            let splits = [0.5, 0.65, 0.35, 0.8, 0.2, 1.0, 0.0];
+            for (connected_only, f) in [true, false]
+                .into_iter()
+                .flat_map(|c| splits.into_iter().map(move |f| (c, f)))
+            {
                 let q_plug = UnitQuaternion::from_scaled_axis(r_err.scaled_axis() * f);
                 let q_sock = UnitQuaternion::from_scaled_axis(r_err.scaled_axis() * -(1.0 - f));
                 let plug0 = Isometry3::from_parts(
@@ -714,13 +792,27 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                 ok = true;
                 for (i, target) in targets {
                     let arm = &self.arms[i];
-                    match ik_by_continuation(
+                    // The configuration the arm reaches from its taught one along the straight
+                    // pose path when there is one, else (the straight path leaves the joint
+                    // limits on the taught branch) the plain IK solution: the same start poses
+                    // as without the continuation, only the IK branch can differ.
+                    let q_start = start_configuration(
                         arm.robot.chain(),
                         &arm.taught_base_from_tool,
                         &arm.taught_q,
                         &target,
-                    ) {
-                        Ok(q) if self.markers_visible(arm, &q, 10.0)? => qs[i] = q,
+                        self.seed ^ START_BRANCH_STREAM ^ ((attempt as u64) << 8) ^ i as u64,
+                    );
+                    match q_start {
+                        Ok((_, false)) if connected_only => {
+                            why = format!(
+                                "split {f}: the straight path of the {} arm to its taught pose \
+                                 leaves the joint limits",
+                                arm.side.name()
+                            );
+                            ok = false;
+                        }
+                        Ok((q, _)) if self.markers_visible(arm, &q, 10.0)? => qs[i] = q,
                         Ok(_) => {
                             why = format!(
                                 "split {f}: a marker of the {} arm is not visible at the start",
@@ -954,9 +1046,9 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
     fn init_trackers(&mut self) -> Result<()> {
         let qs = self.joint_positions()?;
         let frame = self.render_at(&qs, 0)?;
-        for i in 0..self.arms.len() {
-            let seeds = self.predicted_px(&self.arms[i], &qs[i])?;
-            self.prepare_tracker(i, &qs[i])?;
+        for (i, q) in qs.iter().enumerate() {
+            let seeds = self.predicted_px(&self.arms[i], q)?;
+            self.prepare_tracker(i, q)?;
             let arm = &mut self.arms[i];
             let found = arm.tracker.init_from_seeds(&frame, &seeds)?;
             arm.take_measurements(&found, "not found in the first frame");
@@ -1020,11 +1112,11 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         let t_s = self.step_count as f64 * self.scenario.control.dt_s;
         if let Some(frame) = frame {
             let min_tracked = self.scenario.control.min_tracked_markers;
-            for i in 0..self.arms.len() {
+            for (i, q) in qs.iter().enumerate() {
                 if self.arms[i].stopped.is_some() {
                     continue;
                 }
-                self.prepare_tracker(i, &qs[i])?;
+                self.prepare_tracker(i, q)?;
                 let arm = &mut self.arms[i];
                 let found = arm.tracker.track(frame)?;
                 arm.take_measurements_min(&found, &format!("lost at t = {t_s:.2} s"), min_tracked);
@@ -1039,6 +1131,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                 .fold(0.0, f64::max);
             if let Some(plan) = self.plan.as_mut() {
                 if worst < advance_px {
+                    self.progress_step = self.step_count;
                     plan.index += 1;
                     plan.switches.push(WaypointSwitch {
                         t_s,
@@ -1084,6 +1177,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                 border_margin_px: border_margin(&self.camera, &arm.current_px),
             });
         }
+        self.check_stall(&qs)?;
         if self.all_below_threshold() {
             self.below_count += 1;
         } else {
@@ -1187,6 +1281,56 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                 for (m, at) in lost {
                     arm.tracker.reanchor_lost(m, at);
                 }
+            }
+        }
+        Ok(())
+    }
+
+    /// `control.stall_s`: when the plan has not advanced for that long and a joint of an arm is
+    /// at its limit, every arm is stopped with a status naming the joint (the straight path to
+    /// the taught pose leaves the joint limits there; the rest of the step budget would be spent
+    /// pushing against the limit).
+    fn check_stall(&mut self, qs: &[DVector<f64>]) -> Result<()> {
+        let Some(stall_s) = self.scenario.control.stall_s else {
+            return Ok(());
+        };
+        if self.on_final_waypoint() {
+            return Ok(());
+        }
+        let since_s = (self.step_count - self.progress_step) as f64 * self.scenario.control.dt_s;
+        if since_s < stall_s {
+            return Ok(());
+        }
+        let mut at_limit = None;
+        for (arm, q) in self.arms.iter().zip(qs) {
+            let chain = arm.robot.chain();
+            if let Some(j) = (0..chain.dof()).find(|&j| {
+                (q[j] - chain.joints[j].lower_rad).min(chain.joints[j].upper_rad - q[j])
+                    < STALL_LIMIT_MARGIN_RAD
+            }) {
+                at_limit = Some((arm.side, j));
+                break;
+            }
+        }
+        let Some((side, j)) = at_limit else {
+            return Ok(());
+        };
+        let (index, n) = self
+            .plan
+            .as_ref()
+            .map_or((0, 0), |p| (p.index, p.waypoints.len().saturating_sub(1)));
+        let why = format!(
+            "stalled at waypoint {index}/{n} for {since_s:.0} s: joint {j} of the {} arm at its \
+             limit (the straight path to the taught pose leaves the joint limits)",
+            side.name()
+        );
+        for arm in &mut self.arms {
+            if arm.stopped.is_none() {
+                arm.stopped = Some(if arm.side == side {
+                    why.clone()
+                } else {
+                    format!("the {} arm stalled", side.name())
+                });
             }
         }
         Ok(())

@@ -277,6 +277,10 @@ pub struct LoopSpec {
     /// waits for the hidden one to reappear (convergence still needs every marker); below this
     /// it stops. 4 (the default): the first lost marker stops the arm.
     pub min_tracked_markers: usize,
+    /// Stall detection, seconds: when the visual path plan has not advanced to its next waypoint
+    /// for this long while a joint is at its limit, the run stops with a status naming the
+    /// joint. `None` (the default): the run goes on until the step budget.
+    pub stall_s: Option<f64>,
 }
 
 /// Marker acceptance limits that follow the predicted image of each marker: the controller's
@@ -324,6 +328,7 @@ impl Default for LoopSpec {
             saturate_joint_limits: true,
             marker_acceptance: None,
             min_tracked_markers: 4,
+            stall_s: None,
         }
     }
 }
@@ -556,6 +561,9 @@ impl PreAlignScenario {
         // images, and servoing on three markers while the fourth is hidden.
         s.control.marker_acceptance = Some(MarkerAcceptance::default());
         s.control.min_tracked_markers = 3;
+        // A start from which the straight path leaves the joint limits stalls at a limit: say so
+        // after 10 s without a waypoint instead of spending the rest of the budget.
+        s.control.stall_s = Some(10.0);
         // Waypoint tracking needs a stiffer loop than the final regulation: with λ dt = 0.24 a
         // waypoint step of a few pixels is regulated below 1 px in about six frames, as in the paper.
         s.law.gain_lambda = 6.0;
