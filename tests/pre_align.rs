@@ -141,3 +141,41 @@ fn a_hidden_marker_is_reported_lost_while_the_arm_servoes_on_three() {
     let s = stopped.expect("with 4 markers required the arm stops");
     assert!(s.starts_with("marker right/0 lost"), "{s}");
 }
+
+/// The predicted marker images (area `π r² fx fy cos θ / (d² cos³ α)`, axis ratio `cos θ`)
+/// against the blobs measured in the rendered first frame of a tilted start (exact camera model).
+#[test]
+fn predicted_marker_images_match_the_rendered_blobs() {
+    let mut s = trial_step1();
+    s.calibration_error = None;
+    s.measurement_noise_px = 0.0;
+    let lp = PreAlignLoop::new(s, 29).unwrap();
+    let qs = lp.joint_positions().unwrap();
+    let frame = lp.render_at(&qs, 0).unwrap();
+    let mut checked = 0;
+    for (i, arm) in lp.arms.iter().enumerate() {
+        let expected = lp.expected_marker_images(i, &qs[i]).unwrap();
+        let seeds: Vec<_> = arm.current_px.iter().map(|c| c.unwrap()).collect();
+        let mut tracker = arm.tracker.clone();
+        let found = tracker.init_from_seeds(&frame, &seeds).unwrap();
+        for (m, (px, area, ratio)) in found.iter().zip(&expected) {
+            let b = m.tracked().expect("every marker is tracked");
+            let px = px.unwrap();
+            assert!(
+                b.centroid.distance_px(&px) < 3.0,
+                "{:?} vs {px:?}",
+                b.centroid
+            );
+            // The segmented area is the anti-aliased disc plus its boundary pixels (10-30 %).
+            let rel = b.area_px / area;
+            assert!((0.8..1.4).contains(&rel), "area {} vs {area}", b.area_px);
+            assert!(
+                (b.circularity - ratio).abs() < 0.05,
+                "{} vs {ratio}",
+                b.circularity
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 8);
+}
