@@ -614,6 +614,29 @@ impl PreAlignScenario {
         {
             bail!("`control.planning` needs one left and one right arm");
         }
+        if !(3..=4).contains(&self.control.min_tracked_markers) {
+            bail!(
+                "`control.min_tracked_markers` = {} must be 3 or 4 (three points fix a pose)",
+                self.control.min_tracked_markers
+            );
+        }
+        if let Some(t) = self.control.stall_s {
+            if !(t.is_finite() && t > 0.0) {
+                bail!("`control.stall_s` = {t} must be positive");
+            }
+        }
+        if let Some(a) = &self.control.marker_acceptance {
+            for (name, v) in [
+                ("min_area_fraction", a.min_area_fraction),
+                ("min_area_floor_px", a.min_area_floor_px),
+                ("min_circularity_fraction", a.min_circularity_fraction),
+                ("min_circularity_floor", a.min_circularity_floor),
+            ] {
+                if !(v.is_finite() && v >= 0.0) {
+                    bail!("`control.marker_acceptance.{name}` = {v} must be finite and >= 0");
+                }
+            }
+        }
         if !(self.control.dt_s > 0.0 && self.control.dt_s.is_finite()) {
             bail!("`control.dt_s` = {} must be positive", self.control.dt_s);
         }
