@@ -109,6 +109,27 @@ pub struct FullTaskScenario {
     /// ([`hold_self_motion`]).
     #[serde(default = "default_self_motion_posture_gain")]
     pub self_motion_posture_gain: f64,
+    /// Correct the step-2 error by the error the measurements are predicted to show at exact
+    /// alignment ([`AlignLoop::predicted_error_at_alignment`]): the controller then regulates
+    /// `e - e_aligned` to zero instead of `e`. Off, the loop stops where the biased rows
+    /// balance (cup-lid: the terminal rows k are 1.3 / 2.0 px off at alignment).
+    #[serde(default = "default_true")]
+    pub correct_alignment_bias: bool,
+    /// The error each step uses is the per-row median of the last `error_median_frames`
+    /// measured errors (1: the current error only). The median drops single-frame outliers of a
+    /// weakly seen feature (cup-lid: the lid's centerline in the head camera comes from a
+    /// 10 px stub of its handle below the gripper and jumps by up to 2.4 deg in one frame of
+    /// three) at a lag of (n - 1) / 2 frames.
+    #[serde(default = "default_one")]
+    pub error_median_frames: usize,
+}
+
+fn default_one() -> usize {
+    1
+}
+
+fn default_true() -> bool {
+    true
 }
 
 fn default_self_motion_posture_gain() -> f64 {
@@ -189,6 +210,8 @@ impl FullTaskScenario {
             done_joint_speed_rad_s: 1e-3,
             self_motion_posture_gain: 0.5,
             converged_steps: 25,
+            correct_alignment_bias: true,
+            error_median_frames: 1,
         }
     }
 }
@@ -238,26 +261,12 @@ impl FullTaskScenario {
         // The mobile camera sits beside the objects on the head camera's side (on the far side
         // no tip mark could face both cameras: the marks turn about the vertical axes).
         base.mobile.eye_from_tool_base_m = [-0.05, -0.25, 0.0];
-        let head_eye = Point3::from(s1.camera.eye_base_m);
-        let mobile_eye = Point3::from(
-            s1.arms[1].taught_base_from_tool().translation.vector
-                + Vector3::from(base.mobile.eye_from_tool_base_m),
-        );
         // Turn each tip mark towards a weighted bisector of the directions to the two cameras
-        // (weight `head_weight` on the head camera: the cup's mark, on its side, must not graze
+        // (the head camera weighted twice for the cup: its mark, on its side, must not graze
         // the head camera's silhouette).
-        let towards_eyes = |spec: &crate::scenario::ArmSpec, o: &HeldObject, head_weight: f64| {
-            let t = spec.taught_base_from_tool();
-            let f = t * tool_from_object(o);
-            let p = Point3::from(f.translation.vector);
-            let d: Vector3<f64> =
-                head_weight * (head_eye - p).normalize() + (mobile_eye - p).normalize();
-            let local: Vector3<f64> = f.rotation.inverse() * d;
-            local.y.atan2(local.x)
-        };
         let (lid0, cup0) = ObjectPair::CupLid.objects(0.0, 0.0);
-        let lid_spin = towards_eyes(&s1.arms[1], &lid0, 1.0);
-        let cup_spin = towards_eyes(&s1.arms[0], &cup0, 2.0);
+        let lid_spin = spin_towards_cameras(s1, &base.mobile, 1, &lid0, 1.0);
+        let cup_spin = spin_towards_cameras(s1, &base.mobile, 0, &cup0, 2.0);
         let (lid, cup) = ObjectPair::CupLid.objects(lid_spin, cup_spin);
         s1.held_objects = lid.primitives;
         s1.held_objects.extend(cup.primitives);
@@ -281,6 +290,9 @@ impl FullTaskScenario {
             tip_min_circularity: 0.05,
             ..ObjectParams::plug()
         };
+        // The lid's centerline in the head camera comes from a short stub of its handle (the
+        // gripper hides the rest) and has single-frame outliers: a median over 7 frames.
+        base.error_median_frames = 7;
         base
     }
 
@@ -363,6 +375,30 @@ pub fn spin_towards_up(base_from_tool: &Isometry3<f64>, o: &HeldObject) -> f64 {
     up.y.atan2(up.x)
 }
 
+/// The spin (about its axis, rad) that turns an object's tip mark towards a weighted bisector
+/// of the directions from the object's terminal point to the head camera (weight
+/// `head_weight`) and to the mobile camera (weight 1), at the taught pose of arm `arm` of
+/// `s1`; the mobile camera's eye is where `mobile` mounts it (beside the right tool).
+pub fn spin_towards_cameras(
+    s1: &PreAlignScenario,
+    mobile: &MobileCameraSpec,
+    arm: usize,
+    o: &HeldObject,
+    head_weight: f64,
+) -> f64 {
+    let head_eye = Point3::from(s1.camera.eye_base_m);
+    let right = s1.arms.iter().position(|a| a.side == Side::Right).unwrap_or(1);
+    let mobile_eye = Point3::from(
+        s1.arms[right].taught_base_from_tool().translation.vector
+            + Vector3::from(mobile.eye_from_tool_base_m),
+    );
+    let f = s1.arms[arm].taught_base_from_tool() * tool_from_object(o);
+    let p = Point3::from(f.translation.vector);
+    let d: Vector3<f64> = head_weight * (head_eye - p).normalize() + (mobile_eye - p).normalize();
+    let local: Vector3<f64> = f.rotation.inverse() * d;
+    local.y.atan2(local.x)
+}
+
 /// One step-2 record.
 #[derive(Debug, Clone, Serialize)]
 pub struct AlignRecord {
@@ -416,12 +452,20 @@ pub struct AlignLoop {
     done_count: usize,
     /// Errors and commands of the last `converged_steps` frames with every sub-task active.
     recent_errors: std::collections::VecDeque<(DVector<f64>, DVector<f64>)>,
+    /// The step-2 error predicted at exact alignment (subtracted from the measured error when
+    /// `correct_alignment_bias` is on), computed at the first step.
+    pub error_at_alignment: Option<DVector<f64>>,
+    /// The last `error_median_frames` errors (bias corrected), oldest first.
+    error_history: std::collections::VecDeque<DVector<f64>>,
     /// Plug and socket models in their tool frames.
     plug: HeldObject,
     socket: HeldObject,
     right: usize,
     left: usize,
 }
+
+/// Renders averaged by [`AlignLoop::predicted_error_at_alignment`].
+pub const ALIGNMENT_PREDICTION_FRAMES: u64 = 16;
 
 /// Colour of the socket's tip mark: yellow, so that the two tip marks, which come within a few
 /// pixels of each other near alignment, are never confused.
@@ -599,6 +643,22 @@ fn add_measurement_noise(
     Ok(())
 }
 
+/// Per-row median of equally long vectors (the mean of the two middle values for an even
+/// count); empty input gives an empty vector.
+fn row_median<'a>(vs: impl Iterator<Item = &'a DVector<f64>> + Clone) -> DVector<f64> {
+    let rows = vs.clone().next().map_or(0, |v| v.len());
+    DVector::from_fn(rows, |i, _| {
+        let mut col: Vec<f64> = vs.clone().map(|v| v[i]).collect();
+        col.sort_by(f64::total_cmp);
+        let n = col.len();
+        if n % 2 == 1 {
+            col[n / 2]
+        } else {
+            0.5 * (col[n / 2 - 1] + col[n / 2])
+        }
+    })
+}
+
 fn values(f: &ObjectFeatureSet) -> [f64; 5] {
     [f.rho_px, f.theta_rad, f.k_px, f.n.u_px, f.n.v_px]
 }
@@ -671,6 +731,8 @@ impl AlignLoop {
             last_frames: None,
             done_count: 0,
             recent_errors: std::collections::VecDeque::new(),
+            error_at_alignment: None,
+            error_history: std::collections::VecDeque::new(),
             plug,
             socket,
             right,
@@ -742,6 +804,7 @@ impl AlignLoop {
         camera: &Camera,
         cam_from_base: &Isometry3<f64>,
         which: &str,
+        add_noise: bool,
     ) -> Result<(ObjectFeatureSet, ObjectFeatureSet)> {
         let mut mp = match measure_object(frame, camera, &self.scenario.plug, None)? {
             Tracked::Tracked(m) => m,
@@ -752,7 +815,7 @@ impl AlignLoop {
             Tracked::Lost { reason } => bail!("socket lost in the {which} camera ({reason})"),
         };
         let sigma = self.world.scenario.measurement_noise_px;
-        if sigma > 0.0 {
+        if sigma > 0.0 && add_noise {
             // Frame stamps differ per step; the camera name separates the two cameras.
             let index = frame.stamp_ns / 1000 + if which == "mobile" { 1 << 40 } else { 0 };
             let mut rng = crate::pre_align::measurement_noise_rng(self.world.seed, index);
@@ -814,14 +877,30 @@ impl AlignLoop {
     /// The step-2 features of a fixed-camera and a mobile-camera frame (both objects measured in
     /// both).
     pub fn features_of(&self, fixed: &Frame, mobile: &Frame) -> Result<MultiTaskFeatures> {
+        self.features_with_noise(fixed, mobile, true)
+    }
+
+    /// [`AlignLoop::features_of`], with the scenario's measurement noise added or not.
+    fn features_with_noise(
+        &self,
+        fixed: &Frame,
+        mobile: &Frame,
+        add_noise: bool,
+    ) -> Result<MultiTaskFeatures> {
         let mobile_pose = self.model_mobile_cam_from_base()?;
-        let (pm, sm) =
-            self.camera_features(mobile, &self.model_mobile_camera, &mobile_pose, "mobile")?;
+        let (pm, sm) = self.camera_features(
+            mobile,
+            &self.model_mobile_camera,
+            &mobile_pose,
+            "mobile",
+            add_noise,
+        )?;
         let (pf, sf) = self.camera_features(
             fixed,
             &self.world.model_camera,
             &self.world.model_cam_from_base,
             "fixed",
+            add_noise,
         )?;
         Ok(MultiTaskFeatures {
             plug_mobile: pm,
@@ -868,6 +947,92 @@ impl AlignLoop {
         Ok(())
     }
 
+    /// The step-2 error `e` (Eq. 29) the measurements are predicted to show at exact alignment.
+    ///
+    /// Zero for ideal features; in the images it is not: the terminal point of a lid or a cup
+    /// is hidden, the silhouette bisector of a short wide body is not the image of its axis,
+    /// and the tip marks are off the axes (what [`AlignLoop::marks_at_alignment`] handles for
+    /// n and t as points, but not for how the images of the bodies are measured). The
+    /// prediction uses only what the controller knows: the robot model puts the right arm
+    /// where the plug is aligned with the socket (inverse kinematics from the current joints),
+    /// both cameras are rendered there from the controller's camera models (model intrinsics,
+    /// model head-camera pose, model mount of the mobile camera) and the object models, and
+    /// the renders are measured as in [`AlignLoop::step`] without the measurement noise. The
+    /// per-row medians of the errors of [`ALIGNMENT_PREDICTION_FRAMES`] renders (different image
+    /// noise) are taken (the median, as the loop's `error_median_frames`: a weakly seen feature
+    /// has single-frame outliers).
+    /// The arm is put back where it was; nothing moves.
+    ///
+    /// This is not in the paper, whose desired features are the hole's features as measured:
+    /// a choice of ours, stated in the issue note.
+    pub fn predicted_error_at_alignment(&mut self) -> Result<DVector<f64>> {
+        let saved = self.world.arms[self.right].robot.clone();
+        let result = self.measure_model_at_alignment();
+        self.world.arms[self.right].robot = saved;
+        result.context("predicting the step-2 features at exact alignment")
+    }
+
+    fn measure_model_at_alignment(&mut self) -> Result<DVector<f64>> {
+        self.put_plug_at_alignment()?;
+        self.settle_self_motion_at_posture()?;
+        let qs = self.world.joint_positions()?;
+        let mobile_pose = self.model_mobile_cam_from_base()?;
+        let mut errors = Vec::new();
+        for k in 0..ALIGNMENT_PREDICTION_FRAMES {
+            // Frame indices of their own (image noise), far from the loop's.
+            let idx = (1u64 << 50) + 2 * k;
+            let rf = self.world.render_camera(
+                &self.world.model_camera,
+                &self.world.model_cam_from_base,
+                &qs,
+                idx,
+            )?;
+            let rm =
+                self.world
+                    .render_camera(&self.model_mobile_camera, &mobile_pose, &qs, idx + 1)?;
+            let ff = Frame::new(0, "head_left", FrameImage::Rgb(rf.image));
+            let fm = Frame::new(0, self.scenario.mobile.id.clone(), FrameImage::Rgb(rm.image));
+            errors.push(self.features_with_noise(&ff, &fm, false)?.error());
+        }
+        Ok(row_median(errors.iter()))
+    }
+
+    /// Move the right arm along its self-motion (the tool held where it is) to where the
+    /// posture term of step 2 ([`hold_self_motion`]) is at rest: `(I − J⁺J)(q_taught − q) = 0`.
+    /// That is where the step-2 loop ends, and the forearm's mobile camera sees the objects
+    /// from there. Null-space steps, each followed by inverse kinematics back onto the tool
+    /// pose; stops when the null-space posture error is below 1e-4 rad (or after 200 steps).
+    fn settle_self_motion_at_posture(&mut self) -> Result<()> {
+        let arm = &mut self.world.arms[self.right];
+        let chain = arm.robot.chain().clone();
+        let taught = arm.taught_q.clone();
+        let mut q = arm.robot.joint_positions()?;
+        let target = chain.forward(&q)?;
+        let n = q.len();
+        for _ in 0..200 {
+            let j6 = chain.jacobian(&q)?;
+            let j = nalgebra::DMatrix::from_iterator(6, n, j6.iter().copied());
+            let jp = vservo_control::law::pseudo_inverse(&j, 1e-9)?;
+            let step = (nalgebra::DMatrix::identity(n, n) - &jp * &j) * (&taught - &q);
+            if step.amax() < 1e-4 {
+                break;
+            }
+            q = vservo_control::solve_ik(
+                &chain,
+                &target,
+                &(&q + step * 0.5),
+                &vservo_control::IkOptions::default(),
+            )?;
+        }
+        arm.robot = vservo_control::SimRobot::new(chain, q)?;
+        Ok(())
+    }
+
+    /// The moving object's model (the plug, or the lid) in its tool frame.
+    pub fn plug_model(&self) -> &HeldObject {
+        &self.plug
+    }
+
     /// True when step 2 is done.
     pub fn done(&self) -> bool {
         self.done_count >= self.scenario.converged_steps.max(1)
@@ -896,10 +1061,17 @@ impl AlignLoop {
         );
         let q = qs[self.right].clone();
         let zero = DVector::zeros(q.len());
-        let measured = self.features_of(&ff, &fm);
+        let mut measured = Ok(());
+        if self.scenario.correct_alignment_bias && self.error_at_alignment.is_none() {
+            measured = self
+                .predicted_error_at_alignment()
+                .map(|e| self.error_at_alignment = Some(e));
+        }
+        let measured = measured.and_then(|()| self.features_of(&ff, &fm));
         self.last_frames = Some((ff, fm));
         let (qdot, scaled, error, feats) = match measured {
             Err(e) => {
+                self.error_history.clear();
                 // A lost feature stops the arm: zero command and a status, never a guess.
                 self.stopped = Some(format!("{e:#}"));
                 (
@@ -916,7 +1088,15 @@ impl AlignLoop {
                     feats.plug_fixed,
                     feats.socket_fixed,
                 );
-                let e = feats.error();
+                let e = match &self.error_at_alignment {
+                    Some(bias) => feats.error() - bias,
+                    None => feats.error(),
+                };
+                self.error_history.push_back(e);
+                while self.error_history.len() > self.scenario.error_median_frames.max(1) {
+                    self.error_history.pop_front();
+                }
+                let e = row_median(self.error_history.iter());
                 let chain = self.world.arms[self.right].robot.chain();
                 let cameras = MultiTaskCameras {
                     fixed: self.world.model_camera.clone(),
