@@ -387,7 +387,11 @@ pub fn spin_towards_cameras(
     head_weight: f64,
 ) -> f64 {
     let head_eye = Point3::from(s1.camera.eye_base_m);
-    let right = s1.arms.iter().position(|a| a.side == Side::Right).unwrap_or(1);
+    let right = s1
+        .arms
+        .iter()
+        .position(|a| a.side == Side::Right)
+        .unwrap_or(1);
     let mobile_eye = Point3::from(
         s1.arms[right].taught_base_from_tool().translation.vector
             + Vector3::from(mobile.eye_from_tool_base_m),
@@ -973,8 +977,7 @@ impl AlignLoop {
     }
 
     fn measure_model_at_alignment(&mut self) -> Result<DVector<f64>> {
-        self.put_plug_at_alignment()?;
-        self.settle_self_motion_at_posture()?;
+        self.put_plug_at_alignment_at_rest()?;
         let qs = self.world.joint_positions()?;
         let mobile_pose = self.model_mobile_cam_from_base()?;
         let mut errors = Vec::new();
@@ -991,10 +994,22 @@ impl AlignLoop {
                 self.world
                     .render_camera(&self.model_mobile_camera, &mobile_pose, &qs, idx + 1)?;
             let ff = Frame::new(0, "head_left", FrameImage::Rgb(rf.image));
-            let fm = Frame::new(0, self.scenario.mobile.id.clone(), FrameImage::Rgb(rm.image));
+            let fm = Frame::new(
+                0,
+                self.scenario.mobile.id.clone(),
+                FrameImage::Rgb(rm.image),
+            );
             errors.push(self.features_with_noise(&ff, &fm, false)?.error());
         }
         Ok(row_median(errors.iter()))
+    }
+
+    /// [`AlignLoop::put_plug_at_alignment`], then the self-motion settled where the posture
+    /// term of step 2 is at rest: the joints the step-2 loop ends at, and those
+    /// [`AlignLoop::predicted_error_at_alignment`] renders.
+    pub fn put_plug_at_alignment_at_rest(&mut self) -> Result<()> {
+        self.put_plug_at_alignment()?;
+        self.settle_self_motion_at_posture()
     }
 
     /// Move the right arm along its self-motion (the tool held where it is) to where the
@@ -1700,4 +1715,24 @@ pub fn write_full_task_folder(
         }
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::row_median;
+    use nalgebra::DVector;
+
+    #[test]
+    fn row_median_takes_each_row_separately() {
+        let vs = [
+            DVector::from_vec(vec![1.0, 10.0]),
+            DVector::from_vec(vec![5.0, -3.0]),
+            DVector::from_vec(vec![2.0, 100.0]),
+        ];
+        assert_eq!(row_median(vs.iter()).as_slice(), &[2.0, 10.0]);
+        // An even count: the mean of the two middle values; one vector: itself.
+        assert_eq!(row_median(vs[..2].iter()).as_slice(), &[3.0, 3.5]);
+        assert_eq!(row_median(vs[2..].iter()).as_slice(), &[2.0, 100.0]);
+        assert_eq!(row_median(vs[..0].iter()).len(), 0);
+    }
 }

@@ -96,6 +96,43 @@ fn step2_errors_at_exact_alignment_are_small() {
     }
 }
 
+/// The error predicted at exact alignment (a model render there, `predicted_error_at_alignment`)
+/// is what the loop's own measurements show at exact alignment (other noise frames, the true
+/// cameras): measured 2026-12-15, plug-socket within 0.11 px and 0.001 rad of the prediction.
+/// Without the prediction the raw errors there are up to 0.73 px (n_F), and for cup-lid up to
+/// 3.3 px (k_F).
+#[test]
+fn predicted_error_at_alignment_matches_the_measured_one() {
+    use vservo::full_task::AlignLoop;
+    let scenario = FullTaskScenario::plug_socket();
+    let lp = vservo::pre_align::PreAlignLoop::new(scenario.step1.clone(), 1).unwrap();
+    let mut al = AlignLoop::new(lp, scenario).unwrap();
+    for arm in al.world.arms.iter_mut() {
+        arm.robot =
+            vservo_control::SimRobot::new(arm.robot.chain().clone(), arm.taught_q.clone()).unwrap();
+    }
+    let predicted = al.predicted_error_at_alignment().unwrap();
+    al.put_plug_at_alignment_at_rest().unwrap();
+    let n = 9;
+    let errors: Vec<_> = (0..n)
+        .map(|k| al.measure_now(300 + k).unwrap().error())
+        .collect();
+    for i in 0..10 {
+        let mut col: Vec<f64> = errors.iter().map(|e| e[i]).collect();
+        col.sort_by(f64::total_cmp);
+        let d = col[n as usize / 2] - predicted[i];
+        let bound = if i == 1 || i == 3 { 0.003 } else { 0.3 };
+        assert!(
+            d.abs() < bound,
+            "row {i}: measured {:.3} predicted {:.3}",
+            col[n as usize / 2],
+            predicted[i]
+        );
+    }
+    // The raw error there is not zero (what the prediction removes): n_F is 0.7 px off.
+    assert!(predicted.amax() > 0.3, "{predicted:.3}");
+}
+
 /// The cup-lid task (section 6.3) from the paper's initial error, seed 1: both steps converge,
 /// the sub-tasks switch in the paper's order, no joint limit is crossed, and the result is
 /// within the paper's tolerance of 5 mm / 2 deg per axis. It is NOT within the 1 mm /
