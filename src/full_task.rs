@@ -578,22 +578,37 @@ pub fn socket_params() -> ObjectParams {
 /// A measured object turned into control features: c and t are the feet of the region centroid
 /// and of the tip mark n on the measured centerline; `shift` = (Δt, Δn) moves t (kept on the line)
 /// and n by image vectors (the socket's features moved to where the plug's must be at alignment).
+/// The (ρ, θ, k, n) features of one measured object. With `tip_may_be_lost`, a lost tip mark
+/// gives stand-in points and `true` (its k and n are meaningless) instead of an error.
 fn features_from(
     m: &ObjectMeasurement,
     z: [f64; 3],
     shift: Option<([f64; 2], [f64; 2])>,
-) -> Result<ObjectFeatureSet> {
+    tip_may_be_lost: bool,
+) -> Result<(ObjectFeatureSet, bool)> {
     let line = &m.centerline;
     let foot = |p: ImagePoint| -> ImagePoint {
         let d = line.signed_distance_px(&p);
         let (s, c) = line.theta_rad.sin_cos();
         ImagePoint::new(p.u_px - d * c, p.v_px - d * s)
     };
+    let c = foot(m.centroid);
     let n = match &m.tip {
         Tracked::Tracked(n) => *n,
-        Tracked::Lost { reason } => bail!("tip mark lost ({reason})"),
+        Tracked::Lost { reason } => {
+            if !tip_may_be_lost {
+                bail!("tip mark lost ({reason})");
+            }
+            // No tip: t and n stand in on the centerline, 20 px from c (rows k and n of this
+            // object are then not used: the caller zeroes them and keeps them inactive).
+            let (s, co) = line.theta_rad.sin_cos();
+            let t = ImagePoint::new(c.u_px - 20.0 * s, c.v_px + 20.0 * co);
+            return Ok((
+                ObjectFeatureSet::from_points(c, t, t, z[0], z[1], z[2])?,
+                true,
+            ));
+        }
     };
-    let c = foot(m.centroid);
     let (t, n) = match shift {
         None => (foot(n), n),
         Some((dt, dn)) => {
@@ -604,7 +619,10 @@ fn features_from(
             )
         }
     };
-    Ok(ObjectFeatureSet::from_points(c, t, n, z[0], z[1], z[2])?)
+    Ok((
+        ObjectFeatureSet::from_points(c, t, n, z[0], z[1], z[2])?,
+        false,
+    ))
 }
 
 /// Gaussian noise of standard deviation `sigma_px` on the image points an object measurement is
@@ -809,7 +827,8 @@ impl AlignLoop {
         cam_from_base: &Isometry3<f64>,
         which: &str,
         add_noise: bool,
-    ) -> Result<(ObjectFeatureSet, ObjectFeatureSet)> {
+        tip_may_be_lost: bool,
+    ) -> Result<(ObjectFeatureSet, ObjectFeatureSet, bool)> {
         let mut mp = match measure_object(frame, camera, &self.scenario.plug, None)? {
             Tracked::Tracked(m) => m,
             Tracked::Lost { reason } => bail!("plug lost in the {which} camera ({reason})"),
@@ -828,8 +847,8 @@ impl AlignLoop {
         }
         let zp = self.depths(cam_from_base, self.right, &self.plug)?;
         let zs = self.depths(cam_from_base, self.left, &self.socket)?;
-        let plug =
-            features_from(&mp, zp, None).with_context(|| format!("plug in the {which} camera"))?;
+        let (plug, plug_tip_lost) = features_from(&mp, zp, None, tip_may_be_lost)
+            .with_context(|| format!("plug in the {which} camera"))?;
         // The tip marks sit TIP_MARK_FROM_END_M before each end face (and at each object's
         // radius), so at alignment the plug's mark and its foot on the axis are not where the
         // socket's are (plug-socket: 2 x 7 mm along the axis, towards the plug). The image of
@@ -850,9 +869,9 @@ impl AlignLoop {
             shift_of(socket_foot, plug_foot)?,
             shift_of(socket_mark, plug_mark)?,
         );
-        let socket = features_from(&ms, zs, Some(shift))
+        let (socket, socket_tip_lost) = features_from(&ms, zs, Some(shift), tip_may_be_lost)
             .with_context(|| format!("socket in the {which} camera"))?;
-        Ok((plug, socket))
+        Ok((plug, socket, plug_tip_lost || socket_tip_lost))
     }
 
     /// In the socket's (left) tool frame: the socket's tip mark and its foot on the socket's
@@ -881,37 +900,43 @@ impl AlignLoop {
     /// The step-2 features of a fixed-camera and a mobile-camera frame (both objects measured in
     /// both).
     pub fn features_of(&self, fixed: &Frame, mobile: &Frame) -> Result<MultiTaskFeatures> {
-        self.features_with_noise(fixed, mobile, true)
+        Ok(self.features_with(fixed, mobile, true, false)?.0)
     }
 
-    /// [`AlignLoop::features_of`], with the scenario's measurement noise added or not.
-    fn features_with_noise(
+    /// [`AlignLoop::features_of`], with the scenario's measurement noise added or not; with
+    /// `tip_may_be_lost`, a lost tip mark is reported (mobile camera, fixed camera) instead of
+    /// failing.
+    fn features_with(
         &self,
         fixed: &Frame,
         mobile: &Frame,
         add_noise: bool,
-    ) -> Result<MultiTaskFeatures> {
+        tip_may_be_lost: bool,
+    ) -> Result<(MultiTaskFeatures, [bool; 2])> {
         let mobile_pose = self.model_mobile_cam_from_base()?;
-        let (pm, sm) = self.camera_features(
+        let (pm, sm, lost_m) = self.camera_features(
             mobile,
             &self.model_mobile_camera,
             &mobile_pose,
             "mobile",
             add_noise,
+            tip_may_be_lost,
         )?;
-        let (pf, sf) = self.camera_features(
+        let (pf, sf, lost_f) = self.camera_features(
             fixed,
             &self.world.model_camera,
             &self.world.model_cam_from_base,
             "fixed",
             add_noise,
+            tip_may_be_lost,
         )?;
-        Ok(MultiTaskFeatures {
+        let feats = MultiTaskFeatures {
             plug_mobile: pm,
             socket_mobile: sm,
             plug_fixed: pf,
             socket_fixed: sf,
-        })
+        };
+        Ok((feats, [lost_m, lost_f]))
     }
 
     /// Render both cameras at the current joints (noise of frame `index`) and measure.
@@ -999,7 +1024,7 @@ impl AlignLoop {
                 self.scenario.mobile.id.clone(),
                 FrameImage::Rgb(rm.image),
             );
-            errors.push(self.features_with_noise(&ff, &fm, false)?.error());
+            errors.push(self.features_with(&ff, &fm, false, false)?.0.error());
         }
         Ok(row_median(errors.iter()))
     }
@@ -1082,7 +1107,25 @@ impl AlignLoop {
                 .predicted_error_at_alignment()
                 .map(|e| self.error_at_alignment = Some(e));
         }
-        let measured = measured.and_then(|()| self.features_of(&ff, &fm));
+        // A tip mark may be out of sight while its co-point sub-task is not active yet (its
+        // rows are zeroed then); once the sub-task is active, a lost mark stops the arm.
+        let measured = measured
+            .and_then(|()| self.features_with(&ff, &fm, true, true))
+            .and_then(|(feats, lost)| {
+                use vservo_control::multitask::SubTask;
+                for (lost, task, which) in [
+                    (lost[0], SubTask::CoPointMobile, "mobile"),
+                    (lost[1], SubTask::CoPointFixed, "fixed"),
+                ] {
+                    if lost && self.active.is_active(task) {
+                        bail!(
+                            "a tip mark is lost in the {which} camera while {} is active",
+                            task.name()
+                        );
+                    }
+                }
+                Ok((feats, lost))
+            });
         self.last_frames = Some((ff, fm));
         let (qdot, scaled, error, feats) = match measured {
             Err(e) => {
@@ -1096,17 +1139,23 @@ impl AlignLoop {
                     [[f64::NAN; 5]; 4],
                 )
             }
-            Ok(feats) => {
+            Ok((feats, tips_lost)) => {
                 let (pm, sm, pf, sf) = (
                     feats.plug_mobile,
                     feats.socket_mobile,
                     feats.plug_fixed,
                     feats.socket_fixed,
                 );
-                let e = match &self.error_at_alignment {
+                let mut e = match &self.error_at_alignment {
                     Some(bias) => feats.error() - bias,
                     None => feats.error(),
                 };
+                // Rows of a lost tip mark: zero (their sub-task is not active yet).
+                for (lost, rows) in [(tips_lost[0], 4..7), (tips_lost[1], 7..10)] {
+                    if lost {
+                        e.rows_mut(rows.start, rows.len()).fill(0.0);
+                    }
+                }
                 self.error_history.push_back(e);
                 while self.error_history.len() > self.scenario.error_median_frames.max(1) {
                     self.error_history.pop_front();
@@ -1143,7 +1192,12 @@ impl AlignLoop {
                     chain,
                     &self.scenario.multitask,
                 )?;
-                let shown = [values(&pm), values(&sm), values(&pf), values(&sf)];
+                let mut shown = [values(&pm), values(&sm), values(&pf), values(&sf)];
+                for (lost, objects) in [(tips_lost[0], 0..2), (tips_lost[1], 2..4)] {
+                    for o in objects.filter(|_| lost) {
+                        shown[o][2..].fill(f64::NAN);
+                    }
+                }
                 let taught = &self.world.arms[self.right].taught_q;
                 let qdot = hold_self_motion(
                     chain,

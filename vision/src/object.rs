@@ -714,6 +714,19 @@ pub fn measure_object(
     } else {
         None
     };
+    // A short body's centerline is its moments' line, and the binary region's moments of a
+    // nearly round blob turn in steps of several hundredths of a radian when one boundary
+    // pixel flips: take them with the boundary pixels' coverage instead.
+    let (moments_line, centroid) = match (&partial, soft_moments(rgb, &win)) {
+        (Some(PartialReason::TooShort { .. }), Some(soft)) => (
+            Line {
+                n: soft.normal,
+                rho: soft.normal[0] * soft.c[0] + soft.normal[1] * soft.c[1],
+            },
+            soft.c,
+        ),
+        _ => (moments_line, m.c),
+    };
 
     // Hough + sub-pixel edges.
     let mut hough_centre = None;
@@ -818,7 +831,7 @@ pub fn measure_object(
         centerline_moments: moments_line.to_image(camera),
         centerline_hough: hough_centre.map(|l: Line| l.to_image(camera)),
         edges: edges.map(|[a, b]| [a.to_image(camera), b.to_image(camera)]),
-        centroid: ImagePoint::new(m.c[0], m.c[1]),
+        centroid: ImagePoint::new(centroid[0], centroid[1]),
         tip,
         terminal,
         terminal_from_tip,
@@ -829,6 +842,130 @@ pub fn measure_object(
         bbox,
         partial,
     }))
+}
+
+/// Moments (Eq. 9-10) of the region with each boundary pixel weighted by its coverage: 1 inside,
+/// 0 outside, and for a pixel on either side of the region's boundary the fraction `α` of the
+/// body colour in the two-colour mix `p = α b + (1 − α) o`, with `b` the mean colour of the
+/// region's interior and `o` the colour 2 px outwards along the boundary normal (the
+/// neighbour the body is blended with: background, the other object, an occluder). A pixel
+/// whose two colours are too close to separate (|b − o| < 20) keeps its binary weight.
+/// Continuous in sub-pixel motions of the boundary, where the binary moments are piecewise
+/// constant. `None` for an empty region.
+fn soft_moments(rgb: &RgbImage, win: &Window) -> Option<Moments> {
+    let (ww, wh) = (win.rect.w as i64, win.rect.h as i64);
+    let (iw, ih) = (rgb.width() as i64, rgb.height() as i64);
+    let inside =
+        |x: i64, y: i64| x >= 0 && y >= 0 && x < ww && y < wh && win.mask[(y * ww + x) as usize];
+    let colour = |x: i64, y: i64| -> Option<[f64; 3]> {
+        let (gx, gy) = (x + win.rect.x as i64, y + win.rect.y as i64);
+        (gx >= 0 && gy >= 0 && gx < iw && gy < ih).then(|| {
+            let p = rgb.get_pixel(gx as u32, gy as u32).0;
+            [p[0] as f64, p[1] as f64, p[2] as f64]
+        })
+    };
+    let neighbours = |x: i64, y: i64| {
+        let mut n = 0;
+        for (dx, dy) in [
+            (-1, 0),
+            (1, 0),
+            (0, -1),
+            (0, 1),
+            (-1, -1),
+            (1, 1),
+            (-1, 1),
+            (1, -1),
+        ] {
+            n += inside(x + dx, y + dy) as usize;
+        }
+        n
+    };
+    let (mut body, mut nb) = ([0.0; 3], 0.0);
+    for y in 0..wh {
+        for x in 0..ww {
+            if inside(x, y) && neighbours(x, y) == 8 {
+                if let Some(c) = colour(x, y) {
+                    (0..3).for_each(|k| body[k] += c[k]);
+                    nb += 1.0;
+                }
+            }
+        }
+    }
+    if nb < 1.0 {
+        return None;
+    }
+    let body = body.map(|v| v / nb);
+    let mut weights = vec![0.0f64; (ww * wh) as usize];
+    for y in 0..wh {
+        for x in 0..ww {
+            let m = inside(x, y);
+            let k = neighbours(x, y);
+            let w = if (m && k == 8) || (!m && k == 0) {
+                m as u8 as f64
+            } else {
+                // Outward normal: away from the mask's pixels around.
+                let (mut gx, mut gy) = (0.0, 0.0);
+                for dy in -1..=1i64 {
+                    for dx in -1..=1i64 {
+                        if inside(x + dx, y + dy) {
+                            gx -= dx as f64;
+                            gy -= dy as f64;
+                        }
+                    }
+                }
+                let g = gx.hypot(gy);
+                let mix = (g > 0.0)
+                    .then(|| {
+                        let (ox, oy) = (
+                            x + (2.0 * gx / g).round() as i64,
+                            y + (2.0 * gy / g).round() as i64,
+                        );
+                        if inside(ox, oy) {
+                            return None;
+                        }
+                        let (p, o) = (colour(x, y)?, colour(ox, oy)?);
+                        let bo: Vec<f64> = (0..3).map(|k| body[k] - o[k]).collect();
+                        let den: f64 = bo.iter().map(|v| v * v).sum();
+                        (den >= 400.0).then(|| {
+                            let num: f64 = (0..3).map(|k| (p[k] - o[k]) * bo[k]).sum();
+                            (num / den).clamp(0.0, 1.0)
+                        })
+                    })
+                    .flatten();
+                mix.unwrap_or(m as u8 as f64)
+            };
+            weights[(y * ww + x) as usize] = w;
+        }
+    }
+    let (mut n, mut su, mut sv) = (0.0, 0.0, 0.0);
+    for (i, &w) in weights.iter().enumerate() {
+        n += w;
+        su += w * (i as i64 % ww) as f64;
+        sv += w * (i as i64 / ww) as f64;
+    }
+    if n <= 0.0 {
+        return None;
+    }
+    let (mu, mv) = (su / n, sv / n);
+    let (mut m20, mut m02, mut m11) = (0.0, 0.0, 0.0);
+    for (i, &w) in weights.iter().enumerate() {
+        let (du, dv) = ((i as i64 % ww) as f64 - mu, (i as i64 / ww) as f64 - mv);
+        m20 += w * du * du;
+        m02 += w * dv * dv;
+        m11 += w * du * dv;
+    }
+    let (m20, m02, m11) = (m20 / n, m02 / n, m11 / n);
+    let alpha = 0.5 * (2.0 * m11).atan2(m20 - m02);
+    let half_tr = 0.5 * (m20 + m02);
+    let disc = (0.25 * (m20 - m02).powi(2) + m11 * m11).sqrt();
+    let (ca, sa) = (alpha.cos(), alpha.sin());
+    Some(Moments {
+        area: n,
+        c: [win.rect.x as f64 + mu, win.rect.y as f64 + mv],
+        axis: [ca, sa],
+        normal: [-sa, ca],
+        lambda_min: (half_tr - disc).max(0.0),
+    })
 }
 
 /// The body-colour chroma channel over `rect`: RGB projected on the unit vector of the body's
