@@ -1147,6 +1147,68 @@ mod tests {
             .contains("canny_low"));
     }
 
+    /// A short body (an ellipse, 24 x 19 px, anti-aliased by 8 x 8 supersampling) is measured as
+    /// `TooShort`; its centerline and centroid, from the coverage-weighted moments, follow the
+    /// ellipse's major axis and centre through sub-pixel moves and small turns (analytic truth).
+    /// Binary moments of the same region step by up to ~0.02 rad (measured on the cup-lid lid).
+    #[test]
+    fn short_body_centerline_follows_sub_pixel_motion() {
+        let (w, h) = (160u32, 120u32);
+        let camera = Camera::from_hfov(70.0, w, h).unwrap();
+        let params = ObjectParams {
+            body_hsv_low: [20, 120, 40],
+            body_hsv_high: [34, 255, 255],
+            ..ObjectParams::plug()
+        };
+        let (a, b) = (24.0, 19.0);
+        let mut worst: (f64, f64) = (0.0, 0.0);
+        for (k, phi) in [0.100f64, 0.104, 0.108, 0.112, 0.30, -0.7]
+            .into_iter()
+            .enumerate()
+        {
+            let (cu, cv) = (80.3 + 0.13 * k as f64, 60.6 - 0.07 * k as f64);
+            let (sp, cp) = phi.sin_cos();
+            let img = RgbImage::from_fn(w, h, |x, y| {
+                let mut cover = 0.0;
+                for sy in 0..8 {
+                    for sx in 0..8 {
+                        let (du, dv) = (
+                            x as f64 + (sx as f64 + 0.5) / 8.0 - 0.5 - cu,
+                            y as f64 + (sy as f64 + 0.5) / 8.0 - 0.5 - cv,
+                        );
+                        let (p, q) = (du * cp + dv * sp, -du * sp + dv * cp);
+                        if (p / a).powi(2) + (q / b).powi(2) <= 1.0 {
+                            cover += 1.0 / 64.0;
+                        }
+                    }
+                }
+                let mix = |body: f64, bg: f64| (cover * body + (1.0 - cover) * bg).round() as u8;
+                image::Rgb([mix(220.0, 120.0), mix(200.0, 120.0), mix(30.0, 120.0)])
+            });
+            let frame = Frame::new(0, "cam", FrameImage::Rgb(img));
+            let Tracked::Tracked(m) = measure_object(&frame, &camera, &params, None).unwrap()
+            else {
+                panic!("ellipse {k} lost");
+            };
+            assert!(
+                matches!(m.partial, Some(PartialReason::TooShort { .. })),
+                "{:?}",
+                m.partial
+            );
+            // Line direction (normal angle - pi/2) against phi, modulo pi.
+            let d = m.centerline.theta_rad - std::f64::consts::FRAC_PI_2 - phi;
+            let d = d - std::f64::consts::PI * (d / std::f64::consts::PI).round();
+            let c = (m.centroid.u_px - cu).hypot(m.centroid.v_px - cv);
+            worst = (worst.0.max(d.abs()), worst.1.max(c));
+        }
+        assert!(
+            worst.0 < 0.003 && worst.1 < 0.03,
+            "worst direction error {:.4} rad, centroid {:.3} px",
+            worst.0,
+            worst.1
+        );
+    }
+
     #[test]
     fn fill_holes_fills_only_enclosed() {
         let (w, h) = (7, 5);
