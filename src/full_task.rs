@@ -116,10 +116,9 @@ pub struct FullTaskScenario {
     #[serde(default = "default_true")]
     pub correct_alignment_bias: bool,
     /// The error each step uses is the per-row median of the last `error_median_frames`
-    /// measured errors (1: the current error only). The median drops single-frame outliers of a
-    /// weakly seen feature (cup-lid: the lid's centerline in the head camera comes from a
-    /// 10 px stub of its handle below the gripper and jumps by up to 2.4 deg in one frame of
-    /// three) at a lag of (n - 1) / 2 frames.
+    /// measured errors (1: the current error only, the paper's law). The median drops
+    /// single-frame outliers of a weakly seen feature and lowers the measurement noise the
+    /// loop integrates, at a lag of (n - 1) / 2 frames. Not in the paper.
     #[serde(default = "default_one")]
     pub error_median_frames: usize,
 }
@@ -211,7 +210,9 @@ impl FullTaskScenario {
             self_motion_posture_gain: 0.5,
             converged_steps: 25,
             correct_alignment_bias: true,
-            error_median_frames: 1,
+            // The median of 7 frames (0.28 s): under the Monte-Carlo's 0.5 px of noise it
+            // lowered the roll about the axis on 4 of 6 trials (seed 70: 2.46 to 1.81 deg).
+            error_median_frames: 7,
         }
     }
 }
@@ -290,9 +291,6 @@ impl FullTaskScenario {
             tip_min_circularity: 0.05,
             ..ObjectParams::plug()
         };
-        // The lid's centerline in the head camera comes from a short stub of its handle (the
-        // gripper hides the rest) and has single-frame outliers: a median over 7 frames.
-        base.error_median_frames = 7;
         base
     }
 
