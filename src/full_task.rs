@@ -231,8 +231,8 @@ impl FullTaskScenario {
     /// distances to the terminal points. The right arm's marker plate sits above
     /// and to the left of its tool (`plate_shift_base_m`), clear of the lid and of the arm.
     ///
-    /// State: seed 1 converges within the paper's 5 mm / 2 deg, not yet within the issue's
-    /// 1 mm / 0.5 deg (tests/full_task.rs).
+    /// State: seed 1 converges within the 1 mm / 0.5 deg (tests/full_task.rs), with the
+    /// predicted error at alignment subtracted ([`AlignLoop::predicted_error_at_alignment`]).
     pub fn cup_lid() -> Self {
         let mut base = Self::plug_socket();
         let s1 = &mut base.step1;

@@ -135,13 +135,13 @@ fn predicted_error_at_alignment_matches_the_measured_one() {
 
 /// The cup-lid task (section 6.3) from the paper's initial error, seed 1: both steps converge,
 /// the sub-tasks switch in the paper's order, no joint limit is crossed, and the result is
-/// within the paper's tolerance of 5 mm / 2 deg per axis. It is NOT within the issue's 1 mm /
-/// 0.5 deg yet: seed 1 ends at (-0.54, 1.15, 0.26) mm, (0.92, 0.15, 1.81) deg, the last being
-/// the rotation about the common (vertical) axis of the lid and the cup; at exact alignment the
-/// terminal-point rows k are biased by 1.3 px (mobile) and 2.0 px (fixed), the measured ends of
-/// the regions not being the images of the hidden terminal points (issue 4's note).
+/// within the issue's 1 mm / 0.5 deg per axis. Seed 1 ends at (-0.01, -0.07, -0.19) mm,
+/// (-0.38, 0.11, 0.02) deg: the tilt about x is the weak one (the lid's centerline in the head
+/// camera comes from a short region, its handle hidden by the gripper). Before the predicted
+/// error at alignment and the coverage-weighted moments it ended at (-0.54, 1.15, 0.26) mm,
+/// (0.92, 0.15, 1.81) deg.
 #[test]
-fn cup_lid_full_task_aligns_within_the_papers_tolerance() {
+fn cup_lid_full_task_aligns_within_the_issues_tolerance() {
     let scenario = FullTaskScenario::cup_lid();
     let out = run_full_task(&scenario, 1, None).unwrap();
     eprintln!(
@@ -149,7 +149,7 @@ fn cup_lid_full_task_aligns_within_the_papers_tolerance() {
         out.status, out.switches, out.initial_position_error_mm, out.initial_orientation_error_deg,
         out.final_position_error_mm, out.final_orientation_error_deg
     );
-    assert_aligned(&out, 5.0, 2.0);
+    assert_aligned(&out, 1.0, 0.5);
 }
 
 /// Both steps converged, the sub-tasks switched in the paper's order, every per-axis error is
