@@ -38,8 +38,10 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
         eprintln!("last error {:.3?}", r.error);
         eprintln!("last features {:.2?}", r.features);
     }
-    // The tolerance: 1 mm and 0.5 deg per axis (seed 1 ends at (0.19, -0.45, 0.43) mm,
-    // (-0.08, 0.46, 0.07) deg: the rotation about the objects' axis is the weak one).
+    // The tolerance: 1 mm and 0.5 deg per axis (seed 1 ends at (-0.14, 0.09, -0.04) mm,
+    // (-0.03, 0.16, -0.01) deg; before the predicted error at alignment was subtracted it ended
+    // at (0.19, -0.45, 0.43) mm, (-0.08, 0.46, 0.07) deg: the rotation about the objects' axis
+    // is the weak one).
     assert_aligned(&out, 1.0, 0.5);
 }
 
@@ -135,8 +137,8 @@ fn predicted_error_at_alignment_matches_the_measured_one() {
 
 /// The cup-lid task (section 6.3) from the paper's initial error, seed 1: both steps converge,
 /// the sub-tasks switch in the paper's order, no joint limit is crossed, and the result is
-/// within the 1 mm / 0.5 deg per axis. Seed 1 ends at (-0.01, -0.07, -0.19) mm,
-/// (-0.38, 0.11, 0.02) deg: the tilt about x is the weak one (the lid's centerline in the head
+/// within the 1 mm / 0.5 deg per axis. Seed 1 ends at (0.08, -0.19, -0.22) mm,
+/// (-0.31, 0.17, -0.32) deg: the tilt about x is the weak one (the lid's centerline in the head
 /// camera comes from a short region, its handle hidden by the gripper). Before the predicted
 /// error at alignment and the coverage-weighted moments it ended at (-0.54, 1.15, 0.26) mm,
 /// (0.92, 0.15, 1.81) deg.
