@@ -121,6 +121,13 @@ pub struct FullTaskScenario {
     /// loop integrates, at a lag of (n - 1) / 2 frames. Not in the paper.
     #[serde(default = "default_one")]
     pub error_median_frames: usize,
+    /// Lay the model's image of the tip marks' offset at alignment along and across the
+    /// measured centerline of the still object, scaled by its measured / model end diameter
+    /// ([`AlignLoop`]'s `camera_features`), instead of using the model's image of it as is.
+    /// Off for cup-lid: the cup's end (its rim) is under the lid, so its end diameter is not
+    /// measured where the model projects it.
+    #[serde(default = "default_true")]
+    pub offset_in_measured_image: bool,
 }
 
 fn default_one() -> usize {
@@ -213,6 +220,7 @@ impl FullTaskScenario {
             // The median of 7 frames (0.28 s): under the Monte-Carlo's 0.5 px of noise it
             // lowered the roll about the axis on 4 of 6 trials (seed 70: 2.46 to 1.81 deg).
             error_median_frames: 7,
+            offset_in_measured_image: true,
         }
     }
 }
@@ -291,6 +299,7 @@ impl FullTaskScenario {
             tip_min_circularity: 0.05,
             ..ObjectParams::plug()
         };
+        base.offset_in_measured_image = false;
         base
     }
 
@@ -863,9 +872,56 @@ impl AlignLoop {
                 .ok_or_else(|| anyhow!("socket behind the {which} camera"))?;
             Ok([b.pixel.u_px - a.pixel.u_px, b.pixel.v_px - a.pixel.v_px])
         };
+        // The model's image of that offset is re-expressed in the measured image of the socket:
+        // its components along and across the model's image of the socket axis are laid along
+        // and across the measured centerline, scaled by the measured / model end diameter. An
+        // error of the camera model (focal length, principal point, pose) then does not turn
+        // or scale the offset: under the Monte-Carlo's ±3 % intrinsics it did, by up to
+        // 0.5 px across the axis, i.e. about 1 deg about it.
+        let model_px = |p: Point3<f64>| -> Result<[f64; 2]> {
+            let q = camera
+                .project(&(cam_from_base * base_from_tool * p))
+                .ok_or_else(|| anyhow!("socket behind the {which} camera"))?;
+            Ok([q.pixel.u_px, q.pixel.v_px])
+        };
+        let (a, b) = (
+            model_px(self.socket.axis_start_m)?,
+            model_px(self.socket.terminal_m)?,
+        );
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        let frame = if len > 1.0 && self.scenario.offset_in_measured_image {
+            let model_dir = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
+            let (st, ct) = ms.centerline.theta_rad.sin_cos();
+            let mut dir = [-st, ct];
+            if dir[0] * model_dir[0] + dir[1] * model_dir[1] < 0.0 {
+                dir = [st, -ct];
+            }
+            // Model diameter at the terminal point: across the axis and the viewing ray.
+            let cam_t = cam_from_base * base_from_tool * self.socket.terminal_m;
+            let axis_cam = (cam_from_base * base_from_tool).rotation * self.socket.axis_dir();
+            let across = axis_cam.cross(&cam_t.coords);
+            let across = across / across.norm().max(1e-12);
+            let tool_from_cam = (cam_from_base * base_from_tool).inverse();
+            let side = |k: f64| tool_from_cam * (cam_t + across * (k * self.socket.radius_m));
+            let (p, q) = (model_px(side(1.0))?, model_px(side(-1.0))?);
+            let model_l = (q[0] - p[0]).hypot(q[1] - p[1]);
+            let scale = match ms.end_diameter_px {
+                Some(l) if model_l > 1.0 && l > 1.0 => l / model_l,
+                _ => 1.0,
+            };
+            Some((model_dir, dir, scale))
+        } else {
+            None
+        };
+        let remap = |v: [f64; 2]| -> [f64; 2] {
+            let Some((m, d, k)) = frame else { return v };
+            let along = k * (v[0] * m[0] + v[1] * m[1]);
+            let across = k * (-v[0] * m[1] + v[1] * m[0]);
+            [along * d[0] - across * d[1], along * d[1] + across * d[0]]
+        };
         let shift = (
-            shift_of(socket_foot, plug_foot)?,
-            shift_of(socket_mark, plug_mark)?,
+            remap(shift_of(socket_foot, plug_foot)?),
+            remap(shift_of(socket_mark, plug_mark)?),
         );
         let (socket, socket_tip_lost) = features_from(&ms, zs, Some(shift), tip_may_be_lost)
             .with_context(|| format!("socket in the {which} camera"))?;
