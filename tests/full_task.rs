@@ -135,6 +135,46 @@ fn predicted_error_at_alignment_matches_the_measured_one() {
     assert!(predicted.amax() > 0.3, "{predicted:.3}");
 }
 
+/// With the controller's camera models wrong (the Monte-Carlo's intrinsics ±3 %, poses ±5 mm /
+/// 1 deg), the marks' offset at alignment laid in the measured image of the socket
+/// (`offset_in_measured_image`) leaves smaller co-point errors at exact alignment than the
+/// model's image of the offset. Measured 2026-12-15: what the model errors add to the six
+/// co-point rows, RMS, mean over seeds 1-4, 0.167 px with the model's image of the offset and
+/// 0.110 px laid in the measured image.
+#[test]
+fn offset_in_the_measured_image_resists_camera_model_errors() {
+    use vservo::full_task::AlignLoop;
+    // The co-point rows (k, n in both cameras) at exact alignment, seed `seed`, with or without
+    // the camera-model errors, the offset laid in the measured image or not.
+    let rows = |seed: u64, calibration_error: bool, on: bool| {
+        let mut scenario = FullTaskScenario::plug_socket();
+        scenario.offset_in_measured_image = on;
+        if calibration_error {
+            scenario.step1.calibration_error = Some(Default::default());
+        }
+        let lp = vservo::pre_align::PreAlignLoop::new(scenario.step1.clone(), seed).unwrap();
+        let mut al = AlignLoop::new(lp, scenario).unwrap();
+        for arm in al.world.arms.iter_mut() {
+            arm.robot =
+                vservo_control::SimRobot::new(arm.robot.chain().clone(), arm.taught_q.clone())
+                    .unwrap();
+        }
+        al.put_plug_at_alignment_at_rest().unwrap();
+        let e = al.measure_now(400).unwrap().error();
+        e.rows(4, 6).into_owned()
+    };
+    // RMS of what the camera-model errors add to those rows.
+    let (mut off, mut on) = (0.0, 0.0);
+    for seed in 1..=4u64 {
+        let d_off = (rows(seed, true, false) - rows(seed, false, false)).norm() / 6f64.sqrt();
+        let d_on = (rows(seed, true, true) - rows(seed, false, true)).norm() / 6f64.sqrt();
+        eprintln!("seed {seed}: added by the model errors: off {d_off:.3} px, on {d_on:.3} px");
+        off += d_off / 4.0;
+        on += d_on / 4.0;
+    }
+    assert!(on < 0.7 * off, "on {on:.3} px vs off {off:.3} px");
+}
+
 /// The cup-lid task (section 6.3) from the paper's initial error, seed 1: both steps converge,
 /// the sub-tasks switch in the paper's order, no joint limit is crossed, and the result is
 /// within the 1 mm / 0.5 deg per axis. Seed 1 ends at (0.08, -0.19, -0.22) mm,
