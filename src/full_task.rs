@@ -677,14 +677,7 @@ fn add_measurement_noise(
 fn row_median<'a>(vs: impl Iterator<Item = &'a DVector<f64>> + Clone) -> DVector<f64> {
     let rows = vs.clone().next().map_or(0, |v| v.len());
     DVector::from_fn(rows, |i, _| {
-        let mut col: Vec<f64> = vs.clone().map(|v| v[i]).collect();
-        col.sort_by(f64::total_cmp);
-        let n = col.len();
-        if n % 2 == 1 {
-            col[n / 2]
-        } else {
-            0.5 * (col[n / 2 - 1] + col[n / 2])
-        }
+        crate::full_task_trials::median(vs.clone().map(|v| v[i]).collect())
     })
 }
 

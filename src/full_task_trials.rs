@@ -142,7 +142,8 @@ pub struct TrialsSummary {
     pub failures: Vec<(String, usize)>,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// Median (the mean of the two middle values for an even count); NaN for no values.
+pub(crate) fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }

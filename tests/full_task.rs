@@ -53,14 +53,7 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
 /// pixels counted as magenta mark.)
 #[test]
 fn step2_errors_at_exact_alignment_are_small() {
-    use vservo::full_task::AlignLoop;
-    let scenario = FullTaskScenario::plug_socket();
-    let lp = vservo::pre_align::PreAlignLoop::new(scenario.step1.clone(), 1).unwrap();
-    let mut al = AlignLoop::new(lp, scenario).unwrap();
-    for arm in al.world.arms.iter_mut() {
-        arm.robot =
-            vservo_control::SimRobot::new(arm.robot.chain().clone(), arm.taught_q.clone()).unwrap();
-    }
+    let mut al = at_taught_poses(FullTaskScenario::plug_socket(), 1);
     al.put_plug_at_alignment().unwrap();
     let (dp, dr) = al.relative_error().unwrap();
     assert!(
@@ -105,14 +98,7 @@ fn step2_errors_at_exact_alignment_are_small() {
 /// 3.3 px (k_F).
 #[test]
 fn predicted_error_at_alignment_matches_the_measured_one() {
-    use vservo::full_task::AlignLoop;
-    let scenario = FullTaskScenario::plug_socket();
-    let lp = vservo::pre_align::PreAlignLoop::new(scenario.step1.clone(), 1).unwrap();
-    let mut al = AlignLoop::new(lp, scenario).unwrap();
-    for arm in al.world.arms.iter_mut() {
-        arm.robot =
-            vservo_control::SimRobot::new(arm.robot.chain().clone(), arm.taught_q.clone()).unwrap();
-    }
+    let mut al = at_taught_poses(FullTaskScenario::plug_socket(), 1);
     let predicted = al.predicted_error_at_alignment().unwrap();
     al.put_plug_at_alignment_at_rest().unwrap();
     let n = 9;
@@ -143,7 +129,6 @@ fn predicted_error_at_alignment_matches_the_measured_one() {
 /// 0.110 px laid in the measured image.
 #[test]
 fn offset_in_the_measured_image_resists_camera_model_errors() {
-    use vservo::full_task::AlignLoop;
     // The co-point rows (k, n in both cameras) at exact alignment, seed `seed`, with or without
     // the camera-model errors, the offset laid in the measured image or not.
     let rows = |seed: u64, calibration_error: bool, on: bool| {
@@ -152,13 +137,7 @@ fn offset_in_the_measured_image_resists_camera_model_errors() {
         if calibration_error {
             scenario.step1.calibration_error = Some(Default::default());
         }
-        let lp = vservo::pre_align::PreAlignLoop::new(scenario.step1.clone(), seed).unwrap();
-        let mut al = AlignLoop::new(lp, scenario).unwrap();
-        for arm in al.world.arms.iter_mut() {
-            arm.robot =
-                vservo_control::SimRobot::new(arm.robot.chain().clone(), arm.taught_q.clone())
-                    .unwrap();
-        }
+        let mut al = at_taught_poses(scenario, seed);
         al.put_plug_at_alignment_at_rest().unwrap();
         let e = al.measure_now(400).unwrap().error();
         e.rows(4, 6).into_owned()
@@ -219,4 +198,15 @@ fn assert_aligned(out: &FullTaskOutcome, position_mm: f64, orientation_deg: f64)
     for r in &out.step2 {
         assert!(r.limit_margin_rad > 0.0, "joint limit crossed");
     }
+}
+
+/// Step 2's loop of `scenario` (world of seed `seed`) with both arms at their taught poses.
+fn at_taught_poses(scenario: FullTaskScenario, seed: u64) -> vservo::full_task::AlignLoop {
+    let lp = vservo::pre_align::PreAlignLoop::new(scenario.step1.clone(), seed).unwrap();
+    let mut al = vservo::full_task::AlignLoop::new(lp, scenario).unwrap();
+    for arm in al.world.arms.iter_mut() {
+        arm.robot =
+            vservo_control::SimRobot::new(arm.robot.chain().clone(), arm.taught_q.clone()).unwrap();
+    }
+    al
 }

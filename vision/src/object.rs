@@ -421,23 +421,30 @@ struct Moments {
 }
 
 fn moments(win: &Window) -> Option<Moments> {
+    let w: Vec<f64> = win.mask.iter().map(|&m| m as u8 as f64).collect();
+    weighted_moments(win, &w)
+}
+
+/// Moments (Eq. 9-10) of the window's pixels, each weighted by `weights` (row-major over the
+/// window); `None` when the weights sum to less than one pixel.
+fn weighted_moments(win: &Window, weights: &[f64]) -> Option<Moments> {
     let (w, x0, y0) = (win.rect.w as usize, win.rect.x as f64, win.rect.y as f64);
     let (mut n, mut su, mut sv) = (0.0, 0.0, 0.0);
-    for (i, _) in win.mask.iter().enumerate().filter(|(_, &m)| m) {
-        n += 1.0;
-        su += (i % w) as f64;
-        sv += (i / w) as f64;
+    for (i, &k) in weights.iter().enumerate().filter(|(_, &k)| k > 0.0) {
+        n += k;
+        su += k * (i % w) as f64;
+        sv += k * (i / w) as f64;
     }
     if n < 1.0 {
         return None;
     }
     let (mu, mv) = (su / n, sv / n);
     let (mut m20, mut m02, mut m11) = (0.0, 0.0, 0.0);
-    for (i, _) in win.mask.iter().enumerate().filter(|(_, &m)| m) {
+    for (i, &k) in weights.iter().enumerate().filter(|(_, &k)| k > 0.0) {
         let (du, dv) = ((i % w) as f64 - mu, (i / w) as f64 - mv);
-        m20 += du * du;
-        m02 += dv * dv;
-        m11 += du * dv;
+        m20 += k * du * du;
+        m02 += k * dv * dv;
+        m11 += k * du * dv;
     }
     let (m20, m02, m11) = (m20 / n, m02 / n, m11 / n);
     // Eq. 9: angle of the major axis from the u axis, quadrant from atan2.
@@ -937,35 +944,7 @@ fn soft_moments(rgb: &RgbImage, win: &Window) -> Option<Moments> {
             weights[(y * ww + x) as usize] = w;
         }
     }
-    let (mut n, mut su, mut sv) = (0.0, 0.0, 0.0);
-    for (i, &w) in weights.iter().enumerate() {
-        n += w;
-        su += w * (i as i64 % ww) as f64;
-        sv += w * (i as i64 / ww) as f64;
-    }
-    if n <= 0.0 {
-        return None;
-    }
-    let (mu, mv) = (su / n, sv / n);
-    let (mut m20, mut m02, mut m11) = (0.0, 0.0, 0.0);
-    for (i, &w) in weights.iter().enumerate() {
-        let (du, dv) = ((i as i64 % ww) as f64 - mu, (i as i64 / ww) as f64 - mv);
-        m20 += w * du * du;
-        m02 += w * dv * dv;
-        m11 += w * du * dv;
-    }
-    let (m20, m02, m11) = (m20 / n, m02 / n, m11 / n);
-    let alpha = 0.5 * (2.0 * m11).atan2(m20 - m02);
-    let half_tr = 0.5 * (m20 + m02);
-    let disc = (0.25 * (m20 - m02).powi(2) + m11 * m11).sqrt();
-    let (ca, sa) = (alpha.cos(), alpha.sin());
-    Some(Moments {
-        area: n,
-        c: [win.rect.x as f64 + mu, win.rect.y as f64 + mv],
-        axis: [ca, sa],
-        normal: [-sa, ca],
-        lambda_min: (half_tr - disc).max(0.0),
-    })
+    weighted_moments(win, &weights)
 }
 
 /// The body-colour chroma channel over `rect`: RGB projected on the unit vector of the body's
