@@ -17,7 +17,16 @@
 //!   2 x 7 mm from the socket's along the axis, so the socket's t and n are shifted along its
 //!   centerline towards the plug by that length, scaled to pixels with the measured end diameter
 //!   l (the scale Eq. 13 uses): shift = l · 2 · 7 mm / (2 r). Without it, k* and n* would ask the
-//!   plug to enter the socket by 14 mm.
+//!   plug to enter the socket by 14 mm. With `offset_in_measured_image` that offset is laid
+//!   along and across the socket's measured centerline (scaled by its measured end diameter),
+//!   so that errors of the camera models do not turn it.
+//!
+//! Not in the paper, each a scenario field (the built-in scenarios turn them on):
+//! * `correct_alignment_bias`: the error the measurements show at exact alignment is predicted
+//!   from the models (a render there, [`AlignLoop::predicted_error_at_alignment`]) and
+//!   subtracted.
+//! * `error_median_frames`: the error of a step is the per-row median of the last n errors.
+//! * A tip mark out of sight while its co-point sub-task is inactive is a value, not a stop.
 
 use crate::pre_align::PreAlignLoop;
 use crate::scenario::{PreAlignScenario, RelativeErrorSpec, Side};
