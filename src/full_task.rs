@@ -1036,7 +1036,7 @@ impl AlignLoop {
     ///
     /// Zero for ideal features; in the images it is not: the terminal point of a lid or a cup
     /// is hidden, the silhouette bisector of a short wide body is not the image of its axis,
-    /// and the tip marks are off the axes (what [`AlignLoop::marks_at_alignment`] handles for
+    /// and the tip marks are off the axes (what `marks_at_alignment` handles for
     /// n and t as points, but not for how the images of the bodies are measured). The
     /// prediction uses only what the controller knows: the robot model puts the right arm
     /// where the plug is aligned with the socket (inverse kinematics from the current joints),
