@@ -1106,10 +1106,8 @@ impl AlignLoop {
         let target = chain.forward(&q)?;
         let n = q.len();
         for _ in 0..200 {
-            let j6 = chain.jacobian(&q)?;
-            let j = nalgebra::DMatrix::from_iterator(6, n, j6.iter().copied());
-            let jp = vservo_control::law::pseudo_inverse(&j, 1e-9)?;
-            let step = (nalgebra::DMatrix::identity(n, n) - &jp * &j) * (&taught - &q);
+            let p = tool_row_space_projector(&chain, &q)?;
+            let step = (nalgebra::DMatrix::identity(n, n) - p) * (&taught - &q);
             if step.amax() < 1e-4 {
                 break;
             }
@@ -1122,11 +1120,6 @@ impl AlignLoop {
         }
         arm.robot = vservo_control::SimRobot::new(chain, q)?;
         Ok(())
-    }
-
-    /// The moving object's model (the plug, or the lid) in its tool frame.
-    pub fn plug_model(&self) -> &HeldObject {
-        &self.plug
     }
 
     /// True when step 2 is done.
@@ -1384,12 +1377,8 @@ pub fn hold_self_motion(
     posture_gain: f64,
     max_speed_fraction: f64,
 ) -> Result<DVector<f64>> {
-    let j6 = chain.jacobian(q)?;
     let n = q.len();
-    let j = nalgebra::DMatrix::from_iterator(6, n, j6.iter().copied());
-    let jp = vservo_control::law::pseudo_inverse(&j, 1e-9)?;
-    let p = &jp * &j;
-    let null = nalgebra::DMatrix::identity(n, n) - &p;
+    let null = nalgebra::DMatrix::identity(n, n) - tool_row_space_projector(chain, q)?;
     let mut out = qdot_task + null * ((taught_q - q) * posture_gain);
     let mut scale: f64 = 1.0;
     for (i, v) in out.iter().enumerate() {

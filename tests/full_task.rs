@@ -38,8 +38,8 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
         eprintln!("last error {:.3?}", r.error);
         eprintln!("last features {:.2?}", r.features);
     }
-    // The tolerance: 1 mm and 0.5 deg per axis (seed 1 ends at (-0.14, 0.09, -0.04) mm,
-    // (-0.03, 0.16, -0.01) deg; before the predicted error at alignment was subtracted it ended
+    // The tolerance: 1 mm and 0.5 deg per axis (seed 1 ends at (-0.23, 0.29, -0.10) mm,
+    // (0.04, -0.10, -0.00) deg; before the predicted error at alignment was subtracted it ended
     // at (0.19, -0.45, 0.43) mm, (-0.08, 0.46, 0.07) deg: the rotation about the objects' axis
     // is the weak one).
     assert_aligned(&out, 1.0, 0.5);
