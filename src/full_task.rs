@@ -134,7 +134,8 @@ pub struct FullTaskScenario {
     /// measured centerline of the still object, scaled by its measured / model end diameter
     /// ([`AlignLoop`]'s `camera_features`), instead of using the model's image of it as is.
     /// Off for cup-lid: the cup's end (its rim) is under the lid, so its end diameter is not
-    /// measured where the model projects it.
+    /// measured where the model projects it, and with it on cup-lid seed 1 ended at -0.57 deg
+    /// about x (off: -0.31 deg).
     #[serde(default = "default_true")]
     pub offset_in_measured_image: bool,
 }
