@@ -4,7 +4,7 @@ use assert_cmd::Command;
 use image::GrayImage;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use std::path::Path;
-use vservo::calib_cli::synthetic_hand_eye;
+use vservo::cli::calib::synthetic_hand_eye;
 use vservo_calib::opencv::{tag_bit_image, HandEyeSetup, TagFamily};
 use vservo_calib::{pose_distance, Camera, CameraInfo, Distortion};
 use vservo_datasets::{

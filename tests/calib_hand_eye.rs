@@ -4,7 +4,7 @@
 //! motions and mismatched inputs are clear errors.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use vservo::calib_cli::synthetic_hand_eye;
+use vservo::cli::calib::synthetic_hand_eye;
 use vservo_calib::opencv::{calibrate_hand_eye, HandEyeMethod, HandEyeSetup};
 use vservo_calib::pose_distance;
 

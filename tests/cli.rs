@@ -262,6 +262,6 @@ fn printed_scenario_runs_back() {
     assert!(out.status.success());
     let path = dir.path().join("s.json");
     std::fs::write(&path, &out.stdout).unwrap();
-    let parsed = vservo::scenario::PreAlignScenario::load(&path).unwrap();
-    assert_eq!(parsed, vservo::scenario::PreAlignScenario::builtin());
+    let parsed = vservo::tasks::pre_align::scenario::PreAlignScenario::load(&path).unwrap();
+    assert_eq!(parsed, vservo::tasks::pre_align::scenario::PreAlignScenario::builtin());
 }

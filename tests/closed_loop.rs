@@ -3,8 +3,8 @@
 //! from rendered frames until the feature error is below threshold, and reach the taught pose.
 
 use nalgebra::DVector;
-use vservo::pre_align::PreAlignLoop;
-use vservo::scenario::PreAlignScenario;
+use vservo::tasks::pre_align::PreAlignLoop;
+use vservo::tasks::pre_align::scenario::PreAlignScenario;
 use vservo_control::Robot;
 
 /// Runs one seeded trial, asserting the joint limits at every step; returns (steps, worst
@@ -101,7 +101,7 @@ fn marker_leaving_the_image_stops_the_arm() {
     let right = lp
         .arms
         .iter()
-        .position(|a| a.side == vservo::scenario::Side::Right)
+        .position(|a| a.side == vservo::tasks::pre_align::scenario::Side::Right)
         .unwrap();
     let mut shoved = false;
     for _ in 0..400 {

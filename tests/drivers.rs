@@ -12,8 +12,8 @@
 //! foundation's Monte Carlo keeps the real-time runs short.
 
 use assert_cmd::Command;
-use vservo::run::{run_with_robot, RobotUrl, RunOptions};
-use vservo::scenario::PreAlignScenario;
+use vservo::tasks::pre_align::drivers::{run_with_robot, RobotUrl, RunOptions};
+use vservo::tasks::pre_align::scenario::PreAlignScenario;
 
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
@@ -184,7 +184,7 @@ fn cli_run_and_bad_robot_urls() {
 #[test]
 fn rsi_reply_timing_runs() {
     let _s = serial();
-    let ([p50, p99, max], _late) = vservo::run::rsi_timing(300).unwrap();
+    let ([p50, p99, max], _late) = vservo::tasks::pre_align::drivers::rsi_timing(300).unwrap();
     // measured, not asserted beyond sanity: the numbers go into the issue note
     assert!(p50 > 0.0 && p50 <= p99 && p99 <= max);
 }

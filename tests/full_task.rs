@@ -1,7 +1,7 @@
 //! The full plug-socket task (issue 4): step 1 with planning from the paper's initial error, then
 //! the multi-task IBVS of step 2 on object features measured in the fixed and the mobile camera.
 
-use vservo::full_task::{run_full_task, FullTaskOutcome, FullTaskScenario};
+use vservo::tasks::full_task::{run_full_task, FullTaskOutcome, FullTaskScenario};
 
 #[test]
 fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
@@ -201,9 +201,9 @@ fn assert_aligned(out: &FullTaskOutcome, position_mm: f64, orientation_deg: f64)
 }
 
 /// Step 2's loop of `scenario` (world of seed `seed`) with both arms at their taught poses.
-fn at_taught_poses(scenario: FullTaskScenario, seed: u64) -> vservo::full_task::AlignLoop {
-    let lp = vservo::pre_align::PreAlignLoop::new(scenario.step1.clone(), seed).unwrap();
-    let mut al = vservo::full_task::AlignLoop::new(lp, scenario).unwrap();
+fn at_taught_poses(scenario: FullTaskScenario, seed: u64) -> vservo::tasks::full_task::AlignLoop {
+    let lp = vservo::tasks::pre_align::PreAlignLoop::new(scenario.step1.clone(), seed).unwrap();
+    let mut al = vservo::tasks::full_task::AlignLoop::new(lp, scenario).unwrap();
     for arm in al.world.arms.iter_mut() {
         arm.robot =
             vservo_control::SimRobot::new(arm.robot.chain().clone(), arm.taught_q.clone()).unwrap();

@@ -11,8 +11,8 @@ mod live_common;
 use assert_cmd::Command;
 use live_common::FakeCamera;
 use std::time::Duration;
-use vservo::track_live::{track_live, TrackLiveOutputs};
-use vservo::track_mcap::TrackerConfig;
+use vservo::tools::track_live::{track_live, TrackLiveOutputs};
+use vservo::tools::track_mcap::TrackerConfig;
 use vservo_datasets::live::aravis::list_aravis;
 use vservo_datasets::live::{
     CameraSettings, FrameMetrics, LiveCamera, LiveSource, Pipeline, PipelineEvent, PipelineOptions,
@@ -60,7 +60,7 @@ fn discover_capture_record_and_track_live() {
     // Capture 250 frames and record them.
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("capture.mcap");
-    let r = vservo::capture::capture(
+    let r = vservo::tools::capture::capture(
         &format!("aravis:{}", fake.id()),
         &fast(),
         250,
@@ -95,7 +95,7 @@ fn discover_capture_record_and_track_live() {
     let metrics = info
         .topics
         .iter()
-        .find(|t| t.topic == vservo::capture::METRICS_TOPIC)
+        .find(|t| t.topic == vservo::tools::capture::METRICS_TOPIC)
         .expect("metrics topic");
     assert_eq!(metrics.message_count, 250);
 
@@ -146,7 +146,7 @@ fn discover_capture_record_and_track_live() {
     // The recording has one metrics message per processed frame, with increasing frame ids.
     let file = McapFile::open(&record).unwrap();
     let mut ids = Vec::new();
-    for msg in file.messages_on(&[vservo::capture::METRICS_TOPIC]) {
+    for msg in file.messages_on(&[vservo::tools::capture::METRICS_TOPIC]) {
         let fm: FrameMetrics = serde_json::from_slice(&msg.unwrap().data).unwrap();
         ids.push(fm.frame_id);
     }
@@ -290,7 +290,7 @@ fn lost_packets_are_counted_as_incomplete_frames() {
     let Some(fake) = FakeCamera::start_with("P", &["-r", "1"]) else {
         return;
     };
-    let r = vservo::capture::capture(
+    let r = vservo::tools::capture::capture(
         &format!("aravis:{}", fake.id()),
         &CameraSettings {
             frame_rate_hz: Some(200.0),

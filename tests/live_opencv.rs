@@ -3,8 +3,8 @@
 //! and captured by the CLI.
 
 use std::path::Path;
-use vservo::track_live::{track_live, TrackLiveOutputs};
-use vservo::track_mcap::TrackerConfig;
+use vservo::tools::track_live::{track_live, TrackLiveOutputs};
+use vservo::tools::track_mcap::TrackerConfig;
 use vservo_datasets::live::CameraSettings;
 
 /// 30 frames, 80x60, a bright 12x12 square moving to the right by 1 px every third frame.

@@ -245,7 +245,7 @@ fn the_end_of_a_source_is_finished_not_failed() {
 /// start from `init` (what a live view needs when its edge leaves the image).
 #[test]
 fn a_lost_line_starts_again_from_init_when_asked() {
-    use vservo::track_mcap::{FrameTracker, TrackerConfig};
+    use vservo::tools::track_mcap::{FrameTracker, TrackerConfig};
     let step = |edge: bool| {
         Frame::new(
             0,

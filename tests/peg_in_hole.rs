@@ -6,7 +6,7 @@
 //! the issue note (`vservo demo peg-in-hole --trials 50`). Frame budget 400 per method (20 s).
 
 use nalgebra::Vector3;
-use vservo::peg_in_hole::{run_trial, PegInHoleScenario, PegInHoleWorld};
+use vservo::tasks::peg_in_hole::{run_trial, PegInHoleScenario, PegInHoleWorld};
 
 fn scenario() -> PegInHoleScenario {
     PegInHoleScenario {
@@ -19,9 +19,9 @@ fn scenario() -> PegInHoleScenario {
 fn adaptive_servo_aligns_the_rod_on_rendered_frames_and_is_compared_with_ibvs() {
     let world = PegInHoleWorld::new(scenario()).unwrap();
     // the tip at O_m is well inside the image
-    let tip = vservo::peg_in_hole::om_tip_px(&world).unwrap();
+    let tip = vservo::tasks::peg_in_hole::om_tip_px(&world).unwrap();
     assert!(tip.x > 300.0 && tip.x < 2300.0 && tip.y > 300.0 && tip.y < 1800.0);
-    let targets = vservo::peg_in_hole::sample_targets(&world).unwrap();
+    let targets = vservo::tasks::peg_in_hole::sample_targets(&world).unwrap();
     let o = run_trial(&world, &targets, 3, true, None).unwrap();
     for m in [&o.adaptive, &o.ibvs] {
         eprintln!(
@@ -132,7 +132,7 @@ fn fast_grey_conversion_equals_to_luma8() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(91);
     let img = image::RgbImage::from_fn(300, 200, |_, _| image::Rgb(rng.gen()));
     assert_eq!(
-        vservo::peg_in_hole::to_luma8_fast(&img),
+        vservo::tasks::peg_in_hole::to_luma8_fast(&img),
         image::DynamicImage::ImageRgb8(img.clone()).to_luma8()
     );
 }

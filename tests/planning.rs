@@ -2,9 +2,9 @@
 //! dual-arm-multicamera-ibvs, servoed on rendered frames along the planned image trajectories.
 
 use nalgebra::{DVector, Isometry3};
-use vservo::demo::run_trial;
-use vservo::pre_align::PreAlignLoop;
-use vservo::scenario::{PreAlignScenario, Side};
+use vservo::tasks::pre_align::demo::run_trial;
+use vservo::tasks::pre_align::PreAlignLoop;
+use vservo::tasks::pre_align::scenario::{PreAlignScenario, Side};
 
 /// Plug / socket frames (terminal points on the tool axes) in the camera frame at joints `qs`.
 fn objects(lp: &PreAlignLoop, qs: &[DVector<f64>]) -> (Isometry3<f64>, Isometry3<f64>) {

@@ -20,10 +20,12 @@
 //! count however long rendering and tracking take; the run is slower than real time but its
 //! frame clock stays consistent with the robot's motion.
 
-use crate::demo::{ArmSummary, RunOutcome, RunSummary};
-use crate::pre_align::PreAlignLoop;
-use crate::run_folder::Phase;
-use crate::scenario::{PreAlignScenario, Side};
+use super::episode::{run_episode, RunOutcome};
+use super::record::RunRecorder;
+use super::scenario::{PreAlignScenario, Side};
+use super::PreAlignLoop;
+use crate::runtime::episode::EpisodeLimits;
+pub use crate::runtime::stats::percentiles_us;
 use anyhow::{bail, Context, Result};
 use indicatif::ProgressBar;
 use serde::Serialize;
@@ -115,8 +117,8 @@ pub struct RunOptions {
     pub fake_rsi: FakeKukaConfig,
     /// Faults of the fake MotoROS controller.
     pub fake_motoros: FakeMotorosConfig,
-    /// Record the run as MCAP ([`crate::record::RunRecorder`], demo `run`).
-    pub record: Option<crate::record::RecordOptions>,
+    /// Record the run as MCAP ([`crate::tasks::pre_align::record::RunRecorder`], demo `run`).
+    pub record: Option<crate::runtime::recorder::RecordOptions>,
 }
 
 impl Default for RunOptions {
@@ -153,17 +155,6 @@ pub struct DriverRun {
     pub outcome: RunOutcome,
     /// Driver and fake-controller counters.
     pub report: DriverReport,
-}
-
-/// Percentiles p50 / p99 / max of durations in nanoseconds, as microseconds.
-pub fn percentiles_us(ns: &[u32]) -> Option<[f64; 3]> {
-    if ns.is_empty() {
-        return None;
-    }
-    let mut v = ns.to_vec();
-    v.sort_unstable();
-    let at = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize] as f64 / 1000.0;
-    Some([at(0.5), at(0.99), *v.last().unwrap_or(&0) as f64 / 1000.0])
 }
 
 fn chain_of(lp: &PreAlignLoop, i: usize) -> SerialChain {
@@ -280,7 +271,27 @@ pub fn run_with_robot(
         }
     };
     let mut lp = lp.with_robots(robots)?;
-    let outcome = drive(&mut lp, scenario, seed, progress, interrupt, opts);
+    let limits = EpisodeLimits {
+        max_steps: scenario.control.max_steps,
+        interrupt,
+        errors_end_the_run: true,
+    };
+    let outcome = run_episode(&mut lp, limits, progress, None, |lp, taught| {
+        opts.record
+            .as_ref()
+            .map(|r| {
+                let robot = [("robot".to_string(), format!("{:?}", opts.robot))].into();
+                RunRecorder::create_with(r, "run", robot, scenario, seed, lp, taught)
+                    .with_context(|| format!("recording {}", r.path.display()))
+            })
+            .transpose()
+    })
+    .and_then(|(outcome, recorder)| {
+        if let Some(r) = recorder {
+            r.finish()?;
+        }
+        Ok(outcome)
+    });
     // The drivers stop (ramp to rest, stop element / STOP_TRAJ_MODE) when the loop is dropped.
     let mut reply_ns = Vec::new();
     for a in &lp.arms {
@@ -315,168 +326,6 @@ pub fn run_with_robot(
     })
 }
 
-fn worst_per_axis(v: impl Iterator<Item = [f64; 3]>) -> [f64; 3] {
-    let mut w = [0.0f64; 3];
-    for a in v {
-        for k in 0..3 {
-            if a[k].abs() > w[k].abs() {
-                w[k] = a[k];
-            }
-        }
-    }
-    w
-}
-
-fn norm3(v: [f64; 3]) -> f64 {
-    v.iter().map(|x| x * x).sum::<f64>().sqrt()
-}
-
-/// Steps the loop to convergence, a stop, the step budget or an interrupt.
-fn drive<R: SteppedRobot>(
-    lp: &mut PreAlignLoop<R>,
-    scenario: &PreAlignScenario,
-    seed: u64,
-    progress: Option<&ProgressBar>,
-    interrupt: Option<&AtomicBool>,
-    opts: &RunOptions,
-) -> Result<RunOutcome> {
-    let taught_frame = lp.taught_frame()?;
-    let first_frame = lp.render_at(&lp.joint_positions()?, 0)?;
-    let mut recorder = match &opts.record {
-        Some(r) => Some(
-            crate::record::RunRecorder::create_with(
-                r,
-                "run",
-                [("robot".to_string(), format!("{:?}", opts.robot))].into(),
-                scenario,
-                seed,
-                lp,
-                &taught_frame,
-            )
-            .with_context(|| format!("recording {}", r.path.display()))?,
-        ),
-        None => None,
-    };
-    let initial: Vec<(f64, f64)> = lp
-        .arms
-        .iter()
-        .map(|a| a.pose_error().map(|(p, r)| (norm3(p), norm3(r))))
-        .collect::<Result<_>>()?;
-    let mut records = Vec::new();
-    let mut status = String::from("ok");
-    loop {
-        if interrupt.is_some_and(|f| f.load(Ordering::SeqCst)) {
-            status = "interrupted (Ctrl-C): robots stopped".into();
-            break;
-        }
-        let step = lp.step_count;
-        let stepped = match lp.next_frame() {
-            Ok(f) => lp.step_on_frame(f.as_ref()).map(|r| (f, r)),
-            Err(e) => Err(e),
-        };
-        let rec = match stepped {
-            Ok((f, r)) => {
-                if let Some(w) = recorder.as_mut() {
-                    w.record_step(step, f.as_ref().unwrap_or(&first_frame), &r)?;
-                }
-                r
-            }
-            Err(e) => {
-                for a in &mut lp.arms {
-                    let _ = a.robot.stop();
-                }
-                status = format!("robot error: {e:#}");
-                break;
-            }
-        };
-        records.push(rec);
-        if let Some(p) = progress {
-            p.inc(1);
-        }
-        if lp.converged() || lp.arms.iter().all(|a| a.stopped.is_some()) {
-            break;
-        }
-        if lp.step_count >= scenario.control.max_steps {
-            status = format!(
-                "step budget of {} steps exhausted",
-                scenario.control.max_steps
-            );
-            break;
-        }
-    }
-    for a in &mut lp.arms {
-        let _ = a.robot.stop();
-    }
-    if let Some(r) = recorder {
-        r.finish()?;
-    }
-    let stops: Vec<String> = lp.arms.iter().filter_map(|a| a.stopped.clone()).collect();
-    if !stops.is_empty() {
-        status = format!("stopped: {}", stops.join("; "));
-    }
-    let last_frame = lp.render_at(&lp.joint_positions()?, lp.step_count as u64)?;
-    let mut arms = Vec::new();
-    for (idx, (arm, init)) in lp.arms.iter().zip(&initial).enumerate() {
-        let (p, r) = arm.pose_error()?;
-        arms.push(ArmSummary {
-            side: arm.side.name().into(),
-            final_feature_error_px: arm.max_error_px(),
-            final_position_error_mm: p,
-            final_orientation_error_deg: r,
-            initial_position_error_mm: init.0,
-            initial_orientation_error_deg: init.1,
-            joint_limit_margin_min_rad: records
-                .iter()
-                .map(|rec: &crate::pre_align::StepRecord| rec.arms[idx].limit_margin_rad)
-                .fold(f64::INFINITY, f64::min),
-            limit_hits: arm.robot.limit_hits(),
-            stopped: arm.stopped.clone(),
-        });
-    }
-    let sim_time_s = lp.step_count as f64 * scenario.control.dt_s;
-    let converged = lp.converged() && stops.is_empty() && status == "ok";
-    let summary = RunSummary {
-        scenario: scenario.name.clone(),
-        seed,
-        converged,
-        steps: lp.step_count,
-        sim_time_s,
-        final_feature_error_px: arms
-            .iter()
-            .map(|a| a.final_feature_error_px)
-            .fold(0.0, f64::max),
-        final_position_error_mm: worst_per_axis(arms.iter().map(|a| a.final_position_error_mm)),
-        final_orientation_error_deg: worst_per_axis(
-            arms.iter().map(|a| a.final_orientation_error_deg),
-        ),
-        joint_limit_margin_min_rad: arms
-            .iter()
-            .map(|a| a.joint_limit_margin_min_rad)
-            .fold(f64::INFINITY, f64::min),
-        phases: vec![Phase {
-            name: "pre-align".into(),
-            start_s: 0.0,
-            end_s: sim_time_s,
-        }],
-        status,
-        arms,
-        min_border_margin_px: records
-            .iter()
-            .flat_map(|r| r.arms.iter().map(|a| a.border_margin_px))
-            .fold(f64::INFINITY, f64::min),
-        planning: None,
-        unplanned: None,
-    };
-    Ok(RunOutcome {
-        summary,
-        records,
-        first_frame,
-        last_frame,
-        taught_frame,
-        plan: lp.plan.as_ref().map(|p| p.waypoints.clone()),
-    })
-}
-
 /// Runs and writes the run folder (as `vservo demo`, plus `driver.json`).
 pub fn run_and_write(
     scenario: &PreAlignScenario,
@@ -487,8 +336,8 @@ pub fn run_and_write(
     interrupt: Option<&AtomicBool>,
 ) -> Result<DriverRun> {
     let run = run_with_robot(scenario, seed, opts, progress, interrupt)?;
-    crate::demo::write_run_folder(out, &run.outcome)?;
-    crate::run_folder::write_json(&out.join("driver.json"), &run.report)?;
+    super::episode::write_run_folder(out, &run.outcome)?;
+    crate::runtime::run_folder::write_json(&out.join("driver.json"), &run.report)?;
     Ok(run)
 }
 
@@ -501,7 +350,7 @@ pub fn cli_run(
     seed: u64,
     safety: Option<&std::path::Path>,
     settle: bool,
-    record: Option<crate::record::RecordOptions>,
+    record: Option<crate::runtime::recorder::RecordOptions>,
 ) -> Result<()> {
     let robot: RobotUrl = robot.parse()?;
     let scenario = PreAlignScenario::by_name_or_file(scenario)?;
@@ -518,7 +367,7 @@ pub fn cli_run(
     };
     let out = out
         .map(std::path::Path::to_path_buf)
-        .unwrap_or_else(|| crate::run_folder::default_run_dir("run"));
+        .unwrap_or_else(|| crate::runtime::run_folder::default_run_dir("run"));
     // A recording without a file name goes into the run folder.
     let record = record.map(|mut r| {
         if r.path.as_os_str().is_empty() {

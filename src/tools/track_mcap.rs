@@ -638,7 +638,7 @@ pub fn track_mcap(
     };
     let mut tracker = FrameTracker::new(config)?;
     let header = tracker.csv_header();
-    let (mut w, _) = crate::sequence_csv::open(out, header, 0, false)?;
+    let (mut w, _) = crate::tools::sequence_csv::open(out, header, 0, false)?;
     let bar = match (progress, total) {
         (false, _) => ProgressBar::hidden(),
         (true, Some(n)) => ProgressBar::new(n as u64).with_style(

@@ -7,11 +7,11 @@
 //!
 //! Recording (`--record`): the processed frames (raw) on `/<camera>/image_raw`, the
 //! annotations on `/<camera>/annotations`, one `vservo.LiveMetrics` message per processed frame
-//! on [`crate::capture::METRICS_TOPIC`], and the final metrics as a `vservo.live` metadata
+//! on [`crate::tools::capture::METRICS_TOPIC`], and the final metrics as a `vservo.live` metadata
 //! record.
 
-use crate::capture::{metrics_schema, topic_name, METRICS_TOPIC};
-use crate::track_mcap::{FrameTracker, TrackedFrame, TrackerConfig};
+use crate::tools::capture::{metrics_schema, topic_name, METRICS_TOPIC};
+use crate::tools::track_mcap::{FrameTracker, TrackedFrame, TrackerConfig};
 use anyhow::{Context, Result};
 use serde::Serialize;
 use std::collections::BTreeMap;

@@ -68,7 +68,7 @@ pub fn track_line(
     let mut seq = ImageSequence::from_pattern(pattern)?;
     let numbers = seq.frame_numbers().to_vec();
     let mut tracker = MeLineTracker::new(params.clone())?;
-    let (mut w, bar) = crate::sequence_csv::open(
+    let (mut w, bar) = crate::tools::sequence_csv::open(
         out,
         "frame,a,b,c,rho,theta,sites,status",
         numbers.len(),

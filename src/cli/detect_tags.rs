@@ -3,7 +3,7 @@
 //! counter-clockwise from the printed tag's bottom-left corner — pixel centres at integer
 //! coordinates as everywhere in vservo), detection time per image on stderr.
 
-use crate::calib_cli::expand_glob;
+use crate::cli::calib::expand_glob;
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::Path;

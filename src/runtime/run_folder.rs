@@ -4,17 +4,6 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
-/// A phase of a run (name, start and end in simulation time).
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct Phase {
-    /// Phase name.
-    pub name: String,
-    /// Start, seconds.
-    pub start_s: f64,
-    /// End, seconds.
-    pub end_s: f64,
-}
-
 /// The default run folder: `runs/<command>-<UTC timestamp>[-n]`.
 pub fn default_run_dir(command: &str) -> PathBuf {
     let secs = std::time::SystemTime::now()

@@ -1,14 +1,22 @@
-//! `vservo demo pre-align`: run the pre-alignment loop on rendered frames and write a run folder.
+//! The pre-alignment episode (`vservo demo pre-align`, `vservo run`, step 1 of the full task):
+//! the loop stepped by [`crate::runtime::episode`], its summary, its run folder, and the
+//! Monte-Carlo batch of `--trials N`.
 
-use crate::plots;
-use crate::pre_align::{PreAlignLoop, StepRecord};
-use crate::run_folder::{self, Phase};
-use crate::scenario::PreAlignScenario;
+use super::plots;
+use super::record::RunRecorder;
+use super::scenario::PreAlignScenario;
+use super::{PreAlignLoop, StepRecord};
+use crate::runtime::episode::{self, Episode, EpisodeEnd, EpisodeLimits, StepObserver};
+use crate::runtime::recorder::RecordOptions;
+use crate::runtime::run_folder;
+use crate::runtime::stats::{norm3, worst_per_axis};
+use crate::runtime::summary::{BatchStats, Phase, RunStatus, RunSummary, StopCause, TrialRow};
+use crate::runtime::trials;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
-use std::io::Write;
 use std::path::Path;
+use vservo_control::SteppedRobot;
 use vservo_vision::{Frame, FrameImage};
 
 /// Per-arm results of a run.
@@ -34,31 +42,9 @@ pub struct ArmSummary {
     pub stopped: Option<String>,
 }
 
-/// The `summary.json` of one run.
+/// What a pre-alignment run adds to the [`RunSummary`] keys.
 #[derive(Debug, Clone, Serialize)]
-pub struct RunSummary {
-    /// Scenario name.
-    pub scenario: String,
-    /// Trial seed.
-    pub seed: u64,
-    /// Both arms below the threshold for the required steps.
-    pub converged: bool,
-    /// Control steps done.
-    pub steps: usize,
-    /// Simulated time, seconds.
-    pub sim_time_s: f64,
-    /// Worst final max point error of the arms, px.
-    pub final_feature_error_px: f64,
-    /// Per axis, the signed value of the arm with the larger magnitude, mm.
-    pub final_position_error_mm: [f64; 3],
-    /// Per axis, the signed value of the arm with the larger magnitude, degrees.
-    pub final_orientation_error_deg: [f64; 3],
-    /// Smallest joint-limit margin of any joint over the run, rad.
-    pub joint_limit_margin_min_rad: f64,
-    /// Phases of the run.
-    pub phases: Vec<Phase>,
-    /// `ok` or the reason the run stopped.
-    pub status: String,
+pub struct PreAlignDetails {
     /// Per-arm details.
     pub arms: Vec<ArmSummary>,
     /// Smallest distance of any tracked marker to the image border over the run, pixels.
@@ -66,8 +52,14 @@ pub struct RunSummary {
     /// Visual path planning, when used.
     pub planning: Option<PlanningSummary>,
     /// The same start servoed without planning (plug-socket comparison), when run.
-    pub unplanned: Option<Box<RunSummary>>,
+    pub unplanned: Option<Box<PreAlignSummary>>,
+    /// In a batch with the comparison: the fraction of trials converged without planning.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub success_rate_unplanned: Option<f64>,
 }
+
+/// `summary.json` of a pre-alignment run.
+pub type PreAlignSummary = RunSummary<PreAlignDetails>;
 
 /// How the waypoints were followed.
 #[derive(Debug, Clone, Serialize)]
@@ -87,7 +79,7 @@ pub struct PlanningSummary {
 /// A finished run: its summary, its step records and the frames worth keeping.
 pub struct RunOutcome {
     /// Summary.
-    pub summary: RunSummary,
+    pub summary: PreAlignSummary,
     /// Every step.
     pub records: Vec<StepRecord>,
     /// Frame at the start.
@@ -100,16 +92,39 @@ pub struct RunOutcome {
     pub plan: Option<vservo_control::PlannedWaypoints>,
 }
 
-fn worst_per_axis(v: impl Iterator<Item = [f64; 3]>) -> [f64; 3] {
-    let mut w = [0.0f64; 3];
-    for a in v {
-        for k in 0..3 {
-            if a[k].abs() > w[k].abs() {
-                w[k] = a[k];
-            }
+impl<R: SteppedRobot> Episode for PreAlignLoop<R> {
+    type Record = StepRecord;
+    fn next_frame(&mut self) -> Result<Option<Frame>> {
+        PreAlignLoop::next_frame(self)
+    }
+    fn step_on_frame(&mut self, frame: Option<&Frame>) -> Result<StepRecord> {
+        PreAlignLoop::step_on_frame(self, frame)
+    }
+    fn steps_done(&self) -> usize {
+        self.step_count
+    }
+    fn finished(&self) -> bool {
+        self.converged() || self.arms.iter().all(|a| a.stopped.is_some())
+    }
+    fn stop_robots(&mut self) {
+        for a in &mut self.arms {
+            let _ = a.robot.stop();
         }
     }
-    w
+}
+
+/// The MCAP recording as an observer of the steps (step 0, which has no frame of its own, is
+/// recorded with the first frame).
+struct Recording<'a> {
+    rec: RunRecorder,
+    first_frame: &'a Frame,
+}
+
+impl StepObserver<StepRecord> for Recording<'_> {
+    fn on_step(&mut self, step: usize, frame: Option<&Frame>, record: &StepRecord) -> Result<()> {
+        self.rec
+            .record_step(step, frame.unwrap_or(self.first_frame), record)
+    }
 }
 
 /// Run one trial to convergence, a stop, or the step budget.
@@ -130,17 +145,19 @@ pub fn run_trial_keep(
     run_trial_recorded(scenario, seed, progress, None)
 }
 
-/// [`run_trial_keep`], recording the run as MCAP when `record` is given (see [`crate::record`]).
+/// [`run_trial_keep`], recording the run as MCAP when `record` is given (see
+/// [`super::record`]).
 pub fn run_trial_recorded(
     scenario: &PreAlignScenario,
     seed: u64,
     progress: Option<&ProgressBar>,
-    record: Option<&crate::record::RecordOptions>,
+    record: Option<&RecordOptions>,
 ) -> Result<(RunOutcome, PreAlignLoop)> {
-    let (outcome, lp, recorder) = run_trial_recording(scenario, seed, progress, |lp, taught| {
+    let mut lp = PreAlignLoop::new(scenario.clone(), seed)?;
+    let (outcome, recorder) = run_episode(&mut lp, demo_limits(scenario), progress, None, |lp, taught| {
         record
             .map(|r| {
-                crate::record::RunRecorder::create(r, scenario, seed, lp, taught)
+                RunRecorder::create(r, scenario, seed, lp, taught)
                     .with_context(|| format!("recording {}", r.path.display()))
             })
             .transpose()
@@ -151,64 +168,87 @@ pub fn run_trial_recorded(
     Ok((outcome, lp))
 }
 
-/// [`run_trial_keep`] with the recorder made by `start` from the loop and its taught frame
-/// (`None`: no recording); the recorder is handed back unfinished (the full task records
-/// step 2 into the same file).
-pub fn run_trial_recording(
-    scenario: &PreAlignScenario,
-    seed: u64,
+/// The limits of a demo run: the scenario's step budget; a failing step is an error.
+pub fn demo_limits(scenario: &PreAlignScenario) -> EpisodeLimits<'static> {
+    EpisodeLimits {
+        max_steps: scenario.control.max_steps,
+        interrupt: None,
+        errors_end_the_run: false,
+    }
+}
+
+/// Step `lp` (on any robot) with [`crate::runtime::episode::run`] until it ends, then assemble
+/// its outcome. The recorder made by `start` from the loop and its taught frame (`None`: no
+/// recording) records every step and is handed back unfinished (the full task records step 2
+/// into the same file); `observer` sees every step too (a live view).
+pub fn run_episode<R: SteppedRobot>(
+    lp: &mut PreAlignLoop<R>,
+    limits: EpisodeLimits<'_>,
     progress: Option<&ProgressBar>,
-    start: impl FnOnce(&PreAlignLoop, &Frame) -> Result<Option<crate::record::RunRecorder>>,
-) -> Result<(RunOutcome, PreAlignLoop, Option<crate::record::RunRecorder>)> {
-    let mut lp = PreAlignLoop::new(scenario.clone(), seed)?;
+    observer: Option<&mut dyn StepObserver<StepRecord>>,
+    start: impl FnOnce(&PreAlignLoop<R>, &Frame) -> Result<Option<RunRecorder>>,
+) -> Result<(RunOutcome, Option<RunRecorder>)> {
     let taught_frame = lp.taught_frame()?;
     let first_frame = lp.render_at(&lp.joint_positions()?, 0)?;
-    let mut recorder = start(&lp, &taught_frame)?;
+    let mut recording = start(lp, &taught_frame)?.map(|rec| Recording {
+        rec,
+        first_frame: &first_frame,
+    });
     let initial: Vec<(f64, f64)> = lp
         .arms
         .iter()
         .map(|a| a.pose_error().map(|(p, r)| (norm3(p), norm3(r))))
         .collect::<Result<_>>()?;
-    let mut records = Vec::new();
-    let mut margin_min = f64::INFINITY;
-    let mut status = String::from("ok");
-    loop {
-        let frame = lp.next_frame()?;
-        let step = lp.step_count;
-        let rec = lp.step_on_frame(frame.as_ref())?;
-        if let Some(r) = recorder.as_mut() {
-            r.record_step(step, frame.as_ref().unwrap_or(&first_frame), &rec)?;
-        }
-        for a in &rec.arms {
-            margin_min = margin_min.min(a.limit_margin_rad);
-        }
-        records.push(rec);
-        if let Some(p) = progress {
-            p.inc(1);
-        }
-        if lp.converged() {
-            break;
-        }
-        if lp.arms.iter().all(|a| a.stopped.is_some()) {
-            break;
-        }
-        if lp.step_count >= scenario.control.max_steps {
-            status = format!(
-                "step budget of {} steps exhausted",
-                scenario.control.max_steps
-            );
-            break;
-        }
+    let mut bar = progress.cloned();
+    let mut observers: Vec<&mut dyn StepObserver<StepRecord>> = Vec::new();
+    if let Some(r) = recording.as_mut() {
+        observers.push(r);
     }
+    if let Some(b) = bar.as_mut() {
+        observers.push(b);
+    }
+    if let Some(o) = observer {
+        observers.push(o);
+    }
+    let (records, end) = episode::run(lp, limits, &mut observers)?;
+    drop(observers);
+    let recorder = recording.map(|r| r.rec);
+    let outcome = outcome(lp, records, &end, &initial, first_frame, taught_frame)?;
+    Ok((outcome, recorder))
+}
+
+/// The outcome of a finished episode: the summary, the records and the frames to keep.
+fn outcome<R: SteppedRobot>(
+    lp: &PreAlignLoop<R>,
+    records: Vec<StepRecord>,
+    end: &EpisodeEnd,
+    initial: &[(f64, f64)],
+    first_frame: Frame,
+    taught_frame: Frame,
+) -> Result<RunOutcome> {
+    let scenario = &lp.scenario;
     let stops: Vec<String> = lp.arms.iter().filter_map(|a| a.stopped.clone()).collect();
-    if !stops.is_empty() {
-        status = format!("stopped: {}", stops.join("; "));
-    }
+    let status = if !stops.is_empty() {
+        RunStatus::Stopped {
+            cause: lp
+                .arms
+                .iter()
+                .find_map(|a| a.stop_cause)
+                .unwrap_or(StopCause::FeatureLost),
+            reasons: stops,
+        }
+    } else {
+        match end {
+            EpisodeEnd::Finished => RunStatus::Ok,
+            EpisodeEnd::BudgetExhausted(n) => RunStatus::BudgetExhausted { steps: Some(*n) },
+            EpisodeEnd::Interrupted => RunStatus::Interrupted,
+            EpisodeEnd::RobotError(m) => RunStatus::RobotError { message: m.clone() },
+        }
+    };
     let last_frame = lp.render_at(&lp.joint_positions()?, lp.step_count as u64)?;
     let mut arms = Vec::new();
-    for (arm, init) in lp.arms.iter().zip(&initial) {
+    for (idx, (arm, init)) in lp.arms.iter().zip(initial).enumerate() {
         let (p, r) = arm.pose_error()?;
-        let idx = lp.arms.iter().position(|a| a.side == arm.side).unwrap_or(0);
         let margin = records
             .iter()
             .map(|rec| rec.arms[idx].limit_margin_rad)
@@ -225,6 +265,10 @@ pub fn run_trial_recording(
             stopped: arm.stopped.clone(),
         });
     }
+    let margin_min = records
+        .iter()
+        .flat_map(|rec| rec.arms.iter().map(|a| a.limit_margin_rad))
+        .fold(f64::INFINITY, f64::min);
     let sim_time_s = lp.step_count as f64 * scenario.control.dt_s;
     let min_border_margin_px = records
         .iter()
@@ -269,10 +313,10 @@ pub fn run_trial_recording(
             end_s: sim_time_s,
         }],
     };
-    let converged = lp.converged() && stops.is_empty();
+    let converged = lp.converged() && status.is_ok();
     let summary = RunSummary {
         scenario: scenario.name.clone(),
-        seed,
+        seed: lp.seed,
         converged,
         steps: lp.step_count,
         sim_time_s,
@@ -287,28 +331,24 @@ pub fn run_trial_recording(
         joint_limit_margin_min_rad: margin_min,
         phases,
         status,
-        arms,
-        min_border_margin_px,
-        planning,
-        unplanned: None,
+        details: PreAlignDetails {
+            arms,
+            min_border_margin_px,
+            planning,
+            unplanned: None,
+            success_rate_unplanned: None,
+        },
+        batch: None,
     };
     let plan = lp.plan.as_ref().map(|p| p.waypoints.clone());
-    Ok((
-        RunOutcome {
-            summary,
-            records,
-            first_frame,
-            last_frame,
-            taught_frame,
-            plan,
-        },
-        lp,
-        recorder,
-    ))
-}
-
-fn norm3(a: [f64; 3]) -> f64 {
-    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
+    Ok(RunOutcome {
+        summary,
+        records,
+        first_frame,
+        last_frame,
+        taught_frame,
+        plan,
+    })
 }
 
 /// Write `steps.csv`: one row per control step.
@@ -369,6 +409,7 @@ pub fn write_run_folder(dir: &Path, outcome: &RunOutcome) -> Result<()> {
     run_folder::write_json(&dir.join("summary.json"), &outcome.summary)?;
     let sides: Vec<String> = outcome
         .summary
+        .details
         .arms
         .iter()
         .map(|a| a.side.clone())
@@ -382,7 +423,7 @@ pub fn write_run_folder(dir: &Path, outcome: &RunOutcome) -> Result<()> {
     }
     plots::feature_trajectories(&dir.join("plots/feature_trajectories.png"), outcome)?;
     let margin = plots::per_arm(outcome, &sides, |a| a.border_margin_px);
-    let figures: Vec<(&str, &str, &str, Vec<plots::Series>, bool)> = vec![
+    let figures: Vec<(&str, &str, &str, Vec<crate::runtime::plots::Series>, bool)> = vec![
         (
             "border_margin.png",
             "Smallest marker distance to the image border",
@@ -399,60 +440,37 @@ pub fn write_run_folder(dir: &Path, outcome: &RunOutcome) -> Result<()> {
         ),
     ];
     for (name, title, y, series, log) in figures {
-        if let Err(e) = plots::time_series(&dir.join("plots").join(name), title, y, &series, log) {
+        if let Err(e) = crate::runtime::plots::time_series(&dir.join("plots").join(name), title, y, &series, log) {
             eprintln!("warning: plot {name} not written: {e:#}");
         }
     }
     Ok(())
 }
 
-/// One row of `trials.csv`.
-#[derive(Debug, Clone, Serialize)]
-struct TrialRow {
-    trial: usize,
-    seed: u64,
-    converged: bool,
-    steps: usize,
-    sim_time_s: f64,
-    final_feature_error_px: f64,
-    pos_err_x_mm: f64,
-    pos_err_y_mm: f64,
-    pos_err_z_mm: f64,
-    rot_err_x_deg: f64,
-    rot_err_y_deg: f64,
-    rot_err_z_deg: f64,
-    joint_limit_margin_min_rad: f64,
-    min_border_margin_px: f64,
-    status: String,
-    /// Empty when no comparison run was made.
-    unplanned_converged: Option<bool>,
-    unplanned_min_border_margin_px: Option<f64>,
-    unplanned_status: Option<String>,
-}
-
-impl TrialRow {
-    fn new(trial: usize, sm: &RunSummary) -> Self {
-        TrialRow {
-            trial,
-            seed: sm.seed,
-            converged: sm.converged,
-            steps: sm.steps,
-            sim_time_s: sm.sim_time_s,
-            final_feature_error_px: sm.final_feature_error_px,
-            pos_err_x_mm: sm.final_position_error_mm[0],
-            pos_err_y_mm: sm.final_position_error_mm[1],
-            pos_err_z_mm: sm.final_position_error_mm[2],
-            rot_err_x_deg: sm.final_orientation_error_deg[0],
-            rot_err_y_deg: sm.final_orientation_error_deg[1],
-            rot_err_z_deg: sm.final_orientation_error_deg[2],
-            joint_limit_margin_min_rad: sm.joint_limit_margin_min_rad,
-            min_border_margin_px: sm.min_border_margin_px,
-            status: sm.status.clone(),
-            unplanned_converged: sm.unplanned.as_ref().map(|u| u.converged),
-            unplanned_min_border_margin_px: sm.unplanned.as_ref().map(|u| u.min_border_margin_px),
-            unplanned_status: sm.unplanned.as_ref().map(|u| u.status.clone()),
-        }
-    }
+/// A row of `trials.csv`: the common columns, then the pre-alignment's own.
+fn trial_row(trial: usize, sm: &PreAlignSummary) -> TrialRow {
+    let mut row = TrialRow::from_summary(trial, sm, sm.converged);
+    let d = &sm.details;
+    let opt = |v: Option<String>| v.unwrap_or_default();
+    row.extra = vec![
+        ("min_border_margin_px".into(), d.min_border_margin_px.to_string()),
+        (
+            "unplanned_converged".into(),
+            opt(d.unplanned.as_ref().map(|u| u.converged.to_string())),
+        ),
+        (
+            "unplanned_min_border_margin_px".into(),
+            opt(d
+                .unplanned
+                .as_ref()
+                .map(|u| u.details.min_border_margin_px.to_string())),
+        ),
+        (
+            "unplanned_status".into(),
+            opt(d.unplanned.as_ref().map(|u| u.status.to_string())),
+        ),
+    ];
+    row
 }
 
 /// Run a trial and, when it is planned, the same start without planning for comparison (its run
@@ -462,7 +480,7 @@ fn run_with_comparison(
     seed: u64,
     bar: Option<&ProgressBar>,
     out: Option<&Path>,
-    record: Option<&crate::record::RecordOptions>,
+    record: Option<&RecordOptions>,
 ) -> Result<RunOutcome> {
     let mut outcome = run_trial_recorded(scenario, seed, bar, record)?.0;
     if scenario.control.planning.enabled {
@@ -472,7 +490,7 @@ fn run_with_comparison(
         if let Some(dir) = out {
             write_run_folder(&dir.join("unplanned"), &un)?;
         }
-        outcome.summary.unplanned = Some(Box::new(un.summary));
+        outcome.summary.details.unplanned = Some(Box::new(un.summary));
     }
     Ok(outcome)
 }
@@ -484,18 +502,21 @@ pub fn demo_pre_align(
     out: &Path,
     seed: u64,
     trials: usize,
-) -> Result<RunSummary> {
+) -> Result<PreAlignSummary> {
     demo_pre_align_recorded(scenario, out, seed, trials, None)
 }
 
-/// [`demo_pre_align`], recording the (first) trial as MCAP when `record` is given.
+/// [`demo_pre_align`], recording the (first) trial as MCAP when `record` is given. A batch runs
+/// on [`trials::default_threads`] workers; the run folder holds the first trial's files, the
+/// summary its keys plus the batch's statistics, `trials.csv` every trial.
 pub fn demo_pre_align_recorded(
     scenario: &PreAlignScenario,
     out: &Path,
     seed: u64,
     trials: usize,
-    record: Option<&crate::record::RecordOptions>,
-) -> Result<RunSummary> {
+    record: Option<&RecordOptions>,
+) -> Result<PreAlignSummary> {
+    anyhow::ensure!(trials >= 1, "--trials must be at least 1");
     run_folder::create(out)?;
     let style = ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps {msg}")
         .unwrap_or_else(|_| ProgressStyle::default_bar());
@@ -508,87 +529,55 @@ pub fn demo_pre_align_recorded(
         write_run_folder(out, &outcome)?;
         return Ok(outcome.summary);
     }
+    demo_batch(scenario, out, seed, trials, record, trials::default_threads(trials)?)
+}
+
+/// The batch of [`demo_pre_align_recorded`] on `threads` workers (the result does not depend
+/// on it).
+pub fn demo_batch(
+    scenario: &PreAlignScenario,
+    out: &Path,
+    seed: u64,
+    trials: usize,
+    record: Option<&RecordOptions>,
+    threads: usize,
+) -> Result<PreAlignSummary> {
+    run_folder::create(out)?;
     let mut scenario = scenario.clone();
     if let Some(rel) = scenario.start.relative_error.as_mut() {
         // Monte Carlo over the paper's start: same magnitudes, random directions.
         rel.random_directions = true;
     }
     let bar = ProgressBar::new(trials as u64).with_prefix("trials");
+    let outcomes = trials::run_seeded(seed, trials, threads, |t, s| {
+        let o = run_with_comparison(&scenario, s, None, None, record.filter(|_| t == 0))
+            .with_context(|| format!("trial {t} (seed {s})"));
+        bar.inc(1);
+        o
+    });
+    bar.finish_and_clear();
     let mut rows = Vec::new();
     let mut first: Option<RunOutcome> = None;
-    for t in 0..trials {
-        let s = seed.wrapping_add(t as u64);
-        let outcome = run_with_comparison(&scenario, s, None, None, record.filter(|_| t == 0))
-            .with_context(|| format!("trial {t} (seed {s})"))?;
-        rows.push(TrialRow::new(t, &outcome.summary));
-        bar.inc(1);
+    for (t, o) in outcomes.into_iter().enumerate() {
+        let o = o?;
+        rows.push(trial_row(t, &o.summary));
         if first.is_none() {
-            first = Some(outcome);
+            first = Some(o);
         }
     }
-    bar.finish_and_clear();
     let first = first.context("no trial ran")?;
     write_run_folder(out, &first)?;
-    let mut w = csv::Writer::from_path(out.join("trials.csv"))?;
-    for r in &rows {
-        w.serialize(r)?;
-    }
-    w.flush()?;
-    let ok = rows.iter().filter(|r| r.converged).count();
-    let ok_plain = rows
-        .iter()
-        .filter(|r| r.unplanned_converged == Some(true))
-        .count();
-    let compared = rows.iter().any(|r| r.unplanned_converged.is_some());
+    trials::write_trials_csv(&out.join("trials.csv"), &rows)?;
     let mut summary = first.summary.clone();
-    let mut value = serde_json::to_value(&summary)?;
-    if let serde_json::Value::Object(m) = &mut value {
-        m.insert("trials".into(), trials.into());
-        m.insert("success_rate".into(), (ok as f64 / trials as f64).into());
-        if compared {
-            m.insert(
-                "success_rate_unplanned".into(),
-                (ok_plain as f64 / trials as f64).into(),
-            );
-        }
-        let worst =
-            |f: &dyn Fn(&TrialRow) -> f64| rows.iter().map(f).fold(0.0f64, |a, b| a.max(b.abs()));
-        m.insert(
-            "worst_final_feature_error_px".into(),
-            worst(&|r| r.final_feature_error_px).into(),
-        );
-        m.insert(
-            "worst_position_error_mm".into(),
-            worst(&|r| {
-                r.pos_err_x_mm
-                    .abs()
-                    .max(r.pos_err_y_mm.abs())
-                    .max(r.pos_err_z_mm.abs())
-            })
-            .into(),
-        );
-        m.insert(
-            "worst_orientation_error_deg".into(),
-            worst(&|r| {
-                r.rot_err_x_deg
-                    .abs()
-                    .max(r.rot_err_y_deg.abs())
-                    .max(r.rot_err_z_deg.abs())
-            })
-            .into(),
-        );
-        m.insert(
-            "note".into(),
-            "per-run keys describe the first trial; trials.csv has every trial".into(),
-        );
+    let compared = summary.details.unplanned.is_some();
+    if compared {
+        let ok_plain = rows
+            .iter()
+            .filter(|r| r.extra.iter().any(|(k, v)| k == "unplanned_converged" && v == "true"))
+            .count();
+        summary.details.success_rate_unplanned = Some(ok_plain as f64 / trials as f64);
     }
-    run_folder::write_json(&out.join("summary.json"), &value)?;
-    summary.status = if compared {
-        format!("{ok}/{trials} trials converged with planning, {ok_plain}/{trials} without")
-    } else {
-        format!("{ok}/{trials} trials converged")
-    };
-    summary.converged = ok == trials;
-    let _ = std::io::stdout().flush();
+    summary.batch = Some(BatchStats::of(&rows));
+    run_folder::write_json(&out.join("summary.json"), &summary)?;
     Ok(summary)
 }

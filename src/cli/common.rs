@@ -1,0 +1,81 @@
+//! Arguments several commands share: live camera settings, recorded frame compression.
+
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use std::path::PathBuf;
+
+#[derive(Args, Clone, Default)]
+pub struct LiveCameraArgs {
+    /// GenICam pixel format (Mono8, Mono16, BayerRG8, BayerBG8, BayerGB8, BayerGR8, RGB8).
+    #[arg(long)]
+    pub pixel_format: Option<String>,
+    /// Exposure time, microseconds.
+    #[arg(long)]
+    pub exposure_us: Option<f64>,
+    /// Gain (the camera's unit, usually dB).
+    #[arg(long, allow_hyphen_values = true)]
+    pub gain: Option<f64>,
+    /// Frame rate, Hz.
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// Region of interest X,Y,W,H, pixels.
+    #[arg(long)]
+    pub roi: Option<String>,
+    /// Longest wait for a frame before the camera counts as failed, ms.
+    #[arg(long, default_value_t = 2000)]
+    pub frame_timeout_ms: u64,
+    /// Acquisition buffers (each of the camera's payload size).
+    #[arg(long, default_value_t = 8)]
+    pub buffers: usize,
+}
+
+impl LiveCameraArgs {
+    pub fn settings(&self) -> Result<vservo_datasets::live::CameraSettings> {
+        let roi = match &self.roi {
+            None => None,
+            Some(r) => {
+                let v: Vec<u32> = r
+                    .split(',')
+                    .map(|x| x.trim().parse::<u32>())
+                    .collect::<std::result::Result<_, _>>()
+                    .map_err(|_| anyhow::anyhow!("--roi {r}: expected X,Y,W,H (pixels)"))?;
+                let [x, y, w, h] = v[..] else {
+                    anyhow::bail!("--roi {r}: expected X,Y,W,H (pixels)");
+                };
+                Some([x, y, w, h])
+            }
+        };
+        let s = vservo_datasets::live::CameraSettings {
+            pixel_format: self.pixel_format.clone(),
+            exposure_us: self.exposure_us,
+            gain: self.gain,
+            frame_rate_hz: self.fps,
+            roi,
+            buffers: self.buffers,
+            frame_timeout_ms: self.frame_timeout_ms,
+        };
+        s.validate()?;
+        Ok(s)
+    }
+}
+
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum FramesArg {
+    /// sensor_msgs/msg/Image, raw pixels.
+    Raw,
+    /// sensor_msgs/msg/CompressedImage, PNG.
+    Png,
+    /// sensor_msgs/msg/CompressedImage, JPEG (quality 90).
+    Jpeg,
+}
+
+
+pub fn frame_compression(f: FramesArg) -> vservo_datasets::mcap::FrameCompression {
+    match f {
+        FramesArg::Raw => vservo_datasets::mcap::FrameCompression::Raw,
+        FramesArg::Png => vservo_datasets::mcap::FrameCompression::Png,
+        FramesArg::Jpeg => vservo_datasets::mcap::FrameCompression::Jpeg,
+    }
+}
+

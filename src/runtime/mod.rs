@@ -1,0 +1,11 @@
+//! What every closed loop shares and no task owns: the one run summary, the seeded trials
+//! runner, the run folder, the MCAP recorder core, generic plots, statistics. It imports no
+//! task module (a test checks the `use` lines).
+
+pub mod episode;
+pub mod plots;
+pub mod recorder;
+pub mod run_folder;
+pub mod stats;
+pub mod summary;
+pub mod trials;

@@ -1,0 +1,107 @@
+//! The seeded trials runner (`--trials N --seed S`): trial `k` runs with seed `S + k` on a pool
+//! of worker threads; results come back in trial order, so they do not depend on the number of
+//! threads (every trial depends only on its seed). `trials.csv` is written here, once for every
+//! task.
+
+use super::summary::TrialRow;
+use anyhow::{Context, Result};
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// The environment variable that sets the number of worker threads (default: the number of
+/// cores).
+pub const THREADS_ENV: &str = "VSERVO_THREADS";
+
+/// Worker threads for `trials` trials: `VSERVO_THREADS` when set (at least 1), else the number
+/// of cores; never more than the trials.
+pub fn default_threads(trials: usize) -> Result<usize> {
+    let n = match std::env::var(THREADS_ENV) {
+        Ok(v) => v
+            .trim()
+            .parse::<usize>()
+            .ok()
+            .filter(|&n| n >= 1)
+            .with_context(|| format!("{THREADS_ENV}={v}: expected a whole number >= 1"))?,
+        Err(_) => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    Ok(n.min(trials.max(1)))
+}
+
+/// The seed of trial `k` of a batch that starts at `seed`.
+pub fn trial_seed(seed: u64, k: usize) -> u64 {
+    seed.wrapping_add(k as u64)
+}
+
+/// Run `trial(k, seed + k)` for `k` in `0..trials` on `threads` workers; the results in trial
+/// order. `trial` must depend only on its arguments for the batch to be reproducible.
+pub fn run_seeded<T: Send>(
+    seed: u64,
+    trials: usize,
+    threads: usize,
+    trial: impl Fn(usize, u64) -> T + Sync,
+) -> Vec<T> {
+    let next = AtomicUsize::new(0);
+    let slots: Mutex<Vec<Option<T>>> = Mutex::new((0..trials).map(|_| None).collect());
+    let workers = threads.clamp(1, trials.max(1));
+    std::thread::scope(|sc| {
+        for _ in 0..workers {
+            sc.spawn(|| loop {
+                let k = next.fetch_add(1, Ordering::Relaxed);
+                if k >= trials {
+                    break;
+                }
+                let out = trial(k, trial_seed(seed, k));
+                if let Ok(mut s) = slots.lock() {
+                    s[k] = Some(out);
+                }
+            });
+        }
+    });
+    // A worker that panicked poisons nothing we need: its panic is re-raised by the scope.
+    slots
+        .into_inner()
+        .unwrap_or_else(|p| p.into_inner())
+        .into_iter()
+        .flatten()
+        .collect()
+}
+
+/// Write `trials.csv`: a header line (the common columns, then the task's), one row per trial.
+pub fn write_trials_csv(path: &Path, rows: &[TrialRow]) -> Result<()> {
+    let mut w = csv::Writer::from_path(path)
+        .with_context(|| format!("{}: cannot write", path.display()))?;
+    if let Some(first) = rows.first() {
+        w.write_record(first.header())?;
+    }
+    for r in rows {
+        w.write_record(r.values())?;
+    }
+    w.flush()
+        .with_context(|| format!("{}: cannot write", path.display()))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn results_come_back_in_trial_order_for_any_thread_count() {
+        let f = |k: usize, s: u64| {
+            // Uneven work, so that the workers finish out of order.
+            let spin = (s % 3) * 20_000;
+            let mut x = s;
+            for _ in 0..spin {
+                x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+            }
+            (k, s, x)
+        };
+        let one = run_seeded(100, 9, 1, f);
+        let four = run_seeded(100, 9, 4, f);
+        assert_eq!(one, four);
+        assert_eq!(one.iter().map(|r| r.0).collect::<Vec<_>>(), (0..9).collect::<Vec<_>>());
+        assert_eq!(one[3].1, 103);
+        assert!(run_seeded(1, 0, 2, f).is_empty());
+    }
+}

@@ -1,0 +1,286 @@
+//! A full-task run: step 1, the posture restoration between the steps, step 2.
+
+use crate::runtime::summary::RunStatus;
+use crate::tasks::pre_align::episode::{demo_limits, run_episode};
+use crate::tasks::pre_align::PreAlignLoop;
+use crate::tasks::pre_align::scenario::{PreAlignScenario, RelativeErrorSpec, Side};
+use anyhow::{anyhow, bail, Context, Result};
+use nalgebra::{DVector, Isometry3, Point3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use vservo_calib::{Camera, ImageLine, ImagePoint};
+use vservo_control::multitask::{
+    multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MultiTaskCameras,
+    MultiTaskFeatures, MultiTaskOptions, ObjectFeatureSet,
+};
+use vservo_control::{look_at, Robot};
+use vservo_datasets::HeldObject;
+use vservo_vision::{measure_object, Frame, FrameImage, ObjectMeasurement, ObjectParams, Tracked};
+#[allow(unused_imports)]
+use super::*;
+
+/// Everything a full run produced.
+pub struct FullTaskOutcome {
+    /// Step 1 (pre-alignment) result.
+    pub step1: crate::tasks::pre_align::episode::RunOutcome,
+    /// Control periods of the posture restoration between the steps ([`restore_posture`]).
+    pub posture_steps: usize,
+    /// Step 2 records.
+    pub step2: Vec<AlignRecord>,
+    /// Switch instants of the sub-tasks (name, time s).
+    pub switches: Vec<(String, f64)>,
+    /// Step 2 done.
+    pub converged: bool,
+    /// How it ended.
+    pub status: RunStatus,
+    /// Final relative position error, mm (base axes).
+    pub final_position_error_mm: [f64; 3],
+    /// Final relative orientation error, deg (base axes).
+    pub final_orientation_error_deg: [f64; 3],
+    /// Initial relative position error (step 1 start), mm.
+    pub initial_position_error_mm: [f64; 3],
+    /// Initial relative orientation error (step 1 start), deg.
+    pub initial_orientation_error_deg: [f64; 3],
+    /// Last fixed and mobile frames.
+    pub last_frames: (Frame, Frame),
+}
+
+/// The step-2 command plus a posture term in the self-motion of the right arm:
+/// `q̇ = q̇_task + (I − P) k_p (q_taught − q)` with `P = J⁺J` of the right tool's 6 × 7 Jacobian,
+/// then scaled to `max_speed_fraction` of the joint speed limits. The self-motion of the 7-joint
+/// arm moves only its forearm, i.e. the mobile camera, which changes the plug's and the socket's
+/// mobile features nearly alike: J_Rs2 sees it as a weakly observable direction, and measurement
+/// noise (0.5 px) made it drift until the socket left the mobile view (2 of 10 trials); the
+/// posture term pulls it back. (Removing the task's self-motion instead, `P q̇_task`, left
+/// 0.73 deg about the axis on seed 1: the task uses that direction.) `posture_gain = 0` returns
+/// the task command. Not in the paper.
+pub fn hold_self_motion(
+    chain: &vservo_control::SerialChain,
+    q: &DVector<f64>,
+    qdot_task: &DVector<f64>,
+    taught_q: &DVector<f64>,
+    posture_gain: f64,
+    max_speed_fraction: f64,
+) -> Result<DVector<f64>> {
+    let n = q.len();
+    let null = nalgebra::DMatrix::identity(n, n) - tool_row_space_projector(chain, q)?;
+    let mut out = qdot_task + null * ((taught_q - q) * posture_gain);
+    let mut scale: f64 = 1.0;
+    for (i, v) in out.iter().enumerate() {
+        let lim = max_speed_fraction * chain.joints[i].max_velocity_rad_s;
+        if v.abs() > lim && lim > 0.0 {
+            scale = scale.min(lim / v.abs());
+        }
+    }
+    out *= scale;
+    if !out.iter().all(|v| v.is_finite()) {
+        bail!("non-finite step-2 command");
+    }
+    Ok(out)
+}
+
+/// `J⁺J` of the tool's 6 × n Jacobian at `q`: the projector onto the joint motions that move
+/// the tool (its complement is the self-motion of a redundant arm).
+pub fn tool_row_space_projector(
+    chain: &vservo_control::SerialChain,
+    q: &DVector<f64>,
+) -> Result<nalgebra::DMatrix<f64>> {
+    let j6 = chain.jacobian(q)?;
+    let j = nalgebra::DMatrix::from_iterator(6, q.len(), j6.iter().copied());
+    let jp = vservo_control::law::pseudo_inverse(&j, 1e-9)?;
+    Ok(&jp * &j)
+}
+
+/// Between the steps: each arm moves in the null space of its tool Jacobian (the tool, the held
+/// object and the markers stay where step 1 left them) back towards its taught joint posture.
+/// Step 1 servoes the tool pose only, and a 7-joint arm can reach it with its elbow elsewhere,
+/// which points the forearm's mobile camera away from the objects (2 of 10 Monte-Carlo trials
+/// before the step-1 posture term). This is a descent along the self-motion only: it removes a
+/// residual elbow offset, but it could not bring back the elbow of those two trials, which
+/// stopped at a local minimum far from the taught joints - the step-1 posture term
+/// ([`vservo_control::IbvsOptions::posture_gain`]) is what fixed them. Runs until the
+/// null-space part of the posture error is below 1 mrad or `max_steps` periods; returns the
+/// periods used. Not in the paper (its trials start from taught poses whose elbow the operator
+/// chose).
+pub fn restore_posture(world: &mut PreAlignLoop, max_steps: usize) -> Result<usize> {
+    let dt = world.scenario.control.dt_s;
+    let gain = 2.0; // 1/s
+    let tol = world.scenario.law.pinv_tolerance;
+    for k in 0..max_steps {
+        let mut worst: f64 = 0.0;
+        let mut commands = Vec::new();
+        for arm in &world.arms {
+            let chain = arm.robot.chain();
+            let q = arm.robot.joint_positions()?;
+            let j6 = chain.jacobian(&q)?;
+            let j = nalgebra::DMatrix::from_iterator(6, j6.ncols(), j6.iter().copied());
+            let jp = vservo_control::law::pseudo_inverse(&j, tol)?;
+            let n = q.len();
+            let projector = nalgebra::DMatrix::identity(n, n) - &jp * &j;
+            let step = projector * (&arm.taught_q - &q);
+            worst = worst.max(step.amax());
+            let mut qdot = step * gain;
+            // At most 0.2 of each joint's speed limit, as the control laws.
+            let mut scale: f64 = 1.0;
+            for (i, v) in qdot.iter().enumerate() {
+                let lim = 0.2 * chain.joints[i].max_velocity_rad_s;
+                if v.abs() > lim && lim > 0.0 {
+                    scale = scale.min(lim / v.abs());
+                }
+            }
+            qdot *= scale;
+            commands.push(qdot);
+        }
+        if worst < 1e-3 {
+            return Ok(k);
+        }
+        for (arm, qdot) in world.arms.iter_mut().zip(&commands) {
+            if !qdot.iter().all(|v| v.is_finite()) {
+                bail!("non-finite posture command for the {} arm", arm.side.name());
+            }
+            arm.robot.command_joint_velocities(qdot)?;
+            arm.robot.advance(dt)?;
+            arm.robot.stop()?;
+        }
+        world.step_count += 1;
+    }
+    Ok(max_steps)
+}
+
+/// Run step 1 then step 2.
+pub fn run_full_task(
+    scenario: &FullTaskScenario,
+    seed: u64,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<FullTaskOutcome> {
+    run_full_task_recorded(scenario, seed, progress, None)
+}
+
+/// [`run_full_task`], recording both steps as MCAP when `record` is given
+/// ([`crate::tasks::full_task::record::full_task_step1`], [`crate::tasks::full_task::record::FullTaskRecorder`]).
+pub fn run_full_task_recorded(
+    scenario: &FullTaskScenario,
+    seed: u64,
+    progress: Option<&indicatif::ProgressBar>,
+    record: Option<&crate::runtime::recorder::RecordOptions>,
+) -> Result<FullTaskOutcome> {
+    let mut world = PreAlignLoop::new(scenario.step1.clone(), seed)?;
+    let (step1, recorder) = run_episode(
+        &mut world,
+        demo_limits(&scenario.step1),
+        progress,
+        None,
+        |lp, taught| {
+            record
+                .map(|r| super::record::full_task_step1(r, scenario, seed, lp, taught))
+                .transpose()
+        },
+    )?;
+    let posture_steps = if step1.summary.converged {
+        restore_posture(&mut world, 250)?
+    } else {
+        0
+    };
+    let mut al = AlignLoop::new(world, scenario.clone())?;
+    let mut recorder = recorder
+        .map(|r| crate::tasks::full_task::record::FullTaskRecorder::start(r, &al))
+        .transpose()?;
+    // Initial relative error: re-created from the step 1 start joints.
+    let (ip, ir) = {
+        let saved: Vec<DVector<f64>> = al.world.joint_positions()?;
+        let starts: Vec<DVector<f64>> = step1
+            .records
+            .first()
+            .map(|r| {
+                r.arms
+                    .iter()
+                    .map(|a| DVector::from_vec(a.q_rad.clone()))
+                    .collect()
+            })
+            .unwrap_or_default();
+        for (arm, q) in al.world.arms.iter_mut().zip(&starts) {
+            arm.robot = vservo_control::SimRobot::new(arm.robot.chain().clone(), q.clone())?;
+        }
+        let e = al.relative_error()?;
+        for (arm, q) in al.world.arms.iter_mut().zip(&saved) {
+            arm.robot = vservo_control::SimRobot::new(arm.robot.chain().clone(), q.clone())?;
+        }
+        e
+    };
+    let mut records = Vec::new();
+    let mut status = RunStatus::Ok;
+    if !step1.summary.converged {
+        status = RunStatus::Step1NotConverged(Box::new(step1.summary.status.clone()));
+    } else {
+        while !al.done() {
+            if al.steps >= scenario.max_steps {
+                status = RunStatus::Step2BudgetExhausted {
+                    steps: scenario.max_steps,
+                };
+                break;
+            }
+            let q_before = match recorder {
+                Some(_) => al.world.joint_positions()?,
+                None => Vec::new(),
+            };
+            records.push(al.step()?);
+            if let (Some(r), Some(last)) = (recorder.as_mut(), records.last()) {
+                r.record_step(&al, &q_before, last)?;
+            }
+            if let Some(p) = progress {
+                p.inc(1);
+            }
+            if let Some(why) = &al.stopped {
+                status = RunStatus::Step2Stopped {
+                    reason: why.clone(),
+                };
+                break;
+            }
+        }
+    }
+    let switches = al
+        .active
+        .events()
+        .iter()
+        .map(|ev| {
+            (
+                ev.activated.name().to_string(),
+                al.start_s + ev.update as f64 * al.world.scenario.control.dt_s,
+            )
+        })
+        .collect();
+    let (p, r) = al.relative_error()?;
+    let qs = al.world.joint_positions()?;
+    let idx = (al.world.step_count + al.steps) as u64 + 7;
+    let ff = al.world.render_camera(
+        &al.world.camera.clone(),
+        &al.world.cam_from_base.clone(),
+        &qs,
+        idx,
+    )?;
+    let mp = al.mobile_cam_from_base()?;
+    let fm = al
+        .world
+        .render_camera(&al.mobile_camera.clone(), &mp, &qs, idx)?;
+    let converged = al.done() && status.is_ok();
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
+    Ok(FullTaskOutcome {
+        step1,
+        posture_steps,
+        step2: records,
+        switches,
+        converged,
+        status,
+        final_position_error_mm: p,
+        final_orientation_error_deg: r,
+        initial_position_error_mm: ip,
+        initial_orientation_error_deg: ir,
+        last_frames: (
+            Frame::new(0, "head_left", FrameImage::Rgb(ff.image)),
+            Frame::new(0, al.scenario.mobile.id.clone(), FrameImage::Rgb(fm.image)),
+        ),
+    })
+}

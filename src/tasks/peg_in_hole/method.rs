@@ -1,0 +1,513 @@
+//! One method of a peg-in-hole trial (uncalibrated adaptive servoing or the IBVS baseline) through
+//! the three phases.
+
+use anyhow::{anyhow, bail, Context, Result};
+use nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix3, Matrix3x4, Point3, Translation3, UnitQuaternion, Vector2,
+    Vector3, Vector6,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use vservo_calib::Camera;
+use vservo_control::kinematics::SerialChain;
+use vservo_control::uncalibrated::{
+    a_matrix, depth, longitudinal_error, projection_matrix, scale_twist, twist_to_joint_velocities,
+    vanishing_error, width_error, AlignmentPhase, AlignmentTargets, BodyFeature, RodImage,
+    RodModel, ServoStatus, UncalibratedConfig, UncalibratedServo,
+};
+use vservo_control::{kr210, solve_ik, IkOptions, Robot, SimRobot};
+use vservo_datasets::peg_in_hole::{insertion_check, InsertionCheck, PegInHoleLayout};
+use vservo_datasets::{
+    render, rod_cam_from_world, rod_camera, rod_scene, FramePoses, RenderOptions, ROD_DIAMETER_M,
+    ROD_FRAME, ROD_LENGTH_M,
+};
+use vservo_vision::{Frame, FrameImage, RodFeatures, RodParams, RodTracker, Tracked};
+use crate::runtime::plots::{self, Series};
+use crate::runtime::run_folder;
+use crate::runtime::summary::Phase;
+use crate::runtime::summary::{RunStatus, StopCause};
+use vservo_control::uncalibrated::StopReason;
+#[allow(unused_imports)]
+use super::*;
+
+pub(super) fn approach_pose(s: &PegInHoleScenario, world_from_om: &Isometry3<f64>) -> Isometry3<f64> {
+    let retract = world_from_om * Isometry3::translation(0.0, 0.0, s.approach_retract_m);
+    let rot = UnitQuaternion::from_scaled_axis(
+        Vector3::from(s.approach_rotation_deg).map(f64::to_radians),
+    );
+    let tip = retract.translation.vector;
+    Translation3::from(tip) * rot * Translation3::from(-tip) * retract
+}
+
+/// The coarse calibration of a trial and its description.
+pub(super) struct Coarse {
+    pub(super) m0: Matrix3x4<f64>,
+    pub(super) intrinsics_error: [f64; 4],
+    pub(super) position_error_mm: f64,
+    pub(super) rotation_error_deg: f64,
+}
+
+pub(super) fn unit(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    loop {
+        let v = Vector3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
+        let n = v.norm();
+        if n > 0.1 && n <= 1.0 {
+            return v / n;
+        }
+    }
+}
+
+pub(super) fn coarse(world: &PegInHoleWorld, rng: &mut ChaCha8Rng) -> Coarse {
+    let s = &world.scenario;
+    let c = &world.camera;
+    let e: [f64; 4] =
+        std::array::from_fn(|_| rng.gen_range(-s.intrinsics_error_max..=s.intrinsics_error_max));
+    let k = Matrix3::new(
+        c.fx_px * (1.0 + e[0]),
+        0.0,
+        c.cx_px * (1.0 + e[2]),
+        0.0,
+        c.fy_px * (1.0 + e[1]),
+        c.cy_px * (1.0 + e[3]),
+        0.0,
+        0.0,
+        1.0,
+    );
+    let dp = rng.gen_range(0.0..=s.camera_position_error_max_m);
+    let dr = rng.gen_range(0.0..=s.camera_rotation_error_max_deg);
+    let err = Isometry3::from_parts(
+        Translation3::from(unit(rng) * dp),
+        UnitQuaternion::from_scaled_axis(unit(rng) * dr.to_radians()),
+    );
+    // The robot believes in the nominal plate angle.
+    let cam_from_base = err * world.cam_from_world * world.world_from_base(0.0);
+    Coarse {
+        m0: projection_matrix(&k, &cam_from_base),
+        intrinsics_error: e,
+        position_error_mm: dp * 1e3,
+        rotation_error_deg: dr,
+    }
+}
+
+pub(super) fn to_v2(p: &vservo_calib::ImagePoint) -> Vector2<f64> {
+    Vector2::new(p.u_px, p.v_px)
+}
+
+/// The rod image with the contour points ordered by side: point 0 is to the left of the image
+/// direction from the contour midpoint towards the vanishing point (positive cross product).
+pub(super) fn rod_image(f: &RodFeatures) -> RodImage {
+    let mut pts = [to_v2(&f.contour_points[0]), to_v2(&f.contour_points[1])];
+    let mid = (pts[0] + pts[1]) * 0.5;
+    let dir = match f.vanishing.point {
+        Some(v) => to_v2(&v) - mid,
+        None => Vector2::new(f.vanishing.direction[0], f.vanishing.direction[1]),
+    };
+    let side = |p: &Vector2<f64>| dir.x * (p.y - mid.y) - dir.y * (p.x - mid.x);
+    if side(&pts[0]) < side(&pts[1]) {
+        pts.swap(0, 1);
+    }
+    RodImage {
+        vanishing_px: f
+            .vanishing
+            .point
+            .filter(|_| !f.vanishing.at_infinity)
+            .map(|p| to_v2(&p)),
+        edge_angle_rad: f.vanishing.angle_between_rad,
+        contour_px: pts,
+    }
+}
+
+/// The rod model in the TCP (= rod) frame: the axis +z and the two end-face points on the
+/// chord perpendicular to the axis and to the viewing ray at `O_m` (by the coarse camera), in
+/// the order of [`rod_image`].
+pub(super) fn rod_model(world: &PegInHoleWorld, m0: &Matrix3x4<f64>) -> Result<RodModel> {
+    let om = world.world_from_om;
+    let cam_centre = world.cam_from_world.inverse().translation.vector;
+    let ray_rod = om.inverse().rotation * (om.translation.vector - cam_centre);
+    let e2 = Vector3::z().cross(&ray_rod).normalize() * (0.5 * ROD_DIAMETER_M);
+    let mut model = RodModel {
+        axis_ee: Vector3::z(),
+        points_ee: [e2, -e2],
+    };
+    // Order as rod_image does, with the coarse projection at O_m in the nominal base.
+    let base_from_om = world.world_from_base(0.0).inverse() * om;
+    let proj = |b: BodyFeature| {
+        vservo_control::uncalibrated::project(m0, &b.homogeneous(&base_from_om))
+            .ok_or_else(|| anyhow!("coarse calibration: O_m is behind the camera"))
+    };
+    let v = proj(BodyFeature::direction(model.axis_ee))?;
+    let p0 = proj(BodyFeature::point(model.points_ee[0]))?;
+    let p1 = proj(BodyFeature::point(model.points_ee[1]))?;
+    let mid = (p0 + p1) * 0.5;
+    let dir = v - mid;
+    let side = |p: &Vector2<f64>| dir.x * (p.y - mid.y) - dir.y * (p.x - mid.x);
+    if side(&p0) < side(&p1) {
+        model.points_ee.swap(0, 1);
+    }
+    Ok(model)
+}
+
+pub(super) fn margin(chain: &SerialChain, q: &DVector<f64>) -> f64 {
+    chain
+        .joints
+        .iter()
+        .zip(q.iter())
+        .map(|(j, &v)| (v - j.lower_rad).min(j.upper_rad - v))
+        .fold(f64::INFINITY, f64::min)
+}
+
+pub(super) fn ptp_time(chain: &SerialChain, a: &DVector<f64>, b: &DVector<f64>, fraction: f64) -> f64 {
+    chain
+        .joints
+        .iter()
+        .zip(a.iter().zip(b.iter()))
+        .map(|(j, (x, y))| (x - y).abs() / (fraction * j.max_velocity_rad_s))
+        .fold(0.0, f64::max)
+}
+
+pub(super) fn pose_error(reference: &Isometry3<f64>, actual: &Isometry3<f64>) -> ([f64; 3], [f64; 3]) {
+    let d = reference.inverse() * actual;
+    let p = d.translation.vector * 1e3;
+    let r = d.rotation.scaled_axis().map(f64::to_degrees);
+    ([p.x, p.y, p.z], [r.x, r.y, r.z])
+}
+
+/// Phase 2 with one method, then phase 3. `q0`: joints after phase 1.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn run_method(
+    world: &PegInHoleWorld,
+    method: Method,
+    phi: f64,
+    coarse: &Coarse,
+    targets: &AlignmentTargets,
+    model: &RodModel,
+    q0: &DVector<f64>,
+    seed: u64,
+    progress: Option<&indicatif::ProgressBar>,
+    mut recorder: Option<&mut crate::tasks::peg_in_hole::record::PegRecorder>,
+) -> Result<MethodOutcome> {
+    let s = &world.scenario;
+    let chain = &world.chain;
+    let m_true = world.m_true(phi);
+    let world_from_base = world.world_from_base(phi);
+    let mut robot = SimRobot::new(chain.clone(), q0.clone())?;
+    let mut servo = UncalibratedServo::new(s.servo.clone(), &coarse.m0, model, *targets)?;
+    let mut tracker = RodTracker::new(RodParams::default())?;
+    let mut records = Vec::new();
+    let mut switches = Vec::new();
+    let mut status = RunStatus::BudgetExhausted { steps: None };
+    let mut converged = false;
+    let mut min_margin = margin(chain, q0);
+    let mut last_long = f64::NAN;
+    let mut t = 0.0;
+    let features = [
+        BodyFeature::direction(model.axis_ee),
+        BodyFeature::point(model.points_ee[0]),
+        BodyFeature::point(model.points_ee[1]),
+    ];
+    let method_seed = seed.wrapping_add(if method == Method::Ibvs { 7_777 } else { 0 });
+    for k in 0..s.max_servo_steps {
+        if let Some(p) = progress {
+            p.inc(1);
+        }
+        let q = robot.joint_positions()?;
+        min_margin = min_margin.min(margin(chain, &q));
+        let base_from_tcp = chain.forward(&q)?;
+        let world_from_rod = world_from_base * base_from_tcp;
+        let frame = world.render_frame(&world_from_rod, k as u64, method_seed)?;
+        let tracked = if k == 0 {
+            tracker.init_auto(&frame)?
+        } else {
+            tracker.track(&frame)?
+        };
+        let measured = match &tracked {
+            Tracked::Tracked(f) => Ok(rod_image(f)),
+            Tracked::Lost { reason } => Err(reason.to_string()),
+        };
+        let tip_err = world_from_rod.translation.vector - world.world_from_om.translation.vector;
+        let ray_om = (world.world_from_om.translation.vector
+            - world.cam_from_world.inverse().translation.vector)
+            .normalize();
+        // The command of this frame.
+        let (twist, phase, vp_err, coll, long, v, stop) = match method {
+            Method::Adaptive => {
+                let step = servo.step(&base_from_tcp, measured.as_ref().map_err(|e| e.clone()));
+                if step.switched {
+                    switches.push((step.phase.name().to_string(), t));
+                }
+                let v = match &measured {
+                    Ok(img) if step.status == ServoStatus::Running => servo
+                        .lyapunov(step.phase, &m_true, &base_from_tcp, img)
+                        .unwrap_or(f64::NAN),
+                    _ => f64::NAN,
+                };
+                let stop = match &step.status {
+                    ServoStatus::Running => None,
+                    ServoStatus::Aligned => Some(Ok(())),
+                    ServoStatus::Stopped(r) => Some(Err(RunStatus::ServoStopped {
+                        cause: match r {
+                            StopReason::TrackingLost(_)
+                            | StopReason::VanishingPointLost { .. }
+                            | StopReason::FeatureOutsideImage { .. } => StopCause::FeatureLost,
+                            _ => StopCause::LawFailed,
+                        },
+                        reason: r.to_string(),
+                    })),
+                };
+                (
+                    step.twist,
+                    step.phase.name().to_string(),
+                    step.vanishing_error_px.unwrap_or(f64::NAN),
+                    step.collinearity_error_px,
+                    step.longitudinal_error_px,
+                    v,
+                    stop,
+                )
+            }
+            Method::Ibvs => match &measured {
+                Err(e) => (
+                    Vector6::zeros(),
+                    "ibvs".into(),
+                    f64::NAN,
+                    f64::NAN,
+                    f64::NAN,
+                    f64::NAN,
+                    Some(Err(RunStatus::ServoStopped {
+                        cause: StopCause::FeatureLost,
+                        reason: format!("tracking lost: {e}"),
+                    })),
+                ),
+                Ok(img) => {
+                    let long = (0..2)
+                        .map(|i| longitudinal_error(&img.contour_px[i], i, targets).norm())
+                        .fold(0.0, f64::max);
+                    let coll = (0..2)
+                        .map(|i| {
+                            vservo_control::uncalibrated::collinearity_error(
+                                &img.contour_px[i],
+                                i,
+                                targets,
+                            )
+                            .norm()
+                        })
+                        .fold(0.0, f64::max);
+                    let vp = img.vanishing_px;
+                    let vp_err = vp
+                        .map(|v| vanishing_error(&v, targets).norm())
+                        .unwrap_or(f64::NAN);
+                    if long < s.servo.threshold_longitudinal_px {
+                        (
+                            Vector6::zeros(),
+                            "ibvs".into(),
+                            vp_err,
+                            coll,
+                            long,
+                            f64::NAN,
+                            Some(Ok(())),
+                        )
+                    } else if let Some(v) = vp {
+                        match ibvs_twist(&coarse.m0, &features, &base_from_tcp, img, &v, targets, s)
+                        {
+                            Ok(tw) => (tw, "ibvs".into(), vp_err, coll, long, f64::NAN, None),
+                            Err(e) => (
+                                Vector6::zeros(),
+                                "ibvs".into(),
+                                vp_err,
+                                coll,
+                                long,
+                                f64::NAN,
+                                Some(Err(RunStatus::ServoStopped {
+                                    cause: StopCause::LawFailed,
+                                    reason: e.to_string(),
+                                })),
+                            ),
+                        }
+                    } else {
+                        (
+                            Vector6::zeros(),
+                            "ibvs".into(),
+                            vp_err,
+                            coll,
+                            long,
+                            f64::NAN,
+                            Some(Err(RunStatus::ServoStopped {
+                                cause: StopCause::FeatureLost,
+                                reason: "vanishing point lost".into(),
+                            })),
+                        )
+                    }
+                }
+            },
+        };
+        last_long = long;
+        let param_err = std::array::from_fn(|i| {
+            servo.estimators()[i]
+                .relative_parameter_error(&m_true)
+                .unwrap_or(f64::NAN)
+        });
+        records.push(StepRecord {
+            t_s: t,
+            phase,
+            vanishing_error_px: vp_err,
+            translation_error_px: coll,
+            longitudinal_error_px: long,
+            width_error_px: measured
+                .as_ref()
+                .map_or(f64::NAN, |img| width_error(&img.contour_px, targets)),
+            tip_along_ray_mm: tip_err.dot(&ray_om) * 1e3,
+            lyapunov: v,
+            parameter_error: if method == Method::Adaptive {
+                param_err
+            } else {
+                [f64::NAN; 3]
+            },
+            tip_error_mm: [tip_err.x * 1e3, tip_err.y * 1e3, tip_err.z * 1e3],
+            twist: std::array::from_fn(|i| twist[i]),
+            q_rad: q.iter().copied().collect(),
+        });
+        if let (Some(r), Some(last)) = (recorder.as_mut(), records.last()) {
+            // The joint velocities this frame's twist is commanded as (zero on the last frame).
+            let qd: Vec<f64> = match stop {
+                Some(_) => vec![0.0; q.len()],
+                None => twist_to_joint_velocities(chain, &q, &twist, 1e-3)
+                    .map(|v| v.iter().copied().collect())
+                    .unwrap_or_else(|_| vec![0.0; q.len()]),
+            };
+            r.record_step(k, &frame, &tracked, last, &qd)?;
+        }
+        if let Some(r) = stop {
+            match r {
+                Ok(()) => {
+                    converged = true;
+                    status = RunStatus::Ok;
+                }
+                Err(e) => status = e,
+            }
+            break;
+        }
+        let qd = match twist_to_joint_velocities(chain, &q, &twist, 1e-3) {
+            Ok(v) => v,
+            Err(e) => {
+                robot.stop()?;
+                status = RunStatus::ServoStopped {
+                    cause: StopCause::LawFailed,
+                    reason: format!("twist to joints: {e}"),
+                };
+                break;
+            }
+        };
+        robot.command_joint_velocities(&qd)?;
+        let executed = chain.jacobian(&q)? * robot.last_command();
+        let executed = Vector6::from_column_slice(executed.as_slice());
+        robot.advance(s.dt_s)?;
+        if method == Method::Adaptive {
+            servo.update(&executed, s.dt_s)?;
+        }
+        t += s.dt_s;
+    }
+    robot.stop()?;
+    let q_end = robot.joint_positions()?;
+    let world_from_rod_end = world_from_base * chain.forward(&q_end)?;
+    let (om_p, om_r) = pose_error(&world.world_from_om, &world_from_rod_end);
+    let tip_err_world =
+        world_from_rod_end.translation.vector - world.world_from_om.translation.vector;
+    let ray = (world.world_from_om.translation.vector
+        - world.cam_from_world.inverse().translation.vector)
+        .normalize();
+    let axis = world.world_from_om.rotation * Vector3::z();
+    let across = axis.cross(&ray).normalize();
+    let world_from_probe = world.scenario.layout.world_from_probe();
+    let (mut fp, mut fr, mut insertion) = ([f64::NAN; 3], [f64::NAN; 3], None);
+    if converged {
+        // Phase 3: the known O_m → probe transform applied to where the robot is now.
+        let layout = &world.scenario.layout;
+        let base_from_tcp = chain.forward(&q_end)?;
+        let front = base_from_tcp
+            * layout.om_from_probe()
+            * Isometry3::translation(0.0, 0.0, layout.probe_standoff_m);
+        let inserted = base_from_tcp
+            * layout.om_from_probe()
+            * Isometry3::translation(0.0, 0.0, -layout.insertion_depth_m);
+        let q_front = ik_multi(chain, &front, std::slice::from_ref(&q_end))?;
+        let q_ins = ik_multi(chain, &inserted, std::slice::from_ref(&q_front))?;
+        min_margin = min_margin
+            .min(margin(chain, &q_front))
+            .min(margin(chain, &q_ins));
+        let world_from_rod_ins = world_from_base * chain.forward(&q_ins)?;
+        let target = world_from_probe * Isometry3::translation(0.0, 0.0, -layout.insertion_depth_m);
+        let (p, r) = pose_error(&target, &world_from_rod_ins);
+        fp = p;
+        fr = r;
+        insertion = Some(insertion_check(
+            layout,
+            &world_from_rod_ins,
+            &world_from_probe,
+        ));
+    }
+    Ok(MethodOutcome {
+        method,
+        converged,
+        status,
+        steps: records.len(),
+        servo_time_s: t,
+        final_feature_error_px: last_long,
+        om_position_error_mm: om_p,
+        om_orientation_error_deg: om_r,
+        om_error_along_ray_mm: tip_err_world.dot(&ray) * 1e3,
+        om_error_across_ray_mm: tip_err_world.dot(&across) * 1e3,
+        final_position_error_mm: fp,
+        final_orientation_error_deg: fr,
+        insertion,
+        switches,
+        joint_limit_margin_min_rad: min_margin,
+        records,
+    })
+}
+
+/// Classical IBVS: `ṙ = −λ L⁺ Δs` with `L` the stacked `A / c_z` of the coarse `M` (the
+/// calibrated interaction matrix with the wrong calibration), `s = [y_v, y_p1, y_p2]`.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn ibvs_twist(
+    m0: &Matrix3x4<f64>,
+    features: &[BodyFeature; 3],
+    base_from_tcp: &Isometry3<f64>,
+    img: &RodImage,
+    vp: &Vector2<f64>,
+    targets: &AlignmentTargets,
+    s: &PegInHoleScenario,
+) -> Result<Vector6<f64>> {
+    let ys = [*vp, img.contour_px[0], img.contour_px[1]];
+    let errs = [
+        vanishing_error(vp, targets),
+        longitudinal_error(&img.contour_px[0], 0, targets),
+        longitudinal_error(&img.contour_px[1], 1, targets),
+    ];
+    let mut l = DMatrix::zeros(6, 6);
+    let mut e = DVector::zeros(6);
+    for (i, f) in features.iter().enumerate() {
+        let z = depth(m0, &f.homogeneous(base_from_tcp));
+        if !z.is_finite() || z <= 0.0 {
+            bail!("coarse depth of feature {i} is not positive");
+        }
+        let a = a_matrix(m0, f, base_from_tcp, &ys[i]) / z;
+        for r in 0..2 {
+            for c in 0..6 {
+                l[(2 * i + r, c)] = a[(r, c)];
+            }
+            e[2 * i + r] = errs[i][r];
+        }
+    }
+    let pinv = vservo_control::pseudo_inverse(&l, 1e-6)?;
+    let tw = -(pinv * e) * s.ibvs_gain;
+    Ok(scale_twist(
+        &Vector6::from_column_slice(tw.as_slice()),
+        s.servo.max_linear_m_s,
+        s.servo.max_angular_rad_s,
+    ))
+}

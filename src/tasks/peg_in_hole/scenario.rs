@@ -1,0 +1,110 @@
+//! The peg-in-hole scenario.
+
+use anyhow::{anyhow, bail, Context, Result};
+use nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix3, Matrix3x4, Point3, Translation3, UnitQuaternion, Vector2,
+    Vector3, Vector6,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use vservo_calib::Camera;
+use vservo_control::kinematics::SerialChain;
+use vservo_control::uncalibrated::{
+    a_matrix, depth, longitudinal_error, projection_matrix, scale_twist, twist_to_joint_velocities,
+    vanishing_error, width_error, AlignmentPhase, AlignmentTargets, BodyFeature, RodImage,
+    RodModel, ServoStatus, UncalibratedConfig, UncalibratedServo,
+};
+use vservo_control::{kr210, solve_ik, IkOptions, Robot, SimRobot};
+use vservo_datasets::peg_in_hole::{insertion_check, InsertionCheck, PegInHoleLayout};
+use vservo_datasets::{
+    render, rod_cam_from_world, rod_camera, rod_scene, FramePoses, RenderOptions, ROD_DIAMETER_M,
+    ROD_FRAME, ROD_LENGTH_M,
+};
+use vservo_vision::{Frame, FrameImage, RodFeatures, RodParams, RodTracker, Tracked};
+use crate::runtime::plots::{self, Series};
+use crate::runtime::run_folder;
+use crate::runtime::summary::Phase;
+#[allow(unused_imports)]
+use super::*;
+
+/// The scenario: layout, servo settings, errors drawn per trial, rendering.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PegInHoleScenario {
+    /// Scenario name.
+    pub name: String,
+    /// Magazine, probe and plate.
+    pub layout: PegInHoleLayout,
+    /// The uncalibrated alignment.
+    pub servo: UncalibratedConfig,
+    /// Control period = camera frame period, seconds.
+    pub dt_s: f64,
+    /// Frame budget of phase 2 (per method).
+    pub max_servo_steps: usize,
+    /// The approach pose of phase 1: `O_m` retracted this far along the rod axis, metres.
+    pub approach_retract_m: f64,
+    /// ... and turned about the tip by this rotation vector (world frame), degrees.
+    pub approach_rotation_deg: [f64; 3],
+    /// Largest relative error of each intrinsic of the coarse calibration (paper: 10 %).
+    pub intrinsics_error_max: f64,
+    /// Largest camera position error of the coarse calibration, metres (paper: 20 mm).
+    pub camera_position_error_max_m: f64,
+    /// Largest camera rotation error of the coarse calibration, degrees (paper: 3°).
+    pub camera_rotation_error_max_deg: f64,
+    /// Anti-aliasing of the renderer (n × n samples at edges).
+    pub supersample: u32,
+    /// Image noise, grey levels.
+    pub noise_sigma_grey: f64,
+    /// Gain λ of the classical IBVS comparison, 1/s.
+    pub ibvs_gain: f64,
+    /// PTP moves run at this fraction of the joint speed limits.
+    pub ptp_speed_fraction: f64,
+    /// Trials run on this many threads.
+    pub threads: usize,
+    /// The IBVS comparison runs on the first this many trials only (all when larger).
+    pub ibvs_trials: usize,
+}
+
+impl Default for PegInHoleScenario {
+    fn default() -> Self {
+        Self {
+            name: "peg-in-hole".into(),
+            layout: PegInHoleLayout::default(),
+            servo: UncalibratedConfig {
+                max_linear_m_s: 0.03,
+                max_angular_rad_s: 0.03,
+                width_gain_per_s: 1.0,
+                threshold_width_px: 0.005,
+                width_switch_frames: 20,
+                threshold_v_px: 20.0,
+                vanishing_switch_frames: 20,
+                ..UncalibratedConfig::default()
+            },
+            dt_s: 0.05,
+            max_servo_steps: 600,
+            approach_retract_m: 0.03,
+            approach_rotation_deg: [0.8, -0.6, 0.5],
+            intrinsics_error_max: 0.10,
+            camera_position_error_max_m: 0.02,
+            camera_rotation_error_max_deg: 3.0,
+            supersample: 2,
+            noise_sigma_grey: 1.0,
+            ibvs_gain: 1.5,
+            ptp_speed_fraction: 0.3,
+            threads: 2,
+            ibvs_trials: usize::MAX,
+        }
+    }
+}
+
+impl PegInHoleScenario {
+    /// Reads a scenario JSON file (missing keys keep their defaults).
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("{}: cannot read", path.display()))?;
+        serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a peg-in-hole scenario", path.display()))
+    }
+}

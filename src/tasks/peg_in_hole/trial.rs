@@ -1,0 +1,118 @@
+//! One peg-in-hole trial: both methods from the same start.
+
+use anyhow::{anyhow, bail, Context, Result};
+use nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix3, Matrix3x4, Point3, Translation3, UnitQuaternion, Vector2,
+    Vector3, Vector6,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use vservo_calib::Camera;
+use vservo_control::kinematics::SerialChain;
+use vservo_control::uncalibrated::{
+    a_matrix, depth, longitudinal_error, projection_matrix, scale_twist, twist_to_joint_velocities,
+    vanishing_error, width_error, AlignmentPhase, AlignmentTargets, BodyFeature, RodImage,
+    RodModel, ServoStatus, UncalibratedConfig, UncalibratedServo,
+};
+use vservo_control::{kr210, solve_ik, IkOptions, Robot, SimRobot};
+use vservo_datasets::peg_in_hole::{insertion_check, InsertionCheck, PegInHoleLayout};
+use vservo_datasets::{
+    render, rod_cam_from_world, rod_camera, rod_scene, FramePoses, RenderOptions, ROD_DIAMETER_M,
+    ROD_FRAME, ROD_LENGTH_M,
+};
+use vservo_vision::{Frame, FrameImage, RodFeatures, RodParams, RodTracker, Tracked};
+use crate::runtime::plots::{self, Series};
+use crate::runtime::run_folder;
+use crate::runtime::summary::Phase;
+#[allow(unused_imports)]
+use super::*;
+
+
+/// Runs one seeded trial: the adaptive method, and IBVS when `with_ibvs`.
+pub fn run_trial(
+    world: &PegInHoleWorld,
+    targets: &AlignmentTargets,
+    seed: u64,
+    with_ibvs: bool,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<TrialOutcome> {
+    run_trial_recorded(world, targets, seed, with_ibvs, progress, None)
+}
+
+/// [`run_trial`], recording the adaptive method's phase 2 into `recorder` when given.
+pub fn run_trial_recorded(
+    world: &PegInHoleWorld,
+    targets: &AlignmentTargets,
+    seed: u64,
+    with_ibvs: bool,
+    progress: Option<&indicatif::ProgressBar>,
+    recorder: Option<&mut crate::tasks::peg_in_hole::record::PegRecorder>,
+) -> Result<TrialOutcome> {
+    let s = &world.scenario;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let e_tip = rng.gen_range(-s.layout.plate_tip_error_max_m..s.layout.plate_tip_error_max_m);
+    let phi = e_tip / world.tip_radius_m;
+    let c = coarse(world, &mut rng);
+    let model = rod_model(world, &c.m0)?;
+    // Phase 1: PTP from a home pose (A1 turned away) to the taught approach pose.
+    let mut home = world.q_approach.clone();
+    home[0] += 0.6;
+    let ptp = ptp_time(&world.chain, &home, &world.q_approach, s.ptp_speed_fraction);
+    let adaptive = run_method(
+        world,
+        Method::Adaptive,
+        phi,
+        &c,
+        targets,
+        &model,
+        &world.q_approach,
+        seed,
+        progress,
+        recorder,
+    )?;
+    let ibvs = if with_ibvs {
+        run_method(
+            world,
+            Method::Ibvs,
+            phi,
+            &c,
+            targets,
+            &model,
+            &world.q_approach,
+            seed,
+            progress,
+            None,
+        )?
+    } else {
+        MethodOutcome {
+            method: Method::Ibvs,
+            converged: false,
+            status: crate::runtime::summary::RunStatus::NotRun,
+            steps: 0,
+            servo_time_s: 0.0,
+            final_feature_error_px: f64::NAN,
+            om_position_error_mm: [f64::NAN; 3],
+            om_orientation_error_deg: [f64::NAN; 3],
+            om_error_along_ray_mm: f64::NAN,
+            om_error_across_ray_mm: f64::NAN,
+            final_position_error_mm: [f64::NAN; 3],
+            final_orientation_error_deg: [f64::NAN; 3],
+            insertion: None,
+            switches: Vec::new(),
+            joint_limit_margin_min_rad: f64::NAN,
+            records: Vec::new(),
+        }
+    };
+    Ok(TrialOutcome {
+        seed,
+        plate_tip_error_mm: e_tip * 1e3,
+        intrinsics_error: c.intrinsics_error,
+        camera_position_error_mm: c.position_error_mm,
+        camera_rotation_error_deg: c.rotation_error_deg,
+        ptp_time_s: ptp,
+        adaptive,
+        ibvs,
+    })
+}

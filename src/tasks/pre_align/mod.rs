@@ -1,0 +1,269 @@
+//! The first closed loop (step 1 of dual-arm-multicamera-ibvs, section 5.1): rendered frames of
+//! the fixed head camera → blob centroids of four markers per end-effector → point IBVS with
+//! null-space joint-limit avoidance (Eq. 22-28) → two simulated 7-DOF SDA5F arms.
+//!
+//! Each arm servoes its own four markers to the features rendered at its taught pre-alignment
+//! pose. Features always come from the images (blob tracking), never from the renderer's ground
+//! truth; the robot model and the camera calibration are used for what the paper uses them for:
+//! the depths in the interaction matrix and the Jacobian `W J` (Eq. 20-23), plus the seeds that
+//! tell the tracker which blob is which marker in the first frame.
+
+use crate::tasks::pre_align::scenario::{ArmSpec, DepthSource, PreAlignScenario, RelativeErrorSpec, Side};
+use crate::runtime::summary::StopCause;
+use anyhow::{anyhow, bail, Context, Result};
+use nalgebra::{DMatrix, DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use vservo_calib::{Camera, ImagePoint};
+use vservo_control::ik::{solve_ik, IkOptions};
+use vservo_control::{
+    eye_to_hand_point_jacobian, look_at, rpy_isometry, sda5f, DualArmPlan, PlannedWaypoints,
+    SerialChain, SimRobot, SteppedRobot,
+};
+use vservo_datasets::{
+    marker_layout_m, marker_plate, render, FramePoses, Material, Primitive, RenderOptions,
+    Rendered, Scene, Shape,
+};
+use vservo_vision::{Blob, BlobTracker, Frame, FrameImage, Tracked};
+
+
+pub mod episode;
+pub mod drivers;
+pub mod plots;
+pub mod record;
+pub mod replay;
+pub mod scenario;
+pub mod setup;
+pub mod step;
+pub mod world;
+
+pub use setup::*;
+pub use step::*;
+pub use world::*;
+
+/// Everything about one arm during a run. `R` is the robot: the kinematic [`SimRobot`] by default,
+/// or a driver of a real or fake controller ([`PreAlignLoop::with_robots`]).
+pub struct ArmLoop<R = SimRobot> {
+    /// Which arm.
+    pub side: Side,
+    /// The arm (simulated, or a controller's driver).
+    pub robot: R,
+    /// Joint positions at the taught pose.
+    pub taught_q: DVector<f64>,
+    /// Taught tool pose.
+    pub taught_base_from_tool: Isometry3<f64>,
+    /// Where the marker plate sits on the tool.
+    pub tool_from_plate: Isometry3<f64>,
+    /// Marker centres in the plate frame.
+    pub markers_plate_m: [Point3<f64>; 4],
+    /// Desired features s* (pixels), from the frame rendered at the taught pose.
+    pub desired_px: Vec<ImagePoint>,
+    /// Depths of the markers at the taught pose, metres.
+    pub desired_depth_m: Vec<f64>,
+    /// Frame-to-frame tracker of the four markers.
+    pub tracker: BlobTracker,
+    /// Current features (last frame), `None` for a lost marker.
+    pub current_px: Vec<Option<ImagePoint>>,
+    /// Why the arm was stopped, if it was.
+    pub stopped: Option<String>,
+    /// The kind of [`stopped`](Self::stopped).
+    pub stop_cause: Option<StopCause>,
+    /// Last joint-velocity command, rad/s.
+    pub last_qdot: DVector<f64>,
+}
+
+impl<R: SteppedRobot> ArmLoop<R> {
+    /// Frame id of the plate in the scene.
+    pub fn plate_frame(&self) -> String {
+        format!("{}_plate", self.side.name())
+    }
+    /// Current `base_from_tool`.
+    pub fn base_from_tool(&self) -> Result<Isometry3<f64>> {
+        Ok(self.robot.chain().forward(&self.robot.joint_positions()?)?)
+    }
+    /// Marker centres in the camera frame at joint positions `q`.
+    pub fn markers_cam(
+        &self,
+        q: &DVector<f64>,
+        cam_from_base: &Isometry3<f64>,
+    ) -> Result<Vec<Point3<f64>>> {
+        let cam_from_plate = cam_from_base * self.robot.chain().forward(q)? * self.tool_from_plate;
+        Ok(self
+            .markers_plate_m
+            .iter()
+            .map(|p| cam_from_plate * p)
+            .collect())
+    }
+    /// Largest distance of a current feature to its desired one (infinite when one is lost).
+    pub fn max_error_px(&self) -> f64 {
+        self.max_error_to_px(&self.desired_px)
+    }
+    /// Store the tracker's output as the current features; the first lost marker stops the arm
+    /// with a status naming it (`what` says when it was lost).
+    pub fn take_measurements(&mut self, found: &[Tracked<Blob>], what: &str) {
+        self.take_measurements_min(found, what, found.len());
+    }
+
+    /// [`take_measurements`](Self::take_measurements) that stops the arm only when fewer than
+    /// `min_tracked` markers are tracked (a hidden marker is `None` in `current_px` meanwhile;
+    /// the status names the first lost marker and how many were tracked).
+    pub fn take_measurements_min(
+        &mut self,
+        found: &[Tracked<Blob>],
+        what: &str,
+        min_tracked: usize,
+    ) {
+        self.current_px = found
+            .iter()
+            .map(|m| m.tracked().map(|b| b.centroid))
+            .collect();
+        let tracked = found.iter().filter(|m| m.is_tracked()).count();
+        if tracked >= min_tracked.min(found.len()) {
+            return;
+        }
+        if let Some((k, r)) = found
+            .iter()
+            .enumerate()
+            .find_map(|(k, m)| m.lost_reason().map(|r| (k, r)))
+        {
+            let count = if tracked + 1 < found.len() {
+                format!("; {tracked} of {} markers tracked", found.len())
+            } else {
+                String::new()
+            };
+            self.stop_cause = Some(StopCause::FeatureLost);
+            self.stopped = Some(format!(
+                "marker {}/{k} {what} ({r}{count})",
+                self.side.name()
+            ));
+        }
+    }
+
+    /// Largest distance of a tracked feature to its target (hidden markers are skipped; 0 when
+    /// none is tracked).
+    pub fn max_visible_error_to_px(&self, targets: &[ImagePoint]) -> f64 {
+        self.current_px
+            .iter()
+            .zip(targets)
+            .filter_map(|(c, d)| c.map(|c| c.distance_px(d)))
+            .fold(0.0, f64::max)
+    }
+
+    /// Largest distance of a current feature to a target feature set (infinite when lost).
+    pub fn max_error_to_px(&self, targets: &[ImagePoint]) -> f64 {
+        self.current_px
+            .iter()
+            .zip(targets)
+            .map(|(c, d)| c.map_or(f64::INFINITY, |c| c.distance_px(d)))
+            .fold(0.0, f64::max)
+    }
+    /// Norm of the stacked error vector e = s - s* (Eq. 24), pixels.
+    pub fn error_norm_px(&self) -> f64 {
+        self.current_px
+            .iter()
+            .zip(&self.desired_px)
+            .map(|(c, d)| c.map_or(f64::INFINITY, |c| c.distance_px(d).powi(2)))
+            .sum::<f64>()
+            .sqrt()
+    }
+    /// Tool pose error against the taught pose: position (mm, base axes, signed: current − taught)
+    /// and orientation (rotation vector of R_taught⁻¹... expressed in base axes, degrees).
+    pub fn pose_error(&self) -> Result<([f64; 3], [f64; 3])> {
+        let cur = self.base_from_tool()?;
+        let dp = (cur.translation.vector - self.taught_base_from_tool.translation.vector) * 1000.0;
+        let dr = (cur.rotation * self.taught_base_from_tool.rotation.inverse())
+            .scaled_axis()
+            .map(f64::to_degrees);
+        Ok(([dp.x, dp.y, dp.z], [dr.x, dr.y, dr.z]))
+    }
+}
+
+/// What one control step did.
+#[derive(Debug, Clone)]
+pub struct StepRecord {
+    /// Simulation time at the frame, seconds.
+    pub t_s: f64,
+    /// Per arm (scenario order): current features (NaN when lost), desired features, joints,
+    /// command, error norm and max point error.
+    pub arms: Vec<ArmStepRecord>,
+    /// Index of the current waypoint (1..=n) when planning, `None` otherwise.
+    pub waypoint: Option<usize>,
+}
+
+/// One arm's part of a [`StepRecord`].
+#[derive(Debug, Clone)]
+pub struct ArmStepRecord {
+    /// u0, v0, u1, v1, ... (NaN for a lost marker).
+    pub s_px: Vec<f64>,
+    /// Desired u0, v0, ...
+    pub s_star_px: Vec<f64>,
+    /// Joint positions at the frame, rad.
+    pub q_rad: Vec<f64>,
+    /// Command sent after the frame, rad/s.
+    pub qdot_rad_s: Vec<f64>,
+    /// ‖e‖, pixels.
+    pub error_norm_px: f64,
+    /// max_i ‖s_i − s_i*‖, pixels.
+    pub max_error_px: f64,
+    /// Smallest distance of a joint to its limit, rad.
+    pub limit_margin_rad: f64,
+    /// The reference the arm servoes to at this step: the current waypoint when planning, else
+    /// the desired features (u0, v0, ...).
+    pub target_px: Vec<f64>,
+    /// max_i ‖s_i − target_i‖, pixels.
+    pub target_max_error_px: f64,
+    /// Smallest distance of a tracked marker centroid to the image border, pixels.
+    pub border_margin_px: f64,
+}
+
+/// A switch to the next waypoint.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct WaypointSwitch {
+    /// Time of the frame that triggered it, seconds.
+    pub t_s: f64,
+    /// The waypoint switched to.
+    pub to_index: usize,
+    /// Largest marker error to the waypoint left behind, pixels (both arms).
+    pub max_error_px: f64,
+}
+
+/// The visual path plan being followed.
+#[derive(Debug, Clone)]
+pub struct PlanState {
+    /// Waypoints 0..=n of both arms; the last one is the measured desired feature set.
+    pub waypoints: PlannedWaypoints,
+    /// Current waypoint (1..=n).
+    pub index: usize,
+    /// Every switch so far.
+    pub switches: Vec<WaypointSwitch>,
+}
+
+/// The whole closed loop: world, camera, arms (driving robots `R`, see [`ArmLoop`]).
+pub struct PreAlignLoop<R = SimRobot> {
+    /// The scenario it runs.
+    pub scenario: PreAlignScenario,
+    /// The fixed camera.
+    pub camera: Camera,
+    /// Its pose.
+    pub cam_from_base: Isometry3<f64>,
+    /// The controller's model of the fixed camera (= `camera` unless the scenario has a
+    /// `calibration_error`): planning, depths and interaction matrices use it, the renderer
+    /// draws with `camera`.
+    pub model_camera: Camera,
+    /// The controller's model of `cam_from_base`.
+    pub model_cam_from_base: Isometry3<f64>,
+    /// The scene drawn by the renderer.
+    pub scene: Scene,
+    /// Both arms.
+    pub arms: Vec<ArmLoop<R>>,
+    /// Steps done.
+    pub step_count: usize,
+    /// Trial seed (noise of every frame derives from it).
+    pub seed: u64,
+    /// Consecutive steps below the convergence threshold.
+    below_count: usize,
+    /// Step of the last waypoint switch (0 before the first).
+    progress_step: usize,
+    /// The visual path plan, when planning.
+    pub plan: Option<PlanState>,
+}
