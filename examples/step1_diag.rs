@@ -6,8 +6,8 @@
 //! `cargo run --release --example step1_diag -- <seed> [every] [png_dir] [steps,...]`
 
 use anyhow::Result;
-use vservo::tasks::full_task::FullTaskScenario;
 use vservo::tasks::full_task::trials::{trial_scenario, RobustnessSpec};
+use vservo::tasks::full_task::FullTaskScenario;
 use vservo::tasks::pre_align::PreAlignLoop;
 use vservo_control::Robot;
 use vservo_vision::FrameImage;

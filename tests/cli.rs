@@ -263,5 +263,8 @@ fn printed_scenario_runs_back() {
     let path = dir.path().join("s.json");
     std::fs::write(&path, &out.stdout).unwrap();
     let parsed = vservo::tasks::pre_align::scenario::PreAlignScenario::load(&path).unwrap();
-    assert_eq!(parsed, vservo::tasks::pre_align::scenario::PreAlignScenario::builtin());
+    assert_eq!(
+        parsed,
+        vservo::tasks::pre_align::scenario::PreAlignScenario::builtin()
+    );
 }

@@ -3,8 +3,8 @@
 //! from rendered frames until the feature error is below threshold, and reach the taught pose.
 
 use nalgebra::DVector;
-use vservo::tasks::pre_align::PreAlignLoop;
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
+use vservo::tasks::pre_align::PreAlignLoop;
 use vservo_control::Robot;
 
 /// Runs one seeded trial, asserting the joint limits at every step; returns (steps, worst

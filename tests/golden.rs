@@ -8,8 +8,8 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
-use vservo::tasks::pre_align::PreAlignLoop;
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
+use vservo::tasks::pre_align::PreAlignLoop;
 use vservo_calib::{Camera, Distortion};
 use vservo_control::look_at;
 use vservo_datasets::{

@@ -6,9 +6,9 @@
 
 use std::path::Path;
 use std::process::Command;
-use vservo::tasks::pre_align::PreAlignLoop;
 use vservo::runtime::recorder::{command_topic, RecordOptions, RunRecorder, FEATURES_TOPIC};
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
+use vservo::tasks::pre_align::PreAlignLoop;
 use vservo_datasets::mcap::{FrameCompression, McapFile, McapFrames};
 use vservo_datasets::FrameSource;
 use vservo_vision::FrameImage;

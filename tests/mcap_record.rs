@@ -2,14 +2,14 @@
 //! annotations and features survive, and a replay of a recorded closed loop reproduces the
 //! recorded commands exactly (and points at the first difference when a command was altered).
 
-use vservo::tasks::pre_align::demo::run_trial_recorded;
-use vservo::tasks::pre_align::{PreAlignLoop, StepRecord};
 use vservo::runtime::recorder::{
     command_topic, joint_state_topic, read_run_metadata, RecordOptions, RunRecorder,
     FEATURES_TOPIC, TASK_ERROR_TOPIC,
 };
+use vservo::tasks::pre_align::demo::run_trial_recorded;
 use vservo::tasks::pre_align::replay::replay;
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
+use vservo::tasks::pre_align::{PreAlignLoop, StepRecord};
 use vservo_datasets::mcap::foxglove::{ImageAnnotations, PointsType};
 use vservo_datasets::mcap::ros2::JointState;
 use vservo_datasets::mcap::{FrameCompression, McapFile, McapFrames, ReadMode};

@@ -8,14 +8,14 @@
 use assert_cmd::Command;
 use nalgebra::DVector;
 use std::collections::BTreeMap;
-use vservo::tasks::full_task::{run_full_task_recorded, AlignLoop, FullTaskScenario};
-use vservo::tasks::pre_align::PreAlignLoop;
 use vservo::runtime::recorder::{
     command_topic, joint_state_topic, read_run_metadata, RecordOptions, FEATURES_TOPIC,
     RUN_METADATA, TASK_ERROR_TOPIC, TAUGHT_TOPIC,
 };
+use vservo::tasks::full_task::{run_full_task_recorded, AlignLoop, FullTaskScenario};
 use vservo::tasks::pre_align::drivers::{run_with_robot, RobotUrl, RunOptions};
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
+use vservo::tasks::pre_align::PreAlignLoop;
 use vservo_datasets::mcap::foxglove::{ImageAnnotations, PointsType};
 use vservo_datasets::mcap::ros2::JointState;
 use vservo_datasets::mcap::{FrameCompression, McapFile, McapFrames, ReadMode};

@@ -3,8 +3,8 @@
 
 use nalgebra::{DVector, Isometry3};
 use vservo::tasks::pre_align::demo::run_trial;
-use vservo::tasks::pre_align::PreAlignLoop;
 use vservo::tasks::pre_align::scenario::{PreAlignScenario, Side};
+use vservo::tasks::pre_align::PreAlignLoop;
 
 /// Plug / socket frames (terminal points on the tool axes) in the camera frame at joints `qs`.
 fn objects(lp: &PreAlignLoop, qs: &[DVector<f64>]) -> (Isometry3<f64>, Isometry3<f64>) {

@@ -4,10 +4,10 @@
 
 use nalgebra::{DMatrix, DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
-use vservo::tasks::full_task::FullTaskScenario;
 use vservo::tasks::full_task::trials::{trial_scenario, RobustnessSpec};
-use vservo::tasks::pre_align::{ik_by_continuation, saturated_command, PreAlignLoop};
+use vservo::tasks::full_task::FullTaskScenario;
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
+use vservo::tasks::pre_align::{ik_by_continuation, saturated_command, PreAlignLoop};
 use vservo_control::{sda5f, IbvsOptions};
 
 fn trial_step1() -> PreAlignScenario {

@@ -1,9 +1,9 @@
 //! `vservo capture`: frames from a live camera, ids and timestamps checked.
 
-use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
-use std::path::PathBuf;
 use super::common::LiveCameraArgs;
+use anyhow::{Context, Result};
+use clap::Args;
+use std::path::PathBuf;
 
 #[derive(Args)]
 pub struct CaptureArgs {
@@ -23,20 +23,19 @@ pub struct CaptureArgs {
     pub live: LiveCameraArgs,
 }
 
-
 /// Run `vservo capture`.
 pub fn run(a: CaptureArgs) -> Result<()> {
-            let settings = a.live.settings()?;
-            let r =
-                crate::tools::capture::capture(&a.camera, &settings, a.frames, a.out.as_deref(), !a.json)
-                    .context("capture")?;
-            if a.json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
-            } else {
-                println!("{}", r.line());
-                if let Some(p) = &r.out {
-                    println!("recording: {}", p.display());
-                }
-            }
-            Ok(())
+    let settings = a.live.settings()?;
+    let r =
+        crate::tools::capture::capture(&a.camera, &settings, a.frames, a.out.as_deref(), !a.json)
+            .context("capture")?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!("{}", r.line());
+        if let Some(p) = &r.out {
+            println!("recording: {}", p.display());
         }
+    }
+    Ok(())
+}

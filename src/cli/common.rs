@@ -1,8 +1,7 @@
 //! Arguments several commands share: live camera settings, recorded frame compression.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Args, ValueEnum};
-use std::path::PathBuf;
 
 #[derive(Args, Clone, Default)]
 pub struct LiveCameraArgs {
@@ -59,7 +58,6 @@ impl LiveCameraArgs {
     }
 }
 
-
 #[derive(Clone, Copy, ValueEnum)]
 pub enum FramesArg {
     /// sensor_msgs/msg/Image, raw pixels.
@@ -70,7 +68,6 @@ pub enum FramesArg {
     Jpeg,
 }
 
-
 pub fn frame_compression(f: FramesArg) -> vservo_datasets::mcap::FrameCompression {
     match f {
         FramesArg::Raw => vservo_datasets::mcap::FrameCompression::Raw,
@@ -78,4 +75,3 @@ pub fn frame_compression(f: FramesArg) -> vservo_datasets::mcap::FrameCompressio
         FramesArg::Jpeg => vservo_datasets::mcap::FrameCompression::Jpeg,
     }
 }
-

@@ -1,8 +1,5 @@
 //! `vservo demo`: the closed-loop demos on rendered frames.
 
-use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
-use std::path::PathBuf;
 use super::common::{frame_compression, FramesArg};
 use crate::runtime::recorder::RecordOptions;
 use crate::runtime::run_folder;
@@ -13,7 +10,10 @@ use crate::tasks::full_task::{run_full_task_recorded, write_full_task_folder, Fu
 use crate::tasks::peg_in_hole::{demo_peg_in_hole_recorded, PegInHoleScenario};
 use crate::tasks::pre_align::episode::demo_pre_align_recorded;
 use crate::tasks::pre_align::scenario::PreAlignScenario;
+use anyhow::Result;
+use clap::{Args, ValueEnum};
 use std::path::Path;
+use std::path::PathBuf;
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum DemoName {
@@ -76,7 +76,6 @@ pub struct DemoArgs {
     pub frames: FramesArg,
 }
 
-
 /// The recording of a demo: `--record FILE` (default `run.mcap` in the run folder) unless
 /// `--no-record`, frames as `--frames`.
 pub fn demo_record_options(
@@ -88,7 +87,6 @@ pub fn demo_record_options(
         frames: frame_compression(a.frames),
     })
 }
-
 
 /// Run `vservo demo`.
 pub fn run(a: DemoArgs) -> Result<()> {
@@ -180,10 +178,9 @@ fn full_task(a: DemoArgs) -> Result<()> {
     } else {
         scenario
     };
-    let bar = indicatif::ProgressBar::new(
-        (scenario.step1.control.max_steps + scenario.max_steps) as u64,
-    )
-    .with_prefix(demo_name);
+    let bar =
+        indicatif::ProgressBar::new((scenario.step1.control.max_steps + scenario.max_steps) as u64)
+            .with_prefix(demo_name);
     let record = demo_record_options(&a, &out);
     let outcome = run_full_task_recorded(&scenario, a.seed, Some(&bar), record.as_ref())?;
     bar.finish_and_clear();

@@ -1,7 +1,7 @@
 //! `vservo info`: the topics of an MCAP recording.
 
-use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
+use anyhow::Result;
+use clap::Args;
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -13,17 +13,16 @@ pub struct InfoArgs {
     pub json: bool,
 }
 
-
 /// Run `vservo info`.
 pub fn run(a: InfoArgs) -> Result<()> {
-            let i = crate::tools::mcap_info::info(&a.file)?;
-            if a.json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&crate::tools::mcap_info::info_json(&i))?
-                );
-            } else {
-                print!("{}", crate::tools::mcap_info::format_info(&a.file, &i));
-            }
-            Ok(())
-        }
+    let i = crate::tools::mcap_info::info(&a.file)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&crate::tools::mcap_info::info_json(&i))?
+        );
+    } else {
+        print!("{}", crate::tools::mcap_info::format_info(&a.file, &i));
+    }
+    Ok(())
+}

@@ -60,7 +60,6 @@ pub enum Command {
     Capture(capture::CaptureArgs),
 }
 
-
 /// Parse the arguments and run the command.
 pub fn run_cli() -> Result<()> {
     match Cli::parse().command {

@@ -1,7 +1,7 @@
 //! `vservo replay`: a recorded run fed back through the same vision and control.
 
-use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
+use anyhow::Result;
+use clap::Args;
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -10,24 +10,25 @@ pub struct ReplayArgs {
     pub file: PathBuf,
 }
 
-
 /// Run `vservo replay`.
 pub fn run(a: ReplayArgs) -> Result<()> {
-            let r = crate::tasks::pre_align::replay::replay(&a.file, true)?;
-            if !r.setup_frames_identical {
-                println!("note: the frames rendered at set-up differ from the recorded ones (lossy frames?)");
-            }
-            match &r.first_difference {
-                None => {
-                    println!(
-                        "identical: {} steps, {} joint velocities compared bit for bit",
-                        r.steps, r.values_compared
-                    );
-                    Ok(())
-                }
-                Some(d) => {
-                    println!("first difference: {d}");
-                    std::process::exit(2);
-                }
-            }
+    let r = crate::tasks::pre_align::replay::replay(&a.file, true)?;
+    if !r.setup_frames_identical {
+        println!(
+            "note: the frames rendered at set-up differ from the recorded ones (lossy frames?)"
+        );
+    }
+    match &r.first_difference {
+        None => {
+            println!(
+                "identical: {} steps, {} joint velocities compared bit for bit",
+                r.steps, r.values_compared
+            );
+            Ok(())
         }
+        Some(d) => {
+            println!("first difference: {d}");
+            std::process::exit(2);
+        }
+    }
+}

@@ -1,9 +1,9 @@
 //! `vservo run` and `vservo rsi-timing`: a scenario's loop against a real or fake robot controller.
 
-use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
-use std::path::PathBuf;
 use super::common::{frame_compression, FramesArg};
+use anyhow::Result;
+use clap::Args;
+use std::path::PathBuf;
 
 #[derive(Args)]
 pub struct RunArgs {
@@ -44,22 +44,21 @@ pub struct RsiTimingArgs {
     pub cycles: usize,
 }
 
-
 /// Run `vservo run`.
 pub fn run(a: RunArgs) -> Result<()> {
     crate::tasks::pre_align::drivers::cli_run(
-            &a.scenario,
-            &a.robot,
-            a.out.as_deref(),
-            a.seed,
-            a.safety.as_deref(),
-            !a.no_settle,
-            // An empty path: run.mcap in the run folder (chosen by cli_run).
-            (!a.no_record).then(|| crate::runtime::recorder::RecordOptions {
-                path: a.record.clone().unwrap_or_default(),
-                frames: frame_compression(a.frames),
-            }),
-        )
+        &a.scenario,
+        &a.robot,
+        a.out.as_deref(),
+        a.seed,
+        a.safety.as_deref(),
+        !a.no_settle,
+        // An empty path: run.mcap in the run folder (chosen by cli_run).
+        (!a.no_record).then(|| crate::runtime::recorder::RecordOptions {
+            path: a.record.clone().unwrap_or_default(),
+            frames: frame_compression(a.frames),
+        }),
+    )
 }
 
 /// Run `vservo rsi-timing`.

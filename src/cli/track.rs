@@ -1,9 +1,9 @@
 //! `vservo track`: a configured tracker over a recording's image topic or a live camera.
 
-use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
-use std::path::PathBuf;
 use super::common::LiveCameraArgs;
+use anyhow::{Context, Result};
+use clap::Args;
+use std::path::PathBuf;
 
 #[derive(Args)]
 pub struct TrackArgs {
@@ -38,58 +38,60 @@ pub struct TrackArgs {
     pub annotate: Option<PathBuf>,
 }
 
-
 /// Run `vservo track`.
 pub fn run(a: TrackArgs) -> Result<()> {
-    if a.camera.is_some() { live(a) } else { recording(a) }
+    if a.camera.is_some() {
+        live(a)
+    } else {
+        recording(a)
+    }
 }
 
 fn live(a: TrackArgs) -> Result<()> {
-            let config = crate::tools::track_mcap::load_config(&a.config)?;
-            if a.topic.is_some() || a.annotate.is_some() {
-                anyhow::bail!("track --camera takes --record instead of --topic / --annotate");
-            }
-            let settings = a.live.settings()?;
-            let interrupt = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-            let flag = std::sync::Arc::clone(&interrupt);
-            let _ =
-                ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst));
-            let outputs = crate::tools::track_live::TrackLiveOutputs {
-                csv: a.out.clone(),
-                record: a.record.clone(),
-            };
-            let report = crate::tools::track_live::track_live(
-                a.camera.as_deref().unwrap_or_default(),
-                &settings,
-                &config,
-                a.frames,
-                &outputs,
-                Some(interrupt),
-            )
-            .context("track --camera")?;
-            println!("{}", report.lines());
-            crate::tools::track_live::report_result(&report)
-        }
+    let config = crate::tools::track_mcap::load_config(&a.config)?;
+    if a.topic.is_some() || a.annotate.is_some() {
+        anyhow::bail!("track --camera takes --record instead of --topic / --annotate");
+    }
+    let settings = a.live.settings()?;
+    let interrupt = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = std::sync::Arc::clone(&interrupt);
+    let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst));
+    let outputs = crate::tools::track_live::TrackLiveOutputs {
+        csv: a.out.clone(),
+        record: a.record.clone(),
+    };
+    let report = crate::tools::track_live::track_live(
+        a.camera.as_deref().unwrap_or_default(),
+        &settings,
+        &config,
+        a.frames,
+        &outputs,
+        Some(interrupt),
+    )
+    .context("track --camera")?;
+    println!("{}", report.lines());
+    crate::tools::track_live::report_result(&report)
+}
 
 fn recording(a: TrackArgs) -> Result<()> {
-            let config = crate::tools::track_mcap::load_config(&a.config)?;
-            let (Some(mcap), Some(out)) = (a.mcap.as_ref(), a.out.as_ref()) else {
-                anyhow::bail!("track needs --mcap and --out (or --camera)");
-            };
-            let stats = crate::tools::track_mcap::track_mcap(
-                mcap,
-                a.topic.as_deref(),
-                &config,
-                out,
-                a.annotate.as_deref(),
-                true,
-            )
-            .context("track")?;
-            println!(
-                "{} frames, {} lost -> {}",
-                stats.frames,
-                stats.lost,
-                out.display()
-            );
-            Ok(())
-        }
+    let config = crate::tools::track_mcap::load_config(&a.config)?;
+    let (Some(mcap), Some(out)) = (a.mcap.as_ref(), a.out.as_ref()) else {
+        anyhow::bail!("track needs --mcap and --out (or --camera)");
+    };
+    let stats = crate::tools::track_mcap::track_mcap(
+        mcap,
+        a.topic.as_deref(),
+        &config,
+        out,
+        a.annotate.as_deref(),
+        true,
+    )
+    .context("track")?;
+    println!(
+        "{} frames, {} lost -> {}",
+        stats.frames,
+        stats.lost,
+        out.display()
+    );
+    Ok(())
+}

@@ -1,9 +1,9 @@
 //! `vservo track-blobs`: grey blobs through an image sequence from seeds in the first frame.
 
-use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
-use std::path::PathBuf;
 use crate::tools::track_blobs;
+use anyhow::{Context, Result};
+use clap::Args;
+use std::path::PathBuf;
 use vservo_vision::{BlobKind, BlobParams, Polarity};
 
 #[derive(Args)]
@@ -31,37 +31,36 @@ pub struct TrackBlobsArgs {
     pub max_area: Option<f64>,
 }
 
-
 /// Run `vservo track-blobs`.
-pub fn run(a: TrackBlobsArgs) -> Result<()>  {
-            let seeds = a
-                .seeds
-                .iter()
-                .map(|s| track_blobs::parse_seed(s))
-                .collect::<Result<Vec<_>>>()?;
-            let mut params = BlobParams::white_dots();
-            params.kind = BlobKind::Gray {
-                threshold: a.threshold,
-                polarity: if a.dark {
-                    Polarity::Dark
-                } else {
-                    Polarity::Bright
-                },
-            };
-            if let Some(v) = a.min_area {
-                params.min_area_px = v;
-            }
-            if let Some(v) = a.max_area {
-                params.max_area_px = v;
-            }
-            let stats = track_blobs::track_blobs(&a.images, &seeds, &params, &a.out, true)
-                .context("track-blobs")?;
-            println!(
-                "{} frames, {} blobs, {} lost (frame, blob) pairs -> {}",
-                stats.frames,
-                seeds.len(),
-                stats.lost,
-                a.out.display()
-            );
-            Ok(())
-        }
+pub fn run(a: TrackBlobsArgs) -> Result<()> {
+    let seeds = a
+        .seeds
+        .iter()
+        .map(|s| track_blobs::parse_seed(s))
+        .collect::<Result<Vec<_>>>()?;
+    let mut params = BlobParams::white_dots();
+    params.kind = BlobKind::Gray {
+        threshold: a.threshold,
+        polarity: if a.dark {
+            Polarity::Dark
+        } else {
+            Polarity::Bright
+        },
+    };
+    if let Some(v) = a.min_area {
+        params.min_area_px = v;
+    }
+    if let Some(v) = a.max_area {
+        params.max_area_px = v;
+    }
+    let stats = track_blobs::track_blobs(&a.images, &seeds, &params, &a.out, true)
+        .context("track-blobs")?;
+    println!(
+        "{} frames, {} blobs, {} lost (frame, blob) pairs -> {}",
+        stats.frames,
+        seeds.len(),
+        stats.lost,
+        a.out.display()
+    );
+    Ok(())
+}

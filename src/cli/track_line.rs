@@ -1,9 +1,9 @@
 //! `vservo track-line`: moving-edge tracking of one line through an image sequence.
 
-use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
-use std::path::PathBuf;
 use crate::tools::track_line;
+use anyhow::{Context, Result};
+use clap::Args;
+use std::path::PathBuf;
 
 #[derive(Args)]
 pub struct TrackLineArgs {
@@ -21,21 +21,20 @@ pub struct TrackLineArgs {
     pub params: Option<PathBuf>,
 }
 
-
 /// Run `vservo track-line`.
 pub fn run(a: TrackLineArgs) -> Result<()> {
-            let init = track_line::parse_init(&a.init)?;
-            let params = match &a.params {
-                Some(p) => track_line::load_params(p)?,
-                None => vservo_vision::MeParams::default(),
-            };
-            let stats = track_line::track_line(&a.images, init, &params, &a.out, true)
-                .context("track-line")?;
-            println!(
-                "{} frames, {} lost -> {}",
-                stats.frames,
-                stats.lost,
-                a.out.display()
-            );
-            Ok(())
-        }
+    let init = track_line::parse_init(&a.init)?;
+    let params = match &a.params {
+        Some(p) => track_line::load_params(p)?,
+        None => vservo_vision::MeParams::default(),
+    };
+    let stats =
+        track_line::track_line(&a.images, init, &params, &a.out, true).context("track-line")?;
+    println!(
+        "{} frames, {} lost -> {}",
+        stats.frames,
+        stats.lost,
+        a.out.display()
+    );
+    Ok(())
+}

@@ -184,7 +184,10 @@ mod tests {
 
         let mut c = counter(30, Some(2));
         let (r, end) = run(&mut c, limits(10, true), &mut []).unwrap();
-        assert_eq!((r.len(), end), (2, EpisodeEnd::RobotError("link down".into())));
+        assert_eq!(
+            (r.len(), end),
+            (2, EpisodeEnd::RobotError("link down".into()))
+        );
         assert!(c.stopped);
         let mut c = counter(30, Some(2));
         assert!(run(&mut c, limits(10, false), &mut []).is_err());

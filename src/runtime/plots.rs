@@ -1,11 +1,9 @@
 //! Generic figures of a run: time series of named series (the tasks' figures are built on it).
 
-use anyhow::{anyhow, Context, Result};
-use image::{Rgb, RgbImage};
+use anyhow::{anyhow, Result};
 use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
-use vservo_vision::FrameImage;
 
 /// Fonts tried for plot text (Debian `fonts-dejavu-core`).
 const FONT_PATHS: &[&str] = &[

@@ -17,15 +17,11 @@
 //! | `/vservo/<side>/joint_states` | `sensor_msgs/msg/JointState` | joint positions at the frame |
 //! | `/vservo/<side>/joint_commands` | `sensor_msgs/msg/JointState` | the joint velocities commanded after the frame |
 
-use crate::tasks::pre_align::{PreAlignLoop, StepRecord};
-use crate::tasks::pre_align::scenario::PreAlignScenario;
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use vservo_calib::Camera;
-use vservo_datasets::mcap::foxglove::{
-    Color, ImageAnnotations, PointsAnnotation, PointsType, TextAnnotation,
-};
+use vservo_datasets::mcap::foxglove::{Color, ImageAnnotations, TextAnnotation};
 use vservo_datasets::mcap::ros2::{CameraInfo, Header, JointState};
 use vservo_datasets::mcap::{FrameCompression, McapWriter, SchemaSpec};
 use vservo_vision::Frame;
@@ -321,7 +317,6 @@ impl Recorder {
     }
 }
 
-
 /// A text annotation on a translucent black background.
 pub fn text(stamp_ns: u64, position: [f64; 2], text: String, color: Color) -> TextAnnotation {
     TextAnnotation {
@@ -336,7 +331,6 @@ pub fn text(stamp_ns: u64, position: [f64; 2], text: String, color: Color) -> Te
         },
     }
 }
-
 
 /// Clip the infinite line through `p` with direction `d` to the image `[0, w] × [0, h]`
 /// (Liang–Barsky); `None` when the line misses the image.

@@ -467,7 +467,15 @@ mod tests {
             row(0, true, true, RunStatus::Ok, 1.0),
             row(1, false, false, lost("3.24"), f64::NAN),
             row(2, false, false, lost("4.08"), f64::NAN),
-            row(3, true, false, RunStatus::OutsideTolerance { tolerance: "x".into() }, 9.0),
+            row(
+                3,
+                true,
+                false,
+                RunStatus::OutsideTolerance {
+                    tolerance: "x".into(),
+                },
+                9.0,
+            ),
         ];
         let b = BatchStats::of(&rows);
         assert_eq!(b.trials, 4);

@@ -100,7 +100,10 @@ mod tests {
         let one = run_seeded(100, 9, 1, f);
         let four = run_seeded(100, 9, 4, f);
         assert_eq!(one, four);
-        assert_eq!(one.iter().map(|r| r.0).collect::<Vec<_>>(), (0..9).collect::<Vec<_>>());
+        assert_eq!(
+            one.iter().map(|r| r.0).collect::<Vec<_>>(),
+            (0..9).collect::<Vec<_>>()
+        );
         assert_eq!(one[3].1, 103);
         assert!(run_seeded(1, 0, 2, f).is_empty());
     }

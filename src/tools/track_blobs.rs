@@ -49,8 +49,12 @@ pub fn track_blobs(
     let mut seq = ImageSequence::from_pattern(pattern)?;
     let numbers = seq.frame_numbers().to_vec();
     let mut tracker = BlobTracker::new(params.clone())?;
-    let (mut w, bar) =
-        crate::tools::sequence_csv::open(out, "frame,index,u,v,area,status", numbers.len(), progress)?;
+    let (mut w, bar) = crate::tools::sequence_csv::open(
+        out,
+        "frame,index,u,v,area,status",
+        numbers.len(),
+        progress,
+    )?;
     let mut stats = TrackStats { frames: 0, lost: 0 };
     let mut k = 0usize;
     while let Some(frame) = seq.next_frame()? {

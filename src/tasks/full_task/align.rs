@@ -1,23 +1,22 @@
 //! Step 2 of the full task: multi-task IBVS on the object features of the fixed and the mobile
 //! camera (Eq. 29-40 of dual-arm-multicamera-ibvs).
 
+#[allow(unused_imports)]
+use super::*;
+use crate::tasks::pre_align::scenario::Side;
 use crate::tasks::pre_align::PreAlignLoop;
-use crate::tasks::pre_align::scenario::{PreAlignScenario, RelativeErrorSpec, Side};
 use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::{DVector, Isometry3, Point3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 use vservo_calib::{Camera, ImageLine, ImagePoint};
 use vservo_control::multitask::{
     multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MultiTaskCameras,
-    MultiTaskFeatures, MultiTaskOptions, ObjectFeatureSet,
+    MultiTaskFeatures, ObjectFeatureSet,
 };
 use vservo_control::{look_at, Robot};
 use vservo_datasets::HeldObject;
-use vservo_vision::{measure_object, Frame, FrameImage, ObjectMeasurement, ObjectParams, Tracked};
-#[allow(unused_imports)]
-use super::*;
+use vservo_vision::{measure_object, Frame, FrameImage, ObjectMeasurement, Tracked};
 
 /// A measured object turned into control features: c and t are the feet of the region centroid
 /// and of the tip mark n on the measured centerline; `shift` = (Δt, Δn) moves t (kept on the line)
@@ -360,7 +359,9 @@ impl AlignLoop {
 
     /// In the socket's (left) tool frame: the socket's tip mark and its foot on the socket's
     /// axis, and where the plug's tip mark and its foot on that axis are at exact alignment.
-    pub(super) fn marks_at_alignment(&self) -> (Point3<f64>, Point3<f64>, Point3<f64>, Point3<f64>) {
+    pub(super) fn marks_at_alignment(
+        &self,
+    ) -> (Point3<f64>, Point3<f64>, Point3<f64>, Point3<f64>) {
         let s = tool_from_object(&self.socket);
         let p = tool_from_object(&self.plug);
         let facing = Isometry3::from_parts(
@@ -761,7 +762,6 @@ impl AlignLoop {
         })
     }
 }
-
 
 #[cfg(test)]
 mod tests {

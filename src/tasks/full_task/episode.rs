@@ -1,24 +1,14 @@
 //! A full-task run: step 1, the posture restoration between the steps, step 2.
 
+#[allow(unused_imports)]
+use super::*;
 use crate::runtime::summary::RunStatus;
 use crate::tasks::pre_align::episode::{demo_limits, run_episode};
 use crate::tasks::pre_align::PreAlignLoop;
-use crate::tasks::pre_align::scenario::{PreAlignScenario, RelativeErrorSpec, Side};
-use anyhow::{anyhow, bail, Context, Result};
-use nalgebra::{DVector, Isometry3, Point3, UnitQuaternion, Vector3};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use vservo_calib::{Camera, ImageLine, ImagePoint};
-use vservo_control::multitask::{
-    multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MultiTaskCameras,
-    MultiTaskFeatures, MultiTaskOptions, ObjectFeatureSet,
-};
-use vservo_control::{look_at, Robot};
-use vservo_datasets::HeldObject;
-use vservo_vision::{measure_object, Frame, FrameImage, ObjectMeasurement, ObjectParams, Tracked};
-#[allow(unused_imports)]
-use super::*;
+use anyhow::{bail, Result};
+use nalgebra::DVector;
+use vservo_control::Robot;
+use vservo_vision::{Frame, FrameImage};
 
 /// Everything a full run produced.
 pub struct FullTaskOutcome {

@@ -29,20 +29,12 @@
 //! * A tip mark out of sight while its co-point sub-task is inactive is a value, not a stop.
 
 use crate::tasks::pre_align::PreAlignLoop;
-use crate::tasks::pre_align::scenario::{PreAlignScenario, RelativeErrorSpec, Side};
-use anyhow::{anyhow, bail, Context, Result};
-use nalgebra::{DVector, Isometry3, Point3, UnitQuaternion, Vector3};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use vservo_calib::{Camera, ImageLine, ImagePoint};
-use vservo_control::multitask::{
-    multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MultiTaskCameras,
-    MultiTaskFeatures, MultiTaskOptions, ObjectFeatureSet,
-};
-use vservo_control::{look_at, Robot};
+use nalgebra::DVector;
+use serde::Serialize;
+use vservo_calib::Camera;
+use vservo_control::multitask::{ActiveMatrix, MobileCameraMount};
 use vservo_datasets::HeldObject;
-use vservo_vision::{measure_object, Frame, FrameImage, ObjectMeasurement, ObjectParams, Tracked};
+use vservo_vision::Frame;
 
 pub mod align;
 pub mod episode;
@@ -52,7 +44,6 @@ pub mod report;
 pub mod scenario;
 pub mod trials;
 
-pub use align::*;
 pub use episode::*;
 pub use objects::*;
 pub use report::*;

@@ -1,22 +1,12 @@
 //! The held objects of the full task (plug and socket, cup and lid), their tip marks and spins.
 
-use crate::tasks::pre_align::PreAlignLoop;
-use crate::tasks::pre_align::scenario::{PreAlignScenario, RelativeErrorSpec, Side};
-use anyhow::{anyhow, bail, Context, Result};
-use nalgebra::{DVector, Isometry3, Point3, UnitQuaternion, Vector3};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use vservo_calib::{Camera, ImageLine, ImagePoint};
-use vservo_control::multitask::{
-    multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MultiTaskCameras,
-    MultiTaskFeatures, MultiTaskOptions, ObjectFeatureSet,
-};
-use vservo_control::{look_at, Robot};
-use vservo_datasets::HeldObject;
-use vservo_vision::{measure_object, Frame, FrameImage, ObjectMeasurement, ObjectParams, Tracked};
 #[allow(unused_imports)]
 use super::*;
+use crate::tasks::pre_align::scenario::{PreAlignScenario, Side};
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use vservo_datasets::HeldObject;
+use vservo_vision::ObjectParams;
 
 /// Seed offset of the mobile camera's calibration-error draw.
 pub(super) const MOBILE_CALIBRATION_STREAM: u64 = 0xCA1B_0000_0000_0002;
@@ -96,7 +86,6 @@ pub fn spin_towards_cameras(
     local.y.atan2(local.x)
 }
 
-
 /// Which pair of objects the full task aligns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -150,7 +139,12 @@ pub(super) const TIP_MARK_LIFT_M: f64 = vservo_datasets::objects::TIP_MARK_LIFT_
 
 /// Moves the tip mark of `o` (the primitive named `*tip`) to `centre_m` (object frame) facing
 /// `normal` (unit), with radius `radius_m`.
-pub(super) fn place_tip_mark(o: &mut HeldObject, centre_m: Point3<f64>, normal: Vector3<f64>, radius_m: f64) {
+pub(super) fn place_tip_mark(
+    o: &mut HeldObject,
+    centre_m: Point3<f64>,
+    normal: Vector3<f64>,
+    radius_m: f64,
+) {
     let rot = UnitQuaternion::rotation_between(&Vector3::z(), &normal).unwrap_or_else(|| {
         UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
     });

@@ -1,21 +1,14 @@
 //! Recording a full-task run (`demo plug-socket`, `demo cup-lid`) as MCAP.
 
-use crate::tasks::pre_align::{PreAlignLoop, StepRecord};
-use crate::tasks::pre_align::scenario::PreAlignScenario;
-use anyhow::{Context, Result};
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use vservo_calib::Camera;
-use vservo_datasets::mcap::foxglove::{
-    Color, ImageAnnotations, PointsAnnotation, PointsType, TextAnnotation,
-};
-use vservo_datasets::mcap::ros2::{CameraInfo, Header, JointState};
-use vservo_datasets::mcap::{FrameCompression, McapWriter, SchemaSpec};
-use vservo_vision::Frame;
-use crate::runtime::recorder::*;
-use crate::tasks::pre_align::record::RunRecorder;
 #[allow(unused_imports)]
 use super::*;
+use crate::runtime::recorder::*;
+use crate::tasks::pre_align::record::RunRecorder;
+use crate::tasks::pre_align::PreAlignLoop;
+use anyhow::{Context, Result};
+use std::collections::BTreeMap;
+use vservo_datasets::mcap::foxglove::{Color, ImageAnnotations, PointsAnnotation, PointsType};
+use vservo_vision::Frame;
 
 /// The annotations of the step-2 features of one object in one camera: the centerline
 /// `u cos θ + v sin θ = ρ` across the image, the terminal point `t = ρ ν + k d` (Eq. 39,

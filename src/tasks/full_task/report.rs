@@ -1,24 +1,12 @@
 //! The run folder of a full-task run: summary, steps, plots.
 
-use crate::tasks::pre_align::PreAlignLoop;
-use crate::tasks::pre_align::scenario::{PreAlignScenario, RelativeErrorSpec, Side};
-use anyhow::{anyhow, bail, Context, Result};
-use nalgebra::{DVector, Isometry3, Point3, UnitQuaternion, Vector3};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use vservo_calib::{Camera, ImageLine, ImagePoint};
-use vservo_control::multitask::{
-    multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MultiTaskCameras,
-    MultiTaskFeatures, MultiTaskOptions, ObjectFeatureSet,
-};
-use vservo_control::{look_at, Robot};
-use vservo_datasets::HeldObject;
-use vservo_vision::{measure_object, Frame, FrameImage, ObjectMeasurement, ObjectParams, Tracked};
-use crate::runtime::summary::{Phase, RunSummary};
-use crate::tasks::pre_align::episode::PreAlignSummary;
 #[allow(unused_imports)]
 use super::*;
+use crate::runtime::summary::{Phase, RunSummary};
+use crate::tasks::pre_align::episode::PreAlignSummary;
+use anyhow::{Context, Result};
+use serde::Serialize;
+use vservo_vision::FrameImage;
 
 /// What a full-task run adds to the [`RunSummary`] keys (`final_feature_error_px` is the
 /// largest scaled sub-task error at the end, 1 = its switching threshold; the position and
@@ -115,8 +103,8 @@ pub fn write_full_task_folder(
     use crate::runtime::run_folder;
     run_folder::create(dir)?;
     crate::tasks::pre_align::episode::write_run_folder(&dir.join("step1"), &out.step1)?;
-    let dt = scenario.step1.control.dt_s;
-    let t1 = out.step1.summary.sim_time_s;
+    let _dt = scenario.step1.control.dt_s;
+    let _t1 = out.step1.summary.sim_time_s;
     let summary = full_task_summary(scenario, seed, out);
     run_folder::write_json(&dir.join("summary.json"), &summary)?;
     // steps.csv of step 2.

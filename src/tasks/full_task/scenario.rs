@@ -1,23 +1,13 @@
 //! The full-task scenario (plug-socket, cup-lid): step 1's scenario, the mobile camera, step 2's
 //! thresholds and the deviations from the paper, each a field.
 
-use crate::tasks::pre_align::PreAlignLoop;
-use crate::tasks::pre_align::scenario::{PreAlignScenario, RelativeErrorSpec, Side};
-use anyhow::{anyhow, bail, Context, Result};
-use nalgebra::{DVector, Isometry3, Point3, UnitQuaternion, Vector3};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use vservo_calib::{Camera, ImageLine, ImagePoint};
-use vservo_control::multitask::{
-    multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MultiTaskCameras,
-    MultiTaskFeatures, MultiTaskOptions, ObjectFeatureSet,
-};
-use vservo_control::{look_at, Robot};
-use vservo_datasets::HeldObject;
-use vservo_vision::{measure_object, Frame, FrameImage, ObjectMeasurement, ObjectParams, Tracked};
 #[allow(unused_imports)]
 use super::*;
+use crate::tasks::pre_align::scenario::{PreAlignScenario, RelativeErrorSpec};
+use anyhow::{anyhow, bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use vservo_control::multitask::MultiTaskOptions;
+use vservo_vision::ObjectParams;
 
 /// The mobile camera: intrinsics and its mount on a link of the right arm.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

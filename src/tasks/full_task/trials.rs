@@ -14,10 +14,10 @@ use crate::runtime::run_folder;
 use crate::runtime::stats::{max_abs3, norm3};
 use crate::runtime::summary::{BatchStats, RunStatus, TrialRow};
 use crate::runtime::trials;
+use crate::tasks::pre_align::scenario::CalibrationErrorSpec;
 use anyhow::Result;
 use serde::Serialize;
 use std::path::Path;
-use crate::tasks::pre_align::scenario::CalibrationErrorSpec;
 
 /// The paper's tolerance on every position axis, mm.
 pub const PAPER_POSITION_TOLERANCE_MM: f64 = 5.0;

@@ -1,38 +1,32 @@
 //! One method of a peg-in-hole trial (uncalibrated adaptive servoing or the IBVS baseline) through
 //! the three phases.
 
-use anyhow::{anyhow, bail, Context, Result};
-use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix3, Matrix3x4, Point3, Translation3, UnitQuaternion, Vector2,
-    Vector3, Vector6,
-};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use std::path::Path;
-use vservo_calib::Camera;
-use vservo_control::kinematics::SerialChain;
-use vservo_control::uncalibrated::{
-    a_matrix, depth, longitudinal_error, projection_matrix, scale_twist, twist_to_joint_velocities,
-    vanishing_error, width_error, AlignmentPhase, AlignmentTargets, BodyFeature, RodImage,
-    RodModel, ServoStatus, UncalibratedConfig, UncalibratedServo,
-};
-use vservo_control::{kr210, solve_ik, IkOptions, Robot, SimRobot};
-use vservo_datasets::peg_in_hole::{insertion_check, InsertionCheck, PegInHoleLayout};
-use vservo_datasets::{
-    render, rod_cam_from_world, rod_camera, rod_scene, FramePoses, RenderOptions, ROD_DIAMETER_M,
-    ROD_FRAME, ROD_LENGTH_M,
-};
-use vservo_vision::{Frame, FrameImage, RodFeatures, RodParams, RodTracker, Tracked};
-use crate::runtime::plots::{self, Series};
-use crate::runtime::run_folder;
-use crate::runtime::summary::Phase;
-use crate::runtime::summary::{RunStatus, StopCause};
-use vservo_control::uncalibrated::StopReason;
 #[allow(unused_imports)]
 use super::*;
+use crate::runtime::summary::{RunStatus, StopCause};
+use anyhow::{anyhow, bail, Result};
+use nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix3, Matrix3x4, Translation3, UnitQuaternion, Vector2,
+    Vector3, Vector6,
+};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use vservo_control::kinematics::SerialChain;
+use vservo_control::uncalibrated::StopReason;
+use vservo_control::uncalibrated::{
+    a_matrix, depth, longitudinal_error, projection_matrix, scale_twist, twist_to_joint_velocities,
+    vanishing_error, width_error, AlignmentTargets, BodyFeature, RodImage, RodModel, ServoStatus,
+    UncalibratedServo,
+};
+use vservo_control::{Robot, SimRobot};
+use vservo_datasets::peg_in_hole::insertion_check;
+use vservo_datasets::ROD_DIAMETER_M;
+use vservo_vision::{RodFeatures, RodParams, RodTracker, Tracked};
 
-pub(super) fn approach_pose(s: &PegInHoleScenario, world_from_om: &Isometry3<f64>) -> Isometry3<f64> {
+pub(super) fn approach_pose(
+    s: &PegInHoleScenario,
+    world_from_om: &Isometry3<f64>,
+) -> Isometry3<f64> {
     let retract = world_from_om * Isometry3::translation(0.0, 0.0, s.approach_retract_m);
     let rot = UnitQuaternion::from_scaled_axis(
         Vector3::from(s.approach_rotation_deg).map(f64::to_radians),
@@ -162,7 +156,12 @@ pub(super) fn margin(chain: &SerialChain, q: &DVector<f64>) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
-pub(super) fn ptp_time(chain: &SerialChain, a: &DVector<f64>, b: &DVector<f64>, fraction: f64) -> f64 {
+pub(super) fn ptp_time(
+    chain: &SerialChain,
+    a: &DVector<f64>,
+    b: &DVector<f64>,
+    fraction: f64,
+) -> f64 {
     chain
         .joints
         .iter()
@@ -171,7 +170,10 @@ pub(super) fn ptp_time(chain: &SerialChain, a: &DVector<f64>, b: &DVector<f64>, 
         .fold(0.0, f64::max)
 }
 
-pub(super) fn pose_error(reference: &Isometry3<f64>, actual: &Isometry3<f64>) -> ([f64; 3], [f64; 3]) {
+pub(super) fn pose_error(
+    reference: &Isometry3<f64>,
+    actual: &Isometry3<f64>,
+) -> ([f64; 3], [f64; 3]) {
     let d = reference.inverse() * actual;
     let p = d.translation.vector * 1e3;
     let r = d.rotation.scaled_axis().map(f64::to_degrees);

@@ -1,20 +1,12 @@
 //! Recording a peg-in-hole run as MCAP.
 
-use crate::tasks::pre_align::{PreAlignLoop, StepRecord};
-use crate::tasks::pre_align::scenario::PreAlignScenario;
-use anyhow::{Context, Result};
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use vservo_calib::Camera;
-use vservo_datasets::mcap::foxglove::{
-    Color, ImageAnnotations, PointsAnnotation, PointsType, TextAnnotation,
-};
-use vservo_datasets::mcap::ros2::{CameraInfo, Header, JointState};
-use vservo_datasets::mcap::{FrameCompression, McapWriter, SchemaSpec};
-use vservo_vision::Frame;
-use crate::runtime::recorder::*;
 #[allow(unused_imports)]
 use super::*;
+use crate::runtime::recorder::*;
+use anyhow::{Context, Result};
+use vservo_calib::Camera;
+use vservo_datasets::mcap::foxglove::{Color, ImageAnnotations, PointsAnnotation, PointsType};
+use vservo_vision::Frame;
 
 /// A `demo peg-in-hole` recording (the first trial's adaptive method, phase 2): the 2592 × 2048
 /// grey frames of the magazine camera, its calibration, the rod features (the two edge

@@ -1,34 +1,16 @@
 //! The run folder of `demo peg-in-hole`: summary, trials.csv, steps.csv, plots.
 
-use anyhow::{anyhow, bail, Context, Result};
-use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix3, Matrix3x4, Point3, Translation3, UnitQuaternion, Vector2,
-    Vector3, Vector6,
-};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use std::path::Path;
-use vservo_calib::Camera;
-use vservo_control::kinematics::SerialChain;
-use vservo_control::uncalibrated::{
-    a_matrix, depth, longitudinal_error, projection_matrix, scale_twist, twist_to_joint_velocities,
-    vanishing_error, width_error, AlignmentPhase, AlignmentTargets, BodyFeature, RodImage,
-    RodModel, ServoStatus, UncalibratedConfig, UncalibratedServo,
-};
-use vservo_control::{kr210, solve_ik, IkOptions, Robot, SimRobot};
-use vservo_datasets::peg_in_hole::{insertion_check, InsertionCheck, PegInHoleLayout};
-use vservo_datasets::{
-    render, rod_cam_from_world, rod_camera, rod_scene, FramePoses, RenderOptions, ROD_DIAMETER_M,
-    ROD_FRAME, ROD_LENGTH_M,
-};
-use vservo_vision::{Frame, FrameImage, RodFeatures, RodParams, RodTracker, Tracked};
+#[allow(unused_imports)]
+use super::*;
 use crate::runtime::plots::{self, Series};
 use crate::runtime::run_folder;
 use crate::runtime::summary::Phase;
 use crate::runtime::summary::{BatchStats, RunStatus, RunSummary, TrialRow};
-#[allow(unused_imports)]
-use super::*;
+use anyhow::{anyhow, bail, Context, Result};
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::path::Path;
+use vservo_control::uncalibrated::AlignmentPhase;
 
 /// Summary of one method over the trials.
 #[derive(Debug, Clone, Serialize)]
@@ -57,7 +39,9 @@ pub struct MethodSummary {
     pub mean_servo_time_s: f64,
 }
 
-pub(super) fn method_summary<'a>(outs: impl Iterator<Item = &'a MethodOutcome> + Clone) -> MethodSummary {
+pub(super) fn method_summary<'a>(
+    outs: impl Iterator<Item = &'a MethodOutcome> + Clone,
+) -> MethodSummary {
     let n = outs.clone().count().max(1);
     let conv: Vec<&MethodOutcome> = outs.clone().filter(|o| o.converged).collect();
     let ins = outs
@@ -299,7 +283,10 @@ fn trial_row(k: usize, o: &TrialOutcome) -> TrialRow {
         joint_limit_margin_min_rad: a.joint_limit_margin_min_rad,
         status: a.status.clone(),
         extra: vec![
-            ("plate_tip_error_mm".into(), format!("{:.3}", o.plate_tip_error_mm)),
+            (
+                "plate_tip_error_mm".into(),
+                format!("{:.3}", o.plate_tip_error_mm),
+            ),
             (
                 "camera_position_error_mm".into(),
                 format!("{:.3}", o.camera_position_error_mm),
@@ -317,12 +304,21 @@ fn trial_row(k: usize, o: &TrialOutcome) -> TrialRow {
             ("converged", m.converged.to_string()),
             ("status", m.status.to_string()),
             ("servo_time_s", format!("{:.3}", m.servo_time_s)),
-            ("final_feature_error_px", format!("{:.4}", m.final_feature_error_px)),
+            (
+                "final_feature_error_px",
+                format!("{:.4}", m.final_feature_error_px),
+            ),
             ("om_error_x_mm", format!("{:.4}", m.om_position_error_mm[0])),
             ("om_error_y_mm", format!("{:.4}", m.om_position_error_mm[1])),
             ("om_error_z_mm", format!("{:.4}", m.om_position_error_mm[2])),
-            ("om_error_along_ray_mm", format!("{:.4}", m.om_error_along_ray_mm)),
-            ("om_error_across_ray_mm", format!("{:.4}", m.om_error_across_ray_mm)),
+            (
+                "om_error_along_ray_mm",
+                format!("{:.4}", m.om_error_along_ray_mm),
+            ),
+            (
+                "om_error_across_ray_mm",
+                format!("{:.4}", m.om_error_across_ray_mm),
+            ),
             ("lateral_entry_mm", f(c.map(|c| c.lateral_entry_mm))),
             ("lateral_bottom_mm", f(c.map(|c| c.lateral_bottom_mm))),
             ("tilt_deg", f(c.map(|c| c.tilt_deg))),
@@ -383,7 +379,12 @@ pub(super) fn write_steps_csv(path: &Path, records: &[StepRecord]) -> Result<()>
     Ok(())
 }
 
-pub(super) fn with_switches(mut series: Vec<Series>, o: &MethodOutcome, lo: f64, hi: f64) -> Vec<Series> {
+pub(super) fn with_switches(
+    mut series: Vec<Series>,
+    o: &MethodOutcome,
+    lo: f64,
+    hi: f64,
+) -> Vec<Series> {
     for (name, t) in &o.switches {
         series.push(Series {
             label: format!("switch: {name}"),

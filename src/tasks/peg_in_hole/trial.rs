@@ -1,34 +1,11 @@
 //! One peg-in-hole trial: both methods from the same start.
 
-use anyhow::{anyhow, bail, Context, Result};
-use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix3, Matrix3x4, Point3, Translation3, UnitQuaternion, Vector2,
-    Vector3, Vector6,
-};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use std::path::Path;
-use vservo_calib::Camera;
-use vservo_control::kinematics::SerialChain;
-use vservo_control::uncalibrated::{
-    a_matrix, depth, longitudinal_error, projection_matrix, scale_twist, twist_to_joint_velocities,
-    vanishing_error, width_error, AlignmentPhase, AlignmentTargets, BodyFeature, RodImage,
-    RodModel, ServoStatus, UncalibratedConfig, UncalibratedServo,
-};
-use vservo_control::{kr210, solve_ik, IkOptions, Robot, SimRobot};
-use vservo_datasets::peg_in_hole::{insertion_check, InsertionCheck, PegInHoleLayout};
-use vservo_datasets::{
-    render, rod_cam_from_world, rod_camera, rod_scene, FramePoses, RenderOptions, ROD_DIAMETER_M,
-    ROD_FRAME, ROD_LENGTH_M,
-};
-use vservo_vision::{Frame, FrameImage, RodFeatures, RodParams, RodTracker, Tracked};
-use crate::runtime::plots::{self, Series};
-use crate::runtime::run_folder;
-use crate::runtime::summary::Phase;
 #[allow(unused_imports)]
 use super::*;
-
+use anyhow::Result;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use vservo_control::uncalibrated::AlignmentTargets;
 
 /// Runs one seeded trial: the adaptive method, and IBVS when `with_ibvs`.
 pub fn run_trial(

@@ -1,33 +1,20 @@
 //! The rendered peg-in-hole world: KR210 on a rotation plate, the rod, the magazine camera.
 
-use anyhow::{anyhow, bail, Context, Result};
-use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix3, Matrix3x4, Point3, Translation3, UnitQuaternion, Vector2,
-    Vector3, Vector6,
-};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use std::path::Path;
-use vservo_calib::Camera;
-use vservo_control::kinematics::SerialChain;
-use vservo_control::uncalibrated::{
-    a_matrix, depth, longitudinal_error, projection_matrix, scale_twist, twist_to_joint_velocities,
-    vanishing_error, width_error, AlignmentPhase, AlignmentTargets, BodyFeature, RodImage,
-    RodModel, ServoStatus, UncalibratedConfig, UncalibratedServo,
-};
-use vservo_control::{kr210, solve_ik, IkOptions, Robot, SimRobot};
-use vservo_datasets::peg_in_hole::{insertion_check, InsertionCheck, PegInHoleLayout};
-use vservo_datasets::{
-    render, rod_cam_from_world, rod_camera, rod_scene, FramePoses, RenderOptions, ROD_DIAMETER_M,
-    ROD_FRAME, ROD_LENGTH_M,
-};
-use vservo_vision::{Frame, FrameImage, RodFeatures, RodParams, RodTracker, Tracked};
-use crate::runtime::plots::{self, Series};
-use crate::runtime::run_folder;
-use crate::runtime::summary::Phase;
 #[allow(unused_imports)]
 use super::*;
+use anyhow::{anyhow, bail, Context, Result};
+use nalgebra::{
+    DVector, Isometry3, Matrix3x4, Point3, Translation3, UnitQuaternion, Vector2, Vector3,
+};
+use vservo_calib::Camera;
+use vservo_control::kinematics::SerialChain;
+use vservo_control::uncalibrated::{projection_matrix, AlignmentTargets};
+use vservo_control::{kr210, solve_ik, IkOptions};
+use vservo_datasets::{
+    render, rod_cam_from_world, rod_camera, rod_scene, FramePoses, RenderOptions, ROD_FRAME,
+    ROD_LENGTH_M,
+};
+use vservo_vision::{Frame, FrameImage, RodParams, RodTracker, Tracked};
 
 /// The fixed geometry of the scene: camera, robot placement, taught joint positions.
 pub struct PegInHoleWorld {
@@ -228,7 +215,6 @@ pub fn to_luma8_fast(rgb: &image::RgbImage) -> image::GrayImage {
         .unwrap_or_else(|| image::GrayImage::new(rgb.width(), rgb.height()))
 }
 
-
 /// The desired features at `O_m`, measured by the tracker on a rendered frame.
 pub fn sample_targets(world: &PegInHoleWorld) -> Result<AlignmentTargets> {
     let frame = world.render_frame(&world.world_from_om, 0, 0)?;
@@ -264,7 +250,6 @@ pub fn sample_targets(world: &PegInHoleWorld) -> Result<AlignmentTargets> {
         contour_px: img.contour_px,
     })
 }
-
 
 /// The position of the rod tip at `O_m` seen by the camera, pixels (for tests).
 pub fn om_tip_px(world: &PegInHoleWorld) -> Option<Vector2<f64>> {

@@ -154,14 +154,20 @@ pub fn run_trial_recorded(
     record: Option<&RecordOptions>,
 ) -> Result<(RunOutcome, PreAlignLoop)> {
     let mut lp = PreAlignLoop::new(scenario.clone(), seed)?;
-    let (outcome, recorder) = run_episode(&mut lp, demo_limits(scenario), progress, None, |lp, taught| {
-        record
-            .map(|r| {
-                RunRecorder::create(r, scenario, seed, lp, taught)
-                    .with_context(|| format!("recording {}", r.path.display()))
-            })
-            .transpose()
-    })?;
+    let (outcome, recorder) = run_episode(
+        &mut lp,
+        demo_limits(scenario),
+        progress,
+        None,
+        |lp, taught| {
+            record
+                .map(|r| {
+                    RunRecorder::create(r, scenario, seed, lp, taught)
+                        .with_context(|| format!("recording {}", r.path.display()))
+                })
+                .transpose()
+        },
+    )?;
     if let Some(r) = recorder {
         r.finish()?;
     }
@@ -440,7 +446,13 @@ pub fn write_run_folder(dir: &Path, outcome: &RunOutcome) -> Result<()> {
         ),
     ];
     for (name, title, y, series, log) in figures {
-        if let Err(e) = crate::runtime::plots::time_series(&dir.join("plots").join(name), title, y, &series, log) {
+        if let Err(e) = crate::runtime::plots::time_series(
+            &dir.join("plots").join(name),
+            title,
+            y,
+            &series,
+            log,
+        ) {
             eprintln!("warning: plot {name} not written: {e:#}");
         }
     }
@@ -453,7 +465,10 @@ fn trial_row(trial: usize, sm: &PreAlignSummary) -> TrialRow {
     let d = &sm.details;
     let opt = |v: Option<String>| v.unwrap_or_default();
     row.extra = vec![
-        ("min_border_margin_px".into(), d.min_border_margin_px.to_string()),
+        (
+            "min_border_margin_px".into(),
+            d.min_border_margin_px.to_string(),
+        ),
         (
             "unplanned_converged".into(),
             opt(d.unplanned.as_ref().map(|u| u.converged.to_string())),
@@ -529,7 +544,14 @@ pub fn demo_pre_align_recorded(
         write_run_folder(out, &outcome)?;
         return Ok(outcome.summary);
     }
-    demo_batch(scenario, out, seed, trials, record, trials::default_threads(trials)?)
+    demo_batch(
+        scenario,
+        out,
+        seed,
+        trials,
+        record,
+        trials::default_threads(trials)?,
+    )
 }
 
 /// The batch of [`demo_pre_align_recorded`] on `threads` workers (the result does not depend
@@ -573,7 +595,11 @@ pub fn demo_batch(
     if compared {
         let ok_plain = rows
             .iter()
-            .filter(|r| r.extra.iter().any(|(k, v)| k == "unplanned_converged" && v == "true"))
+            .filter(|r| {
+                r.extra
+                    .iter()
+                    .any(|(k, v)| k == "unplanned_converged" && v == "true")
+            })
             .count();
         summary.details.success_rate_unplanned = Some(ok_plain as f64 / trials as f64);
     }

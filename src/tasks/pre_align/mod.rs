@@ -8,27 +8,17 @@
 //! the depths in the interaction matrix and the Jacobian `W J` (Eq. 20-23), plus the seeds that
 //! tell the tracker which blob is which marker in the first frame.
 
-use crate::tasks::pre_align::scenario::{ArmSpec, DepthSource, PreAlignScenario, RelativeErrorSpec, Side};
 use crate::runtime::summary::StopCause;
-use anyhow::{anyhow, bail, Context, Result};
-use nalgebra::{DMatrix, DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use crate::tasks::pre_align::scenario::{PreAlignScenario, Side};
+use anyhow::Result;
+use nalgebra::{DVector, Isometry3, Point3};
 use vservo_calib::{Camera, ImagePoint};
-use vservo_control::ik::{solve_ik, IkOptions};
-use vservo_control::{
-    eye_to_hand_point_jacobian, look_at, rpy_isometry, sda5f, DualArmPlan, PlannedWaypoints,
-    SerialChain, SimRobot, SteppedRobot,
-};
-use vservo_datasets::{
-    marker_layout_m, marker_plate, render, FramePoses, Material, Primitive, RenderOptions,
-    Rendered, Scene, Shape,
-};
-use vservo_vision::{Blob, BlobTracker, Frame, FrameImage, Tracked};
+use vservo_control::{PlannedWaypoints, SimRobot, SteppedRobot};
+use vservo_datasets::Scene;
+use vservo_vision::{Blob, BlobTracker, Tracked};
 
-
-pub mod episode;
 pub mod drivers;
+pub mod episode;
 pub mod plots;
 pub mod record;
 pub mod replay;
@@ -39,7 +29,6 @@ pub mod world;
 
 pub use setup::*;
 pub use step::*;
-pub use world::*;
 
 /// Everything about one arm during a run. `R` is the robot: the kinematic [`SimRobot`] by default,
 /// or a driver of a real or fake controller ([`PreAlignLoop::with_robots`]).

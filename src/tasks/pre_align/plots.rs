@@ -2,15 +2,13 @@
 //! the feature trajectories drawn over the first frame (paper Fig. 9(a)/(b)).
 
 use super::episode::RunOutcome;
-use crate::runtime::plots::{time_series, Series, COLORS};
-use anyhow::{anyhow, Context, Result};
-use image::{Rgb, RgbImage};
-use plotters::prelude::*;
-use std::path::Path;
-use std::sync::Once;
-use vservo_vision::FrameImage;
 #[allow(unused_imports)]
 use super::*;
+use crate::runtime::plots::{time_series, Series};
+use anyhow::{Context, Result};
+use image::{Rgb, RgbImage};
+use std::path::Path;
+use vservo_vision::FrameImage;
 
 /// Per-arm series of one record field.
 pub fn per_arm(

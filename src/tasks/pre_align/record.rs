@@ -1,20 +1,16 @@
 //! Recording a pre-alignment run (`demo pre-align`, `vservo run`) as MCAP.
 
-use crate::tasks::pre_align::{PreAlignLoop, StepRecord};
-use crate::tasks::pre_align::scenario::PreAlignScenario;
-use anyhow::{Context, Result};
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use vservo_calib::Camera;
-use vservo_datasets::mcap::foxglove::{
-    Color, ImageAnnotations, PointsAnnotation, PointsType, TextAnnotation,
-};
-use vservo_datasets::mcap::ros2::{CameraInfo, Header, JointState};
-use vservo_datasets::mcap::{FrameCompression, McapWriter, SchemaSpec};
-use vservo_vision::Frame;
-use crate::runtime::recorder::*;
 #[allow(unused_imports)]
 use super::*;
+use crate::runtime::recorder::*;
+use crate::tasks::pre_align::scenario::PreAlignScenario;
+use crate::tasks::pre_align::{PreAlignLoop, StepRecord};
+use anyhow::{Context, Result};
+use std::collections::BTreeMap;
+use std::path::Path;
+use vservo_datasets::mcap::foxglove::{Color, ImageAnnotations, PointsAnnotation, PointsType};
+use vservo_datasets::mcap::FrameCompression;
+use vservo_vision::Frame;
 
 /// A `demo pre-align` / `vservo run` recording (see the module doc), on a [`Recorder`] with one
 /// camera.
@@ -189,7 +185,6 @@ impl RunRecorder {
         self.rec.finish()
     }
 }
-
 
 /// The run description stored by [`RunRecorder::create`].
 #[derive(Debug, Clone)]

@@ -8,9 +8,9 @@
 //! frame and step-0 frame). From step 1 on, every frame the trackers see is the recorded one,
 //! and the simulated arms integrate the replayed commands.
 
-use crate::tasks::pre_align::PreAlignLoop;
 use super::record::read_run_metadata;
 use crate::runtime::recorder::{command_topic, TAUGHT_TOPIC};
+use crate::tasks::pre_align::PreAlignLoop;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::Path;

@@ -1,27 +1,28 @@
 //! Setting up a pre-alignment trial: taught poses by IK, plate mounts, the scene, start
 //! configurations (random offsets, the paper's relative error, IK continuation), the visual path plan.
 
-use crate::tasks::pre_align::scenario::{ArmSpec, DepthSource, PreAlignScenario, RelativeErrorSpec, Side};
+#[allow(unused_imports)]
+use super::*;
+use crate::tasks::pre_align::scenario::{ArmSpec, PreAlignScenario, RelativeErrorSpec, Side};
 use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::{DMatrix, DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use vservo_calib::{Camera, ImagePoint};
+use vservo_calib::ImagePoint;
 use vservo_control::ik::{solve_ik, IkOptions};
 use vservo_control::{
-    eye_to_hand_point_jacobian, look_at, rpy_isometry, sda5f, DualArmPlan, PlannedWaypoints,
-    SerialChain, SimRobot, SteppedRobot,
+    look_at, rpy_isometry, sda5f, DualArmPlan, SerialChain, SimRobot, SteppedRobot,
 };
 use vservo_datasets::{
-    marker_layout_m, marker_plate, render, FramePoses, Material, Primitive, RenderOptions,
-    Rendered, Scene, Shape,
+    marker_layout_m, marker_plate, FramePoses, Material, Primitive, Scene, Shape,
 };
-use vservo_vision::{Blob, BlobTracker, Frame, FrameImage, Tracked};
-#[allow(unused_imports)]
-use super::*;
+use vservo_vision::BlobTracker;
 
 /// Frame poses of the scene for the given joint positions.
-pub(super) fn frame_poses<R: SteppedRobot>(arms: &[ArmLoop<R>], qs: &[DVector<f64>]) -> Result<FramePoses> {
+pub(super) fn frame_poses<R: SteppedRobot>(
+    arms: &[ArmLoop<R>],
+    qs: &[DVector<f64>],
+) -> Result<FramePoses> {
     let mut poses = FramePoses::new();
     for (arm, q) in arms.iter().zip(qs) {
         let chain = arm.robot.chain();
@@ -234,7 +235,6 @@ pub fn random_offset(
     (t, r)
 }
 
-
 impl PreAlignLoop<SimRobot> {
     /// Set up a trial: taught poses by IK, plate mounts, the scene, desired features from a
     /// frame rendered at the taught poses, random start poses (seeded) and tracker seeds.
@@ -376,9 +376,7 @@ impl PreAlignLoop<SimRobot> {
     }
 }
 
-
 impl<R: SteppedRobot> PreAlignLoop<R> {
-
     /// The same loop, before its first step, driving `robots` (one per arm, scenario order; e.g.
     /// drivers of real or fake controllers) instead of its robots: the trackers (and the plan)
     /// are initialised again at the new robots' joint positions.
@@ -683,6 +681,4 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
             switches: Vec::new(),
         })
     }
-
-
 }

@@ -1,27 +1,17 @@
 //! One control period of the pre-alignment loop: tracking, measurement noise, the waypoint
 //! switch, the IBVS command with joint-limit saturation, stall detection, convergence.
 
-use crate::tasks::pre_align::scenario::{ArmSpec, DepthSource, PreAlignScenario, RelativeErrorSpec, Side};
-use anyhow::{anyhow, bail, Context, Result};
-use nalgebra::{DMatrix, DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use vservo_calib::{Camera, ImagePoint};
-use vservo_control::ik::{solve_ik, IkOptions};
-use vservo_control::{
-    eye_to_hand_point_jacobian, look_at, rpy_isometry, sda5f, DualArmPlan, PlannedWaypoints,
-    SerialChain, SimRobot, SteppedRobot,
-};
-use vservo_datasets::{
-    marker_layout_m, marker_plate, render, FramePoses, Material, Primitive, RenderOptions,
-    Rendered, Scene, Shape,
-};
-use vservo_vision::{Blob, BlobTracker, Frame, FrameImage, Tracked};
 #[allow(unused_imports)]
 use super::*;
+use crate::tasks::pre_align::scenario::{DepthSource, Side};
+use anyhow::{anyhow, bail, Result};
+use nalgebra::{DMatrix, DVector, Vector3};
+use rand::Rng;
+use vservo_calib::{Camera, ImagePoint};
+use vservo_control::{eye_to_hand_point_jacobian, SerialChain, SteppedRobot};
+use vservo_vision::{BlobTracker, Frame, FrameImage, Tracked};
 
 impl<R: SteppedRobot> PreAlignLoop<R> {
-
     /// The features arm `i` servoes to now: its current waypoint, or its desired features.
     pub fn target_px(&self, i: usize) -> Vec<ImagePoint> {
         let arm = &self.arms[i];
@@ -41,12 +31,15 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
             .is_none_or(|p| p.index + 1 >= p.waypoints.len())
     }
 
-
     /// Pixels of an arm's markers at `q`, used only as tracker seeds. They come from the true
     /// camera, not the controller's model: they stand for the operator's clicks (or a detector)
     /// that start a tracker; with calibration errors the model's prediction can be 25 px off,
     /// more than the spacing of the markers.
-    pub(super) fn predicted_px(&self, arm: &ArmLoop<R>, q: &DVector<f64>) -> Result<Vec<ImagePoint>> {
+    pub(super) fn predicted_px(
+        &self,
+        arm: &ArmLoop<R>,
+        q: &DVector<f64>,
+    ) -> Result<Vec<ImagePoint>> {
         arm.markers_cam(q, &self.cam_from_base)?
             .iter()
             .map(|p| {
@@ -59,7 +52,6 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
             })
             .collect()
     }
-
 
     pub(super) fn init_desired_features(&mut self) -> Result<()> {
         let frame = self.taught_frame()?;
@@ -463,8 +455,6 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         Ok(qdot)
     }
 }
-
-
 
 /// The IBVS command (Eq. 26 / 28 with the posture term) with joint-limit saturation: while the
 /// command would carry a joint past its limit within one period `dt_s`, that joint is taken out

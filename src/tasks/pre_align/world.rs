@@ -1,27 +1,16 @@
 //! The rendered world of a pre-alignment trial: frames of the fixed camera at given joint
 //! positions (true camera, true scene), the taught frame, the robots' joint positions.
 
-use crate::tasks::pre_align::scenario::{ArmSpec, DepthSource, PreAlignScenario, RelativeErrorSpec, Side};
-use anyhow::{anyhow, bail, Context, Result};
-use nalgebra::{DMatrix, DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use vservo_calib::{Camera, ImagePoint};
-use vservo_control::ik::{solve_ik, IkOptions};
-use vservo_control::{
-    eye_to_hand_point_jacobian, look_at, rpy_isometry, sda5f, DualArmPlan, PlannedWaypoints,
-    SerialChain, SimRobot, SteppedRobot,
-};
-use vservo_datasets::{
-    marker_layout_m, marker_plate, render, FramePoses, Material, Primitive, RenderOptions,
-    Rendered, Scene, Shape,
-};
-use vservo_vision::{Blob, BlobTracker, Frame, FrameImage, Tracked};
 #[allow(unused_imports)]
 use super::*;
+use anyhow::Result;
+use nalgebra::{DVector, Isometry3};
+use vservo_calib::Camera;
+use vservo_control::SteppedRobot;
+use vservo_datasets::{render, RenderOptions, Rendered};
+use vservo_vision::{Frame, FrameImage};
 
 impl<R: SteppedRobot> PreAlignLoop<R> {
-
     pub(super) fn render_opts(&self, frame_index: u64) -> RenderOptions {
         RenderOptions {
             seed: self
@@ -74,7 +63,6 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         ))
     }
 
-
     /// Current joint positions of every arm.
     pub fn joint_positions(&self) -> Result<Vec<DVector<f64>>> {
         self.arms
@@ -89,6 +77,4 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         // Frame index u64::MAX: its own noise, distinct from every loop frame.
         self.render_at(&qs, u64::MAX / 2)
     }
-
-
 }
