@@ -37,6 +37,9 @@ pub mod scenario;
 pub mod trial;
 pub mod world;
 
+#[allow(unused_imports)] // its items are pub(super): shared by the sibling modules
+use method::*;
+
 pub use report::*;
 pub use scenario::*;
 pub use trial::*;
