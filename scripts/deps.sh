@@ -36,7 +36,7 @@ vservo_deps() {
   # Debian packages that are not installed (dpkg status "ii"), in one dpkg-query.
   local missing=() pkg installed
   installed=" $(dpkg-query -W -f='${db:Status-Abbrev}${Package} \n' "${VSERVO_DEBIAN_PACKAGES[@]}" 2>/dev/null \
-    | sed -n 's/^ii  *\([^ :]*\).*/\1/p' | tr '\n' ' ')"
+    | sed -n 's/^ii  *\([^ :]*\).*/\1/p' | tr '\n' ' ' || true)"
   for pkg in "${VSERVO_DEBIAN_PACKAGES[@]}"; do
     [[ "$installed" == *" $pkg "* ]] || missing+=("$pkg")
   done
@@ -101,8 +101,9 @@ vservo_deps() {
 
 # Run when executed; when sourced, run and leave PATH set for the caller.
 if [ "${BASH_SOURCE[0]}" = "$0" ]; then
-  set -euo pipefail
-  vservo_deps
+  # (`|| exit`: a failing check inside is a finding, not a reason to stop; installs return 1.)
+  set -uo pipefail
+  vservo_deps || exit 1
 else
   vservo_deps || return 1
 fi
