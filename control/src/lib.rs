@@ -3,7 +3,8 @@
 //! From image measurements to joint velocities, with no OpenCV and no I/O: visual features and
 //! their interaction matrices, the task Jacobian of points carried by an arm and seen by a fixed
 //! camera, the IBVS law with null-space joint-limit avoidance, serial-chain kinematics, the
-//! Yaskawa MOTOMAN SDA5F model, and the [`Robot`] trait with a kinematic [`SimRobot`], the
+//! Yaskawa MOTOMAN SDA5F model, the [`self_motion`] of a redundant arm, and the [`Robot`] trait
+//! with a kinematic [`SimRobot`], the
 //! [`robot::safety`] layer and the drivers of real controllers ([`robot::rsi`] for KUKA RSI,
 //! [`robot::motoros`] for Yaskawa MotoROS) with fake controllers for tests.
 //!
@@ -41,6 +42,7 @@ pub mod multitask;
 pub mod path_planning;
 pub mod robot;
 pub mod sda5f;
+pub mod self_motion;
 pub mod uncalibrated;
 pub mod view;
 
@@ -62,4 +64,8 @@ pub use path_planning::{
 };
 pub use robot::safety::{SafetyConfig, SafetyLayer};
 pub use robot::{Robot, SimRobot, SteppedRobot};
+pub use self_motion::{
+    hold_self_motion, null_space_posture_error, posture_step, scale_to_speed_limits,
+    tool_row_space_projector, PostureStep, SELF_MOTION_PINV_TOLERANCE,
+};
 pub use view::look_at;
