@@ -13,6 +13,8 @@
 //! * The whole `q̇` is then scaled (direction kept) so that `|q̇_i| <=
 //!   max_joint_speed_fraction × max_velocity_i` (the chain's URDF speeds).
 //!
+//! [`saturated`] adds joint-limit saturation ([`ibvs_step_saturated`]).
+//!
 //! Pure: no clocks, no I/O.
 
 use nalgebra::{DMatrix, DVector};
@@ -21,6 +23,10 @@ use serde::{Deserialize, Serialize};
 use crate::error::{check_finite, check_vector, ControlError, Result};
 use crate::kinematics::SerialChain;
 use crate::robot::saturation_scale;
+
+pub mod saturated;
+
+pub use saturated::{ibvs_step_saturated, SaturatedCommand};
 
 /// Tuning of [`ibvs_step`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -52,7 +52,8 @@ pub use feature_point::{point_interaction_norm, point_interaction_px, PointFeatu
 pub use ik::{pose_error, solve_ik, IkOptions};
 pub use kinematics::{rpy_isometry, Joint, SerialChain};
 pub use law::{
-    ibvs_step, joint_limit_cost, joint_limit_gradient, pseudo_inverse, IbvsOptions, JointCommand,
+    ibvs_step, ibvs_step_saturated, joint_limit_cost, joint_limit_gradient, pseudo_inverse,
+    IbvsOptions, JointCommand, SaturatedCommand,
 };
 pub use multitask::{
     multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MobileDesired,
