@@ -16,11 +16,11 @@
 //!   [`vservo_calib::twist_at_origin`]).
 //! * Then `J_s = -L W_B^F J'` (Eq. 22-23), stacked over the points, `2j × n`.
 
-use nalgebra::{DMatrix, Isometry3, Matrix6xX, Vector3, Vector6};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix6xX, Vector3, Vector6};
 use vservo_calib::{twist_at_origin, twist_transform, Camera, ImagePoint};
 
 use crate::error::{check_finite, ControlError, Result};
-use crate::feature_point::point_interaction_px;
+use crate::feature_point::{point_interaction_px, stacked_error_px, PointFeature};
 
 /// `J_s` (2j × n) with `ṡ = J_s q̇` for `j` points rigidly attached to an arm's tool and seen in
 /// pixels by a fixed camera: Eq. 22-23 of dual-arm-multicamera-ibvs, `J_s = -L W_B^F J'` (see the
@@ -96,6 +96,42 @@ pub fn eye_to_hand_point_jacobian(
     }
     check_finite("eye-to-hand point Jacobian", js.iter())?;
     Ok(js)
+}
+
+/// The task of point features carried by an arm and seen by a fixed camera
+/// ([`eye_to_hand_point_task`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointTask {
+    /// `e = s − s*` (2j, pixels), [`stacked_error_px`].
+    pub error_px: DVector<f64>,
+    /// `J_s` (2j × n, pixels per rad) with `ė = J_s q̇`, [`eye_to_hand_point_jacobian`].
+    pub jacobian: DMatrix<f64>,
+}
+
+/// The error `e = s − s*` and the task Jacobian `J_s` of point features on an arm's tool seen
+/// by a fixed camera: Eq. 22-23 of dual-arm-multicamera-ibvs, the inputs of
+/// [`crate::ibvs_step`] (Eq. 26 / 28). Rows `2i, 2i+1` belong to `features[i]`, which gives the
+/// current pixel `s`, the desired pixel `s_star` and the depth used in its interaction matrix
+/// (Eq. 19). Arguments and failures otherwise as [`eye_to_hand_point_jacobian`].
+pub fn eye_to_hand_point_task(
+    camera: &Camera,
+    cam_from_base: &Isometry3<f64>,
+    tool_jacobian_base: &Matrix6xX<f64>,
+    base_from_tool: &Isometry3<f64>,
+    features: &[PointFeature],
+) -> Result<PointTask> {
+    let points: Vec<(ImagePoint, f64)> = features.iter().map(|f| (f.s, f.depth_m)).collect();
+    let jacobian = eye_to_hand_point_jacobian(
+        camera,
+        cam_from_base,
+        tool_jacobian_base,
+        base_from_tool,
+        &points,
+    )?;
+    Ok(PointTask {
+        error_px: stacked_error_px(features),
+        jacobian,
+    })
 }
 
 #[cfg(test)]
@@ -198,6 +234,69 @@ pub(crate) mod tests {
             sorted[6] < 1e-9 * max,
             "rank <= 6 expected, singular values {sorted:?}"
         );
+    }
+
+    /// The task of the markers at `q` with the desired pixels those at `q_star`: its Jacobian is
+    /// that of [`eye_to_hand_point_jacobian`] bit for bit, and its error changes with `q` as
+    /// `ė = J_s q̇` (central finite differences of FK and projection).
+    #[test]
+    fn point_task_error_and_jacobian_match_finite_differences() {
+        let chain = right_arm(0.0);
+        let q_star = DVector::from_vec(vec![1.0, 0.3, 0.2, -0.7, 0.0, 0.8, 0.7]);
+        let q = DVector::from_vec(vec![1.05, 0.27, 0.22, -0.66, 0.03, 0.78, 0.74]);
+        let (cam, cam_from_base) = camera_for(&chain, &q_star);
+        let desired = observe(&chain, &cam, &cam_from_base, &q_star).unwrap();
+        let task_at = |q: &DVector<f64>| {
+            let obs = observe(&chain, &cam, &cam_from_base, q).unwrap();
+            let feats: Vec<PointFeature> = obs
+                .iter()
+                .zip(&desired)
+                .map(|(&(s, depth_m), &(s_star, _))| PointFeature { s, s_star, depth_m })
+                .collect();
+            let task = eye_to_hand_point_task(
+                &cam,
+                &cam_from_base,
+                &chain.jacobian(q).unwrap(),
+                &chain.forward(q).unwrap(),
+                &feats,
+            )
+            .unwrap();
+            (task, obs)
+        };
+        let (task, obs) = task_at(&q);
+        let js = eye_to_hand_point_jacobian(
+            &cam,
+            &cam_from_base,
+            &chain.jacobian(&q).unwrap(),
+            &chain.forward(&q).unwrap(),
+            &obs,
+        )
+        .unwrap();
+        assert_eq!(task.jacobian, js);
+        assert_eq!(task.error_px, pixels(&obs) - pixels(&desired));
+        assert!(task.error_px.amax() > 1.0, "the start must be off the goal");
+        let h = 1e-6;
+        let mut fd = DMatrix::zeros(8, 7);
+        for i in 0..7 {
+            let mut qp = q.clone();
+            let mut qm = q.clone();
+            qp[i] += h;
+            qm[i] -= h;
+            fd.set_column(
+                i,
+                &((task_at(&qp).0.error_px - task_at(&qm).0.error_px) / (2.0 * h)),
+            );
+        }
+        let rel = (&task.jacobian - &fd).norm() / fd.norm();
+        assert!(rel < 1e-4, "relative error {rel:e}");
+        assert!(eye_to_hand_point_task(
+            &cam,
+            &cam_from_base,
+            &chain.jacobian(&q).unwrap(),
+            &chain.forward(&q).unwrap(),
+            &[]
+        )
+        .is_err());
     }
 
     proptest! {

@@ -5,7 +5,7 @@
 //! its optical centre, the point being static. A point seen by a static camera on a moving body
 //! obeys `ṡ = -L v_obj` (Eq. 18 with v^F = 0), see [`crate::eye_to_hand`].
 
-use nalgebra::{Matrix2x6, Vector2};
+use nalgebra::{DMatrix, DVector, Matrix2x6, Vector2};
 use serde::{Deserialize, Serialize};
 use vservo_calib::{Camera, ImagePoint};
 
@@ -99,6 +99,49 @@ impl PointFeature {
     }
 }
 
+/// The stacked error `e = s − s*` (2j, pixels) of `features`: rows `2i, 2i+1` are
+/// `u − u*, v − v*` of feature `i` (the order of [`stacked_interaction_px`] and of
+/// [`crate::eye_to_hand_point_jacobian`]). Empty for no features.
+pub fn stacked_error_px(features: &[PointFeature]) -> DVector<f64> {
+    DVector::from_iterator(
+        2 * features.len(),
+        features
+            .iter()
+            .flat_map(|f| [f.s.u_px - f.s_star.u_px, f.s.v_px - f.s_star.v_px]),
+    )
+}
+
+/// The stacked interaction matrix `L` (2j × 6, pixels per camera twist `[v; ω]`) of `features`:
+/// rows `2i, 2i+1` are [`PointFeature::interaction_px`] of feature `i` (Eq. 19 of
+/// dual-arm-multicamera-ibvs, at the current pixel `s` and `depth_m`), so that
+/// `ė = L v_c` for a camera moving with twist `v_c` and static points.
+///
+/// Fails on no features, or when the matrix of a feature fails (depth not finite and positive,
+/// pixel not finite or not undistortable); the error names the feature.
+pub fn stacked_interaction_px(camera: &Camera, features: &[PointFeature]) -> Result<DMatrix<f64>> {
+    if features.is_empty() {
+        return Err(ControlError::InvalidInput {
+            what: "point features".into(),
+            problem: "no feature given".into(),
+        });
+    }
+    let mut l = DMatrix::zeros(2 * features.len(), 6);
+    for (i, f) in features.iter().enumerate() {
+        let li = f.interaction_px(camera).map_err(|e| match e {
+            ControlError::InvalidInput { what, problem } => ControlError::InvalidInput {
+                what: format!("point feature {i}: {what}"),
+                problem,
+            },
+            ControlError::NonFinite { what } => ControlError::NonFinite {
+                what: format!("point feature {i}: {what}"),
+            },
+            other => other,
+        })?;
+        l.view_mut((2 * i, 0), (2, 6)).copy_from(&li);
+    }
+    Ok(l)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -149,7 +192,61 @@ mod tests {
         assert!(feat.interaction_px(&cam).is_ok());
     }
 
+    #[test]
+    fn stacked_error_and_matrix_follow_the_feature_order() {
+        let cam = Camera::new(600.0, 610.0, 320.0, 240.0, 640, 480).unwrap();
+        let feats = [
+            PointFeature {
+                s: ImagePoint::new(300.0, 200.0),
+                s_star: ImagePoint::new(310.5, 190.0),
+                depth_m: 0.8,
+            },
+            PointFeature {
+                s: ImagePoint::new(400.0, 260.0),
+                s_star: ImagePoint::new(398.0, 265.25),
+                depth_m: 1.3,
+            },
+        ];
+        let e = stacked_error_px(&feats);
+        assert_eq!(e.as_slice(), &[-10.5, 10.0, 2.0, -5.25]);
+        let l = stacked_interaction_px(&cam, &feats).unwrap();
+        assert_eq!(l.shape(), (4, 6));
+        for (i, f) in feats.iter().enumerate() {
+            let li = point_interaction_px(&cam, f.s, f.depth_m).unwrap();
+            assert_eq!(l.fixed_view::<2, 6>(2 * i, 0).into_owned(), li);
+        }
+        assert_eq!(stacked_error_px(&[]).len(), 0);
+        assert!(stacked_interaction_px(&cam, &[]).is_err());
+        let mut bad = feats;
+        bad[1].depth_m = 0.0;
+        let err = stacked_interaction_px(&cam, &bad).unwrap_err();
+        assert!(err.to_string().contains("point feature 1"), "{err}");
+    }
+
     proptest! {
+        /// The stacked matrix against central finite differences of the projection of several
+        /// static points while the camera moves with twist `v`: `ė = L v`.
+        #[test]
+        fn stacked_matrix_matches_finite_differences_of_the_projection(
+            pts in prop::collection::vec(prop::array::uniform3(-0.4f64..0.4), 1..5),
+            v in prop::array::uniform6(-1.0f64..1.0))
+        {
+            let cam = Camera::new(700.0, 650.0, 317.0, 243.5, 640, 480).unwrap();
+            let v = Vector6::from_row_slice(&v);
+            let points: Vec<Point3<f64>> = pts.iter().map(|p| Point3::new(p[0], p[1], 1.0 + p[2])).collect();
+            let s_star = ImagePoint::new(320.0, 240.0);
+            let feats_at = |dt: f64| -> Vec<PointFeature> {
+                points.iter().map(|p| {
+                    let proj = cam.project(&moved(p, &v, dt)).unwrap();
+                    PointFeature { s: proj.pixel, s_star, depth_m: proj.depth_m }
+                }).collect()
+            };
+            let h = 1e-6;
+            let fd = (stacked_error_px(&feats_at(h)) - stacked_error_px(&feats_at(-h))) / (2.0 * h);
+            let analytic = stacked_interaction_px(&cam, &feats_at(0.0)).unwrap() * v;
+            prop_assert!((&fd - &analytic).norm() < 1e-5 * (1.0 + analytic.norm()), "fd {fd} analytic {analytic}");
+        }
+
         #[test]
         fn normalised_matrix_matches_finite_differences(
             p in prop::array::uniform3(-0.5f64..0.5), z in 0.3f64..3.0, v in prop::array::uniform6(-1.0f64..1.0))

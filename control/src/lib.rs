@@ -47,8 +47,11 @@ pub mod uncalibrated;
 pub mod view;
 
 pub use error::{ControlError, Result};
-pub use eye_to_hand::eye_to_hand_point_jacobian;
-pub use feature_point::{point_interaction_norm, point_interaction_px, PointFeature};
+pub use eye_to_hand::{eye_to_hand_point_jacobian, eye_to_hand_point_task, PointTask};
+pub use feature_point::{
+    point_interaction_norm, point_interaction_px, stacked_error_px, stacked_interaction_px,
+    PointFeature,
+};
 pub use ik::{pose_error, solve_ik, IkOptions};
 pub use kinematics::{rpy_isometry, Joint, SerialChain};
 pub use law::{
