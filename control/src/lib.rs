@@ -2,9 +2,9 @@
 //!
 //! From image measurements to joint velocities, with no OpenCV and no I/O: visual features and
 //! their interaction matrices, the task Jacobian of points carried by an arm and seen by a fixed
-//! camera, the IBVS law with null-space joint-limit avoidance, serial-chain kinematics, the
-//! Yaskawa MOTOMAN SDA5F model, the [`self_motion`] of a redundant arm, and the [`Robot`] trait
-//! with a kinematic [`SimRobot`], the
+//! camera, the IBVS law with null-space joint-limit avoidance (and joint-limit saturation,
+//! [`law::saturated`]), serial-chain kinematics, the Yaskawa MOTOMAN SDA5F model, the
+//! [`self_motion`] of a redundant arm, and the [`Robot`] trait with a kinematic [`SimRobot`], the
 //! [`robot::safety`] layer and the drivers of real controllers ([`robot::rsi`] for KUKA RSI,
 //! [`robot::motoros`] for Yaskawa MotoROS) with fake controllers for tests.
 //!

@@ -8,6 +8,8 @@
 //!   with a window of `k` stored samples (Eq. 15) and its Lyapunov term (Eq. 16).
 //! * [`servo`]: the phases attitude (Eq. 8), collinearity and longitudinal (Eq. 9), the checks
 //!   that stop the arm, and the twist → joint-velocity map.
+//! * [`ibvs_baseline`]: the classical IBVS the paper compares with, on the same features with
+//!   the interaction matrix of a fixed (coarse) `M`.
 //!
 //! Choices where the paper is silent or inconsistent:
 //! * The unknowns are the entries of `M` (intrinsics × extrinsics); the end-effector coordinates
@@ -38,6 +40,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod adaptive;
+pub mod ibvs_baseline;
 pub mod model;
 pub mod servo;
 
@@ -45,6 +48,7 @@ pub mod servo;
 mod closed_loop_tests;
 
 pub use adaptive::{FeatureEstimator, FeatureGains};
+pub use ibvs_baseline::{rod_ibvs_twist, RodIbvsOptions};
 pub use model::{
     a_matrix, a_vector, conditioning, depth, p_vector, project, projection_matrix, BodyFeature,
     FeatureKind, Parameterisation,
