@@ -2,8 +2,9 @@
 //!
 //! From image measurements to joint velocities, with no OpenCV and no I/O: visual features and
 //! their interaction matrices, the task Jacobian of points carried by an arm and seen by a fixed
-//! camera, the IBVS law with null-space joint-limit avoidance, serial-chain kinematics, the
-//! Yaskawa MOTOMAN SDA5F model, and the [`Robot`] trait with a kinematic [`SimRobot`], the
+//! camera, the IBVS law with null-space joint-limit avoidance (and joint-limit saturation,
+//! [`law::saturated`]), serial-chain kinematics, the Yaskawa MOTOMAN SDA5F model, the
+//! [`self_motion`] of a redundant arm, and the [`Robot`] trait with a kinematic [`SimRobot`], the
 //! [`robot::safety`] layer and the drivers of real controllers ([`robot::rsi`] for KUKA RSI,
 //! [`robot::motoros`] for Yaskawa MotoROS) with fake controllers for tests.
 //!
@@ -41,16 +42,21 @@ pub mod multitask;
 pub mod path_planning;
 pub mod robot;
 pub mod sda5f;
+pub mod self_motion;
 pub mod uncalibrated;
 pub mod view;
 
 pub use error::{ControlError, Result};
-pub use eye_to_hand::eye_to_hand_point_jacobian;
-pub use feature_point::{point_interaction_norm, point_interaction_px, PointFeature};
+pub use eye_to_hand::{eye_to_hand_point_jacobian, eye_to_hand_point_task, PointTask};
+pub use feature_point::{
+    point_interaction_norm, point_interaction_px, stacked_error_px, stacked_interaction_px,
+    PointFeature,
+};
 pub use ik::{pose_error, solve_ik, IkOptions};
 pub use kinematics::{rpy_isometry, Joint, SerialChain};
 pub use law::{
-    ibvs_step, joint_limit_cost, joint_limit_gradient, pseudo_inverse, IbvsOptions, JointCommand,
+    ibvs_step, ibvs_step_saturated, joint_limit_cost, joint_limit_gradient, pseudo_inverse,
+    IbvsOptions, JointCommand, SaturatedCommand,
 };
 pub use multitask::{
     multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MobileDesired,
@@ -62,4 +68,8 @@ pub use path_planning::{
 };
 pub use robot::safety::{SafetyConfig, SafetyLayer};
 pub use robot::{Robot, SimRobot, SteppedRobot};
+pub use self_motion::{
+    hold_self_motion, null_space_posture_error, posture_step, scale_to_speed_limits,
+    tool_row_space_projector, PostureStep, SELF_MOTION_PINV_TOLERANCE,
+};
 pub use view::look_at;
