@@ -14,6 +14,7 @@ use vservo_control::multitask::{
     multitask_jacobian, multitask_step, ActiveMatrix, MobileCameraMount, MultiTaskCameras,
     MultiTaskFeatures, ObjectFeatureSet,
 };
+use vservo_control::{hold_self_motion, tool_row_space_projector, SELF_MOTION_PINV_TOLERANCE};
 use vservo_control::{look_at, Robot};
 use vservo_datasets::HeldObject;
 use vservo_vision::{measure_object, Frame, FrameImage, ObjectMeasurement, Tracked};
@@ -123,13 +124,15 @@ pub(super) fn values(f: &ObjectFeatureSet) -> [f64; 5] {
 
 impl AlignLoop {
     /// Set up step 2 on the world left by step 1.
-    pub fn new(world: PreAlignLoop, scenario: FullTaskScenario) -> Result<Self> {
-        let right = world
+    pub fn new(pre: PreAlignLoop, scenario: FullTaskScenario) -> Result<Self> {
+        let right = pre
+            .world
             .arms
             .iter()
             .position(|a| a.side == Side::Right)
             .context("no right arm")?;
-        let left = world
+        let left = pre
+            .world
             .arms
             .iter()
             .position(|a| a.side == Side::Left)
@@ -141,15 +144,16 @@ impl AlignLoop {
         let (plug, socket) = scenario
             .pair
             .objects(scenario.plug_spin_rad, scenario.socket_spin_rad);
-        let r = &world.arms[right];
-        let l = &world.arms[left];
+        // The mobile camera's mount: world set-up, from the true taught poses.
+        let r = &pre.world.arms[right];
+        let l = &pre.world.arms[left];
         let tool_r = r.taught_base_from_tool;
         let plug_t = tool_r * plug.terminal_m;
         let sock_t = l.taught_base_from_tool * socket.terminal_m;
         let eye = Point3::from(tool_r.translation.vector + Vector3::from(ms.eye_from_tool_base_m));
         let target = Point3::from((plug_t.coords + sock_t.coords) * 0.5);
         let cam_from_base = look_at(eye, target, Vector3::z())?;
-        let links = r.robot.chain().link_poses(&r.taught_q)?;
+        let links = pre.world.robots[right].chain().link_poses(&r.taught_q)?;
         let base_from_link = links
             .get(ms.link_index)
             .copied()
@@ -158,10 +162,10 @@ impl AlignLoop {
             link_index: ms.link_index,
             link_from_cam: base_from_link.inverse() * cam_from_base.inverse(),
         };
-        let start_s = world.step_count as f64 * world.scenario.control.dt_s;
-        let (model_mobile_camera, model_mount) = match &world.scenario.calibration_error {
+        let start_s = pre.ctl.step_count as f64 * pre.ctl.scenario.control.dt_s;
+        let (model_mobile_camera, model_mount) = match &pre.ctl.scenario.calibration_error {
             Some(c) => {
-                let mut rng = ChaCha8Rng::seed_from_u64(world.seed ^ MOBILE_CALIBRATION_STREAM);
+                let mut rng = ChaCha8Rng::seed_from_u64(pre.ctl.seed ^ MOBILE_CALIBRATION_STREAM);
                 let cam = c.perturb_camera(&mobile_camera, &mut rng);
                 // The mount error is drawn in the link frame.
                 let cam_from_link = c.perturb_pose(&mount.link_from_cam.inverse(), &mut rng);
@@ -176,7 +180,7 @@ impl AlignLoop {
             None => (mobile_camera.clone(), mount),
         };
         Ok(Self {
-            world,
+            pre,
             scenario,
             mobile_camera,
             mount,
@@ -200,31 +204,36 @@ impl AlignLoop {
 
     /// `cam_from_base` of the mobile camera at the current joints (the true mount).
     pub fn mobile_cam_from_base(&self) -> Result<Isometry3<f64>> {
-        let arm = &self.world.arms[self.right];
+        let robot = &self.pre.world.robots[self.right];
         Ok(self
             .mount
-            .base_from_cam(arm.robot.chain(), &arm.robot.joint_positions()?)?
+            .base_from_cam(robot.chain(), &robot.joint_positions()?)?
             .inverse())
     }
 
     /// `cam_from_base` of the mobile camera at the current joints as the controller believes it
     /// (the model mount).
     pub fn model_mobile_cam_from_base(&self) -> Result<Isometry3<f64>> {
-        let arm = &self.world.arms[self.right];
+        let q = self.pre.world.robots[self.right].joint_positions()?;
         Ok(self
             .model_mount
-            .base_from_cam(arm.robot.chain(), &arm.robot.joint_positions()?)?
+            .base_from_cam(&self.pre.ctl.arms[self.right].chain, &q)?
             .inverse())
     }
 
-    /// Plug and socket poses (terminal-point frames) in the base frame.
+    /// `base_from_tool` of arm `i` as the controller computes it: its kinematic model at the
+    /// measured joints.
+    pub(super) fn model_base_from_tool(&self, i: usize) -> Result<Isometry3<f64>> {
+        let q = self.pre.world.robots[i].joint_positions()?;
+        Ok(self.pre.ctl.arms[i].chain.forward(&q)?)
+    }
+
+    /// Plug and socket poses (terminal-point frames) in the base frame (truth: evaluation).
     pub fn object_poses(&self) -> Result<(Isometry3<f64>, Isometry3<f64>)> {
-        let r = &self.world.arms[self.right];
-        let l = &self.world.arms[self.left];
         // Object frames: at the terminal point, z along the axis, x towards the tip mark.
         Ok((
-            r.base_from_tool()? * tool_from_object(&self.plug),
-            l.base_from_tool()? * tool_from_object(&self.socket),
+            self.pre.world.base_from_tool(self.right)? * tool_from_object(&self.plug),
+            self.pre.world.base_from_tool(self.left)? * tool_from_object(&self.socket),
         ))
     }
 
@@ -249,7 +258,7 @@ impl AlignLoop {
         arm: usize,
         obj: &HeldObject,
     ) -> Result<[f64; 3]> {
-        let tool = self.world.arms[arm].base_from_tool()?;
+        let tool = self.model_base_from_tool(arm)?;
         let mid = Point3::from((obj.axis_start_m.coords + obj.terminal_m.coords) * 0.5);
         let z = |p: &Point3<f64>| (cam_from_base * tool * p).z;
         Ok([z(&mid), z(&obj.terminal_m), z(&obj.tip_mark_m)])
@@ -273,11 +282,11 @@ impl AlignLoop {
             Tracked::Tracked(m) => m,
             Tracked::Lost { reason } => bail!("socket lost in the {which} camera ({reason})"),
         };
-        let sigma = self.world.scenario.measurement_noise_px;
+        let sigma = self.pre.ctl.scenario.measurement_noise_px;
         if sigma > 0.0 && add_noise {
             // Frame stamps differ per step; the camera name separates the two cameras.
             let index = frame.stamp_ns / 1000 + if which == "mobile" { 1 << 40 } else { 0 };
-            let mut rng = crate::tasks::pre_align::measurement_noise_rng(self.world.seed, index);
+            let mut rng = crate::tasks::pre_align::measurement_noise_rng(self.pre.ctl.seed, index);
             add_measurement_noise(&mut mp, camera, sigma, &mut rng)?;
             add_measurement_noise(&mut ms, camera, sigma, &mut rng)?;
         }
@@ -290,7 +299,7 @@ impl AlignLoop {
         // socket's are (plug-socket: 2 x 7 mm along the axis, towards the plug). The image of
         // that rigid offset comes from the object models, the robot model and the calibration
         // (the same knowledge the depths come from).
-        let base_from_tool = self.world.arms[self.left].base_from_tool()?;
+        let base_from_tool = self.model_base_from_tool(self.left)?;
         let (socket_mark, socket_foot, plug_mark, plug_foot) = self.marks_at_alignment();
         let shift_of = |from: Point3<f64>, to: Point3<f64>| -> Result<[f64; 2]> {
             let a = camera
@@ -409,8 +418,8 @@ impl AlignLoop {
         )?;
         let (pf, sf, lost_f) = self.camera_features(
             fixed,
-            &self.world.model_camera,
-            &self.world.model_cam_from_base,
+            &self.pre.ctl.model_camera,
+            &self.pre.ctl.model_cam_from_base,
             "fixed",
             add_noise,
             tip_may_be_lost,
@@ -426,15 +435,12 @@ impl AlignLoop {
 
     /// Render both cameras at the current joints (noise of frame `index`) and measure.
     pub fn measure_now(&self, index: u64) -> Result<MultiTaskFeatures> {
-        let qs = self.world.joint_positions()?;
+        let qs = self.pre.world.joint_positions()?;
         let t_ns = index * 40_000_000;
-        let rf =
-            self.world
-                .render_camera(&self.world.camera, &self.world.cam_from_base, &qs, index)?;
+        let w = &self.pre.world;
+        let rf = w.render_camera(&w.camera, &w.cam_from_base, &qs, index)?;
         let mp = self.mobile_cam_from_base()?;
-        let rm = self
-            .world
-            .render_camera(&self.mobile_camera, &mp, &qs, index + 1_000_000)?;
+        let rm = w.render_camera(&self.mobile_camera, &mp, &qs, index + 1_000_000)?;
         let ff = Frame::new(t_ns, "head_left", FrameImage::Rgb(rf.image));
         let fm = Frame::new(
             t_ns,
@@ -452,12 +458,12 @@ impl AlignLoop {
             s.rotation * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
         let base_from_plug = Isometry3::from_parts(s.translation, facing);
         let target = base_from_plug * tool_from_object(&self.plug).inverse();
-        let arm = &mut self.world.arms[self.right];
-        let chain = arm.robot.chain().clone();
-        let q0 = arm.robot.joint_positions()?;
+        let robot = &mut self.pre.world.robots[self.right];
+        let chain = robot.chain().clone();
+        let q0 = robot.joint_positions()?;
         let q =
             vservo_control::solve_ik(&chain, &target, &q0, &vservo_control::IkOptions::default())?;
-        arm.robot = vservo_control::SimRobot::new(chain, q)?;
+        *robot = vservo_control::SimRobot::new(chain, q)?;
         Ok(())
     }
 
@@ -480,29 +486,32 @@ impl AlignLoop {
     /// This is not in the paper, whose desired features are the hole's features as measured:
     /// a choice of ours, stated in the issue note.
     pub fn predicted_error_at_alignment(&mut self) -> Result<DVector<f64>> {
-        let saved = self.world.arms[self.right].robot.clone();
+        let saved = self.pre.world.robots[self.right].clone();
         let result = self.measure_model_at_alignment();
-        self.world.arms[self.right].robot = saved;
+        self.pre.world.robots[self.right] = saved;
         result.context("predicting the step-2 features at exact alignment")
     }
 
     pub(super) fn measure_model_at_alignment(&mut self) -> Result<DVector<f64>> {
         self.put_plug_at_alignment_at_rest()?;
-        let qs = self.world.joint_positions()?;
+        let qs = self.pre.world.joint_positions()?;
         let mobile_pose = self.model_mobile_cam_from_base()?;
         let mut errors = Vec::new();
         for k in 0..ALIGNMENT_PREDICTION_FRAMES {
             // Frame indices of their own (image noise), far from the loop's.
             let idx = (1u64 << 50) + 2 * k;
-            let rf = self.world.render_camera(
-                &self.world.model_camera,
-                &self.world.model_cam_from_base,
+            let rf = self.pre.world.render_camera(
+                &self.pre.ctl.model_camera,
+                &self.pre.ctl.model_cam_from_base,
                 &qs,
                 idx,
             )?;
-            let rm =
-                self.world
-                    .render_camera(&self.model_mobile_camera, &mobile_pose, &qs, idx + 1)?;
+            let rm = self.pre.world.render_camera(
+                &self.model_mobile_camera,
+                &mobile_pose,
+                &qs,
+                idx + 1,
+            )?;
             let ff = Frame::new(0, "head_left", FrameImage::Rgb(rf.image));
             let fm = Frame::new(
                 0,
@@ -528,14 +537,14 @@ impl AlignLoop {
     /// from there. Null-space steps, each followed by inverse kinematics back onto the tool
     /// pose; stops when the null-space posture error is below 1e-4 rad (or after 200 steps).
     pub(super) fn settle_self_motion_at_posture(&mut self) -> Result<()> {
-        let arm = &mut self.world.arms[self.right];
-        let chain = arm.robot.chain().clone();
-        let taught = arm.taught_q.clone();
-        let mut q = arm.robot.joint_positions()?;
+        let taught = self.pre.ctl.arms[self.right].taught_q.clone();
+        let robot = &mut self.pre.world.robots[self.right];
+        let chain = robot.chain().clone();
+        let mut q = robot.joint_positions()?;
         let target = chain.forward(&q)?;
         let n = q.len();
         for _ in 0..200 {
-            let p = tool_row_space_projector(&chain, &q)?;
+            let p = tool_row_space_projector(&chain, &q, SELF_MOTION_PINV_TOLERANCE)?;
             let step = (nalgebra::DMatrix::identity(n, n) - p) * (&taught - &q);
             if step.amax() < 1e-4 {
                 break;
@@ -547,7 +556,7 @@ impl AlignLoop {
                 &vservo_control::IkOptions::default(),
             )?;
         }
-        arm.robot = vservo_control::SimRobot::new(chain, q)?;
+        *robot = vservo_control::SimRobot::new(chain, q)?;
         Ok(())
     }
 
@@ -559,18 +568,13 @@ impl AlignLoop {
     /// One step-2 control period: render both cameras, measure, Eq. 40-41 for the right arm, the
     /// left arm still.
     pub fn step(&mut self) -> Result<AlignRecord> {
-        let qs = self.world.joint_positions()?;
-        let idx = (self.world.step_count + self.steps) as u64 + 1;
-        let t_s = self.start_s + self.steps as f64 * self.world.scenario.control.dt_s;
-        let fixed_cam = self.world.camera.clone();
-        let fixed_pose = self.world.cam_from_base;
+        let qs = self.pre.world.joint_positions()?;
+        let idx = (self.pre.ctl.step_count + self.steps) as u64 + 1;
+        let t_s = self.start_s + self.steps as f64 * self.pre.ctl.scenario.control.dt_s;
         let mobile_pose = self.mobile_cam_from_base()?;
-        let rf = self
-            .world
-            .render_camera(&fixed_cam, &fixed_pose, &qs, idx)?;
-        let rm =
-            self.world
-                .render_camera(&self.mobile_camera, &mobile_pose, &qs, idx + 1_000_000)?;
+        let w = &self.pre.world;
+        let rf = w.render_camera(&w.camera, &w.cam_from_base, &qs, idx)?;
+        let rm = w.render_camera(&self.mobile_camera, &mobile_pose, &qs, idx + 1_000_000)?;
         let ff = Frame::new((t_s * 1e9) as u64, "head_left", FrameImage::Rgb(rf.image));
         let fm = Frame::new(
             (t_s * 1e9) as u64,
@@ -639,10 +643,10 @@ impl AlignLoop {
                     self.error_history.pop_front();
                 }
                 let e = row_median(self.error_history.iter());
-                let chain = self.world.arms[self.right].robot.chain();
+                let chain = &self.pre.ctl.arms[self.right].chain;
                 let cameras = MultiTaskCameras {
-                    fixed: self.world.model_camera.clone(),
-                    fixed_cam_from_base: self.world.model_cam_from_base,
+                    fixed: self.pre.ctl.model_camera.clone(),
+                    fixed_cam_from_base: self.pre.ctl.model_cam_from_base,
                     mobile: self.model_mobile_camera.clone(),
                     mobile_mount: self.model_mount,
                 };
@@ -658,7 +662,7 @@ impl AlignLoop {
                 // moves only the forearm camera and is weakly and (with a wrong mount) wrongly
                 // observed by J_Rs2, is left to the posture term of `hold_self_motion`.
                 let j = if self.scenario.self_motion_posture_gain > 0.0 {
-                    &j * tool_row_space_projector(chain, &q)?
+                    &j * tool_row_space_projector(chain, &q, SELF_MOTION_PINV_TOLERANCE)?
                 } else {
                     j
                 };
@@ -676,7 +680,7 @@ impl AlignLoop {
                         shown[o][2..].fill(f64::NAN);
                     }
                 }
-                let taught = &self.world.arms[self.right].taught_q;
+                let taught = &self.pre.ctl.arms[self.right].taught_q;
                 let qdot = hold_self_motion(
                     chain,
                     &q,
@@ -725,24 +729,17 @@ impl AlignLoop {
         } else {
             qdot
         };
-        {
-            let right = &mut self.world.arms[self.right];
-            if command.iter().all(|v| *v == 0.0) {
-                right.robot.stop()?;
-            } else {
-                right.robot.command_joint_velocities(&command)?;
-            }
-            right.last_qdot = command.clone();
-        }
-        self.world.arms[self.left].robot.stop()?;
+        self.pre.ctl.arms[self.right].last_qdot = command.clone();
+        let mut commands = vec![DVector::zeros(0); self.pre.world.robots.len()];
+        commands[self.left] = DVector::zeros(qs[self.left].len());
+        commands[self.right] = command.clone();
+        // Evaluation beside the loop: the true relative pose.
         let (dp, dr) = self.relative_error()?;
-        let chain = self.world.arms[self.right].robot.chain();
+        let chain = &self.pre.ctl.arms[self.right].chain;
         let margin = (0..chain.dof())
             .map(|j| (q[j] - chain.joints[j].lower_rad).min(chain.joints[j].upper_rad - q[j]))
             .fold(f64::INFINITY, f64::min);
-        for arm in &mut self.world.arms {
-            arm.robot.advance(self.world.scenario.control.dt_s)?;
-        }
+        self.pre.world.apply(&commands)?;
         self.steps += 1;
         Ok(AlignRecord {
             t_s,

@@ -5,8 +5,9 @@ use super::*;
 use crate::runtime::summary::RunStatus;
 use crate::tasks::pre_align::episode::{demo_limits, run_episode};
 use crate::tasks::pre_align::PreAlignLoop;
-use anyhow::{bail, Result};
+use anyhow::Result;
 use nalgebra::DVector;
+use vservo_control::posture_step;
 use vservo_control::Robot;
 use vservo_vision::{Frame, FrameImage};
 
@@ -36,52 +37,6 @@ pub struct FullTaskOutcome {
     pub last_frames: (Frame, Frame),
 }
 
-/// The step-2 command plus a posture term in the self-motion of the right arm:
-/// `q̇ = q̇_task + (I − P) k_p (q_taught − q)` with `P = J⁺J` of the right tool's 6 × 7 Jacobian,
-/// then scaled to `max_speed_fraction` of the joint speed limits. The self-motion of the 7-joint
-/// arm moves only its forearm, i.e. the mobile camera, which changes the plug's and the socket's
-/// mobile features nearly alike: J_Rs2 sees it as a weakly observable direction, and measurement
-/// noise (0.5 px) made it drift until the socket left the mobile view (2 of 10 trials); the
-/// posture term pulls it back. (Removing the task's self-motion instead, `P q̇_task`, left
-/// 0.73 deg about the axis on seed 1: the task uses that direction.) `posture_gain = 0` returns
-/// the task command. Not in the paper.
-pub fn hold_self_motion(
-    chain: &vservo_control::SerialChain,
-    q: &DVector<f64>,
-    qdot_task: &DVector<f64>,
-    taught_q: &DVector<f64>,
-    posture_gain: f64,
-    max_speed_fraction: f64,
-) -> Result<DVector<f64>> {
-    let n = q.len();
-    let null = nalgebra::DMatrix::identity(n, n) - tool_row_space_projector(chain, q)?;
-    let mut out = qdot_task + null * ((taught_q - q) * posture_gain);
-    let mut scale: f64 = 1.0;
-    for (i, v) in out.iter().enumerate() {
-        let lim = max_speed_fraction * chain.joints[i].max_velocity_rad_s;
-        if v.abs() > lim && lim > 0.0 {
-            scale = scale.min(lim / v.abs());
-        }
-    }
-    out *= scale;
-    if !out.iter().all(|v| v.is_finite()) {
-        bail!("non-finite step-2 command");
-    }
-    Ok(out)
-}
-
-/// `J⁺J` of the tool's 6 × n Jacobian at `q`: the projector onto the joint motions that move
-/// the tool (its complement is the self-motion of a redundant arm).
-pub fn tool_row_space_projector(
-    chain: &vservo_control::SerialChain,
-    q: &DVector<f64>,
-) -> Result<nalgebra::DMatrix<f64>> {
-    let j6 = chain.jacobian(q)?;
-    let j = nalgebra::DMatrix::from_iterator(6, q.len(), j6.iter().copied());
-    let jp = vservo_control::law::pseudo_inverse(&j, 1e-9)?;
-    Ok(&jp * &j)
-}
-
 /// Between the steps: each arm moves in the null space of its tool Jacobian (the tool, the held
 /// object and the markers stay where step 1 left them) back towards its taught joint posture.
 /// Step 1 servoes the tool pose only, and a 7-joint arm can reach it with its elbow elsewhere,
@@ -93,47 +48,29 @@ pub fn tool_row_space_projector(
 /// null-space part of the posture error is below 1 mrad or `max_steps` periods; returns the
 /// periods used. Not in the paper (its trials start from taught poses whose elbow the operator
 /// chose).
-pub fn restore_posture(world: &mut PreAlignLoop, max_steps: usize) -> Result<usize> {
-    let dt = world.scenario.control.dt_s;
+pub fn restore_posture(lp: &mut PreAlignLoop, max_steps: usize) -> Result<usize> {
     let gain = 2.0; // 1/s
-    let tol = world.scenario.law.pinv_tolerance;
+    let tol = lp.ctl.scenario.law.pinv_tolerance;
     for k in 0..max_steps {
         let mut worst: f64 = 0.0;
         let mut commands = Vec::new();
-        for arm in &world.arms {
-            let chain = arm.robot.chain();
-            let q = arm.robot.joint_positions()?;
-            let j6 = chain.jacobian(&q)?;
-            let j = nalgebra::DMatrix::from_iterator(6, j6.ncols(), j6.iter().copied());
-            let jp = vservo_control::law::pseudo_inverse(&j, tol)?;
-            let n = q.len();
-            let projector = nalgebra::DMatrix::identity(n, n) - &jp * &j;
-            let step = projector * (&arm.taught_q - &q);
-            worst = worst.max(step.amax());
-            let mut qdot = step * gain;
+        let qs = lp.world.joint_positions()?;
+        for (arm, q) in lp.ctl.arms.iter().zip(&qs) {
             // At most 0.2 of each joint's speed limit, as the control laws.
-            let mut scale: f64 = 1.0;
-            for (i, v) in qdot.iter().enumerate() {
-                let lim = 0.2 * chain.joints[i].max_velocity_rad_s;
-                if v.abs() > lim && lim > 0.0 {
-                    scale = scale.min(lim / v.abs());
-                }
-            }
-            qdot *= scale;
-            commands.push(qdot);
+            let p = posture_step(&arm.chain, q, &arm.taught_q, gain, tol, 0.2)?;
+            worst = worst.max(p.null_space_error_amax_rad);
+            commands.push(p.qdot_rad_s);
         }
         if worst < 1e-3 {
             return Ok(k);
         }
-        for (arm, qdot) in world.arms.iter_mut().zip(&commands) {
-            if !qdot.iter().all(|v| v.is_finite()) {
-                bail!("non-finite posture command for the {} arm", arm.side.name());
-            }
-            arm.robot.command_joint_velocities(qdot)?;
-            arm.robot.advance(dt)?;
-            arm.robot.stop()?;
+        // Each command for one period, then at rest.
+        for (robot, qdot) in lp.world.robots.iter_mut().zip(&commands) {
+            robot.command_joint_velocities(qdot)?;
+            robot.advance(lp.world.scenario.control.dt_s)?;
+            robot.stop()?;
         }
-        world.step_count += 1;
+        lp.ctl.step_count += 1;
     }
     Ok(max_steps)
 }
@@ -178,7 +115,7 @@ pub fn run_full_task_recorded(
         .transpose()?;
     // Initial relative error: re-created from the step 1 start joints.
     let (ip, ir) = {
-        let saved: Vec<DVector<f64>> = al.world.joint_positions()?;
+        let saved: Vec<DVector<f64>> = al.pre.world.joint_positions()?;
         let starts: Vec<DVector<f64>> = step1
             .records
             .first()
@@ -189,12 +126,12 @@ pub fn run_full_task_recorded(
                     .collect()
             })
             .unwrap_or_default();
-        for (arm, q) in al.world.arms.iter_mut().zip(&starts) {
-            arm.robot = vservo_control::SimRobot::new(arm.robot.chain().clone(), q.clone())?;
+        for (robot, q) in al.pre.world.robots.iter_mut().zip(&starts) {
+            *robot = vservo_control::SimRobot::new(robot.chain().clone(), q.clone())?;
         }
         let e = al.relative_error()?;
-        for (arm, q) in al.world.arms.iter_mut().zip(&saved) {
-            arm.robot = vservo_control::SimRobot::new(arm.robot.chain().clone(), q.clone())?;
+        for (robot, q) in al.pre.world.robots.iter_mut().zip(&saved) {
+            *robot = vservo_control::SimRobot::new(robot.chain().clone(), q.clone())?;
         }
         e
     };
@@ -211,7 +148,7 @@ pub fn run_full_task_recorded(
                 break;
             }
             let q_before = match recorder {
-                Some(_) => al.world.joint_positions()?,
+                Some(_) => al.pre.world.joint_positions()?,
                 None => Vec::new(),
             };
             records.push(al.step()?);
@@ -236,21 +173,22 @@ pub fn run_full_task_recorded(
         .map(|ev| {
             (
                 ev.activated.name().to_string(),
-                al.start_s + ev.update as f64 * al.world.scenario.control.dt_s,
+                al.start_s + ev.update as f64 * al.pre.ctl.scenario.control.dt_s,
             )
         })
         .collect();
     let (p, r) = al.relative_error()?;
-    let qs = al.world.joint_positions()?;
-    let idx = (al.world.step_count + al.steps) as u64 + 7;
-    let ff = al.world.render_camera(
-        &al.world.camera.clone(),
-        &al.world.cam_from_base.clone(),
+    let qs = al.pre.world.joint_positions()?;
+    let idx = (al.pre.ctl.step_count + al.steps) as u64 + 7;
+    let ff = al.pre.world.render_camera(
+        &al.pre.world.camera.clone(),
+        &al.pre.world.cam_from_base.clone(),
         &qs,
         idx,
     )?;
     let mp = al.mobile_cam_from_base()?;
     let fm = al
+        .pre
         .world
         .render_camera(&al.mobile_camera.clone(), &mp, &qs, idx)?;
     let converged = al.done() && status.is_ok();

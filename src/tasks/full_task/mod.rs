@@ -75,8 +75,11 @@ pub struct AlignRecord {
 
 /// Step 2 state.
 pub struct AlignLoop {
-    /// The world from step 1 (arms, scene, fixed camera).
-    pub world: PreAlignLoop,
+    /// The pre-alignment loop step 1 left: its world (scene, fixed camera, robots) and its
+    /// controller (models, taught joints). Step 2 is not yet split into a world and a
+    /// controller of its own: it reads the world's truth only to render, to evaluate, and for
+    /// the prediction of the error at alignment ([`AlignLoop::predicted_error_at_alignment`]).
+    pub pre: PreAlignLoop,
     /// The scenario.
     pub scenario: FullTaskScenario,
     /// The mobile camera model.

@@ -101,7 +101,7 @@ impl FullTaskRecorder {
         rec.camera_info(1, &al.mobile_camera, (al.start_s * 1e9) as u64)?;
         Ok(Self {
             rec,
-            step1_steps: al.world.step_count,
+            step1_steps: al.pre.ctl.step_count,
         })
     }
 
@@ -148,7 +148,7 @@ impl FullTaskRecorder {
             features.insert(n.to_string(), serde_json::json!(f));
         }
         let zero: Vec<Vec<f64>> = q_before.iter().map(|q| vec![0.0; q.len()]).collect();
-        let sides: Vec<&str> = al.world.arms.iter().map(|a| a.side.name()).collect();
+        let sides: Vec<&str> = al.pre.ctl.arms.iter().map(|a| a.side.name()).collect();
         let q: Vec<Vec<f64>> = q_before
             .iter()
             .map(|q| q.iter().copied().collect())
@@ -172,7 +172,7 @@ impl FullTaskRecorder {
             annotations: anns,
             features: serde_json::json!({
                 "phase": "step2", "t_s": r.t_s, "step": step,
-                "frame_index": al.world.step_count + al.steps,
+                "frame_index": al.pre.ctl.step_count + al.steps,
                 "active": r.active, "objects": features,
                 "relative_position_mm": r.relative_position_mm,
                 "relative_orientation_deg": r.relative_orientation_deg,

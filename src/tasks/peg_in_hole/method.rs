@@ -4,20 +4,18 @@
 #[allow(unused_imports)]
 use super::*;
 use crate::runtime::summary::{RunStatus, StopCause};
-use anyhow::{anyhow, bail, Result};
+use anyhow::{anyhow, Result};
 use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix3, Matrix3x4, Translation3, UnitQuaternion, Vector2,
-    Vector3, Vector6,
+    DVector, Isometry3, Matrix3, Matrix3x4, Translation3, UnitQuaternion, Vector2, Vector3, Vector6,
 };
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use vservo_control::kinematics::SerialChain;
-use vservo_control::uncalibrated::StopReason;
 use vservo_control::uncalibrated::{
-    a_matrix, depth, longitudinal_error, projection_matrix, scale_twist, twist_to_joint_velocities,
-    vanishing_error, width_error, AlignmentTargets, BodyFeature, RodImage, RodModel, ServoStatus,
-    UncalibratedServo,
+    longitudinal_error, projection_matrix, twist_to_joint_velocities, vanishing_error, width_error,
+    AlignmentTargets, BodyFeature, RodImage, RodModel, ServoStatus, UncalibratedServo,
 };
+use vservo_control::uncalibrated::{rod_ibvs_twist, RodIbvsOptions, StopReason};
 use vservo_control::{Robot, SimRobot};
 use vservo_datasets::peg_in_hole::insertion_check;
 use vservo_datasets::ROD_DIAMETER_M;
@@ -313,9 +311,20 @@ pub(super) fn run_method(
                             f64::NAN,
                             Some(Ok(())),
                         )
-                    } else if let Some(v) = vp {
-                        match ibvs_twist(&coarse.m0, &features, &base_from_tcp, img, &v, targets, s)
-                        {
+                    } else if vp.is_some() {
+                        let opts = RodIbvsOptions {
+                            gain_per_s: s.ibvs_gain,
+                            max_linear_m_s: s.servo.max_linear_m_s,
+                            max_angular_rad_s: s.servo.max_angular_rad_s,
+                        };
+                        match rod_ibvs_twist(
+                            &coarse.m0,
+                            &features,
+                            &base_from_tcp,
+                            img,
+                            targets,
+                            &opts,
+                        ) {
                             Ok(tw) => (tw, "ibvs".into(), vp_err, coll, long, f64::NAN, None),
                             Err(e) => (
                                 Vector6::zeros(),
@@ -470,46 +479,4 @@ pub(super) fn run_method(
         joint_limit_margin_min_rad: min_margin,
         records,
     })
-}
-
-/// Classical IBVS: `ṙ = −λ L⁺ Δs` with `L` the stacked `A / c_z` of the coarse `M` (the
-/// calibrated interaction matrix with the wrong calibration), `s = [y_v, y_p1, y_p2]`.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn ibvs_twist(
-    m0: &Matrix3x4<f64>,
-    features: &[BodyFeature; 3],
-    base_from_tcp: &Isometry3<f64>,
-    img: &RodImage,
-    vp: &Vector2<f64>,
-    targets: &AlignmentTargets,
-    s: &PegInHoleScenario,
-) -> Result<Vector6<f64>> {
-    let ys = [*vp, img.contour_px[0], img.contour_px[1]];
-    let errs = [
-        vanishing_error(vp, targets),
-        longitudinal_error(&img.contour_px[0], 0, targets),
-        longitudinal_error(&img.contour_px[1], 1, targets),
-    ];
-    let mut l = DMatrix::zeros(6, 6);
-    let mut e = DVector::zeros(6);
-    for (i, f) in features.iter().enumerate() {
-        let z = depth(m0, &f.homogeneous(base_from_tcp));
-        if !z.is_finite() || z <= 0.0 {
-            bail!("coarse depth of feature {i} is not positive");
-        }
-        let a = a_matrix(m0, f, base_from_tcp, &ys[i]) / z;
-        for r in 0..2 {
-            for c in 0..6 {
-                l[(2 * i + r, c)] = a[(r, c)];
-            }
-            e[2 * i + r] = errs[i][r];
-        }
-    }
-    let pinv = vservo_control::pseudo_inverse(&l, 1e-6)?;
-    let tw = -(pinv * e) * s.ibvs_gain;
-    Ok(scale_twist(
-        &Vector6::from_column_slice(tw.as_slice()),
-        s.servo.max_linear_m_s,
-        s.servo.max_angular_rad_s,
-    ))
 }

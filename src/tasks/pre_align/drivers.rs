@@ -158,7 +158,7 @@ pub struct DriverRun {
 }
 
 fn chain_of(lp: &PreAlignLoop, i: usize) -> SerialChain {
-    lp.arms[i].robot.chain().clone()
+    lp.world.robots[i].chain().clone()
 }
 
 /// Runs the scenario's pre-alignment loop against `opts.robot` (see the module doc).
@@ -177,7 +177,7 @@ pub fn run_with_robot(
         safety.max_feature_age_s = safety.max_feature_age_s.max(dt);
     }
     let starts = lp.joint_positions()?;
-    let n_arms = lp.arms.len();
+    let n_arms = lp.world.robots.len();
     let mut report = DriverReport {
         robot: format!("{:?}", opts.robot),
         ..Default::default()
@@ -206,8 +206,9 @@ pub fn run_with_robot(
                     RobotUrl::Rsi { host, port } => (format!("{host}:{}", port + i as u16), 60.0),
                     _ => ("127.0.0.1:0".to_string(), 5.0),
                 };
-                let d = RsiDriver::bind(&addr, chain_of(&lp, i), rsi_config.clone())
-                    .with_context(|| format!("RSI driver of the {} arm", lp.arms[i].side.name()))?;
+                let d = RsiDriver::bind(&addr, chain_of(&lp, i), rsi_config.clone()).with_context(
+                    || format!("RSI driver of the {} arm", lp.world.arms[i].side.name()),
+                )?;
                 if opts.robot == RobotUrl::FakeRsi {
                     fakes_rsi.push(FakeKuka::start(
                         d.local_addr(),
@@ -228,14 +229,16 @@ pub fn run_with_robot(
         }
         RobotUrl::FakeMotoros | RobotUrl::Motoros { .. } => {
             let groups: Vec<(i32, SerialChain)> = lp
+                .world
                 .arms
                 .iter()
-                .map(|a| {
+                .zip(&lp.world.robots)
+                .map(|(a, robot)| {
                     let g = match a.side {
                         Side::Left => 0,
                         Side::Right => 1,
                     };
-                    (g, a.robot.chain().clone())
+                    (g, robot.chain().clone())
                 })
                 .collect();
             let (host, port) = match &opts.robot {
@@ -294,11 +297,11 @@ pub fn run_with_robot(
     });
     // The drivers stop (ramp to rest, stop element / STOP_TRAJ_MODE) when the loop is dropped.
     let mut reply_ns = Vec::new();
-    for a in &lp.arms {
-        if let Some(r) = a.robot.link_report() {
+    for robot in &lp.world.robots {
+        if let Some(r) = robot.link_report() {
             report.drivers.push(serde_json::Value::String(r));
         }
-        reply_ns.extend(a.robot.reply_times_ns());
+        reply_ns.extend(robot.reply_times_ns());
     }
     report.reply_time_us = percentiles_us(&reply_ns);
     drop(lp);

@@ -9,6 +9,7 @@ use super::{PreAlignLoop, StepRecord};
 use crate::runtime::episode::{self, Episode, EpisodeEnd, EpisodeLimits, StepObserver};
 use crate::runtime::recorder::RecordOptions;
 use crate::runtime::run_folder;
+use crate::runtime::seam::{Controller, World};
 use crate::runtime::stats::{norm3, worst_per_axis};
 use crate::runtime::summary::{BatchStats, Phase, RunStatus, RunSummary, StopCause, TrialRow};
 use crate::runtime::trials;
@@ -101,15 +102,13 @@ impl<R: SteppedRobot> Episode for PreAlignLoop<R> {
         PreAlignLoop::step_on_frame(self, frame)
     }
     fn steps_done(&self) -> usize {
-        self.step_count
+        self.ctl.step_count
     }
     fn finished(&self) -> bool {
-        self.converged() || self.arms.iter().all(|a| a.stopped.is_some())
+        Controller::finished(&self.ctl)
     }
     fn stop_robots(&mut self) {
-        for a in &mut self.arms {
-            let _ = a.robot.stop();
-        }
+        World::stop(&mut self.world);
     }
 }
 
@@ -194,16 +193,14 @@ pub fn run_episode<R: SteppedRobot>(
     observer: Option<&mut dyn StepObserver<StepRecord>>,
     start: impl FnOnce(&PreAlignLoop<R>, &Frame) -> Result<Option<RunRecorder>>,
 ) -> Result<(RunOutcome, Option<RunRecorder>)> {
-    let taught_frame = lp.taught_frame()?;
-    let first_frame = lp.render_at(&lp.joint_positions()?, 0)?;
+    let taught_frame = lp.world.taught_frame()?;
+    let first_frame = lp.world.render_at(&lp.joint_positions()?, 0)?;
     let mut recording = start(lp, &taught_frame)?.map(|rec| Recording {
         rec,
         first_frame: &first_frame,
     });
-    let initial: Vec<(f64, f64)> = lp
-        .arms
-        .iter()
-        .map(|a| a.pose_error().map(|(p, r)| (norm3(p), norm3(r))))
+    let initial: Vec<(f64, f64)> = (0..lp.world.arms.len())
+        .map(|i| lp.world.pose_error(i).map(|(p, r)| (norm3(p), norm3(r))))
         .collect::<Result<_>>()?;
     let mut bar = progress.cloned();
     let mut observers: Vec<&mut dyn StepObserver<StepRecord>> = Vec::new();
@@ -232,11 +229,17 @@ fn outcome<R: SteppedRobot>(
     first_frame: Frame,
     taught_frame: Frame,
 ) -> Result<RunOutcome> {
-    let scenario = &lp.scenario;
-    let stops: Vec<String> = lp.arms.iter().filter_map(|a| a.stopped.clone()).collect();
+    let scenario = &lp.ctl.scenario;
+    let stops: Vec<String> = lp
+        .ctl
+        .arms
+        .iter()
+        .filter_map(|a| a.stopped.clone())
+        .collect();
     let status = if !stops.is_empty() {
         RunStatus::Stopped {
             cause: lp
+                .ctl
                 .arms
                 .iter()
                 .find_map(|a| a.stop_cause)
@@ -251,10 +254,13 @@ fn outcome<R: SteppedRobot>(
             EpisodeEnd::RobotError(m) => RunStatus::RobotError { message: m.clone() },
         }
     };
-    let last_frame = lp.render_at(&lp.joint_positions()?, lp.step_count as u64)?;
+    let last_frame = lp
+        .world
+        .render_at(&lp.joint_positions()?, lp.ctl.step_count as u64)?;
     let mut arms = Vec::new();
-    for (idx, (arm, init)) in lp.arms.iter().zip(initial).enumerate() {
-        let (p, r) = arm.pose_error()?;
+    for (idx, (arm, init)) in lp.ctl.arms.iter().zip(initial).enumerate() {
+        // Evaluation: the world's truth (true kinematics, taught pose).
+        let (p, r) = lp.world.pose_error(idx)?;
         let margin = records
             .iter()
             .map(|rec| rec.arms[idx].limit_margin_rad)
@@ -267,7 +273,7 @@ fn outcome<R: SteppedRobot>(
             initial_position_error_mm: init.0,
             initial_orientation_error_deg: init.1,
             joint_limit_margin_min_rad: margin,
-            limit_hits: arm.robot.limit_hits(),
+            limit_hits: lp.world.robots[idx].limit_hits(),
             stopped: arm.stopped.clone(),
         });
     }
@@ -275,12 +281,12 @@ fn outcome<R: SteppedRobot>(
         .iter()
         .flat_map(|rec| rec.arms.iter().map(|a| a.limit_margin_rad))
         .fold(f64::INFINITY, f64::min);
-    let sim_time_s = lp.step_count as f64 * scenario.control.dt_s;
+    let sim_time_s = lp.ctl.step_count as f64 * scenario.control.dt_s;
     let min_border_margin_px = records
         .iter()
         .flat_map(|r| r.arms.iter().map(|a| a.border_margin_px))
         .fold(f64::INFINITY, f64::min);
-    let planning = lp.plan.as_ref().map(|p| PlanningSummary {
+    let planning = lp.ctl.plan.as_ref().map(|p| PlanningSummary {
         waypoints: p.waypoints.len().saturating_sub(1),
         switches: p.switches.len(),
         max_error_at_switch_px: p
@@ -322,9 +328,9 @@ fn outcome<R: SteppedRobot>(
     let converged = lp.converged() && status.is_ok();
     let summary = RunSummary {
         scenario: scenario.name.clone(),
-        seed: lp.seed,
+        seed: lp.ctl.seed,
         converged,
-        steps: lp.step_count,
+        steps: lp.ctl.step_count,
         sim_time_s,
         final_feature_error_px: arms
             .iter()
@@ -346,7 +352,7 @@ fn outcome<R: SteppedRobot>(
         },
         batch: None,
     };
-    let plan = lp.plan.as_ref().map(|p| p.waypoints.clone());
+    let plan = lp.ctl.plan.as_ref().map(|p| p.waypoints.clone());
     Ok(RunOutcome {
         summary,
         records,

@@ -7,16 +7,24 @@
 //! truth; the robot model and the camera calibration are used for what the paper uses them for:
 //! the depths in the interaction matrix and the Jacobian `W J` (Eq. 20-23), plus the seeds that
 //! tell the tracker which blob is which marker in the first frame.
+//!
+//! The loop is two values that meet at one seam ([`crate::runtime::seam`]): the simulated
+//! [`PreAlignWorld`] (true camera and pose, scene, plate mounts, robots; renders frames,
+//! integrates commands, evaluates) and the [`PreAlignController`] (the scenario's nominal
+//! models, the calibrated camera model, trackers, the law), which sees only stamped frames and
+//! joint positions and returns joint velocities. [`PreAlignLoop`] holds both for the stepped
+//! simulation; the controller never holds a reference to the world.
 
+use crate::runtime::seam::World;
 use crate::runtime::summary::StopCause;
 use crate::tasks::pre_align::scenario::{PreAlignScenario, Side};
 use anyhow::Result;
 use nalgebra::{DVector, Isometry3, Point3};
 use vservo_calib::{Camera, ImagePoint};
-use vservo_control::{PlannedWaypoints, SimRobot, SteppedRobot};
-use vservo_datasets::Scene;
-use vservo_vision::{Blob, BlobTracker, Tracked};
+use vservo_control::{PlannedWaypoints, SerialChain, SimRobot, SteppedRobot};
+use vservo_vision::{Blob, BlobTracker, Frame, Tracked};
 
+pub mod controller;
 pub mod drivers;
 pub mod episode;
 pub mod plots;
@@ -24,30 +32,28 @@ pub mod record;
 pub mod replay;
 pub mod scenario;
 pub mod setup;
-pub mod step;
 pub mod world;
 
+pub use controller::*;
 pub use setup::*;
-pub use step::*;
+pub use world::*;
 
-/// Everything about one arm during a run. `R` is the robot: the kinematic [`SimRobot`] by default,
-/// or a driver of a real or fake controller ([`PreAlignLoop::with_robots`]).
-pub struct ArmLoop<R = SimRobot> {
+/// What the controller knows and tracks of one arm: its kinematic model, taught joints and
+/// nominal marker plate, the desired features measured at the taught pose, its tracker.
+pub struct ArmController {
     /// Which arm.
     pub side: Side,
-    /// The arm (simulated, or a controller's driver).
-    pub robot: R,
+    /// The controller's kinematic model of the arm (nominal).
+    pub chain: SerialChain,
     /// Joint positions at the taught pose.
     pub taught_q: DVector<f64>,
-    /// Taught tool pose.
-    pub taught_base_from_tool: Isometry3<f64>,
-    /// Where the marker plate sits on the tool.
+    /// Where the marker plate sits on the tool (nominal mount).
     pub tool_from_plate: Isometry3<f64>,
-    /// Marker centres in the plate frame.
+    /// Marker centres in the plate frame (nominal layout).
     pub markers_plate_m: [Point3<f64>; 4],
-    /// Desired features s* (pixels), from the frame rendered at the taught pose.
+    /// Desired features s* (pixels), measured in the frame at the taught pose.
     pub desired_px: Vec<ImagePoint>,
-    /// Depths of the markers at the taught pose, metres.
+    /// Depths of the markers at the taught pose (model), metres.
     pub desired_depth_m: Vec<f64>,
     /// Frame-to-frame tracker of the four markers.
     pub tracker: BlobTracker,
@@ -61,22 +67,14 @@ pub struct ArmLoop<R = SimRobot> {
     pub last_qdot: DVector<f64>,
 }
 
-impl<R: SteppedRobot> ArmLoop<R> {
-    /// Frame id of the plate in the scene.
-    pub fn plate_frame(&self) -> String {
-        format!("{}_plate", self.side.name())
-    }
-    /// Current `base_from_tool`.
-    pub fn base_from_tool(&self) -> Result<Isometry3<f64>> {
-        Ok(self.robot.chain().forward(&self.robot.joint_positions()?)?)
-    }
-    /// Marker centres in the camera frame at joint positions `q`.
+impl ArmController {
+    /// Marker centres in the camera frame at joint positions `q` (the controller's models).
     pub fn markers_cam(
         &self,
         q: &DVector<f64>,
         cam_from_base: &Isometry3<f64>,
     ) -> Result<Vec<Point3<f64>>> {
-        let cam_from_plate = cam_from_base * self.robot.chain().forward(q)? * self.tool_from_plate;
+        let cam_from_plate = cam_from_base * self.chain.forward(q)? * self.tool_from_plate;
         Ok(self
             .markers_plate_m
             .iter()
@@ -155,16 +153,6 @@ impl<R: SteppedRobot> ArmLoop<R> {
             .sum::<f64>()
             .sqrt()
     }
-    /// Tool pose error against the taught pose: position (mm, base axes, signed: current − taught)
-    /// and orientation (rotation vector of R_taught⁻¹... expressed in base axes, degrees).
-    pub fn pose_error(&self) -> Result<([f64; 3], [f64; 3])> {
-        let cur = self.base_from_tool()?;
-        let dp = (cur.translation.vector - self.taught_base_from_tool.translation.vector) * 1000.0;
-        let dr = (cur.rotation * self.taught_base_from_tool.rotation.inverse())
-            .scaled_axis()
-            .map(f64::to_degrees);
-        Ok(([dp.x, dp.y, dp.z], [dr.x, dr.y, dr.z]))
-    }
 }
 
 /// What one control step did.
@@ -227,27 +215,23 @@ pub struct PlanState {
     pub switches: Vec<WaypointSwitch>,
 }
 
-/// The whole closed loop: world, camera, arms (driving robots `R`, see [`ArmLoop`]).
-pub struct PreAlignLoop<R = SimRobot> {
-    /// The scenario it runs.
+/// The controller of the pre-alignment loop: nominal models, the calibration it was given, the
+/// trackers, the plan, the law's state. It sees the world only through the frames and joint
+/// positions handed to [`PreAlignController::step`].
+pub struct PreAlignController {
+    /// The scenario it runs (its nominal models and control settings).
     pub scenario: PreAlignScenario,
-    /// The fixed camera.
-    pub camera: Camera,
-    /// Its pose.
-    pub cam_from_base: Isometry3<f64>,
-    /// The controller's model of the fixed camera (= `camera` unless the scenario has a
-    /// `calibration_error`): planning, depths and interaction matrices use it, the renderer
-    /// draws with `camera`.
+    /// The controller's model of the fixed camera (the true camera unless the scenario has a
+    /// `calibration_error`): planning, depths and interaction matrices use it.
     pub model_camera: Camera,
     /// The controller's model of `cam_from_base`.
     pub model_cam_from_base: Isometry3<f64>,
-    /// The scene drawn by the renderer.
-    pub scene: Scene,
     /// Both arms.
-    pub arms: Vec<ArmLoop<R>>,
+    pub arms: Vec<ArmController>,
     /// Steps done.
     pub step_count: usize,
-    /// Trial seed (noise of every frame derives from it).
+    /// Trial seed: the simulated measurement noise (`measurement_noise_px`) added to the
+    /// tracked centroids derives from it.
     pub seed: u64,
     /// Consecutive steps below the convergence threshold.
     below_count: usize,
@@ -255,4 +239,91 @@ pub struct PreAlignLoop<R = SimRobot> {
     progress_step: usize,
     /// The visual path plan, when planning.
     pub plan: Option<PlanState>,
+}
+
+/// The stepped simulation of the loop: the world and the controller, side by side (driving
+/// robots `R`: the kinematic [`SimRobot`] by default, or drivers of real or fake controllers,
+/// [`PreAlignLoop::with_robots`]).
+pub struct PreAlignLoop<R = SimRobot> {
+    /// The simulated world (truth: read by the renderer, the robots and the evaluation only).
+    pub world: PreAlignWorld<R>,
+    /// The controller.
+    pub ctl: PreAlignController,
+}
+
+impl PreAlignController {
+    /// A controller before teaching: its scenario, the camera model and pose it was given, its
+    /// arms' models; `seed` drives the simulated measurement noise.
+    pub fn new(
+        scenario: PreAlignScenario,
+        model_camera: Camera,
+        model_cam_from_base: Isometry3<f64>,
+        arms: Vec<ArmController>,
+        seed: u64,
+    ) -> Self {
+        Self {
+            scenario,
+            model_camera,
+            model_cam_from_base,
+            arms,
+            step_count: 0,
+            seed,
+            below_count: 0,
+            progress_step: 0,
+            plan: None,
+        }
+    }
+
+    /// Forget the run so far (stops, convergence count, plan), keeping what was taught: before
+    /// the trackers are started again on other robots.
+    pub fn restart(&mut self) {
+        self.step_count = 0;
+        self.below_count = 0;
+        self.progress_step = 0;
+        self.plan = None;
+        for a in &mut self.arms {
+            a.stopped = None;
+            a.stop_cause = None;
+        }
+    }
+}
+
+impl<R: SteppedRobot> PreAlignLoop<R> {
+    /// Steps done.
+    pub fn step_count(&self) -> usize {
+        self.ctl.step_count
+    }
+
+    /// True when the controller converged.
+    pub fn converged(&self) -> bool {
+        self.ctl.converged()
+    }
+
+    /// Current joint positions of every arm.
+    pub fn joint_positions(&self) -> Result<Vec<DVector<f64>>> {
+        self.world.joint_positions()
+    }
+
+    /// The frame the next [`step`](Self::step) processes: rendered at the current joints, `None`
+    /// for step 0 (its features come from the tracker initialisation).
+    pub fn next_frame(&mut self) -> Result<Option<Frame>> {
+        let obs = self.world.observe(self.ctl.step_count as u64)?;
+        Ok(obs.frames.into_iter().next())
+    }
+
+    /// One control period on a given frame (rendered by [`next_frame`](Self::next_frame) or
+    /// replayed from a recording): the controller tracks and commands at the world's joint
+    /// positions, the world executes the commands. `None` keeps the current features.
+    pub fn step_on_frame(&mut self, frame: Option<&Frame>) -> Result<StepRecord> {
+        let qs = self.world.joint_positions()?;
+        let (commands, record) = self.ctl.step_frame(frame, &qs)?;
+        self.world.apply(&commands)?;
+        Ok(record)
+    }
+
+    /// One control period: render the frame at the current joints, track, command, integrate.
+    pub fn step(&mut self) -> Result<StepRecord> {
+        let frame = self.next_frame()?;
+        self.step_on_frame(frame.as_ref())
+    }
 }

@@ -63,14 +63,19 @@ impl RunRecorder {
     /// Continue `rec` (camera 0 = the loop's fixed camera) with a pre-alignment loop: the
     /// camera calibration and the taught frame at t = 0.
     pub fn start<R>(mut rec: Recorder, lp: &PreAlignLoop<R>, taught_frame: &Frame) -> Result<Self> {
-        rec.camera_info(0, &lp.camera, 0)?;
+        rec.camera_info(0, &lp.world.camera, 0)?;
         let mut taught = taught_frame.clone();
         taught.stamp_ns = 0;
         rec.writer()
             .write_frame(TAUGHT_TOPIC, &taught, FrameCompression::Raw)?;
         Ok(Self {
             rec,
-            sides: lp.arms.iter().map(|a| a.side.name().to_string()).collect(),
+            sides: lp
+                .ctl
+                .arms
+                .iter()
+                .map(|a| a.side.name().to_string())
+                .collect(),
         })
     }
 

@@ -49,7 +49,12 @@ pub fn replay(path: &Path, progress: bool) -> Result<ReplayReport> {
     }
     let mut lp = PreAlignLoop::new(run.scenario.clone(), run.seed)
         .with_context(|| format!("{}: rebuilding the recorded loop", path.display()))?;
-    let sides: Vec<String> = lp.arms.iter().map(|a| a.side.name().to_string()).collect();
+    let sides: Vec<String> = lp
+        .ctl
+        .arms
+        .iter()
+        .map(|a| a.side.name().to_string())
+        .collect();
     // Recorded commands per arm, in step order.
     let mut recorded: Vec<Vec<Vec<f64>>> = vec![Vec::new(); sides.len()];
     let topics: Vec<String> = sides.iter().map(|s| command_topic(s)).collect();
@@ -86,7 +91,7 @@ pub fn replay(path: &Path, progress: bool) -> Result<ReplayReport> {
     {
         let mut taught = McapFrames::new(&file, Some(TAUGHT_TOPIC))?;
         if let Some(t) = vservo_datasets::FrameSource::next_frame(&mut taught)? {
-            setup_same &= t.image == lp.taught_frame()?.image;
+            setup_same &= t.image == lp.world.taught_frame()?.image;
         }
     }
     let mut frames = McapFrames::new(&file, Some(&run.image_topic))?;
@@ -113,7 +118,7 @@ pub fn replay(path: &Path, progress: bool) -> Result<ReplayReport> {
             break;
         };
         let rec = if step == 0 {
-            let first = lp.render_at(&lp.joint_positions()?, 0)?;
+            let first = lp.world.render_at(&lp.joint_positions()?, 0)?;
             setup_same &= first.image == frame.image;
             lp.step_on_frame(None)?
         } else {

@@ -8,49 +8,10 @@ use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::{DMatrix, DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use vservo_calib::ImagePoint;
 use vservo_control::ik::{solve_ik, IkOptions};
-use vservo_control::{
-    look_at, rpy_isometry, sda5f, DualArmPlan, SerialChain, SimRobot, SteppedRobot,
-};
-use vservo_datasets::{
-    marker_layout_m, marker_plate, FramePoses, Material, Primitive, Scene, Shape,
-};
+use vservo_control::{look_at, rpy_isometry, sda5f, SerialChain, SimRobot, SteppedRobot};
+use vservo_datasets::{marker_layout_m, marker_plate, Material, Primitive, Scene, Shape};
 use vservo_vision::BlobTracker;
-
-/// Frame poses of the scene for the given joint positions.
-pub(super) fn frame_poses<R: SteppedRobot>(
-    arms: &[ArmLoop<R>],
-    qs: &[DVector<f64>],
-) -> Result<FramePoses> {
-    let mut poses = FramePoses::new();
-    for (arm, q) in arms.iter().zip(qs) {
-        let chain = arm.robot.chain();
-        let base_from_tool = chain.forward(q)?;
-        poses.insert(arm.plate_frame(), base_from_tool * arm.tool_from_plate);
-        // Held objects (scenario `held_objects`) attach to `<side>_tool`.
-        poses.insert(format!("{}_tool", arm.side.name()), base_from_tool);
-        // The arm's links, drawn as grey cylinders between successive joint origins.
-        let links = chain.link_poses(q)?;
-        for (k, pair) in links.windows(2).enumerate() {
-            poses.insert(
-                format!("{}_link{k}", arm.side.name()),
-                segment_pose(&pair[0].translation.vector, &pair[1].translation.vector),
-            );
-        }
-    }
-    Ok(poses)
-}
-
-/// A frame at the midpoint of a segment with z along it (for drawing a link as a cylinder).
-pub(super) fn segment_pose(a: &Vector3<f64>, b: &Vector3<f64>) -> Isometry3<f64> {
-    let d = b - a;
-    let rot = UnitQuaternion::rotation_between(&Vector3::z(), &d).unwrap_or_else(|| {
-        // d is anti-parallel to z (or zero): a half turn about x.
-        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
-    });
-    Isometry3::from_parts(Translation3::from(0.5 * (a + b)), rot)
-}
 
 /// The plate mount: centre `plate_lift_toward_camera_m` from the tool origin towards the camera
 /// centre, then shifted by `plate_shift_base_m` (base axes), and normal (+z) pointing at the
@@ -267,6 +228,8 @@ impl PreAlignLoop<SimRobot> {
             is_marker: false,
         });
         let mut arms = Vec::new();
+        let mut ctl_arms = Vec::new();
+        let mut robots = Vec::new();
         for spec in &scenario.arms {
             let chain = arm_chain(spec.side, scenario.torso_rad);
             let taught = spec.taught_base_from_tool();
@@ -297,14 +260,14 @@ impl PreAlignLoop<SimRobot> {
                 });
             }
             // The start configuration is set below, once every arm is known.
-            let robot = SimRobot::new(chain, taught_q.clone())?;
             let tracker = BlobTracker::new(scenario.blobs.clone())?;
             let markers_plate_m = marker_layout_m(scenario.markers.half_side_m);
-            arms.push(ArmLoop {
+            // The controller's models are the nominal ones; the world's the true ones (equal
+            // in this scenario: no kinematic or mounting error is simulated).
+            ctl_arms.push(ArmController {
                 side: spec.side,
-                robot,
-                taught_q,
-                taught_base_from_tool: taught,
+                chain: chain.clone(),
+                taught_q: taught_q.clone(),
                 tool_from_plate,
                 markers_plate_m,
                 desired_px: Vec::new(),
@@ -315,10 +278,18 @@ impl PreAlignLoop<SimRobot> {
                 stop_cause: None,
                 last_qdot: DVector::zeros(7),
             });
+            robots.push(SimRobot::new(chain, taught_q.clone())?);
+            arms.push(ArmTruth {
+                side: spec.side,
+                taught_q,
+                taught_base_from_tool: taught,
+                tool_from_plate,
+                markers_plate_m,
+            });
         }
         // The link cylinders need lengths: set them from the zero pose (link lengths are constant).
-        for arm in &arms {
-            let links = arm.robot.chain().link_poses(&arm.taught_q)?;
+        for (arm, robot) in arms.iter().zip(&robots) {
+            let links = robot.chain().link_poses(&arm.taught_q)?;
             for (k, pair) in links.windows(2).enumerate() {
                 let len = (pair[1].translation.vector - pair[0].translation.vector).norm();
                 let name = format!("{}_link{k}", arm.side.name());
@@ -346,32 +317,32 @@ impl PreAlignLoop<SimRobot> {
             }
             None => (camera.clone(), cam_from_base),
         };
-        let mut lp = Self {
+        let ctl = PreAlignController::new(
+            scenario.clone(),
+            model_camera,
+            model_cam_from_base,
+            ctl_arms,
+            seed,
+        );
+        let mut world = PreAlignWorld {
             scenario,
             camera,
             cam_from_base,
-            model_camera,
-            model_cam_from_base,
             scene,
             arms,
-            step_count: 0,
+            robots,
             seed,
-            below_count: 0,
-            progress_step: 0,
-            plan: None,
         };
-        let starts = match lp.scenario.start.relative_error.clone() {
-            None => lp.random_offset_starts(&mut rng)?,
-            Some(spec) => lp.relative_error_starts(&spec, &mut rng)?,
+        let starts = match world.scenario.start.relative_error.clone() {
+            None => world.random_offset_starts(&mut rng)?,
+            Some(spec) => world.relative_error_starts(&spec, &mut rng)?,
         };
-        for (arm, q0) in lp.arms.iter_mut().zip(starts) {
-            arm.robot = SimRobot::new(arm.robot.chain().clone(), q0)?;
+        for (robot, q0) in world.robots.iter_mut().zip(starts) {
+            *robot = SimRobot::new(robot.chain().clone(), q0)?;
         }
-        lp.init_desired_features()?;
-        lp.init_trackers()?;
-        if lp.scenario.control.planning.enabled && lp.arms.iter().all(|a| a.stopped.is_none()) {
-            lp.plan = Some(lp.make_plan()?);
-        }
+        let mut lp = Self { world, ctl };
+        lp.teach()?;
+        lp.start_trackers()?;
         Ok(lp)
     }
 }
@@ -381,84 +352,81 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
     /// drivers of real or fake controllers) instead of its robots: the trackers (and the plan)
     /// are initialised again at the new robots' joint positions.
     pub fn with_robots<S: SteppedRobot>(self, robots: Vec<S>) -> Result<PreAlignLoop<S>> {
-        if robots.len() != self.arms.len() {
-            bail!("{} robots for {} arms", robots.len(), self.arms.len());
+        if robots.len() != self.world.robots.len() {
+            bail!(
+                "{} robots for {} arms",
+                robots.len(),
+                self.world.robots.len()
+            );
         }
-        if self.step_count != 0 {
+        if self.ctl.step_count != 0 {
             bail!("robots can only be swapped before the first step");
         }
-        let mut arms = Vec::new();
-        for (a, robot) in self.arms.into_iter().zip(robots) {
-            if robot.dof() != a.robot.dof() {
+        for ((old, new), arm) in self.world.robots.iter().zip(&robots).zip(&self.world.arms) {
+            if new.dof() != old.dof() {
                 bail!(
                     "the {} arm has {} joints, its robot {}",
-                    a.side.name(),
-                    a.robot.dof(),
-                    robot.dof()
+                    arm.side.name(),
+                    old.dof(),
+                    new.dof()
                 );
             }
-            arms.push(ArmLoop {
-                side: a.side,
-                robot,
-                taught_q: a.taught_q,
-                taught_base_from_tool: a.taught_base_from_tool,
-                tool_from_plate: a.tool_from_plate,
-                markers_plate_m: a.markers_plate_m,
-                desired_px: a.desired_px,
-                desired_depth_m: a.desired_depth_m,
-                tracker: a.tracker,
-                current_px: a.current_px,
-                stopped: None,
-                stop_cause: None,
-                last_qdot: a.last_qdot,
-            });
         }
-        let mut lp = PreAlignLoop {
-            scenario: self.scenario,
-            camera: self.camera,
-            cam_from_base: self.cam_from_base,
-            model_camera: self.model_camera,
-            model_cam_from_base: self.model_cam_from_base,
-            scene: self.scene,
-            arms,
-            step_count: 0,
-            seed: self.seed,
-            below_count: 0,
-            progress_step: 0,
-            plan: None,
+        let w = self.world;
+        let world = PreAlignWorld {
+            scenario: w.scenario,
+            camera: w.camera,
+            cam_from_base: w.cam_from_base,
+            scene: w.scene,
+            arms: w.arms,
+            robots,
+            seed: w.seed,
         };
-        lp.init_trackers()?;
-        if lp.scenario.control.planning.enabled && lp.arms.iter().all(|a| a.stopped.is_none()) {
-            lp.plan = Some(lp.make_plan()?);
-        }
+        let mut ctl = self.ctl;
+        ctl.restart();
+        let mut lp = PreAlignLoop { world, ctl };
+        lp.start_trackers()?;
         Ok(lp)
     }
 
+    /// Teach the controller: the frame at the taught poses and the operator's seeds there.
+    fn teach(&mut self) -> Result<()> {
+        let frame = self.world.taught_frame()?;
+        let (taught, _) = self.world.seeds()?;
+        self.ctl.teach(&frame, &taught)
+    }
+
+    /// Start the controller's trackers on the first frame (frame 0 at the current joints) from
+    /// the operator's seeds there.
+    fn start_trackers(&mut self) -> Result<()> {
+        let qs = self.world.joint_positions()?;
+        let frame = self.world.render_at(&qs, 0)?;
+        let (_, now) = self.world.seeds()?;
+        self.ctl.init_trackers(&frame, &qs, &now)
+    }
+}
+
+impl<R: SteppedRobot> PreAlignWorld<R> {
     /// Start configurations: a random offset of each taught tool pose, reached by IK from the
     /// taught joints.
     pub(super) fn random_offset_starts(&self, rng: &mut ChaCha8Rng) -> Result<Vec<DVector<f64>>> {
         let st = &self.scenario.start;
         let mut out = Vec::new();
-        for arm in &self.arms {
+        for (arm, robot) in self.arms.iter().zip(&self.robots) {
             let (dt, dr) = random_offset(rng, st.position_offset_mm, st.orientation_offset_deg);
             let taught = arm.taught_base_from_tool;
             let start = Isometry3::from_parts(
                 Translation3::from(taught.translation.vector + dt),
                 dr * taught.rotation,
             );
-            let q0 = solve_ik(
-                arm.robot.chain(),
-                &start,
-                &arm.taught_q,
-                &IkOptions::default(),
-            )
-            .with_context(|| {
-                format!(
-                    "start pose of the {} arm (seed {})",
-                    arm.side.name(),
-                    self.seed
-                )
-            })?;
+            let q0 = solve_ik(robot.chain(), &start, &arm.taught_q, &IkOptions::default())
+                .with_context(|| {
+                    format!(
+                        "start pose of the {} arm (seed {})",
+                        arm.side.name(),
+                        self.seed
+                    )
+                })?;
             out.push(q0);
         }
         Ok(out)
@@ -473,15 +441,10 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
 
     /// True when every marker of `arm` at joints `q` projects inside the image with `margin_px`
     /// and its plate faces the camera (normal within 75 deg of the viewing ray).
-    pub fn markers_visible(
-        &self,
-        arm: &ArmLoop<R>,
-        q: &DVector<f64>,
-        margin_px: f64,
-    ) -> Result<bool> {
+    pub fn markers_visible(&self, i: usize, q: &DVector<f64>, margin_px: f64) -> Result<bool> {
         let cam_from_plate =
-            self.cam_from_base * arm.robot.chain().forward(q)? * arm.tool_from_plate;
-        for p in arm.markers_cam(q, &self.cam_from_base)? {
+            self.cam_from_base * self.robots[i].chain().forward(q)? * self.arms[i].tool_from_plate;
+        for p in self.markers_cam(i, q)? {
             let Some(pr) = self.camera.project(&p) else {
                 return Ok(false);
             };
@@ -571,7 +534,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                     // limits on the taught branch) the plain IK solution: the same start poses
                     // as without the continuation, only the IK branch can differ.
                     let q_start = start_configuration(
-                        arm.robot.chain(),
+                        self.robots[i].chain(),
                         &arm.taught_base_from_tool,
                         &arm.taught_q,
                         &target,
@@ -586,7 +549,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                             );
                             ok = false;
                         }
-                        Ok((q, _)) if self.markers_visible(arm, &q, 10.0)? => qs[i] = q,
+                        Ok((q, _)) if self.markers_visible(i, &q, 10.0)? => qs[i] = q,
                         Ok(_) => {
                             why = format!(
                                 "split {f}: a marker of the {} arm is not visible at the start",
@@ -637,48 +600,5 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
             "start pose from the relative error (seed {}): {why} (after {attempts} draws)",
             self.seed
         )
-    }
-
-    /// The visual path plan from the measured initial features (depths from the model) to the
-    /// measured desired ones (section 3; right arm planned, left derived through Eq. 3).
-    pub(super) fn make_plan(&self) -> Result<PlanState> {
-        let (ri, li) = (self.side_index(Side::Right)?, self.side_index(Side::Left)?);
-        let qs = self.joint_positions()?;
-        let cam_from_plate = |i: usize, q: &DVector<f64>| -> Result<Isometry3<f64>> {
-            Ok(self.model_cam_from_base
-                * self.arms[i].robot.chain().forward(q)?
-                * self.arms[i].tool_from_plate)
-        };
-        let plan = DualArmPlan::new(
-            &self.model_camera.k_matrix(),
-            &cam_from_plate(ri, &qs[ri])?,
-            &cam_from_plate(ri, &self.arms[ri].taught_q)?,
-            &cam_from_plate(li, &qs[li])?,
-            &cam_from_plate(li, &self.arms[li].taught_q)?,
-        )?;
-        let points = |i: usize| -> Result<Vec<(ImagePoint, f64)>> {
-            let arm = &self.arms[i];
-            let depths = arm.markers_cam(&qs[i], &self.model_cam_from_base)?;
-            arm.current_px
-                .iter()
-                .zip(depths)
-                .map(|(c, d)| {
-                    c.map(|c| (c, d.z))
-                        .ok_or_else(|| anyhow!("marker lost before planning"))
-                })
-                .collect()
-        };
-        let mut waypoints = plan.waypoints(
-            &self.model_camera,
-            &points(ri)?,
-            &points(li)?,
-            self.scenario.control.planning.waypoints,
-        )?;
-        waypoints.replace_final(&self.arms[ri].desired_px, &self.arms[li].desired_px)?;
-        Ok(PlanState {
-            waypoints,
-            index: 1,
-            switches: Vec::new(),
-        })
     }
 }

@@ -1,17 +1,22 @@
-//! One control period of the pre-alignment loop: tracking, measurement noise, the waypoint
-//! switch, the IBVS command with joint-limit saturation, stall detection, convergence.
+//! The pre-alignment controller: teaching (desired features measured in the frame at the
+//! taught pose), tracker set-up from the operator's seeds, the visual path plan, and one
+//! control period (tracking, the simulated measurement noise, the waypoint switch, the IBVS
+//! command with joint-limit saturation, stall detection, convergence). It reads frames and
+//! joint positions only: every model here is the controller's own.
 
 #[allow(unused_imports)]
 use super::*;
+use crate::runtime::seam::{Controller, Observation};
 use crate::tasks::pre_align::scenario::{DepthSource, Side};
 use anyhow::{anyhow, bail, Result};
-use nalgebra::{DMatrix, DVector, Vector3};
+use nalgebra::{DVector, Vector3};
 use rand::Rng;
 use vservo_calib::{Camera, ImagePoint};
-use vservo_control::{eye_to_hand_point_jacobian, SerialChain, SteppedRobot};
+use vservo_control::DualArmPlan;
+use vservo_control::{eye_to_hand_point_task, ibvs_step_saturated, PointFeature};
 use vservo_vision::{BlobTracker, Frame, FrameImage, Tracked};
 
-impl<R: SteppedRobot> PreAlignLoop<R> {
+impl PreAlignController {
     /// The features arm `i` servoes to now: its current waypoint, or its desired features.
     pub fn target_px(&self, i: usize) -> Vec<ImagePoint> {
         let arm = &self.arms[i];
@@ -31,30 +36,9 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
             .is_none_or(|p| p.index + 1 >= p.waypoints.len())
     }
 
-    /// Pixels of an arm's markers at `q`, used only as tracker seeds. They come from the true
-    /// camera, not the controller's model: they stand for the operator's clicks (or a detector)
-    /// that start a tracker; with calibration errors the model's prediction can be 25 px off,
-    /// more than the spacing of the markers.
-    pub(super) fn predicted_px(
-        &self,
-        arm: &ArmLoop<R>,
-        q: &DVector<f64>,
-    ) -> Result<Vec<ImagePoint>> {
-        arm.markers_cam(q, &self.cam_from_base)?
-            .iter()
-            .map(|p| {
-                self.camera.project(p).map(|pr| pr.pixel).ok_or_else(|| {
-                    anyhow!(
-                        "a marker of the {} arm is behind the camera",
-                        arm.side.name()
-                    )
-                })
-            })
-            .collect()
-    }
-
-    pub(super) fn init_desired_features(&mut self) -> Result<()> {
-        let frame = self.taught_frame()?;
+    /// Teach: measure the desired features s* in `frame`, the frame at the taught pose, from
+    /// the operator's `seeds` (one set per arm); depths from the models at the taught joints.
+    pub fn teach(&mut self, frame: &Frame, seeds: &[Vec<ImagePoint>]) -> Result<()> {
         if let (Ok(dir), FrameImage::Rgb(img)) =
             (std::env::var("VSERVO_DEBUG_TAUGHT"), &frame.image)
         {
@@ -62,14 +46,13 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         }
         for i in 0..self.arms.len() {
             let arm = &self.arms[i];
-            let seeds = self.predicted_px(arm, &arm.taught_q)?;
             let depths: Vec<f64> = arm
                 .markers_cam(&arm.taught_q, &self.model_cam_from_base)?
                 .iter()
                 .map(|p| p.z)
                 .collect();
             let mut t = BlobTracker::new(self.scenario.blobs.clone())?;
-            let found = t.init_from_seeds(&frame, &seeds)?;
+            let found = t.init_from_seeds(frame, &seeds[i])?;
             let mut desired = Vec::new();
             for (k, m) in found.iter().enumerate() {
                 match m {
@@ -84,15 +67,23 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         Ok(())
     }
 
-    pub(super) fn init_trackers(&mut self) -> Result<()> {
-        let qs = self.joint_positions()?;
-        let frame = self.render_at(&qs, 0)?;
+    /// Start the trackers on `frame` (the first frame, at joints `qs`) from the operator's
+    /// `seeds`, then the plan when the scenario plans and every marker was found.
+    pub fn init_trackers(
+        &mut self,
+        frame: &Frame,
+        qs: &[DVector<f64>],
+        seeds: &[Vec<ImagePoint>],
+    ) -> Result<()> {
         for (i, q) in qs.iter().enumerate() {
-            let seeds = self.predicted_px(&self.arms[i], q)?;
             self.prepare_tracker(i, q)?;
             let arm = &mut self.arms[i];
-            let found = arm.tracker.init_from_seeds(&frame, &seeds)?;
+            let found = arm.tracker.init_from_seeds(frame, &seeds[i])?;
             arm.take_measurements(&found, "not found in the first frame");
+        }
+        self.plan = None;
+        if self.scenario.control.planning.enabled && self.arms.iter().all(|a| a.stopped.is_none()) {
+            self.plan = Some(self.make_plan(qs)?);
         }
         Ok(())
     }
@@ -130,26 +121,14 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         self.below_count >= self.scenario.control.converged_steps.max(1)
     }
 
-    /// One control period: render the frame at the current joints, track, command, integrate.
-    pub fn step(&mut self) -> Result<StepRecord> {
-        let frame = self.next_frame()?;
-        self.step_on_frame(frame.as_ref())
-    }
-
-    /// The frame the next [`step`](Self::step) processes: rendered at the current joints, `None`
-    /// for step 0 (its features come from the tracker initialisation).
-    pub fn next_frame(&self) -> Result<Option<Frame>> {
-        if self.step_count == 0 {
-            return Ok(None);
-        }
-        let qs = self.joint_positions()?;
-        Ok(Some(self.render_at(&qs, self.step_count as u64)?))
-    }
-
-    /// One control period on a given frame (rendered by [`next_frame`](Self::next_frame) or
-    /// replayed from a recording): track, command, integrate. `None` keeps the current features.
-    pub fn step_on_frame(&mut self, frame: Option<&Frame>) -> Result<StepRecord> {
-        let qs = self.joint_positions()?;
+    /// One control period on `frame` (rendered, replayed from a recording, or live) at joint
+    /// positions `qs`: track, command. `None` keeps the current features. Returns the command
+    /// of every arm (zero: stop) and the step's record.
+    pub fn step_frame(
+        &mut self,
+        frame: Option<&Frame>,
+        qs: &[DVector<f64>],
+    ) -> Result<(Vec<DVector<f64>>, StepRecord)> {
         let t_s = self.step_count as f64 * self.scenario.control.dt_s;
         if let Some(frame) = frame {
             let min_tracked = self.scenario.control.min_tracked_markers;
@@ -183,17 +162,13 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
             }
         }
         let mut records = Vec::new();
+        let mut commands = Vec::new();
         for (i, q) in qs.iter().enumerate() {
             let qdot = self.arm_command(i, q)?;
             let target = self.target_px(i);
             let arm = &mut self.arms[i];
-            if qdot.iter().all(|v| *v == 0.0) {
-                arm.robot.stop()?;
-            } else {
-                arm.robot.command_joint_velocities(&qdot)?;
-            }
             arm.last_qdot = qdot.clone();
-            let chain = arm.robot.chain();
+            let chain = &arm.chain;
             let margin = (0..chain.dof())
                 .map(|j| (q[j] - chain.joints[j].lower_rad).min(chain.joints[j].upper_rad - q[j]))
                 .fold(f64::INFINITY, f64::min);
@@ -215,24 +190,23 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
                 limit_margin_rad: margin,
                 target_max_error_px: arm.max_error_to_px(&target),
                 target_px: target.iter().flat_map(|p| [p.u_px, p.v_px]).collect(),
-                border_margin_px: border_margin(&self.camera, &arm.current_px),
+                border_margin_px: border_margin(&self.model_camera, &arm.current_px),
             });
+            commands.push(qdot);
         }
-        self.check_stall(&qs)?;
+        self.check_stall(qs)?;
         if self.all_below_threshold() {
             self.below_count += 1;
         } else {
             self.below_count = 0;
         }
-        for arm in &mut self.arms {
-            arm.robot.advance(self.scenario.control.dt_s)?;
-        }
         self.step_count += 1;
-        Ok(StepRecord {
+        let record = StepRecord {
             t_s,
             arms: records,
             waypoint: self.plan.as_ref().map(|p| p.index),
-        })
+        };
+        Ok((commands, record))
     }
 
     /// The controller's prediction of arm `i`'s marker images at joints `q` (model camera and
@@ -245,8 +219,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         q: &DVector<f64>,
     ) -> Result<Vec<(Option<ImagePoint>, f64, f64)>> {
         let arm = &self.arms[i];
-        let cam_from_plate =
-            self.model_cam_from_base * arm.robot.chain().forward(q)? * arm.tool_from_plate;
+        let cam_from_plate = self.model_cam_from_base * arm.chain.forward(q)? * arm.tool_from_plate;
         let normal = cam_from_plate.rotation * Vector3::z();
         let r = self.scenario.markers.radius_m;
         let cam = &self.model_camera;
@@ -344,7 +317,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         }
         let mut at_limit = None;
         for (arm, q) in self.arms.iter().zip(qs) {
-            let chain = arm.robot.chain();
+            let chain = &arm.chain;
             if let Some(j) = (0..chain.dof()).find(|&j| {
                 (q[j] - chain.joints[j].lower_rad).min(chain.joints[j].upper_rad - q[j])
                     < STALL_LIMIT_MARGIN_RAD
@@ -382,7 +355,7 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
     /// the task Jacobian of Eq. 23; zero when the arm is stopped or converged.
     pub(super) fn arm_command(&self, i: usize, q: &DVector<f64>) -> Result<DVector<f64>> {
         let arm = &self.arms[i];
-        let n = arm.robot.dof();
+        let n = arm.chain.dof();
         if arm.stopped.is_some() || self.converged() {
             return Ok(DVector::zeros(n));
         }
@@ -411,33 +384,34 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         let depths: Vec<f64> = visible.iter().map(|&k| all_depths[k]).collect();
         let all_targets = self.target_px(i);
         let target: Vec<ImagePoint> = visible.iter().map(|&k| all_targets[k]).collect();
-        let chain = arm.robot.chain();
-        let points: Vec<(ImagePoint, f64)> = current.iter().copied().zip(depths).collect();
-        let js = eye_to_hand_point_jacobian(
+        let chain = &arm.chain;
+        // The point task of Eq. 22-24 (e = s - s*, J_s), then Eq. 26 / 28 with the posture term,
+        // with joint-limit saturation when the scenario asks for it.
+        let features: Vec<PointFeature> = current
+            .iter()
+            .zip(&target)
+            .zip(&depths)
+            .map(|((&s, &s_star), &depth_m)| PointFeature { s, s_star, depth_m })
+            .collect();
+        let task = eye_to_hand_point_task(
             &self.model_camera,
             &self.model_cam_from_base,
             &chain.jacobian(q)?,
             &chain.forward(q)?,
-            &points,
+            &features,
         )?;
-        let e = DVector::from_iterator(
-            2 * current.len(),
-            current
-                .iter()
-                .zip(&target)
-                .flat_map(|(c, d)| [c.u_px - d.u_px, c.v_px - d.v_px]),
-        );
-        let js = DMatrix::from(js);
+        let (js, e) = (task.jacobian, task.error_px);
         let qdot = if self.scenario.control.saturate_joint_limits {
-            saturated_command(
+            ibvs_step_saturated(
                 &js,
                 &e,
                 q,
                 chain,
                 &self.scenario.law,
-                &arm.taught_q,
+                Some(&arm.taught_q),
                 self.scenario.control.dt_s,
             )?
+            .qdot_rad_s
         } else {
             vservo_control::law::ibvs_step_with_posture(
                 &js,
@@ -454,47 +428,54 @@ impl<R: SteppedRobot> PreAlignLoop<R> {
         }
         Ok(qdot)
     }
-}
 
-/// The IBVS command (Eq. 26 / 28 with the posture term) with joint-limit saturation: while the
-/// command would carry a joint past its limit within one period `dt_s`, that joint is taken out
-/// of the task (its column of `js` zeroed) and the command recomputed, so the remaining joints
-/// carry the task; a saturated joint then moves only by its null-space terms (the joint-limit
-/// gradient and the posture term, both pointing away from the limit), and never further into
-/// the limit. Without joints at their limits this is the plain law.
-pub fn saturated_command(
-    js: &DMatrix<f64>,
-    e: &DVector<f64>,
-    q: &DVector<f64>,
-    chain: &SerialChain,
-    law: &vservo_control::IbvsOptions,
-    posture: &DVector<f64>,
-    dt_s: f64,
-) -> Result<DVector<f64>> {
-    let n = chain.dof();
-    let mut saturated = vec![false; n];
-    let mut j = js.clone();
-    loop {
-        let mut qdot =
-            vservo_control::law::ibvs_step_with_posture(&j, e, q, chain, law, Some(posture))?
-                .qdot_rad_s;
-        let past = |k: usize, v: f64| {
-            let next = q[k] + v * dt_s;
-            (v > 0.0 && next > chain.joints[k].upper_rad)
-                || (v < 0.0 && next < chain.joints[k].lower_rad)
+    pub(super) fn side_index(&self, side: Side) -> Result<usize> {
+        self.arms
+            .iter()
+            .position(|a| a.side == side)
+            .ok_or_else(|| anyhow!("the scenario has no {} arm", side.name()))
+    }
+
+    /// The visual path plan from the measured initial features (depths from the model) to the
+    /// measured desired ones (section 3; right arm planned, left derived through Eq. 3).
+    pub(super) fn make_plan(&self, qs: &[DVector<f64>]) -> Result<PlanState> {
+        let (ri, li) = (self.side_index(Side::Right)?, self.side_index(Side::Left)?);
+        let cam_from_plate = |i: usize, q: &DVector<f64>| -> Result<Isometry3<f64>> {
+            Ok(self.model_cam_from_base
+                * self.arms[i].chain.forward(q)?
+                * self.arms[i].tool_from_plate)
         };
-        for k in (0..n).filter(|&k| saturated[k]) {
-            if past(k, qdot[k]) {
-                qdot[k] = 0.0;
-            }
-        }
-        match (0..n).find(|&k| !saturated[k] && past(k, qdot[k])) {
-            Some(k) => {
-                saturated[k] = true;
-                j.column_mut(k).fill(0.0);
-            }
-            None => return Ok(qdot),
-        }
+        let plan = DualArmPlan::new(
+            &self.model_camera.k_matrix(),
+            &cam_from_plate(ri, &qs[ri])?,
+            &cam_from_plate(ri, &self.arms[ri].taught_q)?,
+            &cam_from_plate(li, &qs[li])?,
+            &cam_from_plate(li, &self.arms[li].taught_q)?,
+        )?;
+        let points = |i: usize| -> Result<Vec<(ImagePoint, f64)>> {
+            let arm = &self.arms[i];
+            let depths = arm.markers_cam(&qs[i], &self.model_cam_from_base)?;
+            arm.current_px
+                .iter()
+                .zip(depths)
+                .map(|(c, d)| {
+                    c.map(|c| (c, d.z))
+                        .ok_or_else(|| anyhow!("marker lost before planning"))
+                })
+                .collect()
+        };
+        let mut waypoints = plan.waypoints(
+            &self.model_camera,
+            &points(ri)?,
+            &points(li)?,
+            self.scenario.control.planning.waypoints,
+        )?;
+        waypoints.replace_final(&self.arms[ri].desired_px, &self.arms[li].desired_px)?;
+        Ok(PlanState {
+            waypoints,
+            index: 1,
+            switches: Vec::new(),
+        })
     }
 }
 
@@ -511,4 +492,17 @@ pub fn border_margin(camera: &Camera, points: &[Option<ImagePoint>]) -> f64 {
                 .min(h - 0.5 - p.v_px)
         })
         .fold(f64::INFINITY, f64::min)
+}
+
+impl Controller for PreAlignController {
+    type Record = StepRecord;
+    fn step(&mut self, obs: &Observation) -> Result<(Vec<DVector<f64>>, StepRecord)> {
+        self.step_frame(obs.frames.first(), &obs.joints_rad)
+    }
+    fn steps_done(&self) -> usize {
+        self.step_count
+    }
+    fn finished(&self) -> bool {
+        self.converged() || self.arms.iter().all(|a| a.stopped.is_some())
+    }
 }
