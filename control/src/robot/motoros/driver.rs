@@ -2,7 +2,7 @@
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -14,6 +14,7 @@ use crate::error::{check_positive, ControlError, Result};
 use crate::kinematics::SerialChain;
 use crate::robot::safety::SafetyConfig;
 use crate::robot::stream::{Integration, VelocityStream};
+use crate::robot::wait::{lock, AdvanceWait};
 use crate::robot::{Robot, SteppedRobot};
 
 /// Settings of a [`MotorosDriver`].
@@ -97,10 +98,6 @@ struct Shared {
 }
 
 type Inner = Arc<(Mutex<Shared>, Condvar)>;
-
-fn lock(inner: &Inner) -> MutexGuard<'_, Shared> {
-    inner.0.lock().unwrap_or_else(|p| p.into_inner())
-}
 
 fn io(what: &str, e: std::io::Error) -> ControlError {
     ControlError::Io {
@@ -247,7 +244,7 @@ impl MotorosDriver {
         // wait for feedback of every group
         let deadline = Instant::now() + timeout;
         let q0: Vec<DVector<f64>> = {
-            let mut g = lock(&inner);
+            let mut g = lock(&inner.0);
             loop {
                 if let Some(all) = g.measured.iter().cloned().collect::<Option<Vec<_>>>() {
                     break all;
@@ -312,7 +309,7 @@ impl MotorosDriver {
             });
         }
         {
-            let mut g = lock(&inner);
+            let mut g = lock(&inner.0);
             for ((_, chain), q) in groups.iter().zip(&q0) {
                 g.streams.push(VelocityStream::new(
                     chain.clone(),
@@ -353,7 +350,7 @@ impl MotorosDriver {
 
     /// The counters.
     pub fn stats(&self) -> MotorosStats {
-        let g = lock(&self.inner);
+        let g = lock(&self.inner.0);
         let mut s = g.stats.clone();
         s.stopped = g.stopped.clone();
         s.safety_stop = g
@@ -384,7 +381,7 @@ impl MotorosDriver {
 impl Drop for MotorosDriver {
     fn drop(&mut self) {
         {
-            let mut g = lock(&self.inner);
+            let mut g = lock(&self.inner.0);
             g.quit = true;
             for s in &mut g.streams {
                 s.request_stop();
@@ -416,7 +413,7 @@ impl Robot for MotorosArm {
     }
 
     fn joint_positions(&self) -> Result<DVector<f64>> {
-        let g = lock(&self.driver.inner);
+        let g = lock(&self.driver.inner.0);
         self.driver.check(&g)?;
         g.measured[self.index]
             .clone()
@@ -435,7 +432,7 @@ impl Robot for MotorosArm {
         qdot_rad_s: &DVector<f64>,
         feature_age_s: f64,
     ) -> Result<()> {
-        let mut g = lock(&self.driver.inner);
+        let mut g = lock(&self.driver.inner.0);
         let link = self.driver.check(&g);
         let s = &mut g.streams[self.index];
         if let Err(e) = link {
@@ -446,7 +443,7 @@ impl Robot for MotorosArm {
     }
 
     fn stop(&mut self) -> Result<()> {
-        lock(&self.driver.inner).streams[self.index].request_stop();
+        lock(&self.driver.inner.0).streams[self.index].request_stop();
         Ok(())
     }
 }
@@ -457,43 +454,26 @@ impl SteppedRobot for MotorosArm {
     }
 
     fn link_report(&self) -> Option<String> {
-        let group = lock(&self.driver.inner).groups[self.index];
+        let group = lock(&self.driver.inner.0).groups[self.index];
         Some(format!("MotoROS group {group}: {:?}", self.driver.stats()))
     }
 
     /// Waits for `dt_s` of streamed time under the last request and, with `settle`, until every
     /// arm is at rest, the controller's queue is empty and a state message came after that.
     fn advance(&mut self, dt_s: f64) -> Result<()> {
-        if !(dt_s.is_finite() && dt_s >= 0.0) {
-            return Err(ControlError::InvalidInput {
-                what: "time step dt_s".into(),
-                problem: format!("{dt_s} must be finite and >= 0"),
-            });
-        }
         let cfg = &self.driver.config;
-        let deadline = Instant::now() + Duration::from_secs_f64(4.0 * dt_s + cfg.advance_timeout_s);
-        let inner = &self.driver.inner;
-        let mut g = lock(inner);
-        loop {
-            self.driver.check(&g)?;
+        let wait = AdvanceWait {
+            dt_s,
+            timeout_s: cfg.advance_timeout_s,
+            max_wait: Duration::from_millis(50),
+            what: "MotoROS (advance waited for the motion)",
+        };
+        wait.run(&self.driver.inner, |g| {
+            self.driver.check(g)?;
             let aged = g.streams[self.index].request_age_s() >= dt_s - 1e-9;
             let rested = !cfg.settle || (g.drained && g.status_since_drain >= 1);
-            if aged && rested {
-                return Ok(());
-            }
-            let now = Instant::now();
-            if now >= deadline {
-                return Err(ControlError::ControllerSilent {
-                    what: "MotoROS (advance waited for the motion)".into(),
-                    silent_s: 4.0 * dt_s + cfg.advance_timeout_s,
-                });
-            }
-            g = inner
-                .1
-                .wait_timeout(g, (deadline - now).min(Duration::from_millis(50)))
-                .map(|r| r.0)
-                .unwrap_or_else(|p| p.into_inner().0);
-        }
+            Ok(aged && rested)
+        })
     }
 }
 
@@ -527,13 +507,13 @@ fn send_point(
 /// `point_period_s` from every arm's velocity stream; resend on BUSY.
 fn stream_points(mut link: MotionLink, inner: Inner, config: MotorosConfig) {
     let stop_with = |reason: String| {
-        let mut g = lock(&inner);
+        let mut g = lock(&inner.0);
         if g.stopped.is_none() {
             g.stopped = Some(reason);
         }
         inner.1.notify_all();
     };
-    let group0 = lock(&inner).groups[0];
+    let group0 = lock(&inner.0).groups[0];
     let mut seq: i32 = 1;
     let mut t_point = 0.0f64;
     let mut quit_since: Option<Instant> = None;
@@ -554,7 +534,7 @@ fn stream_points(mut link: MotionLink, inner: Inner, config: MotorosConfig) {
             }
         };
         let blocks = {
-            let mut g = lock(&inner);
+            let mut g = lock(&inner.0);
             if count == 0 && g.last_sent_at_rest && !g.drained {
                 g.drained = true;
                 g.status_since_drain = 0;
@@ -612,7 +592,7 @@ fn stream_points(mut link: MotionLink, inner: Inner, config: MotorosConfig) {
             match send_point(&mut link, &config, seq, &blocks) {
                 Ok(r) if r.result == result::SUCCESS => break,
                 Ok(r) if r.result == result::BUSY => {
-                    lock(&inner).stats.busy += 1;
+                    lock(&inner.0).stats.busy += 1;
                     std::thread::sleep(sleep);
                 }
                 Ok(r) => {
@@ -631,7 +611,7 @@ fn stream_points(mut link: MotionLink, inner: Inner, config: MotorosConfig) {
         }
         seq += 1;
         t_point += config.point_period_s;
-        lock(&inner).stats.points_sent += 1;
+        lock(&inner.0).stats.points_sent += 1;
         inner.1.notify_all();
     }
 }
@@ -642,12 +622,12 @@ fn read_state(mut conn: TcpStream, inner: Inner, order: ByteOrder, dofs: Vec<usi
     let mut buf = [0u8; 4096];
     let _ = conn.set_read_timeout(Some(Duration::from_millis(50)));
     loop {
-        if lock(&inner).quit {
+        if lock(&inner.0).quit {
             return;
         }
         match conn.read(&mut buf) {
             Ok(0) => {
-                let mut g = lock(&inner);
+                let mut g = lock(&inner.0);
                 g.stopped.get_or_insert_with(|| "state port closed".into());
                 inner.1.notify_all();
                 return;
@@ -663,7 +643,7 @@ fn read_state(mut conn: TcpStream, inner: Inner, order: ByteOrder, dofs: Vec<usi
                 continue;
             }
             Err(e) => {
-                let mut g = lock(&inner);
+                let mut g = lock(&inner.0);
                 g.stopped.get_or_insert_with(|| format!("state port: {e}"));
                 inner.1.notify_all();
                 return;
@@ -674,13 +654,13 @@ fn read_state(mut conn: TcpStream, inner: Inner, order: ByteOrder, dofs: Vec<usi
                 Ok(Some(f)) => f,
                 Ok(None) => break,
                 Err(e) => {
-                    let mut g = lock(&inner);
+                    let mut g = lock(&inner.0);
                     g.stopped.get_or_insert_with(|| e.to_string());
                     inner.1.notify_all();
                     return;
                 }
             };
-            let mut g = lock(&inner);
+            let mut g = lock(&inner.0);
             let apply = |gs: &GroupState, g: &mut Shared| {
                 if gs.valid_fields & VALID_POSITION == 0 {
                     return;

@@ -23,7 +23,7 @@ use std::collections::VecDeque;
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -33,6 +33,7 @@ use serde::{Deserialize, Serialize};
 use super::message::*;
 use crate::error::{check_vector, ControlError, Result};
 use crate::kinematics::{Joint, SerialChain};
+use crate::robot::wait::lock;
 
 /// Behaviour of a [`FakeMotoros`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -96,10 +97,6 @@ struct State {
     groups: Vec<Group>,
     traj_mode: bool,
     report: FakeMotorosReport,
-}
-
-fn lock(s: &Mutex<State>) -> MutexGuard<'_, State> {
-    s.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// A fake MotoROS controller; see the module doc. Dropping it ends its threads.

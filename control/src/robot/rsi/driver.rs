@@ -1,7 +1,7 @@
 //! [`RsiDriver`]: the UDP server side of RSI, one channel (one controller / one arm) per driver.
 
 use std::net::{SocketAddr, UdpSocket};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -16,6 +16,7 @@ use crate::error::{check_positive, ControlError, Result};
 use crate::kinematics::SerialChain;
 use crate::robot::safety::SafetyConfig;
 use crate::robot::stream::{Integration, VelocityStream};
+use crate::robot::wait::{lock, AdvanceWait};
 use crate::robot::{Robot, SteppedRobot};
 
 /// Settings of an [`RsiDriver`].
@@ -134,10 +135,6 @@ struct Shared {
 
 type Inner = Arc<(Mutex<Shared>, Condvar)>;
 
-fn lock(inner: &Inner) -> MutexGuard<'_, Shared> {
-    inner.0.lock().unwrap_or_else(|p| p.into_inner())
-}
-
 /// The PC side of one RSI channel; see the [module doc](super).
 ///
 /// Binding starts a thread that answers every telegram. Dropping the driver ramps the robot to
@@ -214,7 +211,7 @@ impl RsiDriver {
     /// Waits until the first telegram was answered (`Running`), at most `timeout_s`.
     pub fn wait_running(&self, timeout_s: f64) -> Result<()> {
         let deadline = Instant::now() + Duration::from_secs_f64(timeout_s.max(0.0));
-        let mut g = lock(&self.inner);
+        let mut g = lock(&self.inner.0);
         loop {
             match &g.state {
                 LinkState::Running => return Ok(()),
@@ -244,12 +241,12 @@ impl RsiDriver {
 
     /// The link state.
     pub fn state(&self) -> LinkState {
-        lock(&self.inner).state.clone()
+        lock(&self.inner.0).state.clone()
     }
 
     /// The counters.
     pub fn stats(&self) -> RsiStats {
-        let g = lock(&self.inner);
+        let g = lock(&self.inner.0);
         let mut s = g.stats.clone();
         s.safety_stop = g
             .stream
@@ -261,17 +258,17 @@ impl RsiDriver {
     /// Time from receiving each telegram to having sent its reply, nanoseconds (the first
     /// million replies).
     pub fn reply_times_ns(&self) -> Vec<u32> {
-        lock(&self.inner).reply_times_ns.clone()
+        lock(&self.inner.0).reply_times_ns.clone()
     }
 
     /// Joint positions when RSI started (the origin of the absolute corrections), rad.
     pub fn start_q(&self) -> Option<DVector<f64>> {
-        lock(&self.inner).start_q.clone()
+        lock(&self.inner.0).start_q.clone()
     }
 
     /// The joint positions the driver commands now, rad.
     pub fn commanded_q(&self) -> Option<DVector<f64>> {
-        lock(&self.inner)
+        lock(&self.inner.0)
             .stream
             .as_ref()
             .map(|s| s.target_q().clone())
@@ -303,7 +300,7 @@ impl Robot for RsiDriver {
     }
 
     fn joint_positions(&self) -> Result<DVector<f64>> {
-        let g = lock(&self.inner);
+        let g = lock(&self.inner.0);
         self.check_link(&g)?;
         g.measured_q
             .clone()
@@ -322,7 +319,7 @@ impl Robot for RsiDriver {
         qdot_rad_s: &DVector<f64>,
         feature_age_s: f64,
     ) -> Result<()> {
-        let mut g = lock(&self.inner);
+        let mut g = lock(&self.inner.0);
         let link = self.check_link(&g);
         let stream = g
             .stream
@@ -339,7 +336,7 @@ impl Robot for RsiDriver {
     }
 
     fn stop(&mut self) -> Result<()> {
-        if let Some(s) = lock(&self.inner).stream.as_mut() {
+        if let Some(s) = lock(&self.inner.0).stream.as_mut() {
             s.request_stop();
         }
         Ok(())
@@ -362,38 +359,21 @@ impl SteppedRobot for RsiDriver {
     /// Waits for `dt_s` of controller time under the last request (and, with `settle`, for
     /// rest); fails when the controller is or goes silent.
     fn advance(&mut self, dt_s: f64) -> Result<()> {
-        if !(dt_s.is_finite() && dt_s >= 0.0) {
-            return Err(ControlError::InvalidInput {
-                what: "time step dt_s".into(),
-                problem: format!("{dt_s} must be finite and >= 0"),
-            });
-        }
-        let deadline =
-            Instant::now() + Duration::from_secs_f64(4.0 * dt_s + self.config.advance_timeout_s);
-        let mut g = lock(&self.inner);
-        loop {
-            self.check_link(&g)?;
-            if let Some(st) = &g.stream {
+        let what = format!("{} (advance waited for cycles)", self.name);
+        let wait = AdvanceWait {
+            dt_s,
+            timeout_s: self.config.advance_timeout_s,
+            max_wait: Duration::MAX,
+            what: &what,
+        };
+        wait.run(&self.inner, |g| {
+            self.check_link(g)?;
+            Ok(g.stream.as_ref().is_some_and(|st| {
                 let aged = st.request_age_s() >= dt_s - 1e-9;
                 let rested = !self.config.settle || (st.at_rest() && g.rest_telegrams >= 2);
-                if aged && rested {
-                    return Ok(());
-                }
-            }
-            let now = Instant::now();
-            if now >= deadline {
-                return Err(ControlError::ControllerSilent {
-                    what: format!("{} (advance waited for cycles)", self.name),
-                    silent_s: 4.0 * dt_s + self.config.advance_timeout_s,
-                });
-            }
-            g = self
-                .inner
-                .1
-                .wait_timeout(g, deadline - now)
-                .map(|r| r.0)
-                .unwrap_or_else(|p| p.into_inner().0);
-        }
+                aged && rested
+            }))
+        })
     }
 }
 
@@ -401,7 +381,7 @@ impl Drop for RsiDriver {
     /// Explicit stop on exit: the robot ramps to rest, the last reply carries the stop element.
     fn drop(&mut self) {
         {
-            let mut g = lock(&self.inner);
+            let mut g = lock(&self.inner.0);
             g.quit_at = Some(Instant::now());
             if let Some(s) = g.stream.as_mut() {
                 s.request_stop();
@@ -441,7 +421,7 @@ fn serve(sock: UdpSocket, inner: Inner, chain: SerialChain, config: RsiConfig) {
                         problem: format!("not UTF-8: {e}"),
                     })
                     .and_then(parse_rob);
-                let mut g = lock(&inner);
+                let mut g = lock(&inner.0);
                 let tel = match parsed {
                     Ok(t) => t,
                     Err(e) => {
@@ -597,7 +577,7 @@ fn serve(sock: UdpSocket, inner: Inner, chain: SerialChain, config: RsiConfig) {
                     std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
                 ) =>
             {
-                let mut g = lock(&inner);
+                let mut g = lock(&inner.0);
                 let now_s = t0.elapsed().as_secs_f64();
                 if let Some(silent_s) = monitor.check(now_s) {
                     match g.state {
@@ -632,7 +612,7 @@ fn serve(sock: UdpSocket, inner: Inner, chain: SerialChain, config: RsiConfig) {
                 }
             }
             Err(e) => {
-                let mut g = lock(&inner);
+                let mut g = lock(&inner.0);
                 set_state(
                     &mut g,
                     LinkState::Stopped {

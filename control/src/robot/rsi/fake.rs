@@ -16,7 +16,7 @@
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -28,6 +28,7 @@ use super::telegram::{
 };
 use crate::error::{check_vector, ControlError, Result};
 use crate::kinematics::SerialChain;
+use crate::robot::wait::lock;
 
 /// Behaviour and injected faults of a [`FakeKuka`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -134,10 +135,6 @@ pub struct FakeKuka {
     quit: Arc<AtomicBool>,
     silent: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
-}
-
-fn lock(s: &Mutex<State>) -> MutexGuard<'_, State> {
-    s.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// splitmix64: the fake's seeded drop decisions (no external RNG in the library).
