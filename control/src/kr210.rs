@@ -5,7 +5,7 @@
 //! Every origin, axis, limit and speed is that of the ROS-Industrial model
 //! `kuka_kr210_support/urdf/kr210l150_macro.xacro` of `ros-industrial/kuka_experimental`
 //! (`melodic-devel` at `e78bbd15`, macro last changed in `652600df`, the only KR 210 model merged
-//! there), as evaluated in the project's facts sheet `shared/robots/kr210.md`, sections 3-6.
+//! there), evaluated as in `docs/robots.md` of the repository, KR 210 §3-§6.
 //!
 //! * The offsets are **CAD-extracted, not nominal**: e.g. A1 sits (−2.62, +0.98) mm off the base
 //!   origin, A2→A3 is 1.2499 m, and the file deviates from the round datasheet values (a1 0.350,
@@ -15,7 +15,7 @@
 //!   The checked-in `kr210l150.urdf` is stale (its tool0 has no rotation); the xacro is used.
 //! * Joint zeros and signs are those of the URDF, **not** of the KUKA controller:
 //!   `q_urdf = (−A1, A2 + 90°, A3 − 90°, −A4, A5, −A6)` with A1…A6 in KUKA's convention
-//!   (kr210.md note 3). Convert before sending these angles to a KRC.
+//!   (`docs/robots.md`, KR 210 note 3). Convert before sending these angles to a KRC.
 //! * Limits and speeds are the URDF's ("KR QUANTEC extra" datasheet per package.xml). The model
 //!   has no acceleration limits.
 //! * q = 0 is a wrist singularity (A4 and A6 collinear, Jacobian rank 5).
@@ -32,12 +32,12 @@ pub fn flange_from_tool0() -> Isometry3<f64> {
     rpy_isometry([0.0; 3], [0.0, std::f64::consts::FRAC_PI_2, 0.0])
 }
 
-/// One row of kr210.md's joint table: name, origin xyz, axis, lower, upper (rad), speed (rad/s).
+/// One row of the joint table of `docs/robots.md`, KR 210 §3: name, origin xyz, axis, lower, upper (rad), speed (rad/s).
 type JointRow = (&'static str, [f64; 3], Vector3<f64>, f64, f64, f64);
 
 /// The 6-DOF KR 210 L150, base `base_link`, tool `tool0`; joints `joint_a1` … `joint_a6`.
 pub fn kr210_l150() -> SerialChain {
-    // (name, origin xyz in the parent link, axis, lower, upper, velocity), kr210.md section 3;
+    // (name, origin xyz in the parent link, axis, lower, upper, velocity), `docs/robots.md` KR 210 §3;
     // every origin rpy is zero.
     let deg = |d: f64| d.to_radians();
     let table: [JointRow; 6] = [
@@ -123,7 +123,7 @@ mod tests {
     }
 
     #[test]
-    fn fk_matches_kr210_md_section_6() {
+    fn fk_matches_docs_robots_kr210_section_6() {
         let chain = kr210_l150();
         let q0 = DVector::zeros(6);
         let poses = chain.link_poses(&q0).unwrap();

@@ -6,14 +6,14 @@
 //! `motoman_sda5f_support` (`urdf/sda5f_macro.xacro` evaluated, identical to the checked-in
 //! `urdf/sda5f.urdf`), commit `084492a4` of `ros-industrial/motoman`, which is reachable **only from
 //! pull request #71, closed without being merged**; Yaskawa has never published an official model.
-//! See `shared/robots/sda5f.md` of the project, section 3.
+//! See `docs/robots.md` of the repository, SDA5F §1 and §3.
 //!
 //! * π/2 is the URDF's printed `1.5707963268` and π its `3.14159265359`.
-//! * **The two `3.14` literals of the URDF are kept as `3.14`, not π** (sda5f.md note 4): the yaw of
+//! * **The two `3.14` literals of the URDF are kept as `3.14`, not π** (`docs/robots.md`, SDA5F note 4): the yaw of
 //!   `joint_3_e` and the pitch of the fixed `tool0` joint. Each is 1.59e-3 rad short of π, so tool0's
 //!   z axis is tilted by 3.19e-3 rad at q = 0, and the zero-pose tool0 sits 0.9 mm away from the
-//!   clean-π geometry. This reproduces the ROS model (and sda5f.md section 6) exactly.
-//! * The zero-angle convention has **not** been verified against a real controller (sda5f.md note 9:
+//!   clean-π geometry. This reproduces the ROS model (and SDA5F §6 of `docs/robots.md`) exactly.
+//! * The zero-angle convention has **not** been verified against a real controller (SDA5F note 9 of `docs/robots.md`:
 //!   at q = 0 the forearms point up here, forward in another community model). Check the offsets
 //!   before driving a real SDA5F with these angles.
 //! * Limits and speeds are the URDF's (said to come from Yaskawa's datasheet, not checked).
@@ -54,7 +54,7 @@ pub fn right_arm(torso_rad: f64) -> SerialChain {
     arm(Side::Right, torso_rad)
 }
 
-/// One row of sda5f.md's joint table: name suffix, origin xyz, origin rpy, axis sign (of z),
+/// One row of the joint table of `docs/robots.md`, SDA5F §3: name suffix, origin xyz, origin rpy, axis sign (of z),
 /// lower, upper (rad), velocity limit (rad/s).
 type JointRow = (&'static str, [f64; 3], [f64; 3], f64, f64, f64, f64);
 
@@ -78,7 +78,7 @@ fn arm(side: Side, torso_rad: f64) -> SerialChain {
         Side::Right => [HALF_PI_URDF, PI_URDF, 0.0],
     };
     let z = |sign: f64| Unit::new_unchecked(Vector3::new(0.0, 0.0, sign));
-    // (suffix, xyz, rpy, axis, lower, upper, velocity) from sda5f.md section 3.
+    // (suffix, xyz, rpy, axis, lower, upper, velocity) from `docs/robots.md` SDA5F §3.
     let table: [JointRow; 7] = [
         (
             "1_s",
@@ -173,7 +173,7 @@ fn arm(side: Side, torso_rad: f64) -> SerialChain {
 }
 
 #[cfg(test)]
-#[allow(clippy::approx_constant)] // expected values are sda5f.md's printed numbers
+#[allow(clippy::approx_constant)] // expected values are the printed numbers of docs/robots.md
 mod tests {
     use super::*;
     use nalgebra::{DVector, Isometry3, Matrix3, Vector3};
@@ -196,7 +196,7 @@ mod tests {
     }
 
     #[test]
-    fn fk_at_zero_matches_sda5f_md_section_6() {
+    fn fk_at_zero_matches_docs_robots_sda5f_section_6() {
         let q = DVector::zeros(7);
         let left = left_arm(0.0);
         let right = right_arm(0.0);
@@ -239,7 +239,7 @@ mod tests {
     }
 
     #[test]
-    fn fk_at_regular_pose_matches_sda5f_md_section_6() {
+    fn fk_at_regular_pose_matches_docs_robots_sda5f_section_6() {
         let q = q_regular();
         assert_position(
             &left_arm(0.0).forward(&q).unwrap(),
@@ -254,7 +254,7 @@ mod tests {
     }
 
     #[test]
-    fn torso_quarter_turn_matches_sda5f_md_section_6() {
+    fn torso_quarter_turn_matches_docs_robots_sda5f_section_6() {
         let q = DVector::zeros(7);
         assert_position(
             &left_arm(FRAC_PI_2).forward(&q).unwrap(),

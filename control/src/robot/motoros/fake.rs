@@ -1,5 +1,5 @@
 //! [`FakeMotoros`]: a fake MotoROS controller on loopback (§7-§9 of
-//! `shared/protocols/simple-message.md`).
+//! `docs/protocols.md`, part simple_message).
 //!
 //! * Motion server (one connection): PING; MOTION_CTRL (CHECK_MOTION_READY, CHECK_QUEUE_CNT,
 //!   STOP_MOTION, START/STOP_TRAJ_MODE, START/STOP_SERVOS, RESET_ALARM); JOINT_TRAJ_PT_FULL and
@@ -117,7 +117,7 @@ fn torso_chain(name: &str) -> SerialChain {
             axis: nalgebra::Vector3::z_axis(),
             lower_rad: -2.957,
             upper_rad: 2.957,
-            // the URDF's literal 3.14 rad/s (sda5f.md §3), not π
+            // the URDF's literal 3.14 rad/s (`docs/robots.md`, SDA5F §3), not π
             #[allow(clippy::approx_constant)]
             max_velocity_rad_s: 3.14,
         }],

@@ -1,6 +1,6 @@
 //! simple_message framing and the message bodies MotoROS uses, byte for byte as in
-//! `shared/protocols/simple-message.md` (§2 framing, §3 header values, §4 type ids, §5 bodies,
-//! §6 motion-control codes).
+//! `docs/protocols.md`, part simple_message (SM §2 framing, §3 header values, §4 type ids,
+//! §5 bodies, §6 motion-control codes).
 //!
 //! A frame is `length: i32` (bytes after itself), then the header `msg_type, comm_type,
 //! reply_code` (3 × i32) and the body; every field is a 4-byte int or float, packed, in the

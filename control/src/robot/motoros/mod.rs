@@ -1,7 +1,8 @@
 //! Yaskawa MotoROS (ROS-Industrial simple_message over TCP): the PC side as [`MotorosDriver`]
 //! (one connection for all arms of a controller, one [`MotorosArm`] robot per control group) and
 //! a faithful fake controller [`FakeMotoros`] for tests and demos. Wire facts:
-//! `shared/protocols/simple-message.md`; the byte layouts are in [`message`].
+//! `docs/protocols.md` of the repository, part simple_message, whose sections the § numbers below
+//! cite (after the ROS-Industrial simple_message package and the MotoROS sources); the byte layouts are in [`message`].
 //!
 //! **Velocity commands → streamed points.** The motion thread keeps about
 //! [`MotorosConfig::lead_s`] of motion queued on the controller (polling CHECK_QUEUE_CNT, §6)

@@ -1,5 +1,5 @@
 //! [`FakeKuka`]: a fake KR C4 with RSI for tests and demos, following §9 of
-//! `shared/protocols/kuka-rsi.md`.
+//! `docs/protocols.md` (part KUKA RSI) of the repository.
 //!
 //! It is a UDP client on an ephemeral port that sends a `<Rob Type="KUKA">` telegram every cycle
 //! (real 4 ms by default, paced on the wall clock) to the PC, IPOC stepping by the cycle in ms;

@@ -1,7 +1,8 @@
 //! KUKA RobotSensorInterface (Ethernet RSI XML over UDP): the PC ("sensor") side as
 //! [`RsiDriver`] and a faithful fake controller [`FakeKuka`] for tests and demos.
 //!
-//! Facts used (all from `shared/protocols/kuka-rsi.md`): the PC is the UDP server and answers
+//! Facts used (all from `docs/protocols.md` of the repository, part KUKA RSI, after the
+//! KUKA.RobotSensorInterface manual and KUKA's and ROS-Industrial's RSI drivers): the PC is the UDP server and answers
 //! each telegram to its source address (§1); one telegram per cycle, 4 ms (`#IPO_FAST`) or
 //! 12 ms (§2); IPOC is echoed verbatim and steps by the cycle in ms on a real controller (§3);
 //! corrections are absolute offsets from the axis positions at RSI start, in degrees

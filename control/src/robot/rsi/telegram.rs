@@ -1,7 +1,7 @@
 //! The RSI XML telegrams (Ethernet RSI over UDP), as described in
-//! `shared/protocols/kuka-rsi.md`.
+//! `docs/protocols.md` (part KUKA RSI) of the repository.
 //!
-//! Controller → PC, root `<Rob Type="KUKA">` (§3 of the facts sheet; children in the order of
+//! Controller → PC, root `<Rob Type="KUKA">` (RSI §3 of `docs/protocols.md`; children in the order of
 //! the `SEND` list of the controller's Ethernet config, `IPOC` last):
 //!
 //! | element | form | used here as |
@@ -306,7 +306,7 @@ pub fn axes_from_joints(q: &[f64]) -> ([f64; 6], Option<[f64; 6]>) {
 mod tests {
     use super::*;
 
-    /// The example exchange of §8 of the facts sheet.
+    /// The example exchange of RSI §8 of `docs/protocols.md`.
     const ROB: &str = r#"<Rob Type="KUKA"><RIst X="1702.4185" Y="37.1460" Z="1630.9027" A="1.2500" B="44.6500" C="0.0000"/><RSol X="1702.4190" Y="37.1455" Z="1630.9031" A="1.2500" B="44.6500" C="0.0000"/><AIPos A1="1.2498" A2="-89.5003" A3="90.2501" A4="0.0000" A5="45.0999" A6="0.0001"/><ASPos A1="0.0000" A2="-90.0000" A3="90.0000" A4="0.0000" A5="45.0000" A6="0.0000"/><Delay D="0"/><IPOC>2794140</IPOC></Rob>
 "#;
 
