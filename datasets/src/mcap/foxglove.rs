@@ -1,12 +1,14 @@
 //! Foxglove schemas in protobuf: `foxglove.RawImage`, `foxglove.CompressedImage`,
 //! `foxglove.CameraCalibration` (read and written) and `foxglove.ImageAnnotations` (points, lines,
 //! text and circles over an image), with the `FileDescriptorSet`s that an MCAP schema record
-//! carries for them. Field numbers are those of the published Foxglove `.proto` files.
+//! carries for them. Field numbers are those of the published Foxglove `.proto` files; each
+//! message's fields (name, number, type) are declared once, in a `proto_fields!` module below,
+//! which the descriptor, the decoder and the encoder all read.
 
 use super::cdr::Problem;
 use super::protobuf::{
-    field, file_descriptor_set, push_doubles, repeated, timestamp_file, FieldIter, FieldSpec,
-    FieldType, FileSpec, MessageSpec, MessageWriter,
+    file_descriptor_set, proto_fields, push_doubles, timestamp_fields, timestamp_file, FieldIter,
+    FieldSpec, FieldType, FileSpec, MessageSpec, MessageWriter,
 };
 
 /// Schema name of a raw image.
@@ -19,6 +21,8 @@ pub const CAMERA_CALIBRATION: &str = "foxglove.CameraCalibration";
 pub const IMAGE_ANNOTATIONS: &str = "foxglove.ImageAnnotations";
 
 const TS: FieldType = FieldType::Message(".google.protobuf.Timestamp");
+const POINT2: FieldType = FieldType::Message(".foxglove.Point2");
+const COLOR: FieldType = FieldType::Message(".foxglove.Color");
 
 fn file(name: &'static str, deps: Vec<&'static str>, msg: MessageSpec) -> FileSpec {
     FileSpec {
@@ -37,161 +41,194 @@ fn msg(name: &'static str, fields: Vec<FieldSpec>) -> MessageSpec {
     }
 }
 
+proto_fields! {
+    /// Fields of `foxglove.RawImage`.
+    raw_image {
+        TIMESTAMP = field("timestamp", 1, TS),
+        FRAME_ID = field("frame_id", 7, String),
+        WIDTH = field("width", 2, Fixed32),
+        HEIGHT = field("height", 3, Fixed32),
+        ENCODING = field("encoding", 4, String),
+        STEP = field("step", 5, Fixed32),
+        DATA = field("data", 6, Bytes),
+    }
+}
+
+proto_fields! {
+    /// Fields of `foxglove.CompressedImage`.
+    compressed_image {
+        TIMESTAMP = field("timestamp", 1, TS),
+        FRAME_ID = field("frame_id", 4, String),
+        DATA = field("data", 2, Bytes),
+        FORMAT = field("format", 3, String),
+    }
+}
+
+proto_fields! {
+    /// Fields of `foxglove.CameraCalibration`.
+    camera_calibration {
+        TIMESTAMP = field("timestamp", 1, TS),
+        FRAME_ID = field("frame_id", 9, String),
+        WIDTH = field("width", 2, Fixed32),
+        HEIGHT = field("height", 3, Fixed32),
+        DISTORTION_MODEL = field("distortion_model", 4, String),
+        D = repeated("D", 5, Double),
+        K = repeated("K", 6, Double),
+        R = repeated("R", 7, Double),
+        P = repeated("P", 8, Double),
+    }
+}
+
+proto_fields! {
+    /// Fields of `foxglove.Point2`.
+    point2_fields {
+        X = field("x", 1, Double),
+        Y = field("y", 2, Double),
+    }
+}
+
+proto_fields! {
+    /// Fields of `foxglove.Color`.
+    color_fields {
+        R = field("r", 1, Double),
+        G = field("g", 2, Double),
+        B = field("b", 3, Double),
+        A = field("a", 4, Double),
+    }
+}
+
+proto_fields! {
+    /// Fields of `foxglove.CircleAnnotation`.
+    circle_annotation {
+        TIMESTAMP = field("timestamp", 1, TS),
+        POSITION = field("position", 2, POINT2),
+        DIAMETER = field("diameter", 3, Double),
+        THICKNESS = field("thickness", 4, Double),
+        FILL_COLOR = field("fill_color", 5, COLOR),
+        OUTLINE_COLOR = field("outline_color", 6, COLOR),
+    }
+}
+
+proto_fields! {
+    /// Fields of `foxglove.PointsAnnotation`.
+    points_annotation {
+        TIMESTAMP = field("timestamp", 1, TS),
+        TYPE = field("type", 2, Enum(".foxglove.PointsAnnotation.Type")),
+        POINTS = repeated("points", 3, POINT2),
+        OUTLINE_COLOR = field("outline_color", 4, COLOR),
+        OUTLINE_COLORS = repeated("outline_colors", 5, COLOR),
+        FILL_COLOR = field("fill_color", 6, COLOR),
+        THICKNESS = field("thickness", 7, Double),
+    }
+}
+
+proto_fields! {
+    /// Fields of `foxglove.TextAnnotation`.
+    text_annotation {
+        TIMESTAMP = field("timestamp", 1, TS),
+        POSITION = field("position", 2, POINT2),
+        TEXT = field("text", 3, String),
+        FONT_SIZE = field("font_size", 4, Double),
+        TEXT_COLOR = field("text_color", 5, COLOR),
+        BACKGROUND_COLOR = field("background_color", 6, COLOR),
+    }
+}
+
+proto_fields! {
+    /// Fields of `foxglove.ImageAnnotations`.
+    image_annotations {
+        CIRCLES = repeated("circles", 1, Message(".foxglove.CircleAnnotation")),
+        POINTS = repeated("points", 2, Message(".foxglove.PointsAnnotation")),
+        TEXTS = repeated("texts", 3, Message(".foxglove.TextAnnotation")),
+    }
+}
+
 /// The `FileDescriptorSet` of one of the four schemas above.
 pub fn schema_data(name: &str) -> Option<Vec<u8>> {
-    use FieldType::*;
     let ts = "google/protobuf/timestamp.proto";
+    let one = |file_name, deps, msg_name, fields: &[FieldSpec]| {
+        file(file_name, deps, msg(msg_name, fields.to_vec()))
+    };
     let files = match name {
         RAW_IMAGE => vec![
             timestamp_file(),
-            file(
+            one(
                 "foxglove/RawImage.proto",
                 vec![ts],
-                msg(
-                    "RawImage",
-                    vec![
-                        field("timestamp", 1, TS),
-                        field("frame_id", 7, String),
-                        field("width", 2, Fixed32),
-                        field("height", 3, Fixed32),
-                        field("encoding", 4, String),
-                        field("step", 5, Fixed32),
-                        field("data", 6, Bytes),
-                    ],
-                ),
+                "RawImage",
+                raw_image::FIELDS,
             ),
         ],
         COMPRESSED_IMAGE => vec![
             timestamp_file(),
-            file(
+            one(
                 "foxglove/CompressedImage.proto",
                 vec![ts],
-                msg(
-                    "CompressedImage",
-                    vec![
-                        field("timestamp", 1, TS),
-                        field("frame_id", 4, String),
-                        field("data", 2, Bytes),
-                        field("format", 3, String),
-                    ],
-                ),
+                "CompressedImage",
+                compressed_image::FIELDS,
             ),
         ],
         CAMERA_CALIBRATION => vec![
             timestamp_file(),
-            file(
+            one(
                 "foxglove/CameraCalibration.proto",
                 vec![ts],
-                msg(
-                    "CameraCalibration",
-                    vec![
-                        field("timestamp", 1, TS),
-                        field("frame_id", 9, String),
-                        field("width", 2, Fixed32),
-                        field("height", 3, Fixed32),
-                        field("distortion_model", 4, String),
-                        repeated("D", 5, Double),
-                        repeated("K", 6, Double),
-                        repeated("R", 7, Double),
-                        repeated("P", 8, Double),
-                    ],
-                ),
+                "CameraCalibration",
+                camera_calibration::FIELDS,
             ),
         ],
         IMAGE_ANNOTATIONS => {
-            let p2 = Message(".foxglove.Point2");
-            let color = Message(".foxglove.Color");
+            let deps = || vec!["foxglove/Color.proto", "foxglove/Point2.proto", ts];
             vec![
                 timestamp_file(),
-                file(
+                one(
                     "foxglove/Point2.proto",
                     vec![],
-                    msg("Point2", vec![field("x", 1, Double), field("y", 2, Double)]),
+                    "Point2",
+                    point2_fields::FIELDS,
                 ),
-                file(
+                one(
                     "foxglove/Color.proto",
                     vec![],
-                    msg(
-                        "Color",
-                        vec![
-                            field("r", 1, Double),
-                            field("g", 2, Double),
-                            field("b", 3, Double),
-                            field("a", 4, Double),
-                        ],
-                    ),
+                    "Color",
+                    color_fields::FIELDS,
                 ),
-                file(
+                one(
                     "foxglove/CircleAnnotation.proto",
-                    vec!["foxglove/Color.proto", "foxglove/Point2.proto", ts],
-                    msg(
-                        "CircleAnnotation",
-                        vec![
-                            field("timestamp", 1, TS),
-                            field("position", 2, p2),
-                            field("diameter", 3, Double),
-                            field("thickness", 4, Double),
-                            field("fill_color", 5, color),
-                            field("outline_color", 6, color),
-                        ],
-                    ),
+                    deps(),
+                    "CircleAnnotation",
+                    circle_annotation::FIELDS,
                 ),
                 file(
                     "foxglove/PointsAnnotation.proto",
-                    vec!["foxglove/Color.proto", "foxglove/Point2.proto", ts],
+                    deps(),
                     MessageSpec {
                         name: "PointsAnnotation",
-                        fields: vec![
-                            field("timestamp", 1, TS),
-                            field("type", 2, Enum(".foxglove.PointsAnnotation.Type")),
-                            repeated("points", 3, p2),
-                            field("outline_color", 4, color),
-                            repeated("outline_colors", 5, color),
-                            field("fill_color", 6, color),
-                            field("thickness", 7, Double),
-                        ],
+                        fields: points_annotation::FIELDS.to_vec(),
                         enums: vec![(
                             "Type",
-                            vec![
-                                ("UNKNOWN", 0),
-                                ("POINTS", 1),
-                                ("LINE_LOOP", 2),
-                                ("LINE_STRIP", 3),
-                                ("LINE_LIST", 4),
-                            ],
+                            PointsType::ALL
+                                .iter()
+                                .map(|t| (t.proto_name(), t.number() as i32))
+                                .collect(),
                         )],
                     },
                 ),
-                file(
+                one(
                     "foxglove/TextAnnotation.proto",
-                    vec!["foxglove/Color.proto", "foxglove/Point2.proto", ts],
-                    msg(
-                        "TextAnnotation",
-                        vec![
-                            field("timestamp", 1, TS),
-                            field("position", 2, p2),
-                            field("text", 3, String),
-                            field("font_size", 4, Double),
-                            field("text_color", 5, color),
-                            field("background_color", 6, color),
-                        ],
-                    ),
+                    deps(),
+                    "TextAnnotation",
+                    text_annotation::FIELDS,
                 ),
-                file(
+                one(
                     "foxglove/ImageAnnotations.proto",
                     vec![
                         "foxglove/CircleAnnotation.proto",
                         "foxglove/PointsAnnotation.proto",
                         "foxglove/TextAnnotation.proto",
                     ],
-                    msg(
-                        "ImageAnnotations",
-                        vec![
-                            repeated("circles", 1, Message(".foxglove.CircleAnnotation")),
-                            repeated("points", 2, Message(".foxglove.PointsAnnotation")),
-                            repeated("texts", 3, Message(".foxglove.TextAnnotation")),
-                        ],
-                    ),
+                    "ImageAnnotations",
+                    image_annotations::FIELDS,
                 ),
             ]
         }
@@ -201,18 +238,20 @@ pub fn schema_data(name: &str) -> Option<Vec<u8>> {
 }
 
 fn timestamp(stamp_ns: u64) -> MessageWriter {
+    use timestamp_fields as f;
     let mut t = MessageWriter::new();
-    t.varint(1, stamp_ns / 1_000_000_000)
-        .varint(2, stamp_ns % 1_000_000_000);
+    t.varint(f::SECONDS, stamp_ns / 1_000_000_000)
+        .varint(f::NANOS, stamp_ns % 1_000_000_000);
     t
 }
 
 fn read_timestamp(b: &[u8]) -> Result<u64, Problem> {
+    use timestamp_fields as f;
     let (mut s, mut n) = (0i64, 0i64);
-    for f in FieldIter::new(b) {
-        match f? {
-            (1, v) => s = v.as_varint()? as i64,
-            (2, v) => n = v.as_varint()? as i64 as i32 as i64,
+    for fv in FieldIter::new(b) {
+        match fv? {
+            (f::SECONDS, v) => s = v.as_varint()? as i64,
+            (f::NANOS, v) => n = v.as_varint()? as i64 as i32 as i64,
             _ => {}
         }
     }
@@ -247,16 +286,17 @@ pub struct RawImage<'a> {
 impl<'a> RawImage<'a> {
     /// Decode.
     pub fn decode(buf: &'a [u8]) -> Result<Self, Problem> {
+        use raw_image as f;
         let mut m = Self::default();
-        for f in FieldIter::new(buf) {
-            match f? {
-                (1, v) => m.stamp_ns = read_timestamp(v.as_bytes()?)?,
-                (7, v) => m.frame_id = v.as_string()?,
-                (2, v) => m.width = v.as_u32()?,
-                (3, v) => m.height = v.as_u32()?,
-                (4, v) => m.encoding = v.as_string()?,
-                (5, v) => m.step = v.as_u32()?,
-                (6, v) => m.data = v.as_bytes()?,
+        for fv in FieldIter::new(buf) {
+            match fv? {
+                (f::TIMESTAMP, v) => m.stamp_ns = read_timestamp(v.as_bytes()?)?,
+                (f::FRAME_ID, v) => m.frame_id = v.as_string()?,
+                (f::WIDTH, v) => m.width = v.as_u32()?,
+                (f::HEIGHT, v) => m.height = v.as_u32()?,
+                (f::ENCODING, v) => m.encoding = v.as_string()?,
+                (f::STEP, v) => m.step = v.as_u32()?,
+                (f::DATA, v) => m.data = v.as_bytes()?,
                 _ => {}
             }
         }
@@ -264,14 +304,15 @@ impl<'a> RawImage<'a> {
     }
     /// Encode.
     pub fn encode(&self) -> Vec<u8> {
+        use raw_image as f;
         let mut w = MessageWriter::new();
-        w.message(1, &timestamp(self.stamp_ns))
-            .string(7, &self.frame_id)
-            .fixed32(2, self.width)
-            .fixed32(3, self.height)
-            .string(4, &self.encoding)
-            .fixed32(5, self.step)
-            .bytes(6, self.data);
+        w.message(f::TIMESTAMP, &timestamp(self.stamp_ns))
+            .string(f::FRAME_ID, &self.frame_id)
+            .fixed32(f::WIDTH, self.width)
+            .fixed32(f::HEIGHT, self.height)
+            .string(f::ENCODING, &self.encoding)
+            .fixed32(f::STEP, self.step)
+            .bytes(f::DATA, self.data);
         w.finish()
     }
 }
@@ -292,13 +333,14 @@ pub struct CompressedImage<'a> {
 impl<'a> CompressedImage<'a> {
     /// Decode.
     pub fn decode(buf: &'a [u8]) -> Result<Self, Problem> {
+        use compressed_image as f;
         let mut m = Self::default();
-        for f in FieldIter::new(buf) {
-            match f? {
-                (1, v) => m.stamp_ns = read_timestamp(v.as_bytes()?)?,
-                (4, v) => m.frame_id = v.as_string()?,
-                (2, v) => m.data = v.as_bytes()?,
-                (3, v) => m.format = v.as_string()?,
+        for fv in FieldIter::new(buf) {
+            match fv? {
+                (f::TIMESTAMP, v) => m.stamp_ns = read_timestamp(v.as_bytes()?)?,
+                (f::FRAME_ID, v) => m.frame_id = v.as_string()?,
+                (f::DATA, v) => m.data = v.as_bytes()?,
+                (f::FORMAT, v) => m.format = v.as_string()?,
                 _ => {}
             }
         }
@@ -306,11 +348,12 @@ impl<'a> CompressedImage<'a> {
     }
     /// Encode.
     pub fn encode(&self) -> Vec<u8> {
+        use compressed_image as f;
         let mut w = MessageWriter::new();
-        w.message(1, &timestamp(self.stamp_ns))
-            .string(4, &self.frame_id)
-            .bytes(2, self.data)
-            .string(3, &self.format);
+        w.message(f::TIMESTAMP, &timestamp(self.stamp_ns))
+            .string(f::FRAME_ID, &self.frame_id)
+            .bytes(f::DATA, self.data)
+            .string(f::FORMAT, &self.format);
         w.finish()
     }
 }
@@ -341,18 +384,19 @@ pub struct CameraCalibration {
 impl CameraCalibration {
     /// Decode.
     pub fn decode(buf: &[u8]) -> Result<Self, Problem> {
+        use camera_calibration as f;
         let mut m = Self::default();
-        for f in FieldIter::new(buf) {
-            match f? {
-                (1, v) => m.stamp_ns = read_timestamp(v.as_bytes()?)?,
-                (9, v) => m.frame_id = v.as_string()?,
-                (2, v) => m.width = v.as_u32()?,
-                (3, v) => m.height = v.as_u32()?,
-                (4, v) => m.distortion_model = v.as_string()?,
-                (5, v) => push_doubles(&mut m.d, &v)?,
-                (6, v) => push_doubles(&mut m.k, &v)?,
-                (7, v) => push_doubles(&mut m.r, &v)?,
-                (8, v) => push_doubles(&mut m.p, &v)?,
+        for fv in FieldIter::new(buf) {
+            match fv? {
+                (f::TIMESTAMP, v) => m.stamp_ns = read_timestamp(v.as_bytes()?)?,
+                (f::FRAME_ID, v) => m.frame_id = v.as_string()?,
+                (f::WIDTH, v) => m.width = v.as_u32()?,
+                (f::HEIGHT, v) => m.height = v.as_u32()?,
+                (f::DISTORTION_MODEL, v) => m.distortion_model = v.as_string()?,
+                (f::D, v) => push_doubles(&mut m.d, &v)?,
+                (f::K, v) => push_doubles(&mut m.k, &v)?,
+                (f::R, v) => push_doubles(&mut m.r, &v)?,
+                (f::P, v) => push_doubles(&mut m.p, &v)?,
                 _ => {}
             }
         }
@@ -360,16 +404,17 @@ impl CameraCalibration {
     }
     /// Encode.
     pub fn encode(&self) -> Vec<u8> {
+        use camera_calibration as f;
         let mut w = MessageWriter::new();
-        w.message(1, &timestamp(self.stamp_ns))
-            .string(9, &self.frame_id)
-            .fixed32(2, self.width)
-            .fixed32(3, self.height)
-            .string(4, &self.distortion_model)
-            .packed_doubles(5, &self.d)
-            .packed_doubles(6, &self.k)
-            .packed_doubles(7, &self.r)
-            .packed_doubles(8, &self.p);
+        w.message(f::TIMESTAMP, &timestamp(self.stamp_ns))
+            .string(f::FRAME_ID, &self.frame_id)
+            .fixed32(f::WIDTH, self.width)
+            .fixed32(f::HEIGHT, self.height)
+            .string(f::DISTORTION_MODEL, &self.distortion_model)
+            .packed_doubles(f::D, &self.d)
+            .packed_doubles(f::K, &self.k)
+            .packed_doubles(f::R, &self.r)
+            .packed_doubles(f::P, &self.p);
         w.finish()
     }
 }
@@ -398,21 +443,23 @@ impl Color {
         }
     }
     fn encode(&self) -> MessageWriter {
+        use color_fields as f;
         let mut w = MessageWriter::new();
-        w.double(1, self.r)
-            .double(2, self.g)
-            .double(3, self.b)
-            .double(4, self.a);
+        w.double(f::R, self.r)
+            .double(f::G, self.g)
+            .double(f::B, self.b)
+            .double(f::A, self.a);
         w
     }
     fn decode(b: &[u8]) -> Result<Self, Problem> {
+        use color_fields as f;
         let mut c = Self::default();
-        for f in FieldIter::new(b) {
-            match f? {
-                (1, v) => c.r = v.as_f64()?,
-                (2, v) => c.g = v.as_f64()?,
-                (3, v) => c.b = v.as_f64()?,
-                (4, v) => c.a = v.as_f64()?,
+        for fv in FieldIter::new(b) {
+            match fv? {
+                (f::R, v) => c.r = v.as_f64()?,
+                (f::G, v) => c.g = v.as_f64()?,
+                (f::B, v) => c.b = v.as_f64()?,
+                (f::A, v) => c.a = v.as_f64()?,
                 _ => {}
             }
         }
@@ -421,17 +468,19 @@ impl Color {
 }
 
 fn point2(p: [f64; 2]) -> MessageWriter {
+    use point2_fields as f;
     let mut w = MessageWriter::new();
-    w.double(1, p[0]).double(2, p[1]);
+    w.double(f::X, p[0]).double(f::Y, p[1]);
     w
 }
 
 fn read_point2(b: &[u8]) -> Result<[f64; 2], Problem> {
+    use point2_fields as f;
     let mut p = [0.0; 2];
-    for f in FieldIter::new(b) {
-        match f? {
-            (1, v) => p[0] = v.as_f64()?,
-            (2, v) => p[1] = v.as_f64()?,
+    for fv in FieldIter::new(b) {
+        match fv? {
+            (f::X, v) => p[0] = v.as_f64()?,
+            (f::Y, v) => p[1] = v.as_f64()?,
             _ => {}
         }
     }
@@ -455,23 +504,36 @@ pub enum PointsType {
 }
 
 impl PointsType {
-    fn number(self) -> u64 {
+    /// Every value, in the order of the enum's descriptor.
+    const ALL: [PointsType; 5] = [
+        PointsType::Unknown,
+        PointsType::Points,
+        PointsType::LineLoop,
+        PointsType::LineStrip,
+        PointsType::LineList,
+    ];
+    /// The value's number and its name in `PointsAnnotation.Type`: the one place both are
+    /// written (descriptor, encoder and decoder use it).
+    fn proto(self) -> (u64, &'static str) {
         match self {
-            PointsType::Unknown => 0,
-            PointsType::Points => 1,
-            PointsType::LineLoop => 2,
-            PointsType::LineStrip => 3,
-            PointsType::LineList => 4,
+            PointsType::Unknown => (0, "UNKNOWN"),
+            PointsType::Points => (1, "POINTS"),
+            PointsType::LineLoop => (2, "LINE_LOOP"),
+            PointsType::LineStrip => (3, "LINE_STRIP"),
+            PointsType::LineList => (4, "LINE_LIST"),
         }
     }
+    fn number(self) -> u64 {
+        self.proto().0
+    }
+    fn proto_name(self) -> &'static str {
+        self.proto().1
+    }
     fn from_number(n: u64) -> Self {
-        match n {
-            1 => PointsType::Points,
-            2 => PointsType::LineLoop,
-            3 => PointsType::LineStrip,
-            4 => PointsType::LineList,
-            _ => PointsType::Unknown,
-        }
+        Self::ALL
+            .into_iter()
+            .find(|t| t.number() == n)
+            .unwrap_or(PointsType::Unknown)
     }
 }
 
@@ -541,97 +603,102 @@ pub struct ImageAnnotations {
 impl ImageAnnotations {
     /// Encode.
     pub fn encode(&self) -> Vec<u8> {
+        use {circle_annotation as c_f, points_annotation as p_f, text_annotation as t_f};
         let mut w = MessageWriter::new();
         for c in &self.circles {
             let mut m = MessageWriter::new();
-            m.message(1, &timestamp(c.stamp_ns))
-                .message(2, &point2(c.position))
-                .double(3, c.diameter)
-                .double(4, c.thickness)
-                .message(5, &c.fill_color.encode())
-                .message(6, &c.outline_color.encode());
-            w.message(1, &m);
+            m.message(c_f::TIMESTAMP, &timestamp(c.stamp_ns))
+                .message(c_f::POSITION, &point2(c.position))
+                .double(c_f::DIAMETER, c.diameter)
+                .double(c_f::THICKNESS, c.thickness)
+                .message(c_f::FILL_COLOR, &c.fill_color.encode())
+                .message(c_f::OUTLINE_COLOR, &c.outline_color.encode());
+            w.message(image_annotations::CIRCLES, &m);
         }
         for p in &self.points {
             let mut m = MessageWriter::new();
-            m.message(1, &timestamp(p.stamp_ns))
-                .varint(2, p.kind.number());
+            m.message(p_f::TIMESTAMP, &timestamp(p.stamp_ns))
+                .varint(p_f::TYPE, p.kind.number());
             for q in &p.points {
-                m.message(3, &point2(*q));
+                m.message(p_f::POINTS, &point2(*q));
             }
-            m.message(4, &p.outline_color.encode())
-                .message(6, &p.fill_color.encode())
-                .double(7, p.thickness);
-            w.message(2, &m);
+            m.message(p_f::OUTLINE_COLOR, &p.outline_color.encode())
+                .message(p_f::FILL_COLOR, &p.fill_color.encode())
+                .double(p_f::THICKNESS, p.thickness);
+            w.message(image_annotations::POINTS, &m);
         }
         for t in &self.texts {
             let mut m = MessageWriter::new();
-            m.message(1, &timestamp(t.stamp_ns))
-                .message(2, &point2(t.position))
-                .string(3, &t.text)
-                .double(4, t.font_size)
-                .message(5, &t.text_color.encode())
-                .message(6, &t.background_color.encode());
-            w.message(3, &m);
+            m.message(t_f::TIMESTAMP, &timestamp(t.stamp_ns))
+                .message(t_f::POSITION, &point2(t.position))
+                .string(t_f::TEXT, &t.text)
+                .double(t_f::FONT_SIZE, t.font_size)
+                .message(t_f::TEXT_COLOR, &t.text_color.encode())
+                .message(t_f::BACKGROUND_COLOR, &t.background_color.encode());
+            w.message(image_annotations::TEXTS, &m);
         }
         w.finish()
     }
 
     /// Decode.
     pub fn decode(buf: &[u8]) -> Result<Self, Problem> {
+        use {circle_annotation as c_f, points_annotation as p_f, text_annotation as t_f};
         let mut out = Self::default();
-        for f in FieldIter::new(buf) {
-            let (n, v) = f?;
-            let b = match n {
-                1..=3 => v.as_bytes()?,
-                _ => continue,
-            };
+        for fv in FieldIter::new(buf) {
+            let (n, v) = fv?;
             match n {
-                1 => {
+                image_annotations::CIRCLES => {
                     let mut c = CircleAnnotation::default();
-                    for f in FieldIter::new(b) {
-                        match f? {
-                            (1, v) => c.stamp_ns = read_timestamp(v.as_bytes()?)?,
-                            (2, v) => c.position = read_point2(v.as_bytes()?)?,
-                            (3, v) => c.diameter = v.as_f64()?,
-                            (4, v) => c.thickness = v.as_f64()?,
-                            (5, v) => c.fill_color = Color::decode(v.as_bytes()?)?,
-                            (6, v) => c.outline_color = Color::decode(v.as_bytes()?)?,
+                    for fv in FieldIter::new(v.as_bytes()?) {
+                        match fv? {
+                            (c_f::TIMESTAMP, v) => c.stamp_ns = read_timestamp(v.as_bytes()?)?,
+                            (c_f::POSITION, v) => c.position = read_point2(v.as_bytes()?)?,
+                            (c_f::DIAMETER, v) => c.diameter = v.as_f64()?,
+                            (c_f::THICKNESS, v) => c.thickness = v.as_f64()?,
+                            (c_f::FILL_COLOR, v) => c.fill_color = Color::decode(v.as_bytes()?)?,
+                            (c_f::OUTLINE_COLOR, v) => {
+                                c.outline_color = Color::decode(v.as_bytes()?)?
+                            }
                             _ => {}
                         }
                     }
                     out.circles.push(c);
                 }
-                2 => {
+                image_annotations::POINTS => {
                     let mut p = PointsAnnotation::default();
-                    for f in FieldIter::new(b) {
-                        match f? {
-                            (1, v) => p.stamp_ns = read_timestamp(v.as_bytes()?)?,
-                            (2, v) => p.kind = PointsType::from_number(v.as_varint()?),
-                            (3, v) => p.points.push(read_point2(v.as_bytes()?)?),
-                            (4, v) => p.outline_color = Color::decode(v.as_bytes()?)?,
-                            (6, v) => p.fill_color = Color::decode(v.as_bytes()?)?,
-                            (7, v) => p.thickness = v.as_f64()?,
+                    for fv in FieldIter::new(v.as_bytes()?) {
+                        match fv? {
+                            (p_f::TIMESTAMP, v) => p.stamp_ns = read_timestamp(v.as_bytes()?)?,
+                            (p_f::TYPE, v) => p.kind = PointsType::from_number(v.as_varint()?),
+                            (p_f::POINTS, v) => p.points.push(read_point2(v.as_bytes()?)?),
+                            (p_f::OUTLINE_COLOR, v) => {
+                                p.outline_color = Color::decode(v.as_bytes()?)?
+                            }
+                            (p_f::FILL_COLOR, v) => p.fill_color = Color::decode(v.as_bytes()?)?,
+                            (p_f::THICKNESS, v) => p.thickness = v.as_f64()?,
                             _ => {}
                         }
                     }
                     out.points.push(p);
                 }
-                _ => {
+                image_annotations::TEXTS => {
                     let mut t = TextAnnotation::default();
-                    for f in FieldIter::new(b) {
-                        match f? {
-                            (1, v) => t.stamp_ns = read_timestamp(v.as_bytes()?)?,
-                            (2, v) => t.position = read_point2(v.as_bytes()?)?,
-                            (3, v) => t.text = v.as_string()?,
-                            (4, v) => t.font_size = v.as_f64()?,
-                            (5, v) => t.text_color = Color::decode(v.as_bytes()?)?,
-                            (6, v) => t.background_color = Color::decode(v.as_bytes()?)?,
+                    for fv in FieldIter::new(v.as_bytes()?) {
+                        match fv? {
+                            (t_f::TIMESTAMP, v) => t.stamp_ns = read_timestamp(v.as_bytes()?)?,
+                            (t_f::POSITION, v) => t.position = read_point2(v.as_bytes()?)?,
+                            (t_f::TEXT, v) => t.text = v.as_string()?,
+                            (t_f::FONT_SIZE, v) => t.font_size = v.as_f64()?,
+                            (t_f::TEXT_COLOR, v) => t.text_color = Color::decode(v.as_bytes()?)?,
+                            (t_f::BACKGROUND_COLOR, v) => {
+                                t.background_color = Color::decode(v.as_bytes()?)?
+                            }
                             _ => {}
                         }
                     }
                     out.texts.push(t);
                 }
+                _ => {}
             }
         }
         Ok(out)

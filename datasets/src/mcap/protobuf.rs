@@ -335,6 +335,46 @@ pub const fn repeated(name: &'static str, number: u32, ty: FieldType) -> FieldSp
     }
 }
 
+/// Declares the fields of one protobuf message once: a module with a `u32` const per field number
+/// (usable as a `match` pattern by a decoder and as the number an encoder writes) and `FIELDS`,
+/// the field list of the message descriptor in declaration order.
+///
+/// ```ignore
+/// proto_fields! {
+///     /// `google.protobuf.Timestamp`.
+///     timestamp {
+///         SECONDS = field("seconds", 1, Int64),
+///         NANOS = field("nanos", 2, Int32),
+///     }
+/// }
+/// ```
+macro_rules! proto_fields {
+    ($(#[$doc:meta])* $module:ident {
+        $($(#[$fdoc:meta])* $konst:ident = $kind:ident($name:literal, $number:literal, $ty:expr)),+ $(,)?
+    }) => {
+        $(#[$doc])*
+        #[allow(dead_code)]
+        pub mod $module {
+            #[allow(unused_imports)]
+            use super::*;
+            #[allow(unused_imports)]
+            use $crate::mcap::protobuf::{field, repeated, FieldSpec, FieldType::*};
+            $($(#[$fdoc])* #[doc = concat!("Field `", $name, "`.")] pub const $konst: u32 = $number;)+
+            /// The message's fields, as its descriptor lists them.
+            pub const FIELDS: &[FieldSpec] = &[$($kind($name, $number, $ty)),+];
+        }
+    };
+}
+pub(crate) use proto_fields;
+
+proto_fields! {
+    /// Fields of `google.protobuf.Timestamp`.
+    timestamp_fields {
+        SECONDS = field("seconds", 1, Int64),
+        NANOS = field("nanos", 2, Int32),
+    }
+}
+
 /// One message type of a `.proto` file.
 #[derive(Debug, Clone)]
 pub struct MessageSpec {
@@ -426,10 +466,7 @@ pub fn timestamp_file() -> FileSpec {
         dependencies: vec![],
         messages: vec![MessageSpec {
             name: "Timestamp",
-            fields: vec![
-                field("seconds", 1, FieldType::Int64),
-                field("nanos", 2, FieldType::Int32),
-            ],
+            fields: timestamp_fields::FIELDS.to_vec(),
             enums: vec![],
         }],
     }
