@@ -1,6 +1,7 @@
 //! Point layouts of planar calibration boards in the board frame (z = 0, metres): the one place
-//! where the detector side (`opencv::Pattern`) and the renderer side
-//! (`vservo_datasets::targets`) get their feature points from, so the two cannot disagree.
+//! where [`crate::Pattern`], and through it the detector side (`opencv::TargetDetector`) and the
+//! renderer side (`vservo_datasets::targets`), get their feature points from, so the two cannot
+//! disagree.
 
 use nalgebra::Point3;
 

@@ -25,10 +25,14 @@ pub mod error;
 pub mod geometry;
 #[cfg(feature = "opencv")]
 pub mod opencv;
+pub mod pattern;
 pub mod pose;
+pub mod tag_family;
 
 pub use camera::{Camera, Distortion, Projection, MIN_DEPTH_M};
 pub use camera_info::CameraInfo;
 pub use error::{CalibError, Result};
 pub use geometry::{ImageLine, ImagePoint, NormalizedPoint};
+pub use pattern::Pattern;
 pub use pose::{pose_distance, skew, twist_at_origin, twist_transform};
+pub use tag_family::TagFamily;

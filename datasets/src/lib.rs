@@ -57,5 +57,5 @@ pub use rod::{
 pub use scene::{FramePoses, Material, Primitive, Scene, Shape, WORLD_FRAME};
 pub use source::FrameSource;
 pub use targets::{
-    calibration_poses, project_features, render_target, TagBits, TargetLayout, TargetRenderOptions,
+    calibration_poses, project_features, render_target, PrintedSheet, TargetRenderOptions,
 };

@@ -7,6 +7,10 @@
 //! from a camera that sees the printed side). Features are numbered row-major, as OpenCV orders
 //! `calcBoardCornerPositions` and as the AprilTag grid numbers its tags.
 //!
+//! The board is a [`vservo_calib::Pattern`], the same description the detector reads; the bit
+//! images of a tag grid are those of the AprilTag library (`vservo_calib::opencv::tag_bit_image`,
+//! ids row-major from `start_id`), and [`PrintedSheet`] says how far the sheet reaches.
+//!
 //! Rendering: every pixel `(u, v)` (centres at integer coordinates, as in calib) is covered by an
 //! `n × n` sheared lattice of samples (sample `(i, j)` at offset
 //! `((i n + j + ½)/n² − ½, (j n + i + ½)/n² − ½)`, so axis-aligned edges get their coverage to
@@ -24,71 +28,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
-use vservo_calib::{Camera, ImagePoint};
-
-/// The bit image of one AprilTag (as the AprilTag library's `apriltag_to_image` draws it).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TagBits {
-    /// Width of the whole bit image in cells (`total_width` of the family).
-    pub total_width: u32,
-    /// Width of the black border square in cells (`width_at_border`); the tag size is its edge.
-    pub width_at_border: u32,
-    /// `total_width²` cells row-major (row 0 at the top), `true` = white.
-    pub white: Vec<bool>,
-}
-
-/// The printed layout of a calibration target.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum TargetLayout {
-    /// Chessboard with `cols × rows` inner corners (OpenCV's pattern size), squares of
-    /// `square_m`; square `(a, b)` (the one right/below corner `(a, b)`) is black when `a + b` is
-    /// even.
-    Chessboard {
-        /// Inner corners per row.
-        cols: u32,
-        /// Inner corners per column.
-        rows: u32,
-        /// Edge of one square, metres.
-        square_m: f64,
-    },
-    /// Symmetric grid of dark disks: centre `(i, j)` at `(i s, j s)`.
-    Circles {
-        /// Circles per row.
-        cols: u32,
-        /// Circles per column.
-        rows: u32,
-        /// Centre distance `s`, metres.
-        spacing_m: f64,
-        /// Disk radius, metres.
-        radius_m: f64,
-    },
-    /// OpenCV's asymmetric grid: centre `(i, j)` at `((2 i + j mod 2) s, j s)`.
-    AsymmetricCircles {
-        /// Circles per row.
-        cols: u32,
-        /// Rows.
-        rows: u32,
-        /// Half the distance between two centres of one row, metres.
-        spacing_m: f64,
-        /// Disk radius, metres.
-        radius_m: f64,
-    },
-    /// Grid of AprilTags, tag `k` (row-major) at column `k mod cols`, row `k / cols`; the black
-    /// border square of tag `(c, r)` spans `[c p, c p + tag_m] × [r p, r p + tag_m]`, with
-    /// `p = tag_m + spacing_m`.
-    TagGrid {
-        /// Tags per row.
-        cols: u32,
-        /// Rows of tags.
-        rows: u32,
-        /// Edge of the black border square, metres.
-        tag_m: f64,
-        /// Gap between two tags, metres.
-        spacing_m: f64,
-        /// Bit images, `cols × rows` of them, row-major.
-        tags: Vec<TagBits>,
-    },
-}
+use vservo_calib::opencv::{tag_bit_image, TagBitImage};
+use vservo_calib::{Camera, ImagePoint, Pattern};
 
 /// Grey levels and sampling of a target rendering.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -129,132 +70,39 @@ fn invalid(problem: String) -> DatasetsError {
     DatasetsError::InvalidOptions { problem }
 }
 
-impl TargetLayout {
-    /// Check sizes and tag bit images.
-    pub fn validate(&self) -> Result<()> {
-        let pos = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(invalid(format!("target {name} {v} must be positive")))
-            }
-        };
-        let (cols, rows) = self.grid();
-        if cols == 0 || rows == 0 {
-            return Err(invalid(format!("target grid {cols}x{rows} is empty")));
-        }
-        match self {
-            TargetLayout::Chessboard { square_m, .. } => pos("square", *square_m),
-            TargetLayout::Circles {
-                spacing_m,
-                radius_m,
-                ..
-            }
-            | TargetLayout::AsymmetricCircles {
-                spacing_m,
-                radius_m,
-                ..
-            } => {
-                pos("spacing", *spacing_m)?;
-                pos("radius", *radius_m)?;
-                if 2.0 * radius_m >= *spacing_m {
-                    return Err(invalid(format!(
-                        "circle radius {radius_m} m overlaps the spacing {spacing_m} m"
-                    )));
-                }
-                Ok(())
-            }
-            TargetLayout::TagGrid {
-                tag_m,
-                spacing_m,
-                tags,
-                ..
-            } => {
-                pos("tag size", *tag_m)?;
-                if !(spacing_m.is_finite() && *spacing_m >= 0.0) {
-                    return Err(invalid(format!("tag spacing {spacing_m} m is negative")));
-                }
-                if tags.len() != (cols * rows) as usize {
-                    return Err(invalid(format!(
-                        "{} tag bit images for a {cols}x{rows} grid",
-                        tags.len()
-                    )));
-                }
-                for t in tags {
-                    if t.width_at_border == 0
-                        || t.width_at_border > t.total_width
-                        || t.white.len() != (t.total_width * t.total_width) as usize
-                    {
-                        return Err(invalid(format!(
-                            "tag bit image {}x{} with border width {} and {} cells",
-                            t.total_width,
-                            t.total_width,
-                            t.width_at_border,
-                            t.white.len()
-                        )));
-                    }
-                }
-                Ok(())
-            }
-        }
-    }
-
-    /// `(cols, rows)` of the grid.
-    pub fn grid(&self) -> (u32, u32) {
-        match self {
-            TargetLayout::Chessboard { cols, rows, .. }
-            | TargetLayout::Circles { cols, rows, .. }
-            | TargetLayout::AsymmetricCircles { cols, rows, .. }
-            | TargetLayout::TagGrid { cols, rows, .. } => (*cols, *rows),
-        }
-    }
-
-    /// The feature points in the target frame, metres, row-major: chessboard inner corners,
-    /// circle centres, or for a tag grid the 4 outer border corners of every tag in the order
-    /// top-left, top-right, bottom-right, bottom-left (of the bit image).
-    pub fn feature_points_m(&self) -> Vec<Point3<f64>> {
-        let (cols, rows) = self.grid();
-        match *self {
-            TargetLayout::Chessboard { square_m: s, .. }
-            | TargetLayout::Circles { spacing_m: s, .. } => {
-                vservo_calib::board::grid_points_m(cols, rows, s)
-            }
-            TargetLayout::AsymmetricCircles { spacing_m: s, .. } => {
-                vservo_calib::board::asymmetric_grid_points_m(cols, rows, s)
-            }
-            TargetLayout::TagGrid {
-                tag_m, spacing_m, ..
-            } => vservo_calib::board::tag_grid_corners_m(cols, rows, tag_m, spacing_m),
-        }
-    }
-
+/// The printed sheet of a [`Pattern`]: how far the white paper reaches around the feature points.
+pub trait PrintedSheet {
     /// The printed sheet `[x0, x1] × [y0, y1]` in the target frame, metres.
-    pub fn sheet_m(&self) -> [f64; 4] {
+    fn sheet_m(&self) -> [f64; 4];
+}
+
+impl PrintedSheet for Pattern {
+    /// The printed sheet `[x0, x1] × [y0, y1]` in the target frame, metres.
+    fn sheet_m(&self) -> [f64; 4] {
         let (cols, rows) = self.grid();
         let (c, r) = (cols as f64, rows as f64);
         match self {
-            TargetLayout::Chessboard { square_m: s, .. } => {
+            Pattern::Chessboard { square_m: s, .. } => {
                 [-1.75 * s, (c + 0.75) * s, -1.75 * s, (r + 0.75) * s]
             }
-            TargetLayout::Circles { spacing_m: s, .. } => {
-                [-s, (c - 1.0) * s + s, -s, (r - 1.0) * s + s]
-            }
-            TargetLayout::AsymmetricCircles { spacing_m: s, .. } => [
+            Pattern::Circles { spacing_m: s, .. } => [-s, (c - 1.0) * s + s, -s, (r - 1.0) * s + s],
+            Pattern::AsymmetricCircles { spacing_m: s, .. } => [
                 -1.5 * s,
                 (2.0 * c - 1.0) * s + 1.5 * s,
                 -1.5 * s,
                 r * s + 0.5 * s,
             ],
-            TargetLayout::TagGrid {
+            Pattern::AprilTagGrid {
                 tag_m,
                 spacing_m,
-                tags,
+                family,
+                start_id,
                 ..
             } => {
                 // Two cells of white sheet around the bit images (which may reach past the
                 // black border square).
-                let m = tags
-                    .first()
+                let m = tag_bit_image(*family, *start_id)
+                    .ok()
                     .map(|t| {
                         let cell = tag_m / t.width_at_border as f64;
                         cell * ((t.total_width - t.width_at_border) as f64 / 2.0 + 2.0)
@@ -266,17 +114,50 @@ impl TargetLayout {
             }
         }
     }
+}
+
+/// A [`Pattern`] with the bit images of its tags: what the renderer prints.
+struct Printed<'a> {
+    pattern: &'a Pattern,
+    /// The bit images of a tag grid, row-major (empty otherwise).
+    tags: Vec<TagBitImage>,
+    sheet_m: [f64; 4],
+}
+
+impl<'a> Printed<'a> {
+    /// Validates `pattern` and looks up the bit images of its tags.
+    fn new(pattern: &'a Pattern) -> Result<Self> {
+        pattern.validate().map_err(|e| invalid(e.to_string()))?;
+        let tags = match *pattern {
+            Pattern::AprilTagGrid {
+                cols,
+                rows,
+                family,
+                start_id,
+                ..
+            } => (start_id..start_id + cols * rows)
+                .map(|id| tag_bit_image(family, id).map_err(|e| invalid(e.to_string())))
+                .collect::<Result<Vec<_>>>()?,
+            _ => Vec::new(),
+        };
+        Ok(Printed {
+            pattern,
+            tags,
+            sheet_m: pattern.sheet_m(),
+        })
+    }
 
     /// Reflectance at a point of the target plane: 0 = dark print, 1 = sheet, `None` = off the
     /// sheet.
     fn shade(&self, x: f64, y: f64) -> Option<f64> {
-        let [x0, x1, y0, y1] = self.sheet_m();
+        let [x0, x1, y0, y1] = self.sheet_m;
         if !(x >= x0 && x <= x1 && y >= y0 && y <= y1) {
             return None;
         }
-        let (cols, rows) = self.grid();
-        let dark = match self {
-            TargetLayout::Chessboard { square_m: s, .. } => {
+        let tags = &self.tags;
+        let (cols, rows) = self.pattern.grid();
+        let dark = match self.pattern {
+            Pattern::Chessboard { square_m: s, .. } => {
                 let a = (x / s).floor();
                 let b = (y / s).floor();
                 a >= -1.0
@@ -285,7 +166,7 @@ impl TargetLayout {
                     && b <= rows as f64 - 1.0
                     && (a + b).rem_euclid(2.0) == 0.0
             }
-            TargetLayout::Circles {
+            Pattern::Circles {
                 spacing_m: s,
                 radius_m,
                 ..
@@ -294,7 +175,7 @@ impl TargetLayout {
                 let j = (y / s).round().clamp(0.0, rows as f64 - 1.0);
                 (x - i * s).hypot(y - j * s) <= *radius_m
             }
-            TargetLayout::AsymmetricCircles {
+            Pattern::AsymmetricCircles {
                 spacing_m: s,
                 radius_m,
                 ..
@@ -319,11 +200,8 @@ impl TargetLayout {
                 }
                 near
             }
-            TargetLayout::TagGrid {
-                tag_m,
-                spacing_m,
-                tags,
-                ..
+            Pattern::AprilTagGrid {
+                tag_m, spacing_m, ..
             } => {
                 let p = tag_m + spacing_m;
                 // Nearest tag centre (bit images may reach past the black border square).
@@ -351,24 +229,16 @@ impl TargetLayout {
         };
         Some(if dark { 0.0 } else { 1.0 })
     }
-
-    /// The centre of the feature points, target frame.
-    pub fn centre_m(&self) -> Point3<f64> {
-        let pts = self.feature_points_m();
-        let n = pts.len().max(1) as f64;
-        let s = pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords);
-        Point3::from(s / n)
-    }
 }
 
 /// Render the target seen by `camera` at pose `cam_from_target`.
 pub fn render_target(
-    layout: &TargetLayout,
+    layout: &Pattern,
     camera: &Camera,
     cam_from_target: &Isometry3<f64>,
     options: &TargetRenderOptions,
 ) -> Result<GrayImage> {
-    layout.validate()?;
+    let printed = Printed::new(layout)?;
     camera
         .validate()
         .map_err(|e| invalid(format!("camera: {e}")))?;
@@ -442,7 +312,7 @@ pub fn render_target(
                         // The ray meets the plane in front of the camera when the scale is
                         // positive (third row of H maps (X, Y, 1) to the depth).
                         let shade = if q.z.abs() > 1e-15 && q.z > 0.0 {
-                            layout.shade(q.x / q.z, q.y / q.z)
+                            printed.shade(q.x / q.z, q.y / q.z)
                         } else {
                             None
                         };
@@ -508,12 +378,12 @@ fn blur(img: &mut [f64], w: usize, h: usize, sigma: f64) {
 
 /// Pixels of the feature points at a pose (`None` for a point behind the camera).
 pub fn project_features(
-    layout: &TargetLayout,
+    layout: &Pattern,
     camera: &Camera,
     cam_from_target: &Isometry3<f64>,
 ) -> Vec<Option<ImagePoint>> {
     layout
-        .feature_points_m()
+        .object_points_m()
         .iter()
         .map(|p| camera.project(&(cam_from_target * p)).map(|q| q.pixel))
         .collect()
@@ -524,14 +394,13 @@ pub fn project_features(
 /// width, shifted across the image, tilted up to 40° about its x and y axes and rolled up to
 /// ±25°. Fails when 200 tries per pose find no pose that fits.
 pub fn calibration_poses(
-    layout: &TargetLayout,
+    layout: &Pattern,
     camera: &Camera,
     count: usize,
     seed: u64,
     margin_px: f64,
 ) -> Result<Vec<Isometry3<f64>>> {
-    layout.validate()?;
-    let [x0, x1, y0, y1] = layout.sheet_m();
+    let [x0, x1, y0, y1] = Printed::new(layout)?.sheet_m;
     let c = Point3::new(0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.0);
     let sheet_w = (x1 - x0).max(y1 - y0);
     let corners = [
@@ -615,7 +484,7 @@ mod tests {
     /// evaluation of the square colours at the projected pixel (away from edges).
     #[test]
     fn chessboard_pixels_match_brute_force() {
-        let layout = TargetLayout::Chessboard {
+        let layout = Pattern::Chessboard {
             cols: 7,
             rows: 5,
             square_m: 0.03,
@@ -638,7 +507,7 @@ mod tests {
                 if fx.min(1.0 - fx) < 0.1 || fy.min(1.0 - fy) < 0.1 {
                     continue; // near an edge
                 }
-                let expect = match layout.shade(p.x, p.y) {
+                let expect = match Printed::new(&layout).unwrap().shade(p.x, p.y) {
                     Some(0.0) => 30,
                     Some(_) => 220,
                     None => 100,
@@ -662,7 +531,7 @@ mod tests {
     /// centre to a small fraction of a pixel (the anti-aliasing is unbiased).
     #[test]
     fn disk_centroid_is_unbiased() {
-        let layout = TargetLayout::Circles {
+        let layout = Pattern::Circles {
             cols: 1,
             rows: 1,
             spacing_m: 0.05,
@@ -697,7 +566,7 @@ mod tests {
 
     #[test]
     fn poses_keep_the_target_in_view_and_are_seeded() {
-        let layout = TargetLayout::Chessboard {
+        let layout = Pattern::Chessboard {
             cols: 9,
             rows: 6,
             square_m: 0.025,
@@ -715,20 +584,26 @@ mod tests {
 
     #[test]
     fn bad_layouts_are_rejected() {
-        let l = TargetLayout::Circles {
+        let l = Pattern::Circles {
             cols: 4,
             rows: 4,
             spacing_m: 0.02,
             radius_m: 0.011,
         };
-        assert!(l.validate().is_err());
-        let l = TargetLayout::TagGrid {
-            cols: 2,
-            rows: 2,
+        let cam = camera();
+        let pose = Isometry3::translation(0.0, 0.0, 0.5);
+        let opts = TargetRenderOptions::default();
+        assert!(render_target(&l, &cam, &pose, &opts).is_err());
+        // More tags than the family has codes.
+        let l = Pattern::AprilTagGrid {
+            cols: 8,
+            rows: 4,
             tag_m: 0.05,
             spacing_m: 0.01,
-            tags: vec![],
+            family: vservo_calib::TagFamily::Tag16h5,
+            start_id: 0,
         };
-        assert!(l.validate().is_err());
+        assert!(render_target(&l, &cam, &pose, &opts).is_err());
+        assert!(calibration_poses(&l, &cam, 1, 0, 0.0).is_err());
     }
 }

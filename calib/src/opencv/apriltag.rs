@@ -10,107 +10,19 @@
 use crate::error::{CalibError, Result};
 use crate::geometry::ImagePoint;
 use crate::opencv::target::GrayView;
-use std::fmt;
-use std::str::FromStr;
+pub use crate::tag_family::TagFamily;
 
-/// The tag families of the AprilTag library.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum TagFamily {
-    /// tag16h5 (30 codes).
-    Tag16h5,
-    /// tag25h9 (35 codes).
-    Tag25h9,
-    /// tag36h11 (587 codes), the usual choice.
-    Tag36h11,
-    /// tagCircle21h7 (38 codes).
-    TagCircle21h7,
-    /// tagCircle49h12 (65535 codes).
-    TagCircle49h12,
-    /// tagCustom48h12 (42211 codes).
-    TagCustom48h12,
-    /// tagStandard41h12 (2115 codes).
-    TagStandard41h12,
-    /// tagStandard52h13 (48714 codes).
-    TagStandard52h13,
-}
-
-impl TagFamily {
-    /// Every family.
-    pub const ALL: [TagFamily; 8] = [
-        TagFamily::Tag16h5,
-        TagFamily::Tag25h9,
-        TagFamily::Tag36h11,
-        TagFamily::TagCircle21h7,
-        TagFamily::TagCircle49h12,
-        TagFamily::TagCustom48h12,
-        TagFamily::TagStandard41h12,
-        TagFamily::TagStandard52h13,
-    ];
-
-    /// The library's name (`tag36h11`, ...).
-    pub fn name(&self) -> &'static str {
-        match self {
-            TagFamily::Tag16h5 => "tag16h5",
-            TagFamily::Tag25h9 => "tag25h9",
-            TagFamily::Tag36h11 => "tag36h11",
-            TagFamily::TagCircle21h7 => "tagCircle21h7",
-            TagFamily::TagCircle49h12 => "tagCircle49h12",
-            TagFamily::TagCustom48h12 => "tagCustom48h12",
-            TagFamily::TagStandard41h12 => "tagStandard41h12",
-            TagFamily::TagStandard52h13 => "tagStandard52h13",
-        }
-    }
-
-    /// Number of codes (valid ids are `0..code_count`).
-    pub fn code_count(&self) -> u32 {
-        match self {
-            TagFamily::Tag16h5 => 30,
-            TagFamily::Tag25h9 => 35,
-            TagFamily::Tag36h11 => 587,
-            TagFamily::TagCircle21h7 => 38,
-            TagFamily::TagCircle49h12 => 65535,
-            TagFamily::TagCustom48h12 => 42211,
-            TagFamily::TagStandard41h12 => 2115,
-            TagFamily::TagStandard52h13 => 48714,
-        }
-    }
-
-    fn library_family(&self) -> apriltag::Family {
-        match self {
-            TagFamily::Tag16h5 => apriltag::Family::tag_16h5(),
-            TagFamily::Tag25h9 => apriltag::Family::tag_25h9(),
-            TagFamily::Tag36h11 => apriltag::Family::tag_36h11(),
-            TagFamily::TagCircle21h7 => apriltag::Family::tag_circle_21h7(),
-            TagFamily::TagCircle49h12 => apriltag::Family::tag_circle_49h12(),
-            TagFamily::TagCustom48h12 => apriltag::Family::tag_custom_48h12(),
-            TagFamily::TagStandard41h12 => apriltag::Family::tag_standard_41h12(),
-            TagFamily::TagStandard52h13 => apriltag::Family::tag_standard_52h13(),
-        }
-    }
-}
-
-impl fmt::Display for TagFamily {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for TagFamily {
-    type Err = CalibError;
-
-    /// The library's names, e.g. `tag36h11`, `tagStandard41h12`.
-    fn from_str(s: &str) -> Result<Self> {
-        TagFamily::ALL
-            .iter()
-            .find(|f| f.name() == s)
-            .copied()
-            .ok_or_else(|| CalibError::InvalidInput {
-                what: format!("tag family `{s}`"),
-                problem: format!(
-                    "unknown (one of {})",
-                    TagFamily::ALL.map(|f| f.name()).join(", ")
-                ),
-            })
+/// The library's family of a [`TagFamily`].
+fn library_family(family: TagFamily) -> apriltag::Family {
+    match family {
+        TagFamily::Tag16h5 => apriltag::Family::tag_16h5(),
+        TagFamily::Tag25h9 => apriltag::Family::tag_25h9(),
+        TagFamily::Tag36h11 => apriltag::Family::tag_36h11(),
+        TagFamily::TagCircle21h7 => apriltag::Family::tag_circle_21h7(),
+        TagFamily::TagCircle49h12 => apriltag::Family::tag_circle_49h12(),
+        TagFamily::TagCustom48h12 => apriltag::Family::tag_custom_48h12(),
+        TagFamily::TagStandard41h12 => apriltag::Family::tag_standard_41h12(),
+        TagFamily::TagStandard52h13 => apriltag::Family::tag_standard_52h13(),
     }
 }
 
@@ -154,7 +66,7 @@ impl TagDetector {
             _ => 2,
         };
         let mut detector = apriltag::Detector::builder()
-            .add_family_bits(family.library_family(), bits)
+            .add_family_bits(library_family(family), bits)
             .build()
             .map_err(|e| CalibError::InvalidInput {
                 what: format!("AprilTag detector for {}", family.name()),
