@@ -1,5 +1,5 @@
 //! [`FakeMotoros`]: a fake MotoROS controller on loopback (§7-§9 of
-//! `shared/protocols/simple-message.md`).
+//! `docs/protocols.md`, part simple_message).
 //!
 //! * Motion server (one connection): PING; MOTION_CTRL (CHECK_MOTION_READY, CHECK_QUEUE_CNT,
 //!   STOP_MOTION, START/STOP_TRAJ_MODE, START/STOP_SERVOS, RESET_ALARM); JOINT_TRAJ_PT_FULL and
@@ -23,7 +23,7 @@ use std::collections::VecDeque;
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -33,6 +33,7 @@ use serde::{Deserialize, Serialize};
 use super::message::*;
 use crate::error::{check_vector, ControlError, Result};
 use crate::kinematics::{Joint, SerialChain};
+use crate::robot::wait::lock;
 
 /// Behaviour of a [`FakeMotoros`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -98,10 +99,6 @@ struct State {
     report: FakeMotorosReport,
 }
 
-fn lock(s: &Mutex<State>) -> MutexGuard<'_, State> {
-    s.lock().unwrap_or_else(|p| p.into_inner())
-}
-
 /// A fake MotoROS controller; see the module doc. Dropping it ends its threads.
 pub struct FakeMotoros {
     state: Arc<Mutex<State>>,
@@ -120,7 +117,7 @@ fn torso_chain(name: &str) -> SerialChain {
             axis: nalgebra::Vector3::z_axis(),
             lower_rad: -2.957,
             upper_rad: 2.957,
-            // the URDF's literal 3.14 rad/s (sda5f.md §3), not π
+            // the URDF's literal 3.14 rad/s (`docs/robots.md`, SDA5F §3), not π
             #[allow(clippy::approx_constant)]
             max_velocity_rad_s: 3.14,
         }],

@@ -1,5 +1,5 @@
 //! [`FakeKuka`]: a fake KR C4 with RSI for tests and demos, following §9 of
-//! `shared/protocols/kuka-rsi.md`.
+//! `docs/protocols.md` (part KUKA RSI) of the repository.
 //!
 //! It is a UDP client on an ephemeral port that sends a `<Rob Type="KUKA">` telegram every cycle
 //! (real 4 ms by default, paced on the wall clock) to the PC, IPOC stepping by the cycle in ms;
@@ -16,7 +16,7 @@
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -28,6 +28,7 @@ use super::telegram::{
 };
 use crate::error::{check_vector, ControlError, Result};
 use crate::kinematics::SerialChain;
+use crate::robot::wait::lock;
 
 /// Behaviour and injected faults of a [`FakeKuka`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -134,10 +135,6 @@ pub struct FakeKuka {
     quit: Arc<AtomicBool>,
     silent: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
-}
-
-fn lock(s: &Mutex<State>) -> MutexGuard<'_, State> {
-    s.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// splitmix64: the fake's seeded drop decisions (no external RNG in the library).
