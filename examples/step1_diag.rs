@@ -24,8 +24,8 @@ fn main() -> Result<()> {
     let sc = trial_scenario(&FullTaskScenario::plug_socket(), &RobustnessSpec::default());
     let s1 = sc.step1.clone();
     let mut lp = PreAlignLoop::new(s1.clone(), seed)?;
-    for a in &lp.arms {
-        let (p, r) = a.pose_error()?;
+    for (i, a) in lp.ctl.arms.iter().enumerate() {
+        let (p, r) = lp.world.pose_error(i)?;
         println!(
             "start {}: pos {p:.1?} mm rot {r:.1?} deg stopped {:?}",
             a.side.name(),
@@ -34,7 +34,7 @@ fn main() -> Result<()> {
     }
     let save = |lp: &PreAlignLoop, step: usize| -> Result<()> {
         if let Some(d) = &png_dir {
-            let f = lp.render_at(&lp.joint_positions()?, step as u64)?;
+            let f = lp.world.render_at(&lp.joint_positions()?, step as u64)?;
             if let FrameImage::Rgb(img) = &f.image {
                 img.save(format!("{d}/seed{seed}_step{step:05}.png"))?;
             }
@@ -44,15 +44,15 @@ fn main() -> Result<()> {
     save(&lp, 0)?;
     loop {
         let frame = lp.next_frame()?;
-        let step = lp.step_count;
+        let step = lp.step_count();
         let rec = lp.step_on_frame(frame.as_ref())?;
         if shots.contains(&step) {
             save(&lp, step)?;
         }
-        if step % every == 0 || lp.converged() || lp.arms.iter().any(|a| a.stopped.is_some()) {
+        if step % every == 0 || lp.converged() || lp.ctl.arms.iter().any(|a| a.stopped.is_some()) {
             let wp = rec.waypoint.unwrap_or(0);
             let mut line = format!("t {:6.2} step {step:5} wp {wp:2}", rec.t_s);
-            for (a, r) in lp.arms.iter().zip(&rec.arms) {
+            for (a, r) in lp.ctl.arms.iter().zip(&rec.arms) {
                 let qd = r.qdot_rad_s.iter().map(|x| x * x).sum::<f64>().sqrt();
                 line += &format!(
                     " | {} tgt {:7.2} fin {:7.2} lim {:5.2} |qd| {:6.3} brd {:5.1}",
@@ -65,9 +65,9 @@ fn main() -> Result<()> {
                 );
             }
             println!("{line}");
-            for a in &lp.arms {
-                let q = a.robot.joint_positions()?;
-                let ch = a.robot.chain();
+            for (a, robot) in lp.ctl.arms.iter().zip(&lp.world.robots) {
+                let q = robot.joint_positions()?;
+                let ch = robot.chain();
                 let worst = (0..7)
                     .map(|j| {
                         (
@@ -91,22 +91,22 @@ fn main() -> Result<()> {
             }
         }
         if lp.converged() {
-            println!("converged at step {}", lp.step_count);
+            println!("converged at step {}", lp.step_count());
             break;
         }
-        if let Some(a) = lp.arms.iter().find(|a| a.stopped.is_some()) {
+        if let Some(a) = lp.ctl.arms.iter().find(|a| a.stopped.is_some()) {
             println!("stopped: {:?}", a.stopped);
             save(&lp, step)?;
             break;
         }
-        if lp.step_count >= s1.control.max_steps {
+        if lp.step_count() >= s1.control.max_steps {
             println!("budget exhausted");
             save(&lp, step)?;
             break;
         }
     }
-    for a in &lp.arms {
-        let (p, r) = a.pose_error()?;
+    for (i, a) in lp.ctl.arms.iter().enumerate() {
+        let (p, r) = lp.world.pose_error(i)?;
         println!("end {}: pos {p:.1?} mm rot {r:.1?} deg", a.side.name());
     }
     Ok(())

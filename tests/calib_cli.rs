@@ -6,9 +6,9 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use std::path::Path;
 use vservo::cli::calib::synthetic_hand_eye;
 use vservo_calib::opencv::{tag_bit_image, HandEyeSetup, TagFamily};
-use vservo_calib::{pose_distance, Camera, CameraInfo, Distortion};
+use vservo_calib::{pose_distance, Camera, CameraInfo, Distortion, Pattern};
 use vservo_datasets::{
-    calibration_poses, project_features, render_target, TagBits, TargetLayout, TargetRenderOptions,
+    calibration_poses, project_features, render_target, PrintedSheet, TargetRenderOptions,
 };
 
 fn vservo() -> Command {
@@ -27,7 +27,7 @@ fn camera() -> Camera {
         })
 }
 
-fn render(layout: &TargetLayout, cam: &Camera, pose: &Isometry3<f64>, seed: u64) -> GrayImage {
+fn render(layout: &Pattern, cam: &Camera, pose: &Isometry3<f64>, seed: u64) -> GrayImage {
     let opts = TargetRenderOptions {
         noise_sigma_grey: 1.0,
         seed,
@@ -36,23 +36,14 @@ fn render(layout: &TargetLayout, cam: &Camera, pose: &Isometry3<f64>, seed: u64)
     render_target(layout, cam, pose, &opts).unwrap()
 }
 
-fn tag_grid(family: TagFamily, cols: u32, rows: u32, tag_m: f64, spacing_m: f64) -> TargetLayout {
-    let tags = (0..cols * rows)
-        .map(|k| {
-            let b = tag_bit_image(family, k).unwrap();
-            TagBits {
-                total_width: b.total_width,
-                width_at_border: b.width_at_border,
-                white: b.white,
-            }
-        })
-        .collect();
-    TargetLayout::TagGrid {
+fn tag_grid(family: TagFamily, cols: u32, rows: u32, tag_m: f64, spacing_m: f64) -> Pattern {
+    Pattern::AprilTagGrid {
         cols,
         rows,
         tag_m,
         spacing_m,
-        tags,
+        family,
+        start_id: 0,
     }
 }
 
@@ -66,7 +57,7 @@ fn stderr_line(out: &std::process::Output) -> String {
 fn calib_intrinsics_writes_camera_info_and_report() {
     let dir = tempfile::tempdir().unwrap();
     let cam = camera();
-    let layout = TargetLayout::Chessboard {
+    let layout = Pattern::Chessboard {
         cols: 9,
         rows: 6,
         square_m: 0.025,
@@ -169,7 +160,7 @@ fn calib_intrinsics_writes_camera_info_and_report() {
 fn calib_stereo_writes_both_cameras_and_the_baseline() {
     let dir = tempfile::tempdir().unwrap();
     let cam = camera();
-    let layout = TargetLayout::AsymmetricCircles {
+    let layout = Pattern::AsymmetricCircles {
         cols: 4,
         rows: 9,
         spacing_m: 0.02,
@@ -334,7 +325,7 @@ fn calib_hand_eye_from_rendered_tag_grid_views() {
 fn detect_tags_writes_the_csv_for_every_family() {
     let dir = tempfile::tempdir().unwrap();
     let cam = Camera::new(600.0, 600.0, 319.5, 239.5, 640, 480).unwrap();
-    let pose = |layout: &TargetLayout| {
+    let pose = |layout: &Pattern| {
         Translation3::new(0.0, 0.0, 0.35)
             * UnitQuaternion::from_euler_angles(0.2, -0.1, 0.3)
             * Translation3::from(-layout.centre_m().coords)

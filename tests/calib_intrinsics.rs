@@ -9,7 +9,7 @@ use vservo_calib::opencv::{
     Pattern, TargetDetector, ViewInput, ViewRejection,
 };
 use vservo_calib::{Camera, Distortion, ImagePoint};
-use vservo_datasets::{calibration_poses, render_target, TargetLayout, TargetRenderOptions};
+use vservo_datasets::{calibration_poses, render_target, TargetRenderOptions};
 
 fn truth() -> Camera {
     Camera::new(612.0, 608.0, 324.5, 236.0, 640, 480)
@@ -24,7 +24,7 @@ fn truth() -> Camera {
 }
 
 fn rendered_views(
-    layout: &TargetLayout,
+    layout: &Pattern,
     pattern: Pattern,
     cam: &Camera,
     n: usize,
@@ -113,7 +113,7 @@ fn check_acceptance(name: &str, views: &[ViewInput], pattern: &Pattern) {
 
 #[test]
 fn rendered_chessboard_meets_the_acceptance() {
-    let layout = TargetLayout::Chessboard {
+    let layout = Pattern::Chessboard {
         cols: 9,
         rows: 6,
         square_m: 0.025,
@@ -125,7 +125,7 @@ fn rendered_chessboard_meets_the_acceptance() {
 
 #[test]
 fn rendered_circle_grid_meets_the_acceptance() {
-    let layout = TargetLayout::Circles {
+    let layout = Pattern::Circles {
         cols: 7,
         rows: 6,
         spacing_m: 0.03,
@@ -139,7 +139,7 @@ fn rendered_circle_grid_meets_the_acceptance() {
 /// Bad views are dropped with their reason; the bad-input errors are one line naming the input.
 #[test]
 fn bad_views_and_bad_inputs() {
-    let layout = TargetLayout::Chessboard {
+    let layout = Pattern::Chessboard {
         cols: 7,
         rows: 5,
         square_m: 0.03,
@@ -293,24 +293,14 @@ fn visp_grid36_calibrates_and_is_stable() {
 /// bounds are those of the acceptance except the RMS (< 0.2 px).
 #[test]
 fn rendered_apriltag_grid_calibrates() {
-    use vservo_calib::opencv::{tag_bit_image, TagFamily};
-    use vservo_datasets::TagBits;
-    let tags = (0..20)
-        .map(|k| {
-            let b = tag_bit_image(TagFamily::Tag36h11, k).unwrap();
-            TagBits {
-                total_width: b.total_width,
-                width_at_border: b.width_at_border,
-                white: b.white,
-            }
-        })
-        .collect();
-    let layout = TargetLayout::TagGrid {
+    use vservo_calib::opencv::TagFamily;
+    let layout = Pattern::AprilTagGrid {
         cols: 5,
         rows: 4,
         tag_m: 0.03,
         spacing_m: 0.009,
-        tags,
+        family: TagFamily::Tag36h11,
+        start_id: 0,
     };
     let pattern: Pattern = "apriltag-grid:5x4:0.03:0.009".parse().unwrap();
     let views = rendered_views(&layout, pattern, &truth(), 12, 5);

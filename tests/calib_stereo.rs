@@ -6,7 +6,7 @@ use vservo_calib::opencv::{
     calibrate_stereo, DetectOptions, GrayView, Pattern, StereoOptions, TargetDetector, ViewInput,
 };
 use vservo_calib::{pose_distance, Camera, Distortion};
-use vservo_datasets::{calibration_poses, render_target, TargetLayout, TargetRenderOptions};
+use vservo_datasets::{calibration_poses, render_target, PrintedSheet, TargetRenderOptions};
 
 fn cameras() -> (Camera, Camera) {
     let l = Camera::new(600.0, 598.0, 321.0, 238.0, 640, 480)
@@ -45,7 +45,7 @@ fn right_from_left() -> Isometry3<f64> {
 #[test]
 fn rendered_head_pair_recovers_the_baseline() {
     let (lc, rc) = cameras();
-    let layout = TargetLayout::Chessboard {
+    let layout = Pattern::Chessboard {
         cols: 8,
         rows: 6,
         square_m: 0.03,

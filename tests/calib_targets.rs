@@ -7,9 +7,7 @@ use vservo_calib::opencv::{
     tag_bit_image, DetectOptions, GrayView, Pattern, TagDetector, TagFamily, TargetDetector,
 };
 use vservo_calib::{Camera, Distortion, ImagePoint};
-use vservo_datasets::{
-    project_features, render_target, TagBits, TargetLayout, TargetRenderOptions,
-};
+use vservo_datasets::{project_features, render_target, TargetRenderOptions};
 
 fn camera() -> Camera {
     Camera::new(620.0, 615.0, 318.0, 243.0, 640, 480)
@@ -35,7 +33,7 @@ fn pose(t: [f64; 3], r_deg: [f64; 3], centre: nalgebra::Point3<f64>) -> Isometry
 
 /// Detection errors against the truth: (rms, max) pixels, matching points by id.
 fn errors(
-    layout: &TargetLayout,
+    layout: &Pattern,
     pattern: Pattern,
     cam: &Camera,
     p: &Isometry3<f64>,
@@ -63,7 +61,7 @@ fn errors(
 
 #[test]
 fn chessboard_corners_match_truth() {
-    let layout = TargetLayout::Chessboard {
+    let layout = Pattern::Chessboard {
         cols: 9,
         rows: 6,
         square_m: 0.025,
@@ -78,7 +76,7 @@ fn chessboard_corners_match_truth() {
 
 #[test]
 fn circle_grids_match_truth() {
-    let layout = TargetLayout::Circles {
+    let layout = Pattern::Circles {
         cols: 7,
         rows: 5,
         spacing_m: 0.03,
@@ -91,7 +89,7 @@ fn circle_grids_match_truth() {
     println!("circles: rms {rms:.4} px, max {max:.4} px");
     assert!(rms < 0.15 && max < 0.4, "symmetric rms {rms} max {max}");
 
-    let layout = TargetLayout::AsymmetricCircles {
+    let layout = Pattern::AsymmetricCircles {
         cols: 4,
         rows: 9,
         spacing_m: 0.02,
@@ -105,28 +103,19 @@ fn circle_grids_match_truth() {
     assert!(rms < 0.15 && max < 0.4, "asymmetric rms {rms} max {max}");
 }
 
-fn tag_layout(family: TagFamily, cols: u32, rows: u32, start: u32) -> TargetLayout {
-    let tags = (0..cols * rows)
-        .map(|k| {
-            let b = tag_bit_image(family, start + k).unwrap();
-            TagBits {
-                total_width: b.total_width,
-                width_at_border: b.width_at_border,
-                white: b.white,
-            }
-        })
-        .collect::<Vec<TagBits>>();
+fn tag_layout(family: TagFamily, cols: u32, rows: u32, start: u32) -> Pattern {
     // The bit images of the circle and standard families reach past the black border: keep
     // them apart by that much plus one cell.
-    let t = &tags[0];
+    let t = tag_bit_image(family, start).unwrap();
     let cell = 0.04 / t.width_at_border as f64;
     let spacing_m = (0.012f64).max(cell * ((t.total_width - t.width_at_border) as f64 + 1.0));
-    TargetLayout::TagGrid {
+    Pattern::AprilTagGrid {
         cols,
         rows,
         tag_m: 0.04,
         spacing_m,
-        tags,
+        family,
+        start_id: start,
     }
 }
 

@@ -13,11 +13,9 @@ fn run(seed: u64) -> (usize, f64, f64, f64, Vec<(f64, f64)>) {
     let scenario = PreAlignScenario::builtin();
     let max_steps = scenario.control.max_steps;
     let mut lp = PreAlignLoop::new(scenario, seed).expect("set up the loop");
-    let initial: Vec<(f64, f64)> = lp
-        .arms
-        .iter()
-        .map(|a| {
-            let (p, r) = a.pose_error().unwrap();
+    let initial: Vec<(f64, f64)> = (0..lp.world.arms.len())
+        .map(|i| {
+            let (p, r) = lp.world.pose_error(i).unwrap();
             (
                 p.iter().map(|x| x * x).sum::<f64>().sqrt(),
                 r.iter().map(|x| x * x).sum::<f64>().sqrt(),
@@ -26,14 +24,14 @@ fn run(seed: u64) -> (usize, f64, f64, f64, Vec<(f64, f64)>) {
         .collect();
     while !lp.converged() {
         assert!(
-            lp.step_count < max_steps,
+            lp.step_count() < max_steps,
             "seed {seed}: not converged in {max_steps} steps"
         );
         let rec = lp.step().expect("step");
-        for (arm, a) in lp.arms.iter().zip(&rec.arms) {
+        for ((arm, robot), a) in lp.ctl.arms.iter().zip(&lp.world.robots).zip(&rec.arms) {
             let q = DVector::from_vec(a.q_rad.clone());
             assert!(
-                arm.robot.chain().within_limits(&q),
+                robot.chain().within_limits(&q),
                 "seed {seed}: joint limit crossed at t={}",
                 rec.t_s
             );
@@ -49,18 +47,18 @@ fn run(seed: u64) -> (usize, f64, f64, f64, Vec<(f64, f64)>) {
         }
     }
     let mut worst = (0.0f64, 0.0f64, 0.0f64);
-    for arm in &lp.arms {
+    for (i, arm) in lp.ctl.arms.iter().enumerate() {
         assert_eq!(
-            arm.robot.limit_hits(),
+            lp.world.robots[i].limit_hits(),
             0,
             "the simulator had to clamp a joint"
         );
-        let (p, r) = arm.pose_error().unwrap();
+        let (p, r) = lp.world.pose_error(i).unwrap();
         worst.0 = worst.0.max(arm.max_error_px());
         worst.1 = worst.1.max(p.iter().fold(0.0f64, |m, x| m.max(x.abs())));
         worst.2 = worst.2.max(r.iter().fold(0.0f64, |m, x| m.max(x.abs())));
     }
-    (lp.step_count, worst.0, worst.1, worst.2, initial)
+    (lp.step_count(), worst.0, worst.1, worst.2, initial)
 }
 
 fn check_seeds(seeds: std::ops::Range<u64>) {
@@ -99,6 +97,7 @@ fn marker_leaving_the_image_stops_the_arm() {
     }
     // Someone shoves the right arm: its first joint swings it out of the camera's view.
     let right = lp
+        .ctl
         .arms
         .iter()
         .position(|a| a.side == vservo::tasks::pre_align::scenario::Side::Right)
@@ -107,14 +106,15 @@ fn marker_leaving_the_image_stops_the_arm() {
     for _ in 0..400 {
         let mut v = DVector::zeros(7);
         v[0] = 1.0;
-        lp.arms[right].robot.command_joint_velocities(&v).unwrap();
-        lp.arms[right].robot.advance(0.02).unwrap();
-        let q = lp.arms[right].robot.joint_positions().unwrap();
-        let cams = lp.arms[right].markers_cam(&q, &lp.cam_from_base).unwrap();
+        lp.world.robots[right].command_joint_velocities(&v).unwrap();
+        lp.world.robots[right].advance(0.02).unwrap();
+        let q = lp.world.robots[right].joint_positions().unwrap();
+        let cams = lp.world.markers_cam(right, &q).unwrap();
         if cams.iter().any(|p| {
-            lp.camera
+            lp.world
+                .camera
                 .project(p)
-                .is_none_or(|pr| !lp.camera.contains(&pr.pixel, 0.0))
+                .is_none_or(|pr| !lp.world.camera.contains(&pr.pixel, 0.0))
         }) {
             shoved = true;
             break;
@@ -122,7 +122,7 @@ fn marker_leaving_the_image_stops_the_arm() {
     }
     assert!(shoved, "could not push a marker out of the image");
     let rec = lp.step().unwrap();
-    let arm = &lp.arms[right];
+    let arm = &lp.ctl.arms[right];
     let status = arm.stopped.clone().expect("the arm must be stopped");
     assert!(
         status.contains("lost") && status.contains("right/"),
@@ -132,14 +132,17 @@ fn marker_leaving_the_image_stops_the_arm() {
         rec.arms[right].qdot_rad_s.iter().all(|v| *v == 0.0),
         "stopped arm got a non-zero command"
     );
-    assert!(arm.robot.last_command().iter().all(|v| *v == 0.0));
+    assert!(lp.world.robots[right]
+        .last_command()
+        .iter()
+        .all(|v| *v == 0.0));
     assert!(
         rec.arms[right].s_px.iter().any(|v| v.is_nan()),
         "the lost marker must not be reported as a position"
     );
     // The other arm keeps servoing.
     let left = 1 - right;
-    assert!(lp.arms[left].stopped.is_none());
+    assert!(lp.ctl.arms[left].stopped.is_none());
     assert!(rec.arms[left].qdot_rad_s.iter().any(|v| *v != 0.0));
     // Following steps keep the stopped arm at zero.
     let rec = lp.step().unwrap();

@@ -61,7 +61,7 @@ fn run(robot: RobotUrl) -> Outcome {
             .iter()
             .fold(0.0f64, |m, x| m.max(x.abs())),
         violations: r.report.fake_violations.clone(),
-        status: s.status.clone(),
+        status: s.status.to_string(),
     };
     eprintln!(
         "{robot:?}: converged={} steps={} {:.4} px {:.4} mm {:.4} deg, {:?} wall; drivers {:?}; reply {:?} us",

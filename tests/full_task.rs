@@ -204,9 +204,15 @@ fn assert_aligned(out: &FullTaskOutcome, position_mm: f64, orientation_deg: f64)
 fn at_taught_poses(scenario: FullTaskScenario, seed: u64) -> vservo::tasks::full_task::AlignLoop {
     let lp = vservo::tasks::pre_align::PreAlignLoop::new(scenario.step1.clone(), seed).unwrap();
     let mut al = vservo::tasks::full_task::AlignLoop::new(lp, scenario).unwrap();
-    for arm in al.world.arms.iter_mut() {
-        arm.robot =
-            vservo_control::SimRobot::new(arm.robot.chain().clone(), arm.taught_q.clone()).unwrap();
+    let taught: Vec<_> = al
+        .pre
+        .world
+        .arms
+        .iter()
+        .map(|a| a.taught_q.clone())
+        .collect();
+    for (robot, q) in al.pre.world.robots.iter_mut().zip(taught) {
+        *robot = vservo_control::SimRobot::new(robot.chain().clone(), q).unwrap();
     }
     al
 }

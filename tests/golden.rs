@@ -65,10 +65,10 @@ fn disc(name: &str, at: Isometry3<f64>, radius_m: f64, rgb: [u8; 3]) -> Primitiv
 /// The built-in pre-align scenario, both arms at their taught poses (seed 1).
 fn case_pre_align_taught() -> (Rendered, BlobParams) {
     let lp = PreAlignLoop::new(PreAlignScenario::builtin(), 1).unwrap();
-    let qs: Vec<_> = lp.arms.iter().map(|a| a.taught_q.clone()).collect();
+    let qs: Vec<_> = lp.ctl.arms.iter().map(|a| a.taught_q.clone()).collect();
     (
-        lp.render_with_truth(&qs, 7).unwrap(),
-        lp.scenario.blobs.clone(),
+        lp.world.render_with_truth(&qs, 7).unwrap(),
+        lp.ctl.scenario.blobs.clone(),
     )
 }
 

@@ -6,7 +6,8 @@
 
 use std::path::Path;
 use std::process::Command;
-use vservo::runtime::recorder::{command_topic, RecordOptions, RunRecorder, FEATURES_TOPIC};
+use vservo::runtime::recorder::{command_topic, RecordOptions, FEATURES_TOPIC};
+use vservo::tasks::pre_align::record::RunRecorder;
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
 use vservo::tasks::pre_align::PreAlignLoop;
 use vservo_datasets::mcap::{FrameCompression, McapFile, McapFrames};
@@ -84,8 +85,11 @@ fn python_mcap_reads_a_vservo_run_recording() {
     let path = dir.path().join("run.mcap");
     let scenario = PreAlignScenario::builtin();
     let mut lp = PreAlignLoop::new(scenario.clone(), 2).unwrap();
-    let taught = lp.taught_frame().unwrap();
-    let first = lp.render_at(&lp.joint_positions().unwrap(), 0).unwrap();
+    let taught = lp.world.taught_frame().unwrap();
+    let first = lp
+        .world
+        .render_at(&lp.joint_positions().unwrap(), 0)
+        .unwrap();
     let opts = RecordOptions {
         path: path.clone(),
         frames: FrameCompression::Raw,

@@ -3,10 +3,10 @@
 //! recorded commands exactly (and points at the first difference when a command was altered).
 
 use vservo::runtime::recorder::{
-    command_topic, joint_state_topic, read_run_metadata, RecordOptions, RunRecorder,
-    FEATURES_TOPIC, TASK_ERROR_TOPIC,
+    command_topic, joint_state_topic, RecordOptions, FEATURES_TOPIC, TASK_ERROR_TOPIC,
 };
-use vservo::tasks::pre_align::demo::run_trial_recorded;
+use vservo::tasks::pre_align::record::{read_run_metadata, RunRecorder};
+use vservo::tasks::pre_align::episode::run_trial_recorded;
 use vservo::tasks::pre_align::replay::replay;
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
 use vservo::tasks::pre_align::{PreAlignLoop, StepRecord};
@@ -25,8 +25,11 @@ fn record_steps(
 ) -> (Vec<Frame>, Vec<StepRecord>) {
     let scenario = PreAlignScenario::builtin();
     let mut lp = PreAlignLoop::new(scenario.clone(), 3).unwrap();
-    let taught = lp.taught_frame().unwrap();
-    let first = lp.render_at(&lp.joint_positions().unwrap(), 0).unwrap();
+    let taught = lp.world.taught_frame().unwrap();
+    let first = lp
+        .world
+        .render_at(&lp.joint_positions().unwrap(), 0)
+        .unwrap();
     let opts = RecordOptions {
         path: path.to_path_buf(),
         frames: frames_kind,

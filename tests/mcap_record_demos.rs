@@ -9,9 +9,10 @@ use assert_cmd::Command;
 use nalgebra::DVector;
 use std::collections::BTreeMap;
 use vservo::runtime::recorder::{
-    command_topic, joint_state_topic, read_run_metadata, RecordOptions, FEATURES_TOPIC,
-    RUN_METADATA, TASK_ERROR_TOPIC, TAUGHT_TOPIC,
+    command_topic, joint_state_topic, RecordOptions, FEATURES_TOPIC, RUN_METADATA,
+    TASK_ERROR_TOPIC, TAUGHT_TOPIC,
 };
+use vservo::tasks::pre_align::record::read_run_metadata;
 use vservo::tasks::full_task::{run_full_task_recorded, AlignLoop, FullTaskScenario};
 use vservo::tasks::pre_align::drivers::{run_with_robot, RobotUrl, RunOptions};
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
@@ -178,16 +179,16 @@ fn plug_socket_records_both_steps_and_both_cameras() {
             DVector::from_vec(left_q[s].position.clone()),
             DVector::from_vec(right_q[s].position.clone()),
         ];
-        for (arm, q) in al.world.arms.iter_mut().zip(&qs) {
-            arm.robot =
-                vservo_control::SimRobot::new(arm.robot.chain().clone(), q.clone()).unwrap();
+        for (robot, q) in al.pre.world.robots.iter_mut().zip(&qs) {
+            *robot = vservo_control::SimRobot::new(robot.chain().clone(), q.clone()).unwrap();
         }
-        let fixed = al
-            .world
-            .render_camera(&al.world.camera, &al.world.cam_from_base, &qs, idx)
+        let w = &al.pre.world;
+        let fixed = w
+            .render_camera(&w.camera, &w.cam_from_base, &qs, idx)
             .unwrap();
         let pose = al.mobile_cam_from_base().unwrap();
         let mob = al
+            .pre
             .world
             .render_camera(&al.mobile_camera, &pose, &qs, idx + 1_000_000)
             .unwrap();
@@ -374,7 +375,7 @@ fn run_against_the_fake_rsi_controllers_is_recorded() {
             .iter()
             .map(|v| DVector::from_vec(v[k].position.clone()))
             .collect();
-        let want = lp.render_at(&q, k as u64).unwrap();
+        let want = lp.world.render_at(&q, k as u64).unwrap();
         assert_eq!(f, &want, "frame {k}");
     }
     // Joint states and commands: what the loop saw and commanded, exactly.

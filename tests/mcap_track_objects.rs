@@ -6,13 +6,14 @@
 use assert_cmd::Command;
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use std::path::Path;
-use vservo_calib::opencv::{tag_bit_image, TagFamily, LIBRARY_CORNER_TO_PRINTED};
+use vservo_calib::opencv::{TagFamily, LIBRARY_CORNER_TO_PRINTED};
+use vservo_calib::Pattern;
 use vservo_calib::{Camera, ImageLine, ImagePoint};
 use vservo_datasets::mcap::foxglove::ImageAnnotations;
 use vservo_datasets::mcap::{FrameCompression, McapFile, McapWriter};
 use vservo_datasets::{
     centerline_truth, project_features, render, render_target, CenterlineTruth, FramePoses,
-    HeldObject, RenderOptions, Scene, TagBits, TargetLayout, TargetRenderOptions,
+    HeldObject, RenderOptions, Scene, TargetRenderOptions,
 };
 use vservo_vision::{Frame, FrameImage};
 
@@ -206,23 +207,14 @@ fn object_features_through_a_recording() {
     );
 }
 
-fn tag_layout(cols: u32, rows: u32, start: u32) -> TargetLayout {
-    let tags = (0..cols * rows)
-        .map(|k| {
-            let b = tag_bit_image(TagFamily::Tag36h11, start + k).unwrap();
-            TagBits {
-                total_width: b.total_width,
-                width_at_border: b.width_at_border,
-                white: b.white,
-            }
-        })
-        .collect();
-    TargetLayout::TagGrid {
+fn tag_layout(cols: u32, rows: u32, start: u32) -> Pattern {
+    Pattern::AprilTagGrid {
         cols,
         rows,
         tag_m: 0.04,
         spacing_m: 0.012,
-        tags,
+        family: TagFamily::Tag36h11,
+        start_id: start,
     }
 }
 

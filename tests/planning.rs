@@ -2,17 +2,17 @@
 //! dual-arm-multicamera-ibvs, servoed on rendered frames along the planned image trajectories.
 
 use nalgebra::{DVector, Isometry3};
-use vservo::tasks::pre_align::demo::run_trial;
+use vservo::tasks::pre_align::episode::run_trial;
 use vservo::tasks::pre_align::scenario::{PreAlignScenario, Side};
 use vservo::tasks::pre_align::PreAlignLoop;
 
 /// Plug / socket frames (terminal points on the tool axes) in the camera frame at joints `qs`.
 fn objects(lp: &PreAlignLoop, qs: &[DVector<f64>]) -> (Isometry3<f64>, Isometry3<f64>) {
-    let spec = lp.scenario.start.relative_error.clone().unwrap();
+    let spec = lp.ctl.scenario.start.relative_error.clone().unwrap();
     let get = |side: Side, d: f64| {
-        let i = lp.arms.iter().position(|a| a.side == side).unwrap();
-        lp.cam_from_base
-            * lp.arms[i].robot.chain().forward(&qs[i]).unwrap()
+        let i = lp.ctl.arms.iter().position(|a| a.side == side).unwrap();
+        lp.world.cam_from_base
+            * lp.world.robots[i].chain().forward(&qs[i]).unwrap()
             * Isometry3::translation(0.0, 0.0, d)
     };
     (
@@ -25,7 +25,7 @@ fn objects(lp: &PreAlignLoop, qs: &[DVector<f64>]) -> (Isometry3<f64>, Isometry3
 fn start_has_the_papers_relative_error() {
     let lp = PreAlignLoop::new(PreAlignScenario::plug_socket(), 1).unwrap();
     let q0 = lp.joint_positions().unwrap();
-    let q1: Vec<_> = lp.arms.iter().map(|a| a.taught_q.clone()).collect();
+    let q1: Vec<_> = lp.ctl.arms.iter().map(|a| a.taught_q.clone()).collect();
     let (p0, s0) = objects(&lp, &q0);
     let (p1, s1) = objects(&lp, &q1);
     let dp = ((p0.translation.vector - s0.translation.vector)
@@ -51,7 +51,7 @@ fn start_has_the_papers_relative_error() {
         );
     }
     // All 8 markers are seen at the start.
-    for arm in &lp.arms {
+    for arm in &lp.ctl.arms {
         assert!(
             arm.current_px.iter().all(|p| p.is_some()),
             "{} arm: marker not seen",
@@ -64,19 +64,22 @@ fn start_has_the_papers_relative_error() {
 fn planned_run_from_the_papers_error_keeps_features_in_view_and_converges() {
     let scenario = PreAlignScenario::plug_socket();
     let mut lp = PreAlignLoop::new(scenario.clone(), 1).unwrap();
-    let plan = lp.plan.clone().expect("planning is on");
+    let plan = lp.ctl.plan.clone().expect("planning is on");
     assert_eq!(
         plan.waypoints.len(),
         51,
         "50 intermediate waypoints + the start"
     );
     while !lp.converged() {
-        assert!(lp.step_count < scenario.control.max_steps, "not converged");
+        assert!(
+            lp.step_count() < scenario.control.max_steps,
+            "not converged"
+        );
         let rec = lp.step().unwrap();
-        for (arm, a) in lp.arms.iter().zip(&rec.arms) {
+        for ((arm, robot), a) in lp.ctl.arms.iter().zip(&lp.world.robots).zip(&rec.arms) {
             assert!(arm.stopped.is_none(), "{:?}", arm.stopped);
             assert!(
-                arm.robot
+                robot
                     .chain()
                     .within_limits(&DVector::from_vec(a.q_rad.clone())),
                 "joint limit crossed"
@@ -90,7 +93,7 @@ fn planned_run_from_the_papers_error_keeps_features_in_view_and_converges() {
             );
         }
     }
-    let plan = lp.plan.as_ref().unwrap();
+    let plan = lp.ctl.plan.as_ref().unwrap();
     // The loop starts on waypoint 1 and ends on waypoint 50 (the desired features): 49 switches.
     assert_eq!(plan.index, 50);
     assert_eq!(plan.switches.len(), 49, "every waypoint was visited");
@@ -103,14 +106,14 @@ fn planned_run_from_the_papers_error_keeps_features_in_view_and_converges() {
         worst_switch < 2.0,
         "error at a waypoint switch {worst_switch} px"
     );
-    for arm in &lp.arms {
+    for (arm, robot) in lp.ctl.arms.iter().zip(&lp.world.robots) {
         assert!(
             arm.max_error_px() < 1.0,
             "{} arm final error {}",
             arm.side.name(),
             arm.max_error_px()
         );
-        assert_eq!(arm.robot.limit_hits(), 0);
+        assert_eq!(robot.limit_hits(), 0);
     }
 }
 
@@ -122,13 +125,13 @@ fn unplanned_comparison_is_reported() {
     scenario.control.planning.enabled = false;
     let out = run_trial(&scenario, 1, None).unwrap();
     let s = &out.summary;
-    assert!(s.planning.is_none());
+    assert!(s.details.planning.is_none());
     assert!(
-        s.converged || s.status != "ok",
+        s.converged || !s.status.is_ok(),
         "a run that did not converge must say why"
     );
     eprintln!(
         "unplanned plug-socket: converged={} steps={} margin={:.1}px status={}",
-        s.converged, s.steps, s.min_border_margin_px, s.status
+        s.converged, s.steps, s.details.min_border_margin_px, s.status
     );
 }

@@ -7,7 +7,7 @@ use rand::{Rng, SeedableRng};
 use vservo::tasks::full_task::trials::{trial_scenario, RobustnessSpec};
 use vservo::tasks::full_task::FullTaskScenario;
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
-use vservo::tasks::pre_align::{ik_by_continuation, saturated_command, PreAlignLoop};
+use vservo::tasks::pre_align::{ik_by_continuation, PreAlignLoop};
 use vservo_control::{sda5f, IbvsOptions};
 
 fn trial_step1() -> PreAlignScenario {
@@ -42,7 +42,10 @@ fn saturated_command_never_crosses_a_limit_and_is_the_plain_law_inside() {
         }
         let js = DMatrix::from_fn(8, 7, |_, _| rng.gen_range(-300.0..300.0));
         let e = DVector::from_fn(8, |_, _| rng.gen_range(-20.0..20.0));
-        let qdot = saturated_command(&js, &e, &q, &chain, &opts, &posture, dt).unwrap();
+        let qdot =
+            vservo_control::ibvs_step_saturated(&js, &e, &q, &chain, &opts, Some(&posture), dt)
+                .unwrap()
+                .qdot_rad_s;
         let plain =
             vservo_control::law::ibvs_step_with_posture(&js, &e, &q, &chain, &opts, Some(&posture))
                 .unwrap()
@@ -95,18 +98,19 @@ fn tilted_markers_are_ellipses_not_failures() {
     let mut fixed = trial_step1();
     fixed.control.marker_acceptance = None;
     let lp = PreAlignLoop::new(fixed, 29).unwrap();
-    let stop = lp.arms[0]
+    let stop = lp.ctl.arms[0]
         .stopped
         .clone()
         .expect("fixed limits lose a tilted marker");
     assert!(stop.contains("circularity"), "{stop}");
 
     let lp = PreAlignLoop::new(trial_step1(), 29).unwrap();
-    for a in &lp.arms {
+    for a in &lp.ctl.arms {
         assert!(a.stopped.is_none(), "{:?}", a.stopped);
         assert!(a.current_px.iter().all(|c| c.is_some()));
     }
     let expected = lp
+        .ctl
         .expected_marker_images(0, &lp.joint_positions().unwrap()[0])
         .unwrap();
     let ratio = expected.iter().map(|e| e.2).fold(1.0, f64::min);
@@ -125,14 +129,16 @@ fn a_hidden_marker_is_reported_lost_while_the_arm_servoes_on_three() {
         let mut hidden_steps = 0;
         for _ in 0..60 {
             lp.step().unwrap();
-            if lp.arms[1].current_px.iter().any(|c| c.is_none()) && lp.arms[1].stopped.is_none() {
+            if lp.ctl.arms[1].current_px.iter().any(|c| c.is_none())
+                && lp.ctl.arms[1].stopped.is_none()
+            {
                 hidden_steps += 1;
             }
-            if lp.arms.iter().any(|a| a.stopped.is_some()) {
+            if lp.ctl.arms.iter().any(|a| a.stopped.is_some()) {
                 break;
             }
         }
-        (hidden_steps, lp.arms[1].stopped.clone())
+        (hidden_steps, lp.ctl.arms[1].stopped.clone())
     };
     let (hidden, stopped) = run(3);
     assert!(stopped.is_none(), "{stopped:?}");
@@ -151,10 +157,10 @@ fn predicted_marker_images_match_the_rendered_blobs() {
     s.measurement_noise_px = 0.0;
     let lp = PreAlignLoop::new(s, 29).unwrap();
     let qs = lp.joint_positions().unwrap();
-    let frame = lp.render_at(&qs, 0).unwrap();
+    let frame = lp.world.render_at(&qs, 0).unwrap();
     let mut checked = 0;
-    for (i, arm) in lp.arms.iter().enumerate() {
-        let expected = lp.expected_marker_images(i, &qs[i]).unwrap();
+    for (i, arm) in lp.ctl.arms.iter().enumerate() {
+        let expected = lp.ctl.expected_marker_images(i, &qs[i]).unwrap();
         let seeds: Vec<_> = arm.current_px.iter().map(|c| c.unwrap()).collect();
         let mut tracker = arm.tracker.clone();
         let found = tracker.init_from_seeds(&frame, &seeds).unwrap();
