@@ -96,6 +96,7 @@ fn runtime_imports_no_task_and_nothing_imports_upwards() {
                 "tasks::peg_in_hole",
             ][..],
         ),
+        ("tasks", &["runtime"][..]),
         ("root", &["cli", "runtime", "tasks", "tools"][..]),
     ]
     .into_iter()

@@ -5,8 +5,8 @@
 use vservo::runtime::recorder::{
     command_topic, joint_state_topic, RecordOptions, FEATURES_TOPIC, TASK_ERROR_TOPIC,
 };
-use vservo::tasks::pre_align::record::{read_run_metadata, RunRecorder};
 use vservo::tasks::pre_align::episode::run_trial_recorded;
+use vservo::tasks::pre_align::record::{read_run_metadata, RunRecorder};
 use vservo::tasks::pre_align::replay::replay;
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
 use vservo::tasks::pre_align::{PreAlignLoop, StepRecord};

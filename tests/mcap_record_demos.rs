@@ -12,9 +12,9 @@ use vservo::runtime::recorder::{
     command_topic, joint_state_topic, RecordOptions, FEATURES_TOPIC, RUN_METADATA,
     TASK_ERROR_TOPIC, TAUGHT_TOPIC,
 };
-use vservo::tasks::pre_align::record::read_run_metadata;
 use vservo::tasks::full_task::{run_full_task_recorded, AlignLoop, FullTaskScenario};
 use vservo::tasks::pre_align::drivers::{run_with_robot, RobotUrl, RunOptions};
+use vservo::tasks::pre_align::record::read_run_metadata;
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
 use vservo::tasks::pre_align::PreAlignLoop;
 use vservo_datasets::mcap::foxglove::{ImageAnnotations, PointsType};

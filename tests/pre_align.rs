@@ -1,75 +1,17 @@
-//! Step 1 (pre-alignment) robustness: joint-limit saturation, IK continuation of the starts,
+//! Step 1 (pre-alignment) robustness: IK continuation of the starts (joint-limit saturation is
+//! tested in control/src/law/saturated.rs),
 //! marker acceptance from the predicted marker images and servoing while a marker is hidden.
 //! Seeded trials of the plug-socket Monte-Carlo run (`vservo demo plug-socket --trials`).
 
-use nalgebra::{DMatrix, DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
-use rand::{Rng, SeedableRng};
+use nalgebra::{DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
 use vservo::tasks::full_task::trials::{trial_scenario, RobustnessSpec};
 use vservo::tasks::full_task::FullTaskScenario;
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
 use vservo::tasks::pre_align::{ik_by_continuation, PreAlignLoop};
-use vservo_control::{sda5f, IbvsOptions};
+use vservo_control::sda5f;
 
 fn trial_step1() -> PreAlignScenario {
     trial_scenario(&FullTaskScenario::plug_socket(), &RobustnessSpec::default()).step1
-}
-
-#[test]
-fn saturated_command_never_crosses_a_limit_and_is_the_plain_law_inside() {
-    let chain = sda5f::right_arm(0.0);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    let opts = IbvsOptions {
-        gain_lambda: 6.0,
-        posture_gain: 0.5,
-        ..IbvsOptions::default()
-    };
-    let dt = 0.04;
-    let posture = DVector::from_vec(vec![-0.7, -0.57, 1.69, -0.28, -0.47, -1.40, 0.56]);
-    let mut saturated_cases = 0;
-    for trial in 0..200 {
-        // Joints anywhere inside the limits, one of them at (or very near) a limit half the time.
-        let mut q = DVector::from_fn(7, |j, _| {
-            let (lo, hi) = (chain.joints[j].lower_rad, chain.joints[j].upper_rad);
-            rng.gen_range(lo + 0.3..hi - 0.3)
-        });
-        if trial % 2 == 0 {
-            let j = rng.gen_range(0..7);
-            q[j] = if rng.gen_bool(0.5) {
-                chain.joints[j].upper_rad - rng.gen_range(0.0..0.01)
-            } else {
-                chain.joints[j].lower_rad + rng.gen_range(0.0..0.01)
-            };
-        }
-        let js = DMatrix::from_fn(8, 7, |_, _| rng.gen_range(-300.0..300.0));
-        let e = DVector::from_fn(8, |_, _| rng.gen_range(-20.0..20.0));
-        let qdot =
-            vservo_control::ibvs_step_saturated(&js, &e, &q, &chain, &opts, Some(&posture), dt)
-                .unwrap()
-                .qdot_rad_s;
-        let plain =
-            vservo_control::law::ibvs_step_with_posture(&js, &e, &q, &chain, &opts, Some(&posture))
-                .unwrap()
-                .qdot_rad_s;
-        let mut crosses_plain = false;
-        for j in 0..7 {
-            let next = q[j] + qdot[j] * dt;
-            assert!(qdot[j].is_finite());
-            assert!(
-                next <= chain.joints[j].upper_rad + 1e-12
-                    && next >= chain.joints[j].lower_rad - 1e-12,
-                "trial {trial}: joint {j} {} -> {next}",
-                q[j]
-            );
-            let np = q[j] + plain[j] * dt;
-            crosses_plain |= np > chain.joints[j].upper_rad || np < chain.joints[j].lower_rad;
-        }
-        if crosses_plain {
-            saturated_cases += 1;
-        } else {
-            assert!((&qdot - &plain).amax() < 1e-12, "trial {trial}");
-        }
-    }
-    assert!(saturated_cases > 10, "{saturated_cases} saturated cases");
 }
 
 #[test]

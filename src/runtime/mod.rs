@@ -6,6 +6,7 @@ pub mod episode;
 pub mod plots;
 pub mod recorder;
 pub mod run_folder;
+pub mod sampling;
 pub mod seam;
 pub mod stats;
 pub mod summary;

@@ -1,10 +1,11 @@
-//! Recording a `vservo demo pre-align` run as MCAP (`run.mcap` in the run folder): every camera
-//! frame, the camera calibration, the tracked features, `foxglove.ImageAnnotations` drawing them
-//! over the image, the task errors, the joint states and the joint-velocity commands, all logged
-//! at the simulation time of their frame. The scenario and the seed are stored as a metadata
-//! record (and the scenario also as an attachment), so [`crate::tasks::pre_align::replay`] can rebuild the loop.
+//! The MCAP recorder core every task's recorder is built on (`run.mcap` in the run folder):
+//! camera frames, camera calibrations, tracked features with `foxglove.ImageAnnotations`
+//! drawing them over the image, task errors, joint states and joint-velocity commands, all
+//! logged at the simulation time of their frame. The scenario and the seed are stored as a
+//! metadata record (and the scenario also as an attachment), so a replay can rebuild the loop.
 //!
-//! Topics (`<cam>` is the scenario's camera id):
+//! Topics (`<cam>` is the scenario's camera id; the pre-alignment recorder's, the other tasks
+//! add theirs):
 //!
 //! | topic | schema | content |
 //! |---|---|---|

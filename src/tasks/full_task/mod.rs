@@ -99,7 +99,7 @@ pub struct AlignLoop {
     pub start_s: f64,
     /// Why step 2 stopped, when it did.
     pub stopped: Option<String>,
-    /// The fixed and mobile frames of the last step (what [`crate::record`] records).
+    /// The fixed and mobile frames of the last step (what [`record`](crate::tasks::full_task::record) records).
     pub last_frames: Option<(Frame, Frame)>,
     /// `converged_steps` once the mean error of the last frames is within the done tolerance.
     done_count: usize,

@@ -3,6 +3,7 @@
 
 #[allow(unused_imports)]
 use super::*;
+use crate::runtime::sampling::random_unit_vector;
 use crate::runtime::summary::{RunStatus, StopCause};
 use anyhow::{anyhow, Result};
 use nalgebra::{
@@ -41,20 +42,6 @@ pub(super) struct Coarse {
     pub(super) rotation_error_deg: f64,
 }
 
-pub(super) fn unit(rng: &mut ChaCha8Rng) -> Vector3<f64> {
-    loop {
-        let v = Vector3::new(
-            rng.gen_range(-1.0..1.0),
-            rng.gen_range(-1.0..1.0),
-            rng.gen_range(-1.0..1.0),
-        );
-        let n = v.norm();
-        if n > 0.1 && n <= 1.0 {
-            return v / n;
-        }
-    }
-}
-
 pub(super) fn coarse(world: &PegInHoleWorld, rng: &mut ChaCha8Rng) -> Coarse {
     let s = &world.scenario;
     let c = &world.camera;
@@ -74,8 +61,8 @@ pub(super) fn coarse(world: &PegInHoleWorld, rng: &mut ChaCha8Rng) -> Coarse {
     let dp = rng.gen_range(0.0..=s.camera_position_error_max_m);
     let dr = rng.gen_range(0.0..=s.camera_rotation_error_max_deg);
     let err = Isometry3::from_parts(
-        Translation3::from(unit(rng) * dp),
-        UnitQuaternion::from_scaled_axis(unit(rng) * dr.to_radians()),
+        Translation3::from(random_unit_vector(rng) * dp),
+        UnitQuaternion::from_scaled_axis(random_unit_vector(rng) * dr.to_radians()),
     );
     // The robot believes in the nominal plate angle.
     let cam_from_base = err * world.cam_from_world * world.world_from_base(0.0);

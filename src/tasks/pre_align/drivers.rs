@@ -392,21 +392,11 @@ pub fn cli_run(
     let run = run_and_write(&scenario, seed, &opts, &out, Some(&bar), Some(interrupt))?;
     bar.finish_and_clear();
     let s = &run.outcome.summary;
+    println!("{s}");
     println!(
-        "{} on {:?}: converged={} steps={} feature_error={:.3}px position_error_mm=[{:.3}, {:.3}, {:.3}] orientation_error_deg=[{:.3}, {:.3}, {:.3}] fake_violations={} status={}",
-        s.scenario,
+        "robot {:?}: violations recorded by the fake controllers: {}",
         opts.robot,
-        s.converged,
-        s.steps,
-        s.final_feature_error_px,
-        s.final_position_error_mm[0],
-        s.final_position_error_mm[1],
-        s.final_position_error_mm[2],
-        s.final_orientation_error_deg[0],
-        s.final_orientation_error_deg[1],
-        s.final_orientation_error_deg[2],
-        run.report.fake_violations.len(),
-        s.status
+        run.report.fake_violations.len()
     );
     if let Some([p50, p99, max]) = run.report.reply_time_us {
         println!("RSI reply time: p50 {p50:.1} us, p99 {p99:.1} us, max {max:.1} us");

@@ -3,6 +3,7 @@
 
 #[allow(unused_imports)]
 use super::*;
+use crate::runtime::sampling::random_unit_vector;
 use crate::tasks::pre_align::scenario::{ArmSpec, PreAlignScenario, RelativeErrorSpec, Side};
 use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::{DMatrix, DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
@@ -176,23 +177,10 @@ pub fn random_offset(
     mm: [f64; 2],
     deg: [f64; 2],
 ) -> (Vector3<f64>, UnitQuaternion<f64>) {
-    let unit = |rng: &mut ChaCha8Rng| -> Vector3<f64> {
-        loop {
-            let v = Vector3::new(
-                rng.gen_range(-1.0..1.0),
-                rng.gen_range(-1.0..1.0),
-                rng.gen_range(-1.0..1.0),
-            );
-            let n = v.norm();
-            if n > 0.1 && n <= 1.0 {
-                return v / n;
-            }
-        }
-    };
     let len_m = rng.gen_range(mm[0]..=mm[1]) / 1000.0;
-    let t = unit(rng) * len_m;
+    let t = random_unit_vector(rng) * len_m;
     let ang = rng.gen_range(deg[0]..=deg[1]).to_radians();
-    let r = UnitQuaternion::from_scaled_axis(unit(rng) * ang);
+    let r = UnitQuaternion::from_scaled_axis(random_unit_vector(rng) * ang);
     (t, r)
 }
 
