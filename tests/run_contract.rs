@@ -5,6 +5,7 @@
 
 use std::path::Path;
 use vservo::runtime::run_folder;
+use vservo::tasks::full_task::trials::{run_trials, RobustnessSpec};
 use vservo::tasks::full_task::{run_full_task, write_full_task_folder, FullTaskScenario};
 use vservo::tasks::peg_in_hole::{demo_peg_in_hole, PegInHoleScenario};
 use vservo::tasks::pre_align::drivers::{run_and_write, RobotUrl, RunOptions};
@@ -128,4 +129,25 @@ fn a_batch_writes_the_design_keys_and_the_same_trials_csv_on_one_and_two_threads
     for (k, line) in text.lines().skip(1).enumerate() {
         assert!(line.starts_with(&format!("{k},{},", 5 + k)), "{line}");
     }
+}
+
+#[test]
+fn the_full_task_batch_writes_the_design_keys_and_a_row_per_trial() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut s = FullTaskScenario::plug_socket();
+    s.step1.control.max_steps = 2;
+    s.max_steps = 2;
+    let out = tmp.path().join("batch");
+    let sm = run_trials(&s, &RobustnessSpec::default(), &out, 3, 2, 2).unwrap();
+    assert_design_keys(&out, true);
+    let b = sm.batch.expect("batch statistics");
+    assert_eq!((b.trials, b.successes), (2, 0));
+    // Both trials end in step 1: one failure class, counted twice, without their numbers.
+    assert_eq!(b.failures.len(), 1, "{:?}", b.failures);
+    assert_eq!(b.failures[0].1, 2);
+    assert!(b.failures[0].0.starts_with("step 1 did not converge"), "{:?}", b.failures);
+    let text = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    assert_eq!(text.lines().count(), 3, "{text}");
+    assert!(text.lines().next().unwrap().ends_with("initial_position_mm,initial_orientation_deg"));
+    assert!(summary(&out).contains_key("robustness"));
 }
