@@ -145,9 +145,17 @@ fn the_full_task_batch_writes_the_design_keys_and_a_row_per_trial() {
     // Both trials end in step 1: one failure class, counted twice, without their numbers.
     assert_eq!(b.failures.len(), 1, "{:?}", b.failures);
     assert_eq!(b.failures[0].1, 2);
-    assert!(b.failures[0].0.starts_with("step 1 did not converge"), "{:?}", b.failures);
+    assert!(
+        b.failures[0].0.starts_with("step 1 did not converge"),
+        "{:?}",
+        b.failures
+    );
     let text = std::fs::read_to_string(out.join("trials.csv")).unwrap();
     assert_eq!(text.lines().count(), 3, "{text}");
-    assert!(text.lines().next().unwrap().ends_with("initial_position_mm,initial_orientation_deg"));
+    assert!(text
+        .lines()
+        .next()
+        .unwrap()
+        .ends_with("initial_position_mm,initial_orientation_deg"));
     assert!(summary(&out).contains_key("robustness"));
 }

@@ -12,6 +12,7 @@ use nalgebra::{
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use vservo_control::kinematics::SerialChain;
+use vservo_control::uncalibrated::AlignmentPhase;
 use vservo_control::uncalibrated::{
     longitudinal_error, projection_matrix, twist_to_joint_velocities, vanishing_error, width_error,
     AlignmentTargets, BodyFeature, RodImage, RodModel, ServoStatus, UncalibratedServo,
@@ -20,7 +21,7 @@ use vservo_control::uncalibrated::{rod_ibvs_twist, RodIbvsOptions, StopReason};
 use vservo_control::{Robot, SimRobot};
 use vservo_datasets::peg_in_hole::insertion_check;
 use vservo_datasets::ROD_DIAMETER_M;
-use vservo_vision::{RodFeatures, RodParams, RodTracker, Tracked};
+use vservo_vision::{Frame, RodFeatures, RodParams, RodTracker, Tracked};
 
 pub(super) fn approach_pose(
     s: &PegInHoleScenario,
@@ -165,75 +166,107 @@ pub(super) fn pose_error(
     ([p.x, p.y, p.z], [r.x, r.y, r.z])
 }
 
-/// Phase 2 with one method, then phase 3. `q0`: joints after phase 1.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn run_method(
-    world: &PegInHoleWorld,
+/// The controller of phase 2: what a real cell's controller would have (the robot's kinematic
+/// model, the coarse projection `m0` it was given, the rod model, the alignment targets, the
+/// servo settings) and its own state (the uncalibrated servo with its estimators, the rod
+/// tracker). It sees only the frame and the joint positions of each period; the world (the
+/// rendered cell, the true projection, the robot) stays in [`run_method`].
+pub(super) struct PegController<'a> {
     method: Method,
-    phi: f64,
-    coarse: &Coarse,
-    targets: &AlignmentTargets,
-    model: &RodModel,
-    q0: &DVector<f64>,
-    seed: u64,
-    progress: Option<&indicatif::ProgressBar>,
-    mut recorder: Option<&mut crate::tasks::peg_in_hole::record::PegRecorder>,
-) -> Result<MethodOutcome> {
-    let s = &world.scenario;
-    let chain = &world.chain;
-    let m_true = world.m_true(phi);
-    let world_from_base = world.world_from_base(phi);
-    let mut robot = SimRobot::new(chain.clone(), q0.clone())?;
-    let mut servo = UncalibratedServo::new(s.servo.clone(), &coarse.m0, model, *targets)?;
-    let mut tracker = RodTracker::new(RodParams::default())?;
-    let mut records = Vec::new();
-    let mut switches = Vec::new();
-    let mut status = RunStatus::BudgetExhausted { steps: None };
-    let mut converged = false;
-    let mut min_margin = margin(chain, q0);
-    let mut last_long = f64::NAN;
-    let mut t = 0.0;
-    let features = [
-        BodyFeature::direction(model.axis_ee),
-        BodyFeature::point(model.points_ee[0]),
-        BodyFeature::point(model.points_ee[1]),
-    ];
-    let method_seed = seed.wrapping_add(if method == Method::Ibvs { 7_777 } else { 0 });
-    for k in 0..s.max_servo_steps {
-        if let Some(p) = progress {
-            p.inc(1);
-        }
-        let q = robot.joint_positions()?;
-        min_margin = min_margin.min(margin(chain, &q));
-        let base_from_tcp = chain.forward(&q)?;
-        let world_from_rod = world_from_base * base_from_tcp;
-        let frame = world.render_frame(&world_from_rod, k as u64, method_seed)?;
+    scenario: &'a PegInHoleScenario,
+    chain: &'a SerialChain,
+    m0: Matrix3x4<f64>,
+    targets: AlignmentTargets,
+    features: [BodyFeature; 3],
+    /// The uncalibrated servo (its estimates are read by the evaluation beside the loop).
+    pub(super) servo: UncalibratedServo,
+    tracker: RodTracker,
+}
+
+/// What the controller did with one frame.
+pub(super) struct PegCommand {
+    /// The commanded TCP twist (base frame).
+    pub(super) twist: Vector6<f64>,
+    /// The adaptive servo's phase (`None` for IBVS).
+    pub(super) phase: Option<AlignmentPhase>,
+    /// Phase name as recorded.
+    pub(super) phase_name: String,
+    pub(super) vanishing_error_px: f64,
+    pub(super) collinearity_error_px: f64,
+    pub(super) longitudinal_error_px: f64,
+    /// The servo ended: aligned (`Ok`) or stopped (`Err`, the status).
+    pub(super) stop: Option<std::result::Result<(), RunStatus>>,
+    /// The phase switched at this frame.
+    pub(super) switched: bool,
+    /// The tracker's result.
+    pub(super) tracked: Tracked<RodFeatures>,
+    /// The rod image the law used.
+    pub(super) measured: std::result::Result<RodImage, String>,
+}
+
+impl<'a> PegController<'a> {
+    /// A controller for `method` with the coarse projection `m0` and the rod `model`.
+    pub(super) fn new(
+        scenario: &'a PegInHoleScenario,
+        chain: &'a SerialChain,
+        method: Method,
+        m0: &Matrix3x4<f64>,
+        model: &RodModel,
+        targets: &AlignmentTargets,
+    ) -> Result<Self> {
+        Ok(Self {
+            method,
+            scenario,
+            chain,
+            m0: *m0,
+            targets: *targets,
+            features: [
+                BodyFeature::direction(model.axis_ee),
+                BodyFeature::point(model.points_ee[0]),
+                BodyFeature::point(model.points_ee[1]),
+            ],
+            servo: UncalibratedServo::new(scenario.servo.clone(), m0, model, *targets)?,
+            tracker: RodTracker::new(RodParams::default())?,
+        })
+    }
+
+    /// Frame `k` at joints `q`: track the rod, then the method's command.
+    pub(super) fn step(&mut self, k: usize, frame: &Frame, q: &DVector<f64>) -> Result<PegCommand> {
+        let s = self.scenario;
+        let targets = &self.targets;
+        let base_from_tcp = self.chain.forward(q)?;
         let tracked = if k == 0 {
-            tracker.init_auto(&frame)?
+            self.tracker.init_auto(frame)?
         } else {
-            tracker.track(&frame)?
+            self.tracker.track(frame)?
         };
         let measured = match &tracked {
             Tracked::Tracked(f) => Ok(rod_image(f)),
             Tracked::Lost { reason } => Err(reason.to_string()),
         };
-        let tip_err = world_from_rod.translation.vector - world.world_from_om.translation.vector;
-        let ray_om = (world.world_from_om.translation.vector
-            - world.cam_from_world.inverse().translation.vector)
-            .normalize();
-        // The command of this frame.
-        let (twist, phase, vp_err, coll, long, v, stop) = match method {
+        let lost = |reason: String| {
+            Some(Err(RunStatus::ServoStopped {
+                cause: StopCause::FeatureLost,
+                reason,
+            }))
+        };
+        let ibvs = |stop, vp, coll, long, twist| PegCommand {
+            twist,
+            phase: None,
+            phase_name: "ibvs".into(),
+            vanishing_error_px: vp,
+            collinearity_error_px: coll,
+            longitudinal_error_px: long,
+            stop,
+            switched: false,
+            tracked: tracked.clone(),
+            measured: measured.clone(),
+        };
+        let cmd = match self.method {
             Method::Adaptive => {
-                let step = servo.step(&base_from_tcp, measured.as_ref().map_err(|e| e.clone()));
-                if step.switched {
-                    switches.push((step.phase.name().to_string(), t));
-                }
-                let v = match &measured {
-                    Ok(img) if step.status == ServoStatus::Running => servo
-                        .lyapunov(step.phase, &m_true, &base_from_tcp, img)
-                        .unwrap_or(f64::NAN),
-                    _ => f64::NAN,
-                };
+                let step = self
+                    .servo
+                    .step(&base_from_tcp, measured.as_ref().map_err(|e| e.clone()));
                 let stop = match &step.status {
                     ServoStatus::Running => None,
                     ServoStatus::Aligned => Some(Ok(())),
@@ -247,28 +280,26 @@ pub(super) fn run_method(
                         reason: r.to_string(),
                     })),
                 };
-                (
-                    step.twist,
-                    step.phase.name().to_string(),
-                    step.vanishing_error_px.unwrap_or(f64::NAN),
-                    step.collinearity_error_px,
-                    step.longitudinal_error_px,
-                    v,
+                PegCommand {
+                    twist: step.twist,
+                    phase: Some(step.phase),
+                    phase_name: step.phase.name().to_string(),
+                    vanishing_error_px: step.vanishing_error_px.unwrap_or(f64::NAN),
+                    collinearity_error_px: step.collinearity_error_px,
+                    longitudinal_error_px: step.longitudinal_error_px,
                     stop,
-                )
+                    switched: step.switched,
+                    tracked: tracked.clone(),
+                    measured: measured.clone(),
+                }
             }
             Method::Ibvs => match &measured {
-                Err(e) => (
+                Err(e) => ibvs(
+                    lost(format!("tracking lost: {e}")),
+                    f64::NAN,
+                    f64::NAN,
+                    f64::NAN,
                     Vector6::zeros(),
-                    "ibvs".into(),
-                    f64::NAN,
-                    f64::NAN,
-                    f64::NAN,
-                    f64::NAN,
-                    Some(Err(RunStatus::ServoStopped {
-                        cause: StopCause::FeatureLost,
-                        reason: format!("tracking lost: {e}"),
-                    })),
                 ),
                 Ok(img) => {
                     let long = (0..2)
@@ -289,15 +320,7 @@ pub(super) fn run_method(
                         .map(|v| vanishing_error(&v, targets).norm())
                         .unwrap_or(f64::NAN);
                     if long < s.servo.threshold_longitudinal_px {
-                        (
-                            Vector6::zeros(),
-                            "ibvs".into(),
-                            vp_err,
-                            coll,
-                            long,
-                            f64::NAN,
-                            Some(Ok(())),
-                        )
+                        ibvs(Some(Ok(())), vp_err, coll, long, Vector6::zeros())
                     } else if vp.is_some() {
                         let opts = RodIbvsOptions {
                             gain_per_s: s.ibvs_gain,
@@ -305,57 +328,135 @@ pub(super) fn run_method(
                             max_angular_rad_s: s.servo.max_angular_rad_s,
                         };
                         match rod_ibvs_twist(
-                            &coarse.m0,
-                            &features,
+                            &self.m0,
+                            &self.features,
                             &base_from_tcp,
                             img,
                             targets,
                             &opts,
                         ) {
-                            Ok(tw) => (tw, "ibvs".into(), vp_err, coll, long, f64::NAN, None),
-                            Err(e) => (
-                                Vector6::zeros(),
-                                "ibvs".into(),
-                                vp_err,
-                                coll,
-                                long,
-                                f64::NAN,
+                            Ok(tw) => ibvs(None, vp_err, coll, long, tw),
+                            Err(e) => ibvs(
                                 Some(Err(RunStatus::ServoStopped {
                                     cause: StopCause::LawFailed,
                                     reason: e.to_string(),
                                 })),
+                                vp_err,
+                                coll,
+                                long,
+                                Vector6::zeros(),
                             ),
                         }
                     } else {
-                        (
-                            Vector6::zeros(),
-                            "ibvs".into(),
+                        ibvs(
+                            lost("vanishing point lost".into()),
                             vp_err,
                             coll,
                             long,
-                            f64::NAN,
-                            Some(Err(RunStatus::ServoStopped {
-                                cause: StopCause::FeatureLost,
-                                reason: "vanishing point lost".into(),
-                            })),
+                            Vector6::zeros(),
                         )
                     }
                 }
             },
         };
-        last_long = long;
+        Ok(cmd)
+    }
+
+    /// The joint velocities of a twist at `q` (the controller's kinematic model).
+    pub(super) fn joint_velocities(
+        &self,
+        q: &DVector<f64>,
+        twist: &Vector6<f64>,
+    ) -> Result<DVector<f64>> {
+        Ok(twist_to_joint_velocities(self.chain, q, twist, 1e-3)?)
+    }
+
+    /// After the period: the adaptive estimators learn from the executed twist.
+    pub(super) fn update(&mut self, executed: &Vector6<f64>, dt_s: f64) -> Result<()> {
+        if self.method == Method::Adaptive {
+            self.servo.update(executed, dt_s)?;
+        }
+        Ok(())
+    }
+}
+
+/// Phase 2 with one method, then phase 3. `q0`: joints after phase 1. The world (the rendered
+/// cell at plate angle `phi`, the true projection, the simulated robot) renders each frame and
+/// executes each command; the [`PegController`] sees frames and joint positions only; the
+/// evaluation beside the loop (tip errors, the Lyapunov function and parameter errors against
+/// the true projection) reads both.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn run_method(
+    world: &PegInHoleWorld,
+    method: Method,
+    phi: f64,
+    coarse: &Coarse,
+    targets: &AlignmentTargets,
+    model: &RodModel,
+    q0: &DVector<f64>,
+    seed: u64,
+    progress: Option<&indicatif::ProgressBar>,
+    mut recorder: Option<&mut crate::tasks::peg_in_hole::record::PegRecorder>,
+) -> Result<MethodOutcome> {
+    let s = &world.scenario;
+    // The world: the true kinematics, the plate at `phi`, the true projection (evaluation).
+    let chain = &world.chain;
+    let m_true = world.m_true(phi);
+    let world_from_base = world.world_from_base(phi);
+    let mut robot = SimRobot::new(chain.clone(), q0.clone())?;
+    // The controller: the robot's nominal model (the KR210 chain, as in the world: no
+    // kinematic error is simulated), the coarse calibration, the rod model.
+    let mut ctl = PegController::new(s, &world.chain, method, &coarse.m0, model, targets)?;
+    let mut records = Vec::new();
+    let mut switches = Vec::new();
+    let mut status = RunStatus::BudgetExhausted { steps: None };
+    let mut converged = false;
+    let mut min_margin = margin(chain, q0);
+    let mut last_long = f64::NAN;
+    let mut t = 0.0;
+    let method_seed = seed.wrapping_add(if method == Method::Ibvs { 7_777 } else { 0 });
+    for k in 0..s.max_servo_steps {
+        if let Some(p) = progress {
+            p.inc(1);
+        }
+        // World: joints and the frame at them.
+        let q = robot.joint_positions()?;
+        min_margin = min_margin.min(margin(chain, &q));
+        let base_from_tcp = chain.forward(&q)?;
+        let world_from_rod = world_from_base * base_from_tcp;
+        let frame = world.render_frame(&world_from_rod, k as u64, method_seed)?;
+        // Controller: the command of this frame.
+        let cmd = ctl.step(k, &frame, &q)?;
+        if cmd.switched {
+            switches.push((cmd.phase_name.clone(), t));
+        }
+        // Evaluation beside the loop.
+        let tip_err = world_from_rod.translation.vector - world.world_from_om.translation.vector;
+        let ray_om = (world.world_from_om.translation.vector
+            - world.cam_from_world.inverse().translation.vector)
+            .normalize();
+        let v = match (&cmd.measured, cmd.phase) {
+            (Ok(img), Some(phase)) if cmd.stop.is_none() => ctl
+                .servo
+                .lyapunov(phase, &m_true, &base_from_tcp, img)
+                .unwrap_or(f64::NAN),
+            _ => f64::NAN,
+        };
+        last_long = cmd.longitudinal_error_px;
         let param_err = std::array::from_fn(|i| {
-            servo.estimators()[i]
+            ctl.servo.estimators()[i]
                 .relative_parameter_error(&m_true)
                 .unwrap_or(f64::NAN)
         });
+        let twist = cmd.twist;
         records.push(StepRecord {
             t_s: t,
-            phase,
-            vanishing_error_px: vp_err,
-            translation_error_px: coll,
-            longitudinal_error_px: long,
-            width_error_px: measured
+            phase: cmd.phase_name.clone(),
+            vanishing_error_px: cmd.vanishing_error_px,
+            translation_error_px: cmd.collinearity_error_px,
+            longitudinal_error_px: cmd.longitudinal_error_px,
+            width_error_px: cmd
+                .measured
                 .as_ref()
                 .map_or(f64::NAN, |img| width_error(&img.contour_px, targets)),
             tip_along_ray_mm: tip_err.dot(&ray_om) * 1e3,
@@ -369,15 +470,17 @@ pub(super) fn run_method(
             twist: std::array::from_fn(|i| twist[i]),
             q_rad: q.iter().copied().collect(),
         });
+        let stop = cmd.stop;
         if let (Some(r), Some(last)) = (recorder.as_mut(), records.last()) {
             // The joint velocities this frame's twist is commanded as (zero on the last frame).
             let qd: Vec<f64> = match stop {
                 Some(_) => vec![0.0; q.len()],
-                None => twist_to_joint_velocities(chain, &q, &twist, 1e-3)
+                None => ctl
+                    .joint_velocities(&q, &twist)
                     .map(|v| v.iter().copied().collect())
                     .unwrap_or_else(|_| vec![0.0; q.len()]),
             };
-            r.record_step(k, &frame, &tracked, last, &qd)?;
+            r.record_step(k, &frame, &cmd.tracked, last, &qd)?;
         }
         if let Some(r) = stop {
             match r {
@@ -389,7 +492,7 @@ pub(super) fn run_method(
             }
             break;
         }
-        let qd = match twist_to_joint_velocities(chain, &q, &twist, 1e-3) {
+        let qd = match ctl.joint_velocities(&q, &twist) {
             Ok(v) => v,
             Err(e) => {
                 robot.stop()?;
@@ -400,13 +503,12 @@ pub(super) fn run_method(
                 break;
             }
         };
+        // World: execute; the controller learns from what was executed.
         robot.command_joint_velocities(&qd)?;
         let executed = chain.jacobian(&q)? * robot.last_command();
         let executed = Vector6::from_column_slice(executed.as_slice());
         robot.advance(s.dt_s)?;
-        if method == Method::Adaptive {
-            servo.update(&executed, s.dt_s)?;
-        }
+        ctl.update(&executed, s.dt_s)?;
         t += s.dt_s;
     }
     robot.stop()?;
