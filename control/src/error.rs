@@ -51,6 +51,14 @@ pub enum ControlError {
         /// What is wrong with it.
         problem: String,
     },
+    /// A URDF robot description is malformed or has no usable chain ([`crate::urdf`]).
+    #[error("{what}: {problem}")]
+    Urdf {
+        /// The description (e.g. `URDF file "control/urdf/kr210l150.urdf"`).
+        what: String,
+        /// What is wrong, naming the element (joint, link, attribute) it is about.
+        problem: String,
+    },
     /// A socket or thread operation of a robot driver failed.
     #[error("{what}: {problem}")]
     Io {

@@ -3,7 +3,8 @@
 //! From image measurements to joint velocities, with no OpenCV and no I/O: visual features and
 //! their interaction matrices, the task Jacobian of points carried by an arm and seen by a fixed
 //! camera, the IBVS law with null-space joint-limit avoidance (and joint-limit saturation,
-//! [`law::saturated`]), serial-chain kinematics, the Yaskawa MOTOMAN SDA5F model, the
+//! [`law::saturated`]), serial-chain kinematics (hand-built or parsed from URDF, [`urdf`]), the Yaskawa MOTOMAN SDA5F and
+//! KUKA KR 210 models (with URDF equivalents in `control/urdf/`), the
 //! [`self_motion`] of a redundant arm, and the [`Robot`] trait with a kinematic [`SimRobot`], the
 //! [`robot::safety`] layer and the drivers of real controllers ([`robot::rsi`] for KUKA RSI,
 //! [`robot::motoros`] for Yaskawa MotoROS) with fake controllers for tests.
@@ -44,6 +45,7 @@ pub mod robot;
 pub mod sda5f;
 pub mod self_motion;
 pub mod uncalibrated;
+pub mod urdf;
 pub mod view;
 
 pub use error::{ControlError, Result};
@@ -72,4 +74,5 @@ pub use self_motion::{
     hold_self_motion, null_space_posture_error, posture_step, scale_to_speed_limits,
     tool_row_space_projector, PostureStep, SELF_MOTION_PINV_TOLERANCE,
 };
+pub use urdf::{chain_from_urdf, load_urdf_chain};
 pub use view::look_at;
