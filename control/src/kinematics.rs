@@ -32,11 +32,12 @@ pub struct Joint {
     pub parent_from_joint: Isometry3<f64>,
     /// Rotation axis in the joint frame (unit vector).
     pub axis: Unit<Vector3<f64>>,
-    /// Lower position limit, radians.
+    /// Lower position limit, radians (`-∞` for a joint without limits, e.g. a URDF
+    /// `continuous` joint; [`crate::SafetyLayer`] and the joint-limit cost need finite limits).
     pub lower_rad: f64,
-    /// Upper position limit, radians.
+    /// Upper position limit, radians (`+∞` for a joint without limits).
     pub upper_rad: f64,
-    /// Velocity limit (absolute value), rad/s.
+    /// Velocity limit (absolute value), rad/s (`+∞` when the URDF gives none).
     pub max_velocity_rad_s: f64,
 }
 
