@@ -268,3 +268,141 @@ fn printed_scenario_runs_back() {
         vservo::tasks::pre_align::scenario::PreAlignScenario::builtin()
     );
 }
+
+/// `vservo robot` on the KR210 URDF equals the hand-written `control::kr210` chain to 1e-9
+/// (forward kinematics and Jacobian), at seeded joint positions within the limits.
+#[test]
+fn robot_prints_the_urdf_chains_kinematics_as_the_hand_written_chain() {
+    use rand::{Rng, SeedableRng};
+    let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("control/urdf/kr210l150.urdf");
+    let chain = vservo_control::kr210::kr210_l150();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+    for _ in 0..3 {
+        let q: Vec<f64> = chain
+            .joints
+            .iter()
+            .map(|j| rng.gen_range(j.lower_rad.max(-3.0)..j.upper_rad.min(3.0)))
+            .collect();
+        let joints = q
+            .iter()
+            .map(|v| format!("{v:.17}"))
+            .collect::<Vec<_>>()
+            .join(",");
+        let out = vservo()
+            .args(["robot", "--urdf"])
+            .arg(&urdf)
+            .args([
+                "--base",
+                "base_link",
+                "--tip",
+                "tool0",
+                "--joints",
+                &joints,
+                "--json",
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let qv = nalgebra::DVector::from_vec(
+            v["q_rad"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect(),
+        );
+        let pose = chain.forward(&qv).unwrap();
+        let r = pose.rotation.to_rotation_matrix();
+        let xyz = &v["base_from_tip"]["xyz_m"];
+        for k in 0..3 {
+            assert!((xyz[k].as_f64().unwrap() - pose.translation.vector[k]).abs() < 1e-9);
+            for c in 0..3 {
+                let got = v["base_from_tip"]["rotation"][k][c].as_f64().unwrap();
+                assert!((got - r[(k, c)]).abs() < 1e-9, "R[{k}][{c}]");
+            }
+        }
+        let jac = chain.jacobian(&qv).unwrap();
+        for i in 0..6 {
+            for c in 0..6 {
+                let got = v["jacobian"][i][c].as_f64().unwrap();
+                assert!((got - jac[(i, c)]).abs() < 1e-9, "J[{i}][{c}]");
+            }
+        }
+    }
+    let urdf = urdf.to_str().unwrap();
+    fails_with(
+        &[
+            "robot",
+            "--urdf",
+            "no/such.urdf",
+            "--base",
+            "base_link",
+            "--tip",
+            "tool0",
+            "--joints",
+            "0,0,0,0,0,0",
+        ],
+        &["no/such.urdf"],
+    );
+    fails_with(
+        &[
+            "robot",
+            "--urdf",
+            urdf,
+            "--base",
+            "base_link",
+            "--tip",
+            "tool9",
+            "--joints",
+            "0,0,0,0,0,0",
+        ],
+        &["tool9"],
+    );
+    fails_with(
+        &[
+            "robot",
+            "--urdf",
+            urdf,
+            "--base",
+            "base_link",
+            "--tip",
+            "tool0",
+            "--joints",
+            "0,0,0",
+        ],
+        &["--joints", "3 values", "6 joints"],
+    );
+    fails_with(
+        &[
+            "robot",
+            "--urdf",
+            urdf,
+            "--base",
+            "base_link",
+            "--tip",
+            "tool0",
+            "--joints",
+            "0,x,0,0,0,0",
+        ],
+        &["--joints", "`x`"],
+    );
+    fails_with(
+        &[
+            "robot",
+            "--urdf",
+            urdf,
+            "--base",
+            "base_link",
+            "--tip",
+            "tool0",
+            "--joints",
+            "9,0,0,0,0,0",
+        ],
+        &["outside its limits"],
+    );
+}

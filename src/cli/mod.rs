@@ -12,6 +12,7 @@ pub mod demo;
 pub mod detect_tags;
 pub mod info;
 pub mod replay;
+pub mod robot;
 pub mod run;
 pub mod track;
 pub mod track_blobs;
@@ -58,6 +59,9 @@ pub enum Command {
     Cameras(cameras::CamerasArgs),
     /// Capture frames from a live camera, check ids and timestamps, optionally record them.
     Capture(capture::CaptureArgs),
+    /// Forward kinematics and the Jacobian of a URDF chain at given joints (check a robot
+    /// model against the controller's pendant).
+    Robot(robot::RobotArgs),
 }
 
 /// Parse the arguments and run the command.
@@ -75,5 +79,6 @@ pub fn run_cli() -> Result<()> {
         Command::DetectTags(a) => detect_tags::run_cli(a),
         Command::Cameras(a) => cameras::run(a),
         Command::Capture(a) => capture::run(a),
+        Command::Robot(a) => robot::run(a),
     }
 }
