@@ -230,13 +230,12 @@ fn bad_views_and_bad_inputs() {
 #[test]
 fn visp_grid36_calibrates_and_is_stable() {
     let dir = std::path::Path::new("/usr/share/visp-images-data/ViSP-images/calibration");
-    if !dir.is_dir() {
-        eprintln!(
-            "skipped: {} is missing (install visp-images-data)",
-            dir.display()
-        );
-        return;
-    }
+    // DESIGN: a test whose data is missing fails, it does not skip.
+    assert!(
+        dir.is_dir(),
+        "{} is missing: install visp-images-data (scripts/deps.sh does)",
+        dir.display()
+    );
     let pattern: Pattern = "circles:6x6:0.03".parse().unwrap();
     let mut det = TargetDetector::new(pattern, DetectOptions::default()).unwrap();
     let mut views = Vec::new();

@@ -156,13 +156,12 @@ fn every_family_detects_a_rendered_tag() {
 fn visp_apriltag_benchmark_images() {
     let dir =
         std::path::Path::new("/usr/share/visp-images-data/ViSP-images/AprilTag/benchmark/640x480");
-    if !dir.is_dir() {
-        eprintln!(
-            "skipped: {} is missing (install visp-images-data)",
-            dir.display()
-        );
-        return;
-    }
+    // DESIGN: a test whose data is missing fails, it does not skip.
+    assert!(
+        dir.is_dir(),
+        "{} is missing: install visp-images-data (scripts/deps.sh does)",
+        dir.display()
+    );
     for (file, family) in [
         ("tag16_05_640x480.png", TagFamily::Tag16h5),
         ("tag25_09_640x480.png", TagFamily::Tag25h9),
@@ -187,13 +186,12 @@ fn visp_apriltag_benchmark_images() {
 #[test]
 fn visp_apriltag_ground_truth_corners() {
     let dir = std::path::Path::new("/usr/share/visp-images-data/ViSP-images/AprilTag");
-    if !dir.is_dir() {
-        eprintln!(
-            "skipped: {} is missing (install visp-images-data)",
-            dir.display()
-        );
-        return;
-    }
+    // DESIGN: a test whose data is missing fails, it does not skip.
+    assert!(
+        dir.is_dir(),
+        "{} is missing: install visp-images-data (scripts/deps.sh does)",
+        dir.display()
+    );
     let text = std::fs::read_to_string(dir.join("ground_truth_detection.txt")).unwrap();
     let mut truth: Vec<(u32, Vec<(f64, f64)>)> = Vec::new();
     for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {

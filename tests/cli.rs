@@ -335,74 +335,32 @@ fn robot_prints_the_urdf_chains_kinematics_as_the_hand_written_chain() {
         }
     }
     let urdf = urdf.to_str().unwrap();
-    fails_with(
-        &[
-            "robot",
-            "--urdf",
-            "no/such.urdf",
-            "--base",
-            "base_link",
-            "--tip",
-            "tool0",
-            "--joints",
-            "0,0,0,0,0,0",
-        ],
-        &["no/such.urdf"],
-    );
-    fails_with(
-        &[
-            "robot",
-            "--urdf",
+    let bad: [(&str, &str, &str, &[&str]); 5] = [
+        ("no/such.urdf", "tool0", "0,0,0,0,0,0", &["no/such.urdf"]),
+        (urdf, "tool9", "0,0,0,0,0,0", &["tool9"]),
+        (
             urdf,
-            "--base",
-            "base_link",
-            "--tip",
-            "tool9",
-            "--joints",
-            "0,0,0,0,0,0",
-        ],
-        &["tool9"],
-    );
-    fails_with(
-        &[
-            "robot",
-            "--urdf",
-            urdf,
-            "--base",
-            "base_link",
-            "--tip",
             "tool0",
-            "--joints",
             "0,0,0",
-        ],
-        &["--joints", "3 values", "6 joints"],
-    );
-    fails_with(
-        &[
-            "robot",
-            "--urdf",
-            urdf,
-            "--base",
-            "base_link",
-            "--tip",
-            "tool0",
-            "--joints",
-            "0,x,0,0,0,0",
-        ],
-        &["--joints", "`x`"],
-    );
-    fails_with(
-        &[
-            "robot",
-            "--urdf",
-            urdf,
-            "--base",
-            "base_link",
-            "--tip",
-            "tool0",
-            "--joints",
-            "9,0,0,0,0,0",
-        ],
-        &["outside its limits"],
-    );
+            &["--joints", "3 values", "6 joints"],
+        ),
+        (urdf, "tool0", "0,x,0,0,0,0", &["--joints", "`x`"]),
+        (urdf, "tool0", "9,0,0,0,0,0", &["outside its limits"]),
+    ];
+    for (file, tip, joints, needles) in bad {
+        fails_with(
+            &[
+                "robot",
+                "--urdf",
+                file,
+                "--base",
+                "base_link",
+                "--tip",
+                tip,
+                "--joints",
+                joints,
+            ],
+            needles,
+        );
+    }
 }

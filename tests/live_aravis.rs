@@ -1,5 +1,5 @@
 //! Live capture from Aravis's fake GigE Vision camera (`arv-fake-gv-camera-0.8`, a child process
-//! serving on 127.0.0.1; skipped with a printed reason when it is not installed). Each test runs
+//! serving on 127.0.0.1; the tests fail when it is not installed). Each test runs
 //! in its own network namespace with only loopback (see `live_common::isolated`).
 //!
 //! The fake camera's test pattern is a diagonal grey ramp, value (x + y + frame) mod 255: a

@@ -23,27 +23,26 @@ const NETNS_ENV: &str = "VSERVO_LIVE_NETNS";
 /// Whether the calling test should go on here: `true` inside its private network namespace;
 /// otherwise the test `name` (a top-level test function of the calling binary) is run again in
 /// a new namespace (`unshare --net`, loopback brought up with `ip link set lo up`), its failure
-/// is a panic here, and `false` is returned. Skips (with the reason printed, returning `false`)
-/// when the simulator is not installed or no namespace can be made (not root).
+/// is a panic here, and `false` is returned. Fails when the simulator is not installed or no
+/// namespace can be made (not root): a test whose tool is missing fails, it does not skip.
 pub fn isolated(name: &str) -> bool {
     if std::env::var_os(NETNS_ENV).is_some() {
         return true;
     }
-    if !installed() {
-        eprintln!("skipped: {FAKE_BINARY} is not installed (Debian package aravis-tools)");
-        return false;
-    }
+    // DESIGN: a test whose tool is missing fails, it does not skip.
+    assert!(
+        installed(),
+        "{FAKE_BINARY} is not installed (Debian package aravis-tools; scripts/deps.sh installs it)"
+    );
     let probe = Command::new("unshare")
         .args(["--net", "--", "ip", "link", "set", "lo", "up"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .status();
-    if !probe.map(|s| s.success()).unwrap_or(false) {
-        eprintln!(
-            "skipped: cannot make a private network namespace (`unshare --net` needs root and util-linux, `ip` iproute2); Aravis discovery would broadcast on every interface"
-        );
-        return false;
-    }
+    assert!(
+        probe.map(|s| s.success()).unwrap_or(false),
+        "cannot make a private network namespace (`unshare --net` needs root and util-linux, `ip` iproute2); Aravis discovery would broadcast on every interface"
+    );
     let exe = std::env::current_exe().expect("test binary path");
     let status = Command::new("unshare")
         .args([
@@ -81,7 +80,7 @@ fn installed() -> bool {
 
 impl FakeCamera {
     /// Start a fake camera with a serial made of `tag` and the process id, and wait until
-    /// discovery sees it. `None` (with the reason printed) when the simulator is not installed.
+    /// discovery sees it. Panics when the simulator is not installed.
     pub fn start(tag: &str) -> Option<Self> {
         Self::start_with(tag, &[])
     }
@@ -89,10 +88,10 @@ impl FakeCamera {
     /// [`FakeCamera::start`] with more arguments for the simulator (`-r 1`: lose one GVSP
     /// packet in a thousand).
     pub fn start_with(tag: &str, extra: &[&str]) -> Option<Self> {
-        if !installed() {
-            eprintln!("skipped: {FAKE_BINARY} is not installed (Debian package aravis-tools)");
-            return None;
-        }
+        assert!(
+            installed(),
+            "{FAKE_BINARY} is not installed (Debian package aravis-tools; scripts/deps.sh installs it)"
+        );
         let lock_deadline = Instant::now() + Duration::from_secs(300);
         let lock = loop {
             match TcpListener::bind(("127.0.0.1", LOCK_PORT)) {
