@@ -44,7 +44,14 @@ impl PreAlignController {
         {
             let _ = img.save(dir);
         }
-        for i in 0..self.arms.len() {
+        if seeds.len() != self.arms.len() {
+            bail!(
+                "teach: {} seed sets for {} arms",
+                seeds.len(),
+                self.arms.len()
+            );
+        }
+        for (i, arm_seeds) in seeds.iter().enumerate() {
             let arm = &self.arms[i];
             let depths: Vec<f64> = arm
                 .markers_cam(&arm.taught_q, &self.model_cam_from_base)?
@@ -52,7 +59,7 @@ impl PreAlignController {
                 .map(|p| p.z)
                 .collect();
             let mut t = BlobTracker::new(self.scenario.blobs.clone())?;
-            let found = t.init_from_seeds(frame, &seeds[i])?;
+            let found = t.init_from_seeds(frame, arm_seeds)?;
             let mut desired = Vec::new();
             for (k, m) in found.iter().enumerate() {
                 match m {
@@ -75,6 +82,14 @@ impl PreAlignController {
         qs: &[DVector<f64>],
         seeds: &[Vec<ImagePoint>],
     ) -> Result<()> {
+        if seeds.len() != self.arms.len() || qs.len() != self.arms.len() {
+            bail!(
+                "tracker set-up: {} seed sets and {} joint vectors for {} arms",
+                seeds.len(),
+                qs.len(),
+                self.arms.len()
+            );
+        }
         for (i, q) in qs.iter().enumerate() {
             self.prepare_tracker(i, q)?;
             let arm = &mut self.arms[i];

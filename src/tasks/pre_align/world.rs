@@ -12,6 +12,9 @@ use vservo_control::{SimRobot, SteppedRobot};
 use vservo_datasets::{render, FramePoses, RenderOptions, Rendered, Scene};
 use vservo_vision::{Frame, FrameImage};
 
+/// Tracker seeds of every arm (scenario order), pixels.
+pub type SeedSets = Vec<Vec<ImagePoint>>;
+
 /// The truth of one arm: taught pose and joints, and the marker plate as mounted.
 #[derive(Debug, Clone)]
 pub struct ArmTruth {
@@ -187,7 +190,7 @@ impl<R: SteppedRobot> PreAlignWorld<R> {
     }
 
     /// The operator's seeds of every arm at the taught joints and at the current joints.
-    pub fn seeds(&self) -> Result<(Vec<Vec<ImagePoint>>, Vec<Vec<ImagePoint>>)> {
+    pub fn seeds(&self) -> Result<(SeedSets, SeedSets)> {
         let qs = self.joint_positions()?;
         let taught = (0..self.arms.len())
             .map(|i| self.operator_seeds(i, &self.arms[i].taught_q))
