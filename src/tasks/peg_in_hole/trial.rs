@@ -37,22 +37,11 @@ pub fn run_trial_recorded(
     let mut home = world.q_approach.clone();
     home[0] += 0.6;
     let ptp = ptp_time(&world.chain, &home, &world.q_approach, s.ptp_speed_fraction);
-    let adaptive = run_method(
-        world,
-        Method::Adaptive,
-        phi,
-        &c,
-        targets,
-        &model,
-        &world.q_approach,
-        seed,
-        progress,
-        recorder,
-    )?;
-    let ibvs = if with_ibvs {
+    // Both methods from the same start, coarse calibration and rod model.
+    let run = |method, recorder| {
         run_method(
             world,
-            Method::Ibvs,
+            method,
             phi,
             &c,
             targets,
@@ -60,8 +49,12 @@ pub fn run_trial_recorded(
             &world.q_approach,
             seed,
             progress,
-            None,
-        )?
+            recorder,
+        )
+    };
+    let adaptive = run(Method::Adaptive, recorder)?;
+    let ibvs = if with_ibvs {
+        run(Method::Ibvs, None)?
     } else {
         MethodOutcome {
             method: Method::Ibvs,
