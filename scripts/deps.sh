@@ -12,11 +12,13 @@
 # Debian packages. Build: C toolchain, pkg-config, clang/libclang (bindgen of the opencv crate),
 # OpenCV 4.6, AprilTag, Aravis + libusb (datasets feature `aravis`, on by default), GStreamer
 # (OpenCV's videoio). Tests: ViSP's images, DejaVu (plot text), aravis-tools
-# (arv-fake-gv-camera-0.8), iproute2 and util-linux (the live tests' network and lock helpers).
+# (arv-fake-gv-camera-0.8), iproute2 and util-linux (the live tests' network and lock helpers),
+# python3-gi and gir1.2-aravis-0.8 (Aravis' Python binding: an independent client of the virtual cell).
 VSERVO_DEBIAN_PACKAGES=(
   build-essential pkg-config clang libclang-dev libopencv-dev
   libapriltag-dev visp-images-data fonts-dejavu-core
   aravis-tools libaravis-dev libusb-1.0-0-dev gstreamer1.0-plugins-base iproute2 util-linux
+  python3-gi gir1.2-aravis-0.8
 )
 # Python packages (PyPI name -> module the tests import), for tests/mcap_python.rs.
 VSERVO_PIP_PACKAGES=(mcap mcap-ros2-support)

@@ -6,6 +6,7 @@
 //! and robots ([`vservo_control`]), all on the camera models of [`vservo_calib`]. It owns the
 //! scenario files, the closed loops, the run folders (CSV, JSON, plots) and the CLI.
 
+pub mod cell;
 pub mod cli;
 pub mod runtime;
 pub mod tasks;

@@ -82,6 +82,7 @@ fn runtime_imports_no_task_and_nothing_imports_upwards() {
     // What each unit may use (besides itself and the library crates).
     let allowed: BTreeMap<&str, &[&str]> = [
         ("runtime", &[][..]),
+        ("cell", &["runtime"][..]),
         ("tools", &["runtime"][..]),
         ("tasks::pre_align", &["runtime"][..]),
         ("tasks::full_task", &["runtime", "tasks::pre_align"][..]),
@@ -90,6 +91,7 @@ fn runtime_imports_no_task_and_nothing_imports_upwards() {
             "cli",
             &[
                 "runtime",
+                "cell",
                 "tools",
                 "tasks::pre_align",
                 "tasks::full_task",
@@ -97,7 +99,7 @@ fn runtime_imports_no_task_and_nothing_imports_upwards() {
             ][..],
         ),
         ("tasks", &["runtime"][..]),
-        ("root", &["cli", "runtime", "tasks", "tools"][..]),
+        ("root", &["cell", "cli", "runtime", "tasks", "tools"][..]),
     ]
     .into_iter()
     .collect();

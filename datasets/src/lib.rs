@@ -58,4 +58,5 @@ pub use scene::{FramePoses, Material, Primitive, Scene, Shape, WORLD_FRAME};
 pub use source::FrameSource;
 pub use targets::{
     calibration_poses, project_features, render_target, PrintedSheet, TargetRenderOptions,
+    TargetRenderer,
 };

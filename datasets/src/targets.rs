@@ -117,16 +117,16 @@ impl PrintedSheet for Pattern {
 }
 
 /// A [`Pattern`] with the bit images of its tags: what the renderer prints.
-struct Printed<'a> {
-    pattern: &'a Pattern,
+struct Printed {
+    pattern: Pattern,
     /// The bit images of a tag grid, row-major (empty otherwise).
     tags: Vec<TagBitImage>,
     sheet_m: [f64; 4],
 }
 
-impl<'a> Printed<'a> {
+impl Printed {
     /// Validates `pattern` and looks up the bit images of its tags.
-    fn new(pattern: &'a Pattern) -> Result<Self> {
+    fn new(pattern: &Pattern) -> Result<Self> {
         pattern.validate().map_err(|e| invalid(e.to_string()))?;
         let tags = match *pattern {
             Pattern::AprilTagGrid {
@@ -141,7 +141,7 @@ impl<'a> Printed<'a> {
             _ => Vec::new(),
         };
         Ok(Printed {
-            pattern,
+            pattern: pattern.clone(),
             tags,
             sheet_m: pattern.sheet_m(),
         })
@@ -156,7 +156,7 @@ impl<'a> Printed<'a> {
         }
         let tags = &self.tags;
         let (cols, rows) = self.pattern.grid();
-        let dark = match self.pattern {
+        let dark = match &self.pattern {
             Pattern::Chessboard { square_m: s, .. } => {
                 let a = (x / s).floor();
                 let b = (y / s).floor();
@@ -238,112 +238,220 @@ pub fn render_target(
     cam_from_target: &Isometry3<f64>,
     options: &TargetRenderOptions,
 ) -> Result<GrayImage> {
-    let printed = Printed::new(layout)?;
-    camera
-        .validate()
-        .map_err(|e| invalid(format!("camera: {e}")))?;
-    let n = options.supersample;
-    if !(1..=16).contains(&n) {
-        return Err(invalid(format!("supersample {n} is not in 1..=16")));
-    }
-    let non_negative = |x: f64| x.is_finite() && x >= 0.0;
-    if !(non_negative(options.noise_sigma_grey) && non_negative(options.blur_sigma_px)) {
-        return Err(invalid("noise and blur sigmas must be >= 0".into()));
-    }
-    if !(cam_from_target
-        .translation
-        .vector
-        .iter()
-        .all(|c| c.is_finite())
-        && cam_from_target
-            .rotation
-            .coords
-            .iter()
-            .all(|c| c.is_finite()))
-    {
-        return Err(invalid("cam_from_target is not finite".into()));
-    }
-    // Homography of the plane z = 0: n ~ H (X, Y, 1); its inverse maps rays to the plane.
-    let r = cam_from_target.rotation.to_rotation_matrix();
-    let t = cam_from_target.translation.vector;
-    let h = Matrix3::from_columns(&[r.matrix().column(0).into(), r.matrix().column(1).into(), t]);
-    let h_inv = h
-        .try_inverse()
-        .ok_or_else(|| invalid("the target plane passes through the camera centre".into()))?;
-    let (w, hgt) = (camera.width_px, camera.height_px);
-    let mut acc = vec![0f64; (w * hgt) as usize];
-    let nn = (n * n) as f64;
-    let offsets: Vec<(f64, f64)> = (0..n)
-        .flat_map(|i| {
-            (0..n).map(move |j| {
-                (
-                    ((i * n + j) as f64 + 0.5) / nn - 0.5,
-                    ((j * n + i) as f64 + 0.5) / nn - 0.5,
-                )
-            })
-        })
-        .collect();
-    let d = &camera.distortion;
-    for v in 0..hgt {
-        for u in 0..w {
-            let value = match camera.normalized_from_pixel(ImagePoint::new(u as f64, v as f64)) {
-                None => options.background_grey,
-                Some(n0) => {
-                    // Inverse of d(pixel)/d(normalised) = diag(fx, fy) J_dist.
-                    let j = d.jacobian(n0.x_norm, n0.y_norm);
-                    let (a, b, c, e) = (
-                        j[0] * camera.fx_px,
-                        j[1] * camera.fx_px,
-                        j[2] * camera.fy_px,
-                        j[3] * camera.fy_px,
-                    );
-                    let det = a * e - b * c;
-                    let mut sum = 0.0;
-                    for &(du, dv) in &offsets {
-                        let (xn, yn) = if det.abs() > 1e-12 {
-                            (
-                                n0.x_norm + (e * du - b * dv) / det,
-                                n0.y_norm + (-c * du + a * dv) / det,
-                            )
-                        } else {
-                            (n0.x_norm, n0.y_norm)
-                        };
-                        let q = h_inv * Vector3::new(xn, yn, 1.0);
-                        // The ray meets the plane in front of the camera when the scale is
-                        // positive (third row of H maps (X, Y, 1) to the depth).
-                        let shade = if q.z.abs() > 1e-15 && q.z > 0.0 {
-                            printed.shade(q.x / q.z, q.y / q.z)
-                        } else {
-                            None
-                        };
-                        sum += match shade {
-                            Some(s) => {
-                                options.dark_grey + s * (options.light_grey - options.dark_grey)
-                            }
-                            None => options.background_grey,
-                        };
-                    }
-                    sum / nn
-                }
-            };
-            acc[(v * w + u) as usize] = value;
+    TargetRenderer::new(layout, camera, options.supersample)?.render(cam_from_target, options)
+}
+
+/// [`render_target`] for many poses of one target and camera: the rays of every pixel's samples
+/// (the undistortion, the costly part) are computed once. The same images as [`render_target`],
+/// bit for bit.
+pub struct TargetRenderer {
+    printed: Printed,
+    camera: Camera,
+    n: u32,
+    /// Per pixel, row-major: `n²` sample rays `(x, y)` in normalised coordinates; NaN for a
+    /// pixel whose centre does not undistort (it shows the background).
+    rays: Vec<[f64; 2]>,
+}
+
+impl TargetRenderer {
+    /// Prepares `layout` seen by `camera` with `supersample × supersample` samples per pixel.
+    pub fn new(layout: &Pattern, camera: &Camera, supersample: u32) -> Result<Self> {
+        let printed = Printed::new(layout)?;
+        camera
+            .validate()
+            .map_err(|e| invalid(format!("camera: {e}")))?;
+        let n = supersample;
+        if !(1..=16).contains(&n) {
+            return Err(invalid(format!("supersample {n} is not in 1..=16")));
         }
+        let (w, hgt) = (camera.width_px, camera.height_px);
+        let nn = (n * n) as f64;
+        let offsets: Vec<(f64, f64)> = (0..n)
+            .flat_map(|i| {
+                (0..n).map(move |j| {
+                    (
+                        ((i * n + j) as f64 + 0.5) / nn - 0.5,
+                        ((j * n + i) as f64 + 0.5) / nn - 0.5,
+                    )
+                })
+            })
+            .collect();
+        let d = &camera.distortion;
+        let mut rays = Vec::with_capacity((w * hgt * n * n) as usize);
+        for v in 0..hgt {
+            for u in 0..w {
+                match camera.normalized_from_pixel(ImagePoint::new(u as f64, v as f64)) {
+                    None => rays.extend(std::iter::repeat_n([f64::NAN; 2], (n * n) as usize)),
+                    Some(n0) => {
+                        // Inverse of d(pixel)/d(normalised) = diag(fx, fy) J_dist.
+                        let j = d.jacobian(n0.x_norm, n0.y_norm);
+                        let (a, b, c, e) = (
+                            j[0] * camera.fx_px,
+                            j[1] * camera.fx_px,
+                            j[2] * camera.fy_px,
+                            j[3] * camera.fy_px,
+                        );
+                        let det = a * e - b * c;
+                        for &(du, dv) in &offsets {
+                            rays.push(if det.abs() > 1e-12 {
+                                [
+                                    n0.x_norm + (e * du - b * dv) / det,
+                                    n0.y_norm + (-c * du + a * dv) / det,
+                                ]
+                            } else {
+                                [n0.x_norm, n0.y_norm]
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        Ok(Self {
+            printed,
+            camera: camera.clone(),
+            n,
+            rays,
+        })
     }
-    if options.blur_sigma_px > 0.0 {
-        blur(&mut acc, w as usize, hgt as usize, options.blur_sigma_px);
+
+    /// Renders the target at `cam_from_target`; `options.supersample` must be the one the
+    /// renderer was made for.
+    ///
+    /// Pixels outside the image of the printed sheet's outline (plus 2 px) are set to the
+    /// background without sampling, when the whole sheet is in front of the camera and the radial
+    /// distortion is monotonic out to it (else every pixel is sampled).
+    pub fn render(
+        &self,
+        cam_from_target: &Isometry3<f64>,
+        options: &TargetRenderOptions,
+    ) -> Result<GrayImage> {
+        let n = self.n;
+        if options.supersample != n {
+            return Err(invalid(format!(
+                "supersample {} differs from the renderer's {n}",
+                options.supersample
+            )));
+        }
+        let non_negative = |x: f64| x.is_finite() && x >= 0.0;
+        if !(non_negative(options.noise_sigma_grey) && non_negative(options.blur_sigma_px)) {
+            return Err(invalid("noise and blur sigmas must be >= 0".into()));
+        }
+        if !(cam_from_target
+            .translation
+            .vector
+            .iter()
+            .all(|c| c.is_finite())
+            && cam_from_target
+                .rotation
+                .coords
+                .iter()
+                .all(|c| c.is_finite()))
+        {
+            return Err(invalid("cam_from_target is not finite".into()));
+        }
+        let printed = &self.printed;
+        // Homography of the plane z = 0: n ~ H (X, Y, 1); its inverse maps rays to the plane.
+        let r = cam_from_target.rotation.to_rotation_matrix();
+        let t = cam_from_target.translation.vector;
+        let h = Matrix3::from_columns(&[r.matrix().column(0).into(), r.matrix().column(1).into(), t]);
+        let h_inv = h
+            .try_inverse()
+            .ok_or_else(|| invalid("the target plane passes through the camera centre".into()))?;
+        let (w, hgt) = (self.camera.width_px, self.camera.height_px);
+        let nn = (n * n) as f64;
+        let per = (n * n) as usize;
+        // Pixels outside the image of the printed sheet only see the background: when the whole
+        // sheet is in front of the camera, its outline (32 points per edge, through the lens
+        // distortion) bounds the pixels that can see it, with a margin of 2 px.
+        let bounds = {
+            let [x0, x1, y0, y1] = printed.sheet_m;
+            let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+            let mut ok = true;
+            for k in 0..32 {
+                let f = k as f64 / 32.0;
+                for (x, y) in [
+                    (x0 + f * (x1 - x0), y0),
+                    (x1, y0 + f * (y1 - y0)),
+                    (x1 - f * (x1 - x0), y1),
+                    (x0, y1 - f * (y1 - y0)),
+                ] {
+                    match self
+                        .camera
+                        .project(&(cam_from_target * nalgebra::Point3::new(x, y, 0.0)))
+                    {
+                        Some(p) if p.pixel.is_finite() => {
+                            b[0] = b[0].min(p.pixel.u_px);
+                            b[1] = b[1].min(p.pixel.v_px);
+                            b[2] = b[2].max(p.pixel.u_px);
+                            b[3] = b[3].max(p.pixel.v_px);
+                        }
+                        _ => ok = false,
+                    }
+                }
+            }
+            // Only where the radial distortion is monotonic out to the sheet's outline (no fold
+            // that could bring an interior point outside the outline's image).
+            let d = &self.camera.distortion;
+            let radial = |r: f64| {
+                let r2 = r * r;
+                r * (1.0 + d.k1 * r2 + d.k2 * r2 * r2 + d.k3 * r2 * r2 * r2)
+            };
+            let r_max = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+                .iter()
+                .filter_map(|&(x, y)| {
+                    let p = cam_from_target * nalgebra::Point3::new(x, y, 0.0);
+                    (p.z > 0.0).then(|| (p.x / p.z).hypot(p.y / p.z))
+                })
+                .fold(0.0f64, f64::max);
+            let monotonic = (1..=64).all(|i| {
+                let r = r_max * 1.5 * i as f64 / 64.0;
+                radial(r) > radial(r - r_max * 1.5 / 64.0)
+            });
+            (ok && monotonic).then_some([b[0] - 2.0, b[1] - 2.0, b[2] + 2.0, b[3] + 2.0])
+        };
+        let mut acc = vec![0f64; (w * hgt) as usize];
+        for (k, value) in acc.iter_mut().enumerate() {
+            let samples = &self.rays[k * per..(k + 1) * per];
+            let (u, v) = ((k as u32 % w) as f64, (k as u32 / w) as f64);
+            let outside =
+                bounds.is_some_and(|b| u < b[0] || v < b[1] || u > b[2] || v > b[3]);
+            *value = if outside || samples[0][0].is_nan() {
+                options.background_grey
+            } else {
+                let mut sum = 0.0;
+                for &[xn, yn] in samples {
+                    let q = h_inv * Vector3::new(xn, yn, 1.0);
+                    // The ray meets the plane in front of the camera when the scale is
+                    // positive (third row of H maps (X, Y, 1) to the depth).
+                    let shade = if q.z.abs() > 1e-15 && q.z > 0.0 {
+                        printed.shade(q.x / q.z, q.y / q.z)
+                    } else {
+                        None
+                    };
+                    sum += match shade {
+                        Some(s) => options.dark_grey + s * (options.light_grey - options.dark_grey),
+                        None => options.background_grey,
+                    };
+                }
+                sum / nn
+            };
+        }
+        if options.blur_sigma_px > 0.0 {
+            blur(&mut acc, w as usize, hgt as usize, options.blur_sigma_px);
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
+        let noise = if options.noise_sigma_grey > 0.0 {
+            Normal::new(0.0, options.noise_sigma_grey).ok()
+        } else {
+            None
+        };
+        let mut img = GrayImage::new(w, hgt);
+        for (px, a) in img.pixels_mut().zip(acc.iter()) {
+            let g = a + noise.map(|nd| nd.sample(&mut rng)).unwrap_or(0.0);
+            px.0[0] = g.round().clamp(0.0, 255.0) as u8;
+        }
+        Ok(img)
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
-    let noise = if options.noise_sigma_grey > 0.0 {
-        Normal::new(0.0, options.noise_sigma_grey).ok()
-    } else {
-        None
-    };
-    let mut img = GrayImage::new(w, hgt);
-    for (px, a) in img.pixels_mut().zip(acc.iter()) {
-        let g = a + noise.map(|nd| nd.sample(&mut rng)).unwrap_or(0.0);
-        px.0[0] = g.round().clamp(0.0, 255.0) as u8;
-    }
-    Ok(img)
 }
 
 /// Separable Gaussian blur with replicated borders, radius 3σ.

@@ -17,6 +17,7 @@ pub mod run;
 pub mod track;
 pub mod track_blobs;
 pub mod track_line;
+pub mod virtual_cell;
 
 #[derive(Parser)]
 #[command(
@@ -62,6 +63,9 @@ pub enum Command {
     /// Forward kinematics and the Jacobian of a URDF chain at given joints (check a robot
     /// model against the controller's pendant).
     Robot(robot::RobotArgs),
+    /// A simulated cell on this host: a GigE Vision camera rendering what the URDF robot's
+    /// controller (fake KUKA RSI or MotoROS) does, with a truth file for evaluation.
+    VirtualCell(virtual_cell::VirtualCellArgs),
 }
 
 /// Parse the arguments and run the command.
@@ -80,5 +84,6 @@ pub fn run_cli() -> Result<()> {
         Command::Cameras(a) => cameras::run(a),
         Command::Capture(a) => capture::run(a),
         Command::Robot(a) => robot::run(a),
+        Command::VirtualCell(a) => virtual_cell::run(a),
     }
 }

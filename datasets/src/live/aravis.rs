@@ -284,6 +284,12 @@ impl AravisCamera {
         let stream = camera
             .create_stream()
             .map_err(gerr(&id, "cannot create the stream"))?;
+        // GigE Vision: a receive buffer of a whole frame (Aravis' `auto`; the kernel caps it at
+        // `net.core.rmem_max`). With the default (the kernel's 208 KiB) a frame bigger than that
+        // must be drained while it arrives, and a late receive thread loses packets.
+        if let Some(gv) = aravis::glib::prelude::Cast::downcast_ref::<aravis::GvStream>(&stream) {
+            gv.set_socket_buffer(aravis::GvStreamSocketBuffer::Auto);
+        }
         for _ in 0..settings.buffers {
             stream.push_buffer(aravis::Buffer::new_allocate(payload));
         }

@@ -6,6 +6,8 @@
 //!   ([`opencv::OpenCvCamera`]: V4L2 / UVC devices, video files, GStreamer pipelines).
 //! - A camera is named by a [`CameraSpec`]: `aravis:<id | serial=S | address=A>`,
 //!   `opencv:<index | path | gst:pipeline>`.
+//! - [`gige_device`] (feature `aravis`): a GigE Vision device in this process (Aravis' fake
+//!   camera with the image content of a [`gige_device::FrameFiller`]), the virtual cell's camera.
 //! - [`pixel`]: GenICam pixel formats → frame images (Mono8, Mono16, the Bayer 8-bit mosaics,
 //!   RGB8, BGR8); anything else is an error naming the camera and the format.
 //! - [`LatestSlot`]: the newest-frame-wins hand-over; [`Pipeline`]: capture thread → slot →
@@ -23,6 +25,8 @@
 
 #[cfg(feature = "aravis")]
 pub mod aravis;
+#[cfg(feature = "aravis")]
+pub mod gige_device;
 pub mod metrics;
 pub mod opencv;
 pub mod pipeline;

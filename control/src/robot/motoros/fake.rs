@@ -133,8 +133,44 @@ impl FakeMotoros {
         arms: Vec<(i32, SerialChain, DVector<f64>)>,
         config: FakeMotorosConfig,
     ) -> Result<Self> {
+        let mut all = arms;
+        // the arms given are commanded, the torso groups added here stand still
+        let mut commanded = vec![true; all.len()];
+        for (no, name) in [(2, "torso_joint_b1"), (3, "torso_joint_b2")] {
+            if all.iter().all(|g| g.0 != no) {
+                all.push((no, torso_chain(name), DVector::zeros(1)));
+                commanded.push(false);
+            }
+        }
+        Self::start_groups(all, commanded, None, config)
+    }
+
+    /// A controller with exactly the given control groups (group number 0-3, chain, start joints),
+    /// every one of them commanded, its motion server on `motion_port` (the state server on the
+    /// next port) or on a free pair of loopback ports when `None`. A port in use is an error.
+    pub fn start(
+        groups: Vec<(i32, SerialChain, DVector<f64>)>,
+        motion_port: Option<u16>,
+        config: FakeMotorosConfig,
+    ) -> Result<Self> {
+        let commanded = vec![true; groups.len()];
+        Self::start_groups(groups, commanded, motion_port, config)
+    }
+
+    fn start_groups(
+        arms: Vec<(i32, SerialChain, DVector<f64>)>,
+        commanded: Vec<bool>,
+        motion_port: Option<u16>,
+        config: FakeMotorosConfig,
+    ) -> Result<Self> {
         let mut groups = Vec::new();
-        for (no, chain, q) in arms {
+        for ((no, chain, q), commanded) in arms.into_iter().zip(commanded) {
+            if !(0..=3).contains(&no) || groups.iter().any(|g: &Group| g.no == no) {
+                return Err(ControlError::InvalidInput {
+                    what: "fake MotoROS group".into(),
+                    problem: format!("group number {no} is not in 0-3 or given twice"),
+                });
+            }
             check_vector("fake MotoROS start joints", &q, chain.dof())?;
             chain.check_limits(&q)?;
             if chain.dof() > 10 {
@@ -150,21 +186,8 @@ impl FakeMotoros {
                 last: None,
                 slot: None,
                 queue: VecDeque::new(),
-                commanded: true,
+                commanded,
             });
-        }
-        for (no, name) in [(2, "torso_joint_b1"), (3, "torso_joint_b2")] {
-            if groups.iter().all(|g| g.no != no) {
-                groups.push(Group {
-                    no,
-                    chain: torso_chain(name),
-                    q: DVector::zeros(1),
-                    last: None,
-                    slot: None,
-                    queue: VecDeque::new(),
-                    commanded: false,
-                });
-            }
         }
         groups.sort_by_key(|g| g.no);
         let io = |e: std::io::Error| ControlError::Io {
@@ -173,7 +196,25 @@ impl FakeMotoros {
         };
         // motion on P, state on P + 1: retry until both are free
         let mut pair = None;
+        if let Some(p) = motion_port {
+            let busy = |port: u16, e: std::io::Error| ControlError::Io {
+                what: format!("fake MotoROS: listen on 127.0.0.1:{port}"),
+                problem: e.to_string(),
+            };
+            if p == u16::MAX || p == 0 {
+                return Err(ControlError::InvalidInput {
+                    what: "fake MotoROS port".into(),
+                    problem: format!("{p}: the motion port must be in 1..65534 (state on the next)"),
+                });
+            }
+            let m = TcpListener::bind(("127.0.0.1", p)).map_err(|e| busy(p, e))?;
+            let s = TcpListener::bind(("127.0.0.1", p + 1)).map_err(|e| busy(p + 1, e))?;
+            pair = Some((m, s, p));
+        }
         for _ in 0..50 {
+            if pair.is_some() {
+                break;
+            }
             let m = TcpListener::bind("127.0.0.1:0").map_err(io)?;
             let p = m.local_addr().map_err(io)?.port();
             if p == u16::MAX {

@@ -1,0 +1,513 @@
+//! The virtual cell against independent clients, over the real protocols on loopback (each test
+//! in its own network namespace, see `live_common`): `vservo virtual-cell` runs as a child
+//! process; the test connects to its camera with vservo's Aravis source and to its controller
+//! with the RSI or MotoROS driver, commands a joint motion, and judges what it sees against the
+//! cell's truth file.
+
+mod live_common;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use nalgebra::DVector;
+use vservo_calib::opencv::{GrayView, TagDetector};
+use vservo_calib::TagFamily;
+use vservo_control::robot::motoros::{MotorosConfig, MotorosDriver};
+use vservo_control::robot::rsi::{RsiConfig, RsiDriver};
+use vservo_control::robot::Robot;
+use vservo_control::load_urdf_chain;
+use vservo_datasets::live::aravis::{AravisCamera, AravisSelector};
+use vservo_datasets::live::{CameraSettings, LiveSource};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// One cell at a time on this machine: each test runs in its own network namespace, but two
+/// cells rendering beside two clients overload two cores, and the fake camera does not resend
+/// lost GVSP packets.
+fn one_cell_at_a_time() -> std::fs::File {
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(std::env::temp_dir().join("vservo-virtual-cell-tests.lock"))
+        .unwrap();
+    f.lock().unwrap();
+    f
+}
+
+/// The cell as a child process; SIGINT (the Ctrl-C path) on `stop`, killed on drop.
+struct CellProcess {
+    child: Option<Child>,
+}
+
+impl CellProcess {
+    fn start(args: &[&str]) -> Self {
+        let child = Command::new(env!("CARGO_BIN_EXE_vservo"))
+            .arg("virtual-cell")
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start vservo virtual-cell");
+        Self { child: Some(child) }
+    }
+
+    /// Waits until discovery lists `id`.
+    fn wait_camera(&mut self, id: &str) {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while Instant::now() < deadline {
+            if vservo_datasets::live::aravis::list_aravis()
+                .iter()
+                .any(|d| d.id == id)
+            {
+                return;
+            }
+            if let Some(st) = self.child.as_mut().unwrap().try_wait().unwrap() {
+                let out = self.child.take().unwrap().wait_with_output().unwrap();
+                panic!(
+                    "virtual-cell exited ({st}) before its camera showed up: {}",
+                    String::from_utf8_lossy(&out.stderr)
+                );
+            }
+        }
+        panic!("the cell's camera {id} did not show up in discovery within 20 s");
+    }
+
+    /// Ctrl-C; returns (exit ok, stdout, stderr).
+    fn stop(mut self) -> (bool, String, String) {
+        let child = self.child.take().unwrap();
+        let pid = child.id().to_string();
+        let _ = Command::new("kill").args(["-INT", &pid]).status();
+        let out = child.wait_with_output().unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    }
+}
+
+impl Drop for CellProcess {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn truth_by_stamp(path: &Path) -> HashMap<u64, serde_json::Value> {
+    vservo::cell::truth::read_truth(path)
+        .unwrap()
+        .into_iter()
+        .map(|v| (v["stamp_ns"].as_u64().unwrap(), v))
+        .collect()
+}
+
+fn features(v: &serde_json::Value) -> Vec<[f64; 2]> {
+    v["features_px"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()])
+        .collect()
+}
+
+/// Largest distance from a detected corner to the nearest true one, px.
+fn corner_error(detected: &[[f64; 2]], truth: &[[f64; 2]]) -> f64 {
+    detected
+        .iter()
+        .map(|d| {
+            truth
+                .iter()
+                .map(|t| (d[0] - t[0]).hypot(d[1] - t[1]))
+                .fold(f64::INFINITY, f64::min)
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The client asks for 15 fps through GenICam (the cell follows its registers): the cell's
+/// renderer and the client's tag detection at full resolution share two cores in this test
+/// (the 30 fps rate is measured with the release build, see the README).
+fn client_settings() -> CameraSettings {
+    CameraSettings {
+        frame_rate_hz: Some(15.0),
+        ..CameraSettings::default()
+    }
+}
+
+/// What the client saw of one frame.
+struct Seen {
+    frame_id: u64,
+    stamp_ns: u64,
+    corners: Option<Vec<[f64; 2]>>,
+}
+
+/// Captures for `seconds`, calling `command(t)` each frame; detects tag `id` in each.
+fn capture_and_command(
+    camera: &mut AravisCamera,
+    seconds: f64,
+    mut command: impl FnMut(f64),
+) -> Vec<Seen> {
+    let mut detector = TagDetector::new(TagFamily::Tag36h11).unwrap();
+    let mut seen = Vec::new();
+    let t0 = Instant::now();
+    while t0.elapsed().as_secs_f64() < seconds {
+        command(t0.elapsed().as_secs_f64());
+        let f = camera.next_live().unwrap().expect("a frame");
+        let grey = f.frame.image.to_gray();
+        let view = GrayView::new(grey.width(), grey.height(), grey.as_raw()).unwrap();
+        let det = detector.detect(&view).unwrap();
+        seen.push(Seen {
+            frame_id: f.frame_id,
+            stamp_ns: f.frame.stamp_ns,
+            corners: det
+                .iter()
+                .find(|d| d.id == 0)
+                .map(|d| d.corners.iter().map(|c| [c.u_px, c.v_px]).collect()),
+        });
+    }
+    let c = camera.counters();
+    eprintln!(
+        "client: {} frames, {} dropped, {} incomplete, {} underruns",
+        c.frames, c.dropped, c.incomplete, c.underruns
+    );
+    seen
+}
+
+/// Frame ids contiguous, stamps increasing, every frame in the truth file, corners where the
+/// truth says (within `tol_px`), and the features moved by more than `min_motion_px`.
+fn judge(seen: &[Seen], truth: &HashMap<u64, serde_json::Value>, tol_px: f64, min_motion_px: f64) {
+    assert!(seen.len() > 20, "only {} frames", seen.len());
+    for w in seen.windows(2) {
+        assert_eq!(w[1].frame_id, w[0].frame_id + 1, "frame ids not contiguous");
+        assert!(w[1].stamp_ns > w[0].stamp_ns, "stamps not increasing");
+    }
+    let mut worst = 0.0f64;
+    let (mut detected, mut judged) = (0, 0);
+    let (mut first, mut last) = (None, None);
+    for s in seen {
+        let t = truth
+            .get(&s.stamp_ns)
+            .unwrap_or_else(|| panic!("frame {} (stamp {}) is not in the truth file", s.frame_id, s.stamp_ns));
+        assert_eq!(t["frame_id"].as_u64().unwrap(), s.frame_id & 0xffff, "GVSP frame id");
+        let tf = features(t);
+        first.get_or_insert(tf.clone());
+        last = Some(tf.clone());
+        // (a corner near or past the image border is extrapolated by the detector: not judged)
+        let inside = tf
+            .iter()
+            .all(|p| p[0] >= 3.0 && p[1] >= 3.0 && p[0] <= 636.0 && p[1] <= 476.0);
+        if !inside {
+            continue;
+        }
+        judged += 1;
+        if let Some(c) = &s.corners {
+            worst = worst.max(corner_error(c, &tf));
+            detected += 1;
+        }
+    }
+    let (first, last) = (first.unwrap(), last.unwrap());
+    let motion = first
+        .iter()
+        .zip(&last)
+        .map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]))
+        .fold(0.0, f64::max);
+    eprintln!(
+        "{} frames, tag detected in {detected}, worst corner error {worst:.3} px, features moved {motion:.1} px",
+        seen.len()
+    );
+    assert!(judged * 10 >= seen.len() * 9, "only {judged} of {} frames show the whole tag", seen.len());
+    assert_eq!(detected, judged, "the tag was not detected in every frame that shows it");
+    assert!(worst < tol_px, "worst corner error {worst:.3} px >= {tol_px} px");
+    assert!(motion > min_motion_px, "features moved only {motion:.1} px");
+}
+
+fn summary_violations(stdout: &str) -> usize {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("virtual-cell:"))
+        .unwrap_or_else(|| panic!("no summary line in {stdout:?}"));
+    let n = line
+        .split(", ")
+        .find(|p| p.ends_with("violations") || p.contains(" violations ("))
+        .and_then(|p| p.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no violation count in {line:?}"));
+    eprintln!("{line}");
+    n
+}
+
+#[test]
+fn kr210_eye_in_hand_apriltag_over_rsi() {
+    if !live_common::isolated("kr210_eye_in_hand_apriltag_over_rsi") {
+        return;
+    }
+    let _lock = one_cell_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let truth = dir.path().join("truth.jsonl");
+    let cell_file = root().join("examples/cells/kr210_apriltag.toml");
+    let chain = load_urdf_chain(&root().join("control/urdf/kr210l150.urdf"), "base_link", "tool0").unwrap();
+    let mut driver = RsiDriver::bind("127.0.0.1:0", chain, RsiConfig::default()).unwrap();
+    let target = driver.local_addr().to_string();
+    let mut cell = CellProcess::start(&[
+        "--cell",
+        cell_file.to_str().unwrap(),
+        "--camera-serial",
+        "VCRSI",
+        "--rsi-target",
+        &target,
+        "--truth-out",
+        truth.to_str().unwrap(),
+    ]);
+    cell.wait_camera("Aravis-Fake-VCRSI");
+    driver.wait_running(10.0).expect("the cell's KR C4 talks RSI");
+    let mut camera = AravisCamera::open(
+        &AravisSelector::Id("Aravis-Fake-VCRSI".into()),
+        &client_settings(),
+    )
+    .unwrap();
+    assert_eq!(camera.frame_rate_hz().unwrap().round(), 15.0);
+    // A1 and A6 turn: the tag slides and rotates in the image.
+    let seen = capture_and_command(&mut camera, 2.5, |t| {
+        let qd = if t < 2.0 {
+            DVector::from_vec(vec![0.03, 0.0, 0.0, 0.0, 0.0, 0.25])
+        } else {
+            DVector::zeros(6)
+        };
+        driver.command_joint_velocities(&qd).unwrap();
+    });
+    driver.stop().unwrap();
+    drop(camera);
+    let (ok, stdout, stderr) = cell.stop();
+    assert!(ok, "virtual-cell failed: {stderr}");
+    assert_eq!(summary_violations(&stdout), 0, "{stdout}");
+    judge(&seen, &truth_by_stamp(&truth), 0.3, 40.0);
+}
+
+/// A free loopback port P with P + 1 free too (the MotoROS motion and state servers).
+fn free_port_pair() -> u16 {
+    for _ in 0..100 {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let p = l.local_addr().unwrap().port();
+        if p < u16::MAX && std::net::TcpListener::bind(("127.0.0.1", p + 1)).is_ok() {
+            return p;
+        }
+    }
+    panic!("no free port pair");
+}
+
+#[test]
+fn sda5f_eye_in_hand_apriltag_over_motoros_two_groups() {
+    if !live_common::isolated("sda5f_eye_in_hand_apriltag_over_motoros_two_groups") {
+        return;
+    }
+    let _lock = one_cell_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let truth = dir.path().join("truth.jsonl");
+    let cell_file = root().join("examples/cells/sda5f_apriltag.toml");
+    let port = free_port_pair();
+    let mut cell = CellProcess::start(&[
+        "--cell",
+        cell_file.to_str().unwrap(),
+        "--camera-serial",
+        "VCMOTO",
+        "--motoros-port",
+        &port.to_string(),
+        "--truth-out",
+        truth.to_str().unwrap(),
+    ]);
+    cell.wait_camera("Aravis-Fake-VCMOTO");
+    let chain = load_urdf_chain(
+        &root().join("control/urdf/sda5f.urdf"),
+        "base_link",
+        "arm_right_link_tool0",
+    )
+    .unwrap();
+    let torso = vservo::cell::robot::sub_chain(&chain, 0, 1);
+    let arm = vservo::cell::robot::sub_chain(&chain, 1, 7);
+    let config = MotorosConfig {
+        motion_port: port,
+        state_port: port + 1,
+        ..MotorosConfig::default()
+    };
+    let driver = MotorosDriver::connect(config, vec![(2, torso), (1, arm)]).unwrap();
+    let mut arms = driver.arms();
+    let mut camera = AravisCamera::open(
+        &AravisSelector::Id("Aravis-Fake-VCMOTO".into()),
+        &client_settings(),
+    )
+    .unwrap();
+    assert_eq!(camera.pixel_format().unwrap(), "Mono8");
+    // The torso turns (group 2) and the arm's last axis turns (group 1).
+    let seen = capture_and_command(&mut camera, 2.5, |t| {
+        let on = t < 2.0;
+        let torso = DVector::from_vec(vec![if on { 0.06 } else { 0.0 }]);
+        let mut arm = DVector::zeros(7);
+        arm[6] = if on { 0.3 } else { 0.0 };
+        arms[0].command_joint_velocities(&torso).unwrap();
+        arms[1].command_joint_velocities(&arm).unwrap();
+    });
+    for a in &mut arms {
+        a.stop().unwrap();
+    }
+    drop(arms);
+    drop(driver);
+    drop(camera);
+    let (ok, stdout, stderr) = cell.stop();
+    assert!(ok, "virtual-cell failed: {stderr}");
+    assert_eq!(summary_violations(&stdout), 0, "{stdout}");
+    let truth = truth_by_stamp(&truth);
+    // Both groups moved.
+    let q_of = |v: &serde_json::Value| -> Vec<f64> {
+        v["joints_rad"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+    };
+    let last = seen.last().unwrap().stamp_ns;
+    let (q0, q1) = (q_of(&truth[&seen[0].stamp_ns]), q_of(&truth[&last]));
+    assert!((q1[0] - q0[0]).abs() > 0.03, "torso moved {} rad", q1[0] - q0[0]);
+    assert!((q1[7] - q0[7]).abs() > 0.2, "arm axis T moved {} rad", q1[7] - q0[7]);
+    judge(&seen, &truth, 0.3, 40.0);
+}
+
+/// A copy of an example cell file with absolute paths and `[scene]` lines replaced.
+fn cell_copy(dir: &Path, example: &str, scene: &str) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("examples/cells").join(example)).unwrap();
+    let cells = root().join("examples/cells");
+    let mut out = String::new();
+    let mut in_scene = false;
+    for line in text.lines() {
+        if line.starts_with('[') {
+            in_scene = line == "[scene]";
+        }
+        if in_scene {
+            continue;
+        }
+        let line = line
+            .replace("\"../../control/", &format!("\"{}/", root().join("control").display()))
+            .replace("\"vga.yaml\"", &format!("\"{}\"", cells.join("vga.yaml").display()));
+        out.push_str(&line);
+        out.push('\n');
+    }
+    out.push_str("[scene]\n");
+    out.push_str(scene);
+    let p = dir.join(example);
+    std::fs::write(&p, out).unwrap();
+    p
+}
+
+/// Runs a command, returns (exit ok, stdout, stderr).
+fn run(cmd: &mut Command) -> (bool, String, String) {
+    let out = cmd.output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn grab(id: &str, pixel_format: &str) -> vservo_vision::FrameImage {
+    let mut cam = AravisCamera::open(
+        &AravisSelector::Id(id.into()),
+        &CameraSettings {
+            pixel_format: Some(pixel_format.into()),
+            ..CameraSettings::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(cam.pixel_format().unwrap(), pixel_format);
+    cam.next_live().unwrap().unwrap().frame.image
+}
+
+#[test]
+fn any_gige_client_sees_the_camera_in_mono8_and_bayer_rg8() {
+    if !live_common::isolated("any_gige_client_sees_the_camera_in_mono8_and_bayer_rg8") {
+        return;
+    }
+    let _lock = one_cell_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    // Noise off: two frames of the still robot are the same image.
+    let cell_file = cell_copy(dir.path(), "sda5f_apriltag.toml", "noise_sigma_grey = 0.0\nblur_sigma_px = 0.8\n");
+    let id = "Aravis-Fake-VCPIX";
+    let mut cell = CellProcess::start(&["--cell", cell_file.to_str().unwrap(), "--camera-serial", "VCPIX"]);
+    cell.wait_camera(id);
+
+    // An independent GigE Vision client: Aravis' Python binding reads the GenICam features.
+    let script = format!(
+        "import gi\ngi.require_version('Aravis', '0.8')\nfrom gi.repository import Aravis\n\
+         c = Aravis.Camera.new('{id}')\nd = c.get_device()\n\
+         print(d.get_integer_feature_value('Width'), d.get_integer_feature_value('Height'), \
+         d.get_string_feature_value('PixelFormat'), round(c.get_frame_rate()))\n"
+    );
+    let (ok, out, err) = run(Command::new("/usr/bin/python3").args(["-c", &script]));
+    assert!(ok, "python3 gi Aravis client failed (Debian packages python3-gi gir1.2-aravis-0.8): {err}");
+    assert_eq!(out.trim(), "640 480 Mono8 30", "features read by the gi client");
+
+    // `vservo cameras` lists it, `vservo capture` records it.
+    let (ok, out, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).arg("cameras"));
+    assert!(ok && out.contains(&format!("aravis:{id}")) && out.contains("VCPIX"), "{out} {err}");
+    let mcap = dir.path().join("capture.mcap");
+    let (ok, out, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args([
+        "capture",
+        "--camera",
+        &format!("aravis:{id}"),
+        "--frames",
+        "10",
+        "--out",
+        mcap.to_str().unwrap(),
+    ]));
+    assert!(ok, "capture: {err}");
+    assert!(out.contains("10 frames 640x480 Mono8") && out.contains("stamps increasing") && out.contains("dropped 0"), "{out}");
+    let size = std::fs::metadata(&mcap).unwrap().len();
+    assert!(size > 2_000, "recording of {size} bytes");
+
+    // Mono8 and BayerRG8 of the same view: the mosaic carries the grey level of each pixel in
+    // the channel of its site (R at even rows and columns), which the demosaiced image keeps.
+    let mono = grab(id, "Mono8").to_gray();
+    let bayer = match grab(id, "BayerRG8") {
+        vservo_vision::FrameImage::Rgb(c) => c,
+        other => panic!("BayerRG8 decoded to {other:?}"),
+    };
+    let mut checked = 0;
+    for y in 0..480u32 {
+        for x in 0..640u32 {
+            let ch = match (y % 2, x % 2) {
+                (0, 0) => 0,
+                (1, 1) => 2,
+                _ => 1,
+            };
+            assert_eq!(bayer.get_pixel(x, y).0[ch], mono.get_pixel(x, y).0[0], "pixel ({x}, {y})");
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 640 * 480);
+
+    // A second cell with the same serial, and one on the same interface: one-line errors.
+    let other = cell_copy(dir.path(), "kr210_apriltag.toml", "");
+    for (serial, expect) in [("VCPIX", "already on the network"), ("VCTWO", "another GigE Vision device")] {
+        let (ok, _, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args([
+            "virtual-cell",
+            "--cell",
+            other.to_str().unwrap(),
+            "--camera-serial",
+            serial,
+            "--duration-s",
+            "1",
+        ]));
+        assert!(!ok, "a second cell ({serial}) started");
+        assert!(err.trim().lines().count() == 1 && err.contains(expect), "{err}");
+    }
+    // A MotoROS port in use.
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = busy.local_addr().unwrap().port().to_string();
+    let (ok, _, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args([
+        "virtual-cell", "--cell", other.to_str().unwrap(), "--camera-serial", "VCTHREE",
+        "--interface", "127.0.0.2", "--motoros-port", &port, "--duration-s", "1",
+    ]));
+    assert!(!ok && err.trim().lines().count() == 1 && err.contains(&port), "{err}");
+    let (ok, _, _) = cell.stop();
+    assert!(ok);
+}
