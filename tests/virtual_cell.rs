@@ -198,10 +198,12 @@ fn judge(seen: &[Seen], truth: &HashMap<u64, serde_json::Value>, tol_px: f64, mi
         let tf = features(t);
         first.get_or_insert(tf.clone());
         last = Some(tf.clone());
-        // (a corner near or past the image border is extrapolated by the detector: not judged)
+        // (the detector fits each edge on the pixels along it: a corner within 16 px of the image
+        // border, or past it, has a truncated edge and is not judged)
+        let m = 16.0;
         let inside = tf
             .iter()
-            .all(|p| p[0] >= 3.0 && p[1] >= 3.0 && p[0] <= 636.0 && p[1] <= 476.0);
+            .all(|p| p[0] >= m && p[1] >= m && p[0] <= 639.0 - m && p[1] <= 479.0 - m);
         if !inside {
             continue;
         }
@@ -510,4 +512,155 @@ fn any_gige_client_sees_the_camera_in_mono8_and_bayer_rg8() {
     assert!(!ok && err.trim().lines().count() == 1 && err.contains(&port), "{err}");
     let (ok, _, _) = cell.stop();
     assert!(ok);
+}
+
+/// Runs `vservo virtual-cell --cell FILE --duration-s 1` on a bad cell: exits non-zero with one
+/// line naming `expect`. (These fail while reading the file, before anything listens.)
+fn bad_cell(file: &Path, expect: &str) {
+    let (ok, out, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args([
+        "virtual-cell",
+        "--cell",
+        file.to_str().unwrap(),
+        "--duration-s",
+        "1",
+    ]));
+    assert!(!ok, "{} was accepted: {out}", file.display());
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains(expect), "expected `{expect}` in {err}");
+}
+
+#[test]
+fn bad_cell_files_give_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    bad_cell(&dir.path().join("missing.toml"), "missing.toml: cannot read");
+    let good = std::fs::read_to_string(cell_copy(dir.path(), "kr210_apriltag.toml", "")).unwrap();
+    let cases: Vec<(&str, String, &str)> = vec![
+        ("malformed", "[robot\nurdf = 1".into(), "line 1"),
+        ("unknown_key", good.replace("[camera]", "[camera]\nexposure = 3"), "unknown field `exposure`"),
+        ("unknown_section", format!("{good}\n[lights]\nx = 1\n"), "unknown field `lights`"),
+        ("missing_urdf", good.replace("kr210l150.urdf", "nope.urdf"), "nope.urdf"),
+        ("unknown_link", good.replace("\"tool0\"", "\"tool9\""), "tool9"),
+        ("bad_joints", good.replace("start_joints_rad = [0.0, -0.5", "start_joints_rad = [-0.5"), "start_joints_rad: 5 values"),
+        ("missing_info", good.replace("vga.yaml", "nope.yaml"), "nope.yaml"),
+        ("no_mount_pose", good.replace("tip_from_cam", "world_from_cam"), "needs tip_from_cam"),
+        ("bad_fps", good.replace("fps = 30.0", "fps = -3.0"), "fps = -3"),
+        ("bad_tag_size", good.replace("size_m = 0.1", "size_m = 0.0"), "size_m = 0"),
+        ("bad_family", good.replace("tag36h11", "tag99h9"), "tag99h9"),
+    ];
+    for (name, text, expect) in cases {
+        let p = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&p, text).unwrap();
+        bad_cell(&p, expect);
+    }
+    // A camera_info that is not one.
+    let info = dir.path().join("broken.yaml");
+    std::fs::write(&info, "image_width: 640\n").unwrap();
+    let p = dir.path().join("broken_info.toml");
+    std::fs::write(&p, good.replace(&root().join("examples/cells/vga.yaml").display().to_string(), info.to_str().unwrap())).unwrap();
+    bad_cell(&p, "image_height");
+}
+
+#[test]
+fn a_markers_target_held_by_the_robot_seen_by_a_fixed_camera() {
+    use vservo::cell::{Cell, CellImage, CellView};
+    let dir = tempfile::tempdir().unwrap();
+    let cells = root().join("examples/cells");
+    // The SDA5F holds a marker plate under a fixed camera 0.5 m above its tool (eye-to-hand).
+    let text = format!(
+        r#"[robot]
+urdf = "{urdf}"
+base_link = "base_link"
+tip_link = "arm_right_link_tool0"
+start_joints_rad = [0.0, -0.1795, 0.9553, 1.1365, -0.5313, -0.4587, -1.5143, 0.6482]
+[camera]
+info = "{info}"
+mount = "eye_to_hand"
+world_from_cam = [0.462664, -0.232029, 1.49, 0.0, 3.14159265358979, 0.0]
+fps = 30.0
+[target]
+kind = "markers"
+tip_from_target = [0.0, 0.0, 0.0, 3.14159265358979, 0.0, 0.0]
+[scene]
+noise_sigma_grey = 0.0
+table_z_m = 0.0
+table_square_m = 0.05
+"#,
+        urdf = root().join("control/urdf/sda5f.urdf").display(),
+        info = cells.join("vga.yaml").display()
+    );
+    let p = dir.path().join("markers.toml");
+    std::fs::write(&p, text).unwrap();
+    let cell = Cell::load(&p).unwrap();
+    let view = CellView::new(cell.clone()).unwrap();
+    let q0 = DVector::from_vec(cell.start_q.clone());
+    let (img, truth) = view.render(&q0, 1).unwrap();
+    let CellImage::Rgb(rgb) = img else {
+        panic!("markers render in colour")
+    };
+    assert!(truth.all_visible, "{:?}", truth.features_px);
+    assert_eq!(truth.features_px.len(), 4);
+    // Every true centroid shows the marker's red, and the camera is 0.5 m above the plate.
+    for f in &truth.features_px {
+        let [u, v] = f.unwrap();
+        let px = rgb.get_pixel(u.round() as u32, v.round() as u32).0;
+        assert!(px[0] > 150 && px[1] < 80 && px[2] < 80, "pixel at {u:.1},{v:.1} is {px:?}");
+    }
+    assert!((truth.cam_from_target[2] - 0.5).abs() < 0.01, "{:?}", truth.cam_from_target);
+    // The plate moves with the tool: turning the last axis rotates the markers in the image.
+    let mut q1 = q0.clone();
+    q1[7] += 0.3;
+    let (_, t1) = view.render(&q1, 2).unwrap();
+    let moved = truth
+        .features_px
+        .iter()
+        .zip(&t1.features_px)
+        .map(|(a, b)| (a.unwrap()[0] - b.unwrap()[0]).hypot(a.unwrap()[1] - b.unwrap()[1]))
+        .fold(0.0, f64::max);
+    assert!(moved > 5.0, "markers moved {moved:.2} px");
+}
+
+/// A measurement, not a check (run it with the release build, on a quiet machine):
+/// `cargo test --release --test virtual_cell soak -- --ignored --nocapture`. The KR210 cell at
+/// 640x480, 30 fps, for 60 s, while the RSI driver streams a slow joint motion to the fake KR C4
+/// and the client decodes every frame; prints the cell's summary and the client's counters.
+#[test]
+#[ignore]
+fn soak_60_s_at_30_fps_with_the_rsi_controller() {
+    if !live_common::isolated("soak_60_s_at_30_fps_with_the_rsi_controller") {
+        return;
+    }
+    let _lock = one_cell_at_a_time();
+    let cell_file = root().join("examples/cells/kr210_apriltag.toml");
+    let chain = load_urdf_chain(&root().join("control/urdf/kr210l150.urdf"), "base_link", "tool0").unwrap();
+    let mut driver = RsiDriver::bind("127.0.0.1:0", chain, RsiConfig::default()).unwrap();
+    let target = driver.local_addr().to_string();
+    let mut cell = CellProcess::start(&["--cell", cell_file.to_str().unwrap(), "--camera-serial", "VCSOAK", "--rsi-target", &target]);
+    cell.wait_camera("Aravis-Fake-VCSOAK");
+    driver.wait_running(10.0).unwrap();
+    let mut camera = AravisCamera::open(&AravisSelector::Id("Aravis-Fake-VCSOAK".into()), &CameraSettings::default()).unwrap();
+    let t0 = Instant::now();
+    let mut frames = 0u64;
+    while t0.elapsed().as_secs_f64() < 60.0 {
+        let t = t0.elapsed().as_secs_f64();
+        let w = 0.02 * (t * 0.5).sin();
+        driver
+            .command_joint_velocities(&DVector::from_vec(vec![w, 0.0, 0.0, 0.0, 0.0, 5.0 * w]))
+            .unwrap();
+        let f = camera.next_live().unwrap().unwrap();
+        let _ = f.frame.image.to_gray();
+        frames += 1;
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    driver.stop().unwrap();
+    let c = camera.counters();
+    drop(camera);
+    let (ok, stdout, _) = cell.stop();
+    assert!(ok);
+    eprintln!(
+        "client: {frames} frames in {wall:.1} s ({:.2} fps), {} dropped, {} incomplete",
+        frames as f64 / wall,
+        c.dropped,
+        c.incomplete
+    );
+    eprintln!("{}", stdout.trim());
 }
