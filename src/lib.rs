@@ -9,5 +9,6 @@
 pub mod cell;
 pub mod cli;
 pub mod runtime;
+pub mod servo;
 pub mod tasks;
 pub mod tools;

@@ -83,6 +83,7 @@ fn runtime_imports_no_task_and_nothing_imports_upwards() {
     let allowed: BTreeMap<&str, &[&str]> = [
         ("runtime", &[][..]),
         ("cell", &["runtime"][..]),
+        ("servo", &["runtime"][..]),
         ("tools", &["runtime"][..]),
         ("tasks::pre_align", &["runtime"][..]),
         ("tasks::full_task", &["runtime", "tasks::pre_align"][..]),
@@ -92,6 +93,7 @@ fn runtime_imports_no_task_and_nothing_imports_upwards() {
             &[
                 "runtime",
                 "cell",
+                "servo",
                 "tools",
                 "tasks::pre_align",
                 "tasks::full_task",
@@ -99,7 +101,7 @@ fn runtime_imports_no_task_and_nothing_imports_upwards() {
             ][..],
         ),
         ("tasks", &["runtime"][..]),
-        ("root", &["cell", "cli", "runtime", "tasks", "tools"][..]),
+        ("root", &["cell", "cli", "runtime", "servo", "tasks", "tools"][..]),
     ]
     .into_iter()
     .collect();

@@ -26,28 +26,12 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::Isometry3;
 use serde::Deserialize;
 use vservo_calib::{CameraInfo, TagFamily};
 use vservo_control::{load_urdf_chain, SerialChain};
 
-/// A pose as written in the file: `[x, y, z, rx, ry, rz]`.
-pub type PoseRow = [f64; 6];
-
-/// The isometry of a `[x, y, z, rx, ry, rz]` row (rotation vector in radians).
-pub fn pose_from_row(row: &PoseRow) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(row[0], row[1], row[2]),
-        UnitQuaternion::from_scaled_axis(Vector3::new(row[3], row[4], row[5])),
-    )
-}
-
-/// The `[x, y, z, rx, ry, rz]` row of an isometry.
-pub fn row_from_pose(pose: &Isometry3<f64>) -> PoseRow {
-    let t = pose.translation.vector;
-    let r = pose.rotation.scaled_axis();
-    [t.x, t.y, t.z, r.x, r.y, r.z]
-}
+pub use crate::runtime::pose_row::{pose_from_row, row_from_pose, toml_error, PoseRow};
 
 /// `[robot]`.
 #[derive(Debug, Clone, Deserialize)]
@@ -267,15 +251,6 @@ pub struct Cell {
     pub target_mount: TargetMount,
     /// Scene.
     pub scene: SceneSection,
-}
-
-/// A toml error as one line: `what: line L: message`.
-pub fn toml_error(what: &str, text: &str, e: &toml::de::Error) -> anyhow::Error {
-    let line = e
-        .span()
-        .map(|s| format!("line {}: ", text[..s.start.min(text.len())].lines().count().max(1)))
-        .unwrap_or_default();
-    anyhow::anyhow!("{what}: {line}{}", e.message().replace('\n', " "))
 }
 
 fn finite_row(what: &str, row: &PoseRow) -> Result<Isometry3<f64>> {

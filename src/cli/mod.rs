@@ -14,6 +14,7 @@ pub mod info;
 pub mod replay;
 pub mod robot;
 pub mod run;
+pub mod servo;
 pub mod track;
 pub mod track_blobs;
 pub mod track_line;
@@ -66,6 +67,9 @@ pub enum Command {
     /// A simulated cell on this host: a GigE Vision camera rendering what the URDF robot's
     /// controller (fake KUKA RSI or MotoROS) does, with a truth file for evaluation.
     VirtualCell(virtual_cell::VirtualCellArgs),
+    /// Visual servoing of your own cell, live: camera -> AprilTag -> IBVS -> safety layer ->
+    /// driver (KUKA RSI, MotoROS), until converged, the target is lost or Ctrl-C.
+    Servo(servo::ServoArgs),
 }
 
 /// Parse the arguments and run the command.
@@ -85,5 +89,6 @@ pub fn run_cli() -> Result<()> {
         Command::Capture(a) => capture::run(a),
         Command::Robot(a) => robot::run(a),
         Command::VirtualCell(a) => virtual_cell::run(a),
+        Command::Servo(a) => servo::run(a),
     }
 }

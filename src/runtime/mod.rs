@@ -4,6 +4,7 @@
 
 pub mod episode;
 pub mod plots;
+pub mod pose_row;
 pub mod recorder;
 pub mod run_folder;
 pub mod sampling;

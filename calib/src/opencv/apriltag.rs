@@ -54,6 +54,11 @@ pub struct TagDetector {
 /// tags of ViSP-images' AprilTag pictures have margins of 74 to 227.
 pub const DEFAULT_MIN_DECISION_MARGIN: f32 = 20.0;
 
+// SAFETY: the library's detector is plain heap memory with no thread affinity (no thread-local
+// state; its worker pool has no threads of its own with one thread, which `new` sets), so it may
+// move to another thread; it is not `Sync` (detection mutates it), and `&mut self` keeps one user.
+unsafe impl Send for TagDetector {}
+
 impl TagDetector {
     /// A detector correcting up to 2 bit errors, one thread, full resolution, dropping
     /// detections below [`DEFAULT_MIN_DECISION_MARGIN`].

@@ -1,0 +1,205 @@
+//! The control law of `vservo servo` for an eye-in-hand camera on an AprilTag: four corner points,
+//! the classic IBVS `q̇ = −λ J⁺ e` with `e = s − s*` in pixels and `J = L_s W J_tip`, where
+//! `L_s` (8 × 6) stacks the pixel interaction matrices of the corners
+//! ([`vservo_control::point_interaction_px`]), `W` maps the tip twist (base axes, at the tip) to
+//! the camera twist (camera axes, at the camera) through the hand-eye pose, and `J_tip` is the
+//! URDF chain's Jacobian. Joint-limit avoidance and speed scaling are
+//! [`vservo_control::ibvs_step`]'s. Only the task's models are used: the camera model, the
+//! hand-eye pose, the tag size and the nominal chain.
+
+use anyhow::{bail, Context, Result};
+use nalgebra::{DMatrix, DVector, Isometry3, Point3, UnitQuaternion};
+use vservo_calib::opencv::LIBRARY_CORNER_TO_PRINTED;
+use vservo_calib::{twist_transform, Camera, ImagePoint, Pattern};
+use vservo_control::{ibvs_step, point_interaction_px, IbvsOptions, SerialChain};
+
+use super::task::{DepthMode, Gain};
+
+/// The tag's corners in its frame (centre, x along its columns, y down its rows, z into the
+/// sheet), in the order the detector returns them (library corner `i` is printed corner
+/// [`LIBRARY_CORNER_TO_PRINTED`]`[i]` of [`Pattern::object_points_m`] of a 1 × 1 tag grid).
+pub fn tag_corners_m(size_m: f64, family: vservo_calib::TagFamily, id: u32) -> Vec<Point3<f64>> {
+    let grid = Pattern::AprilTagGrid {
+        cols: 1,
+        rows: 1,
+        tag_m: size_m,
+        spacing_m: 0.25 * size_m,
+        family,
+        start_id: id,
+    };
+    let printed = grid.object_points_m();
+    LIBRARY_CORNER_TO_PRINTED
+        .iter()
+        .map(|&k| {
+            let p = printed[k];
+            Point3::new(p.x - 0.5 * size_m, p.y - 0.5 * size_m, p.z)
+        })
+        .collect()
+}
+
+/// The corners (pixels) and depths (m) of the tag at `cam_from_target`, by the model camera.
+pub fn project_corners(
+    camera: &Camera,
+    cam_from_target: &Isometry3<f64>,
+    corners_m: &[Point3<f64>],
+) -> Result<(Vec<ImagePoint>, Vec<f64>)> {
+    let mut px = Vec::new();
+    let mut z = Vec::new();
+    for c in corners_m {
+        let p = cam_from_target * c;
+        let proj = camera
+            .project(&p)
+            .context("a tag corner of the goal pose is behind the camera")?;
+        px.push(proj.pixel);
+        z.push(p.z);
+    }
+    Ok((px, z))
+}
+
+/// One step's result.
+#[derive(Debug, Clone)]
+pub struct LawStep {
+    /// Joint velocities, rad/s.
+    pub qdot_rad_s: DVector<f64>,
+    /// Mean distance of the corners to their goal, px.
+    pub mean_error_px: f64,
+    /// Norm of the stacked error, px.
+    pub error_norm_px: f64,
+    /// The gain used.
+    pub gain: f64,
+}
+
+/// The law's settings.
+#[derive(Debug, Clone)]
+pub struct EyeInHandLaw {
+    /// Model camera.
+    pub camera: Camera,
+    /// Hand-eye pose.
+    pub tip_from_cam: Isometry3<f64>,
+    /// Desired corners, px.
+    pub desired_px: Vec<ImagePoint>,
+    /// Desired depths, m.
+    pub desired_depth_m: Vec<f64>,
+    /// Gain.
+    pub gain: Gain,
+    /// Depths of the interaction matrix.
+    pub depth: DepthMode,
+    /// Joint-limit avoidance and speed scaling.
+    pub ibvs: IbvsOptions,
+}
+
+impl EyeInHandLaw {
+    /// The command at joints `q` for the measured corners `s_px` at depths `depth_m` (from the
+    /// tag pose the model camera estimates).
+    pub fn step(
+        &self,
+        chain: &SerialChain,
+        q: &DVector<f64>,
+        s_px: &[ImagePoint],
+        depth_m: &[f64],
+    ) -> Result<LawStep> {
+        let n = self.desired_px.len();
+        if s_px.len() != n || depth_m.len() != n {
+            bail!("{} corners measured, {} expected", s_px.len(), n);
+        }
+        if s_px.iter().any(|p| !p.is_finite()) || depth_m.iter().any(|z| !(z.is_finite() && *z > 0.0)) {
+            bail!("a measured corner or depth is not finite");
+        }
+        let mut e = DVector::zeros(2 * n);
+        let mut mean = 0.0;
+        for i in 0..n {
+            e[2 * i] = s_px[i].u_px - self.desired_px[i].u_px;
+            e[2 * i + 1] = s_px[i].v_px - self.desired_px[i].v_px;
+            mean += e[2 * i].hypot(e[2 * i + 1]) / n as f64;
+        }
+        let stack = |pts: &[ImagePoint], zs: &[f64]| -> Result<DMatrix<f64>> {
+            let mut l = DMatrix::zeros(2 * n, 6);
+            for i in 0..n {
+                let li = point_interaction_px(&self.camera, pts[i], zs[i])?;
+                l.view_mut((2 * i, 0), (2, 6)).copy_from(&li);
+            }
+            Ok(l)
+        };
+        let l = match self.depth {
+            DepthMode::Current => stack(s_px, depth_m)?,
+            DepthMode::Desired => stack(&self.desired_px, &self.desired_depth_m)?,
+            DepthMode::Mean => (stack(s_px, depth_m)? + stack(&self.desired_px, &self.desired_depth_m)?) * 0.5,
+        };
+        // Tip twist (base axes, at the tip origin) -> camera twist (camera axes, at the camera).
+        let base_from_tip = chain.forward(q)?;
+        let tip_axes_at_tip = Isometry3::from_parts(
+            nalgebra::Translation3::identity(),
+            base_from_tip.rotation.inverse() * UnitQuaternion::identity(),
+        );
+        let cam_from_base_axes_at_tip = self.tip_from_cam.inverse() * tip_axes_at_tip;
+        let w = twist_transform(&cam_from_base_axes_at_tip);
+        let j_tip = chain.jacobian(q)?;
+        let j_cam = w * j_tip;
+        let jac = &l * DMatrix::from_iterator(6, j_cam.ncols(), j_cam.iter().copied());
+        let norm = e.norm();
+        let lambda = self.gain.at(norm);
+        let opts = IbvsOptions {
+            gain_lambda: lambda,
+            ..self.ibvs
+        };
+        let cmd = ibvs_step(&jac, &e, q, chain, &opts)?;
+        if cmd.qdot_rad_s.iter().any(|v| !v.is_finite()) {
+            bail!("the law produced a non-finite command");
+        }
+        Ok(LawStep {
+            qdot_rad_s: cmd.qdot_rad_s,
+            mean_error_px: mean,
+            error_norm_px: norm,
+            gain: lambda,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::pose_row::pose_from_row;
+    use vservo_calib::TagFamily;
+
+    /// The law on projected corners (no image): a KR210 with a flange camera converges on a tag
+    /// from about 45 mm / 12 deg away, with each depth mode.
+    #[test]
+    fn eye_in_hand_ibvs_converges_on_projected_corners() {
+        let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/control/urdf/kr210l150.urdf");
+        let chain = vservo_control::load_urdf_chain(std::path::Path::new(urdf), "base_link", "tool0").unwrap();
+        let camera = Camera::new(600.0, 600.0, 319.5, 239.5, 640, 480).unwrap();
+        let tip_from_cam = pose_from_row(&[0.01, -0.02, 0.05, 0.0, 0.0, 0.3]);
+        let corners = tag_corners_m(0.1, TagFamily::Tag36h11, 0);
+        let goal = pose_from_row(&[0.0, 0.0, 0.35, 0.0, 0.0, 0.0]);
+        let (desired_px, desired_depth_m) = project_corners(&camera, &goal, &corners).unwrap();
+        let q_ref = DVector::from_vec(vec![0.0, -0.5, 0.5, 0.0, 1.5708, 0.0]);
+        let world_from_cam_goal = chain.forward(&q_ref).unwrap() * tip_from_cam;
+        let world_from_target = world_from_cam_goal * goal;
+        let start = world_from_cam_goal * pose_from_row(&[0.03, -0.02, 0.025, 0.15, -0.12, 0.1]);
+        let q0 = vservo_control::solve_ik(&chain, &(start * tip_from_cam.inverse()), &q_ref, &Default::default()).unwrap();
+        for depth in [DepthMode::Current, DepthMode::Desired, DepthMode::Mean] {
+            let law = EyeInHandLaw {
+                camera: camera.clone(),
+                tip_from_cam,
+                desired_px: desired_px.clone(),
+                desired_depth_m: desired_depth_m.clone(),
+                gain: Gain::Constant(1.0),
+                depth,
+                ibvs: IbvsOptions::default(),
+            };
+            let mut q = q0.clone();
+            let mut first = None;
+            let mut last = f64::NAN;
+            for _ in 0..600 {
+                let cam_from_target = (chain.forward(&q).unwrap() * tip_from_cam).inverse() * world_from_target;
+                let (s, z) = project_corners(&camera, &cam_from_target, &corners).unwrap();
+                let step = law.step(&chain, &q, &s, &z).unwrap();
+                first.get_or_insert(step.mean_error_px);
+                last = step.mean_error_px;
+                q += step.qdot_rad_s * 0.02;
+            }
+            assert!(first.unwrap() > 30.0, "{first:?}");
+            assert!(last < 0.01, "{depth:?}: {last} px after 12 s (from {first:?})");
+        }
+    }
+}
