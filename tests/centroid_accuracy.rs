@@ -1,14 +1,23 @@
-//! Centroid accuracy of the blob detector on the renderer's frames against the renderer's
-//! analytic ground truth (issue 2): RMS < 0.1 px with Gaussian noise sigma = 2 grey levels, for
-//! markers of 10 to 40 px diameter at random sub-pixel positions and tilts.
+//! Centroid accuracy of the blob detector.
+//!
+//! - On the renderer's frames against the renderer's analytic ground truth (issue 2): RMS < 0.1 px
+//!   with Gaussian noise sigma = 2 grey levels, for markers of 10 to 40 px diameter at random
+//!   sub-pixel positions and tilts.
+//! - On frames the renderer did not make (issue 18, item 7; generator in `centroid_scenes`):
+//!   bright discs of radius 6-14 px on flat, textured and graded dark backgrounds, blur sigma
+//!   0.8 px, noise sigma 2 grey levels, truth = the disc centre: median < 0.05 px, worst < 0.2 px.
 
+mod centroid_scenes;
+
+use centroid_scenes::{Background, SceneParams};
+use image::GrayImage;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vservo_calib::Camera;
 use vservo_control::look_at;
 use vservo_datasets::{render, FramePoses, Material, Primitive, RenderOptions, Scene, Shape};
-use vservo_vision::{detect_blobs, BlobParams, Frame, FrameImage};
+use vservo_vision::{detect_blobs, BlobKind, BlobParams, Frame, FrameImage, Polarity};
 
 /// RMS error (px) over `frames` frames of 6 discs whose image diameters lie in `diameter_px`.
 fn rms_for(diameter_px: (f64, f64), seed: u64, frames: usize) -> (f64, f64, usize) {
@@ -93,4 +102,79 @@ fn rms_below_a_tenth_of_a_pixel_for_10_to_40_px_markers() {
         eprintln!("diameter {range:?} px: RMS {rms:.4} px, worst {worst:.4} px over {n} markers");
         assert!(rms < 0.1, "diameter {range:?}: RMS {rms} px");
     }
+}
+
+/// Errors (px) of the grey-blob centroid, with `track-blobs`' parameters, on `frames` frames of
+/// 12 discs each from the independent generator.
+fn independent_errors(background: Background, seed: u64, frames: u64) -> Vec<f64> {
+    let params = BlobParams {
+        kind: BlobKind::Gray {
+            threshold: 150,
+            polarity: Polarity::Bright,
+        },
+        ..BlobParams::white_dots()
+    };
+    let mut errors = Vec::new();
+    for f in 0..frames {
+        let s = centroid_scenes::scene(
+            &SceneParams {
+                background,
+                ..SceneParams::default()
+            },
+            seed * 1000 + f,
+        );
+        let img = GrayImage::from_raw(s.width_px, s.height_px, s.pixels).unwrap();
+        let blobs = detect_blobs(&Frame::new(0, "discs", FrameImage::Gray(img)), &params).unwrap();
+        for d in &s.discs {
+            let truth = vservo_calib::ImagePoint::new(d.u_px, d.v_px);
+            let e = blobs
+                .iter()
+                .map(|b| b.centroid.distance_px(&truth))
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                e < 2.0,
+                "{background:?} frame {f}: disc at ({:.2}, {:.2}) r {:.2} px not detected (nearest {e} px)",
+                d.u_px,
+                d.v_px,
+                d.radius_px
+            );
+            errors.push(e);
+        }
+    }
+    errors
+}
+
+fn median_worst(errors: &[f64]) -> (f64, f64) {
+    let mut e = errors.to_vec();
+    e.sort_by(|a, b| a.total_cmp(b));
+    let n = e.len();
+    let median = if n % 2 == 1 {
+        e[n / 2]
+    } else {
+        0.5 * (e[n / 2 - 1] + e[n / 2])
+    };
+    (median, e[n - 1])
+}
+
+#[test]
+fn independent_discs_on_flat_textured_and_graded_backgrounds() {
+    let mut failures = Vec::new();
+    for (background, seed) in [
+        (Background::Flat, 11),
+        (Background::Textured, 12),
+        (Background::Graded, 13),
+    ] {
+        let errors = independent_errors(background, seed, 5);
+        let (median, worst) = median_worst(&errors);
+        eprintln!(
+            "{background:?}: median {median:.4} px, worst {worst:.4} px over {} discs",
+            errors.len()
+        );
+        if !(median < 0.05 && worst < 0.2) {
+            failures.push(format!(
+                "{background:?}: median {median:.4} px, worst {worst:.4} px"
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("; "));
 }

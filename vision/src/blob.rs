@@ -168,6 +168,20 @@ pub enum BlobKind {
     },
 }
 
+/// How the sub-pixel centroid models the background around a blob from the annulus outside it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum BackgroundFit {
+    /// One level per channel: the median of the annulus (right on a uniform background).
+    Median,
+    /// A plane per channel fitted robustly (Tukey biweight) to the annulus and evaluated at
+    /// every pixel: follows gradients and the low-frequency part of a texture.
+    Plane,
+    /// The plane plus the annulus residuals smoothed along the rim (normalised convolution
+    /// with a Gaussian of 1 px): the background just outside each part of the rim, which is
+    /// what a textured background needs. The default.
+    PlaneAndLocal,
+}
+
 /// Whether grey blobs are brighter or darker than their background.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Polarity {
@@ -209,8 +223,16 @@ pub struct BlobParams {
     /// Initialisation: a seed picks the blob containing it, or else the nearest blob whose
     /// centroid is within this radius, pixels.
     pub seed_radius_px: f64,
-    /// Sub-pixel centroid: the moment window is the component's bounding box grown by this.
+    /// Sub-pixel centroid: the moments are taken over the pixels within this (chamfer) distance
+    /// of the segmented component, pixels: wide enough for the blur of the marker's edge, and
+    /// no wider (every background pixel in the band adds its texture to the weights).
     pub centroid_margin_px: u32,
+    /// Sub-pixel centroid: width of the annulus just outside the moment band (distances
+    /// `centroid_margin_px` .. `centroid_margin_px + background_ring_px`) whose pixels give the
+    /// local background level, pixels (0 is read as 1).
+    pub background_ring_px: u32,
+    /// Sub-pixel centroid: how the background under the blob is modelled from the annulus.
+    pub background_fit: BackgroundFit,
     /// Sub-pixel centroid: soft weights below this are set to 0 (noise in the background).
     pub soft_weight_floor: f64,
     /// Sub-pixel centroid of colour blobs: when set, a pixel whose colour is farther than this
@@ -243,7 +265,9 @@ impl Default for BlobParams {
             predict_motion: true,
             full_frame_fallback: true,
             seed_radius_px: 15.0,
-            centroid_margin_px: 3,
+            centroid_margin_px: 2,
+            background_ring_px: 3,
+            background_fit: BackgroundFit::PlaneAndLocal,
             soft_weight_floor: 0.05,
             max_blend_residual: None,
             reject_border_blobs: true,

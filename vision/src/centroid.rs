@@ -5,12 +5,23 @@
 //!
 //! - the marker level `fg` is the mean pixel value (grey, or RGB for colour blobs) of the
 //!   component's interior (pixels whose 8 neighbours are all in the component);
-//! - the background level `bg` is the per-channel median of the non-component pixels on the
-//!   outer ring of the moment window (the component's bounding box grown by
-//!   `centroid_margin_px`);
-//! - a pixel value `p` gets `w = clamp(((p - bg) · (fg - bg)) / |fg - bg|², 0, 1)`: its projection
-//!   on the background → marker segment. Pixel values of an anti-aliased render are a linear mix
-//!   of the two levels, so `w` is the area coverage, for grey and for any marker colour alike;
+//! - the moments are taken over the *band*: the pixels within `centroid_margin_px` (chamfer
+//!   distance, 8-neighbour steps 1 and √2) of the segmented component;
+//! - the background level `bg(x, y)` is local (issue 18, item 7: on a textured background a
+//!   single level puts the texture under the rim into the weights). It is estimated from the
+//!   *annulus* just outside the band (distances `centroid_margin_px` to `centroid_margin_px +
+//!   background_ring_px`, background label only), per channel, as chosen by `background_fit`:
+//!   the median of the annulus ([`BackgroundFit::Median`], close to the former method, which took the
+//!   outer ring of the bounding box grown by the margin); a plane fitted to it robustly
+//!   (Tukey biweight IRLS from the median; the median when the fit is ill-conditioned); or
+//!   (default) that plane plus the annulus residuals spread along the rim by normalised
+//!   convolution with a Gaussian of 1 px, so each part of the rim gets the background just
+//!   outside it. This is a simplified background model: the texture under the rim itself is
+//!   not observable, and is taken as the continuation of what surrounds it;
+//! - a pixel value `p` gets `w = clamp(((p - bg) · (fg - bg)) / |fg - bg|², 0, 1)` with the
+//!   local `bg = bg(x, y)`: its projection on the background → marker segment. Pixel values of
+//!   an anti-aliased render are a linear mix of the two levels, so `w` is the area coverage, for
+//!   grey and for any marker colour alike;
 //! - weights below `soft_weight_floor` are set to 0 (background noise), and pixels of another
 //!   component are excluded;
 //! - for colour blobs with `max_blend_residual` set, a pixel farther than `max_blend_residual ×
@@ -25,9 +36,13 @@
 use image::{GrayImage, RgbImage};
 use vservo_calib::ImagePoint;
 
-use crate::blob::{Blob, BlobParams, PixelRect};
+use crate::blob::{BackgroundFit, Blob, BlobParams, PixelRect};
 use crate::cv::{label_at, ComponentStat};
 use crate::measurement::LostReason;
+
+/// Standard deviation of the Gaussian that spreads the annulus residuals along the rim
+/// ([`BackgroundFit::PlaneAndLocal`]), pixels.
+const LOCAL_SIGMA_PX: f64 = 1.0;
 
 /// Pixel values as the soft membership sees them: 1 channel (grey or luma) or 3 (RGB).
 #[derive(Clone, Copy)]
@@ -170,51 +185,59 @@ pub(crate) fn measure(
     };
     let fg = [fg[0] / n_fg, fg[1] / n_fg, fg[2] / n_fg];
 
-    // Background level: median of the outer ring of the window, background label only.
-    let win = b.grown_clipped(params.centroid_margin_px, w_img, h_img);
-    let mut ring: Vec<Vec<f64>> = vec![Vec::new(); nch];
-    let push_bg = |x: u32, y: u32, ring: &mut Vec<Vec<f64>>| {
-        if label_at(labels, roi, x, y) == 0 {
-            let p = src.value(x, y);
-            for c in 0..nch {
-                ring[c].push(p[c]);
+    // Window: the component, its weight band (chamfer distance <= margin) and the background
+    // annulus (margin < distance <= margin + ring) outside it.
+    let margin = params.centroid_margin_px as f64;
+    let ring = params.background_ring_px.max(1) as f64;
+    let win = b.grown_clipped(
+        params.centroid_margin_px + params.background_ring_px.max(1),
+        w_img,
+        h_img,
+    );
+    let dist = chamfer_distance(&win, |x, y| in_comp(x as i64, y as i64));
+    let at = |x: u32, y: u32| ((y - win.y) * win.w + (x - win.x)) as usize;
+    let mut annulus: Vec<(f64, f64, [f64; 3])> = Vec::new();
+    for y in win.y..win.y_end() {
+        for x in win.x..win.x_end() {
+            let dpx = dist[at(x, y)];
+            if dpx > margin && dpx <= margin + ring && label_at(labels, roi, x, y) == 0 {
+                annulus.push((x as f64, y as f64, src.value(x, y)));
             }
         }
-    };
-    for x in win.x..win.x_end() {
-        push_bg(x, win.y, &mut ring);
-        if win.h > 1 {
-            push_bg(x, win.y_end() - 1, &mut ring);
-        }
     }
-    for y in (win.y + 1)..win.y_end().saturating_sub(1) {
-        push_bg(win.x, y, &mut ring);
-        if win.w > 1 {
-            push_bg(win.x_end() - 1, y, &mut ring);
-        }
-    }
-    if ring[0].is_empty() {
+    if annulus.is_empty() {
         return Err(LostReason::NoContrast);
     }
-    let mut bg = [0.0; 3];
-    for c in 0..nch {
-        bg[c] = median(&mut ring[c]);
+    let (u0, v0) = (stat.centroid.u_px, stat.centroid.v_px);
+    let mut bg_model = BackgroundModel::fit(&annulus, nch, u0, v0, params.background_fit);
+    if params.background_fit == BackgroundFit::PlaneAndLocal {
+        bg_model.add_local_residual(&win, &annulus, nch, LOCAL_SIGMA_PX);
     }
+    let bg = bg_model.at(u0, v0);
     let d = [fg[0] - bg[0], fg[1] - bg[1], fg[2] - bg[2]];
     let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
     if dd.is_nan() || dd < 1.0 {
         return Err(LostReason::NoContrast);
     }
 
-    // Soft-weighted first moments over the window.
+    // Soft-weighted first moments over the band, against the local background.
     let (mut sw, mut swu, mut swv) = (0.0, 0.0, 0.0);
     for y in win.y..win.y_end() {
         for x in win.x..win.x_end() {
+            if dist[at(x, y)] > margin {
+                continue;
+            }
             let l = label_at(labels, roi, x, y);
             if l != 0 && l != stat.label {
                 continue;
             }
             let p = src.value(x, y);
+            let bg = bg_model.at_pixel(x, y);
+            let d = [fg[0] - bg[0], fg[1] - bg[1], fg[2] - bg[2]];
+            let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            if !(dd >= 1.0) {
+                continue;
+            }
             let proj = (p[0] - bg[0]) * d[0] + (p[1] - bg[1]) * d[1] + (p[2] - bg[2]) * d[2];
             let t = proj / dd;
             let w = t.clamp(0.0, 1.0);
@@ -248,4 +271,244 @@ pub(crate) fn measure(
         circularity,
         mean_intensity: sum_i / n_all,
     })
+}
+
+/// Chamfer distance (8-neighbour, steps 1 and √2, px) from every pixel of `win` to the nearest
+/// pixel where `inside` holds; row-major over `win`, infinite when there is none.
+fn chamfer_distance(win: &PixelRect, inside: impl Fn(u32, u32) -> bool) -> Vec<f64> {
+    let (w, h) = (win.w as usize, win.h as usize);
+    let mut d = vec![f64::INFINITY; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            if inside(win.x + x as u32, win.y + y as u32) {
+                d[y * w + x] = 0.0;
+            }
+        }
+    }
+    let diag = std::f64::consts::SQRT_2;
+    let fwd = [
+        (-1i64, 0i64, 1.0),
+        (-1, -1, diag),
+        (0, -1, 1.0),
+        (1, -1, diag),
+    ];
+    for y in 0..h as i64 {
+        for x in 0..w as i64 {
+            relax(&mut d, w, h, x, y, &fwd);
+        }
+    }
+    let bwd = [(1i64, 0i64, 1.0), (1, 1, diag), (0, 1, 1.0), (-1, 1, diag)];
+    for y in (0..h as i64).rev() {
+        for x in (0..w as i64).rev() {
+            relax(&mut d, w, h, x, y, &bwd);
+        }
+    }
+    d
+}
+
+fn relax(d: &mut [f64], w: usize, h: usize, x: i64, y: i64, steps: &[(i64, i64, f64)]) {
+    let i = y as usize * w + x as usize;
+    for &(dx, dy, step) in steps {
+        let (nx, ny) = (x + dx, y + dy);
+        if nx >= 0 && ny >= 0 && (nx as usize) < w && (ny as usize) < h {
+            let v = d[ny as usize * w + nx as usize] + step;
+            if v < d[i] {
+                d[i] = v;
+            }
+        }
+    }
+}
+
+/// The background level around one blob, per channel: `a + b_u (u − u0) + b_v (v − v0)`.
+struct BackgroundModel {
+    coef: [[f64; 3]; 3],
+    u0: f64,
+    v0: f64,
+    /// Local correction over a window: (window, per-pixel residual per channel).
+    local: Option<(PixelRect, Vec<[f64; 3]>)>,
+}
+
+impl BackgroundModel {
+    /// Fit to the annulus samples `(u, v, value)`: the per-channel median, refined to a robust
+    /// plane (Tukey biweight IRLS started from that median) for [`BackgroundFit::Plane`]; the
+    /// median stays when the plane is ill-conditioned (e.g. an annulus clipped to a strip).
+    fn fit(
+        samples: &[(f64, f64, [f64; 3])],
+        nch: usize,
+        u0: f64,
+        v0: f64,
+        kind: BackgroundFit,
+    ) -> Self {
+        let mut coef = [[0.0; 3]; 3];
+        for (c, coef_c) in coef.iter_mut().enumerate().take(nch) {
+            let mut vals: Vec<f64> = samples.iter().map(|s| s.2[c]).collect();
+            let med = median(&mut vals);
+            *coef_c = [med, 0.0, 0.0];
+            if kind != BackgroundFit::Median {
+                if let Some(p) = robust_plane(samples, c, u0, v0, med) {
+                    *coef_c = p;
+                }
+            }
+        }
+        Self {
+            coef,
+            u0,
+            v0,
+            local: None,
+        }
+    }
+
+    /// Add the annulus residuals (value − model), smoothed by normalised convolution with a
+    /// Gaussian of `sigma_px` over `win`: the background just outside each part of the rim.
+    fn add_local_residual(
+        &mut self,
+        win: &PixelRect,
+        samples: &[(f64, f64, [f64; 3])],
+        nch: usize,
+        sigma_px: f64,
+    ) {
+        let (w, h) = (win.w as usize, win.h as usize);
+        let mut num = vec![[0.0; 3]; w * h];
+        let mut den = vec![0.0; w * h];
+        for s in samples {
+            let i = (s.1 as usize - win.y as usize) * w + (s.0 as usize - win.x as usize);
+            let m = self.at(s.0, s.1);
+            for c in 0..nch {
+                num[i][c] = s.2[c] - m[c];
+            }
+            den[i] = 1.0;
+        }
+        let r = (3.0 * sigma_px).ceil() as i64;
+        let k: Vec<f64> = (-r..=r)
+            .map(|i| (-((i * i) as f64) / (2.0 * sigma_px * sigma_px)).exp())
+            .collect();
+        let pass = |src_num: &[[f64; 3]], src_den: &[f64], horizontal: bool| {
+            let mut on = vec![[0.0; 3]; w * h];
+            let mut od = vec![0.0; w * h];
+            for y in 0..h as i64 {
+                for x in 0..w as i64 {
+                    let o = y as usize * w + x as usize;
+                    for (j, kj) in (-r..=r).zip(&k) {
+                        let (sx, sy) = if horizontal { (x + j, y) } else { (x, y + j) };
+                        if sx < 0 || sy < 0 || sx >= w as i64 || sy >= h as i64 {
+                            continue;
+                        }
+                        let i = sy as usize * w + sx as usize;
+                        if src_den[i] == 0.0 {
+                            continue;
+                        }
+                        od[o] += kj * src_den[i];
+                        for c in 0..3 {
+                            on[o][c] += kj * src_num[i][c];
+                        }
+                    }
+                }
+            }
+            (on, od)
+        };
+        let (n1, d1) = pass(&num, &den, true);
+        let (n2, d2) = pass(&n1, &d1, false);
+        let resid = n2
+            .iter()
+            .zip(&d2)
+            .map(|(n, d)| {
+                if *d > 1e-3 {
+                    [n[0] / d, n[1] / d, n[2] / d]
+                } else {
+                    [0.0; 3]
+                }
+            })
+            .collect();
+        self.local = Some((*win, resid));
+    }
+
+    /// The model at pixel (x, y), with the local correction when it covers the pixel.
+    fn at_pixel(&self, x: u32, y: u32) -> [f64; 3] {
+        let mut b = self.at(x as f64, y as f64);
+        if let Some((win, resid)) = &self.local {
+            if x >= win.x && y >= win.y && x < win.x_end() && y < win.y_end() {
+                let r = resid[((y - win.y) * win.w + (x - win.x)) as usize];
+                for c in 0..3 {
+                    b[c] += r[c];
+                }
+            }
+        }
+        b
+    }
+
+    fn at(&self, u: f64, v: f64) -> [f64; 3] {
+        let (du, dv) = (u - self.u0, v - self.v0);
+        let f = |k: &[f64; 3]| k[0] + k[1] * du + k[2] * dv;
+        [f(&self.coef[0]), f(&self.coef[1]), f(&self.coef[2])]
+    }
+}
+
+/// Tukey-biweight IRLS plane `a + b_u du + b_v dv` through channel `c` of the samples, started
+/// from the constant `start`; `None` when a weighted normal matrix is singular or the result is
+/// not finite.
+fn robust_plane(
+    samples: &[(f64, f64, [f64; 3])],
+    c: usize,
+    u0: f64,
+    v0: f64,
+    start: f64,
+) -> Option<[f64; 3]> {
+    const ITERATIONS: usize = 4;
+    // Scale floor: quantisation and sensor noise, grey levels.
+    const MIN_SCALE: f64 = 1.0;
+    let mut p = [start, 0.0, 0.0];
+    let mut abs_res = Vec::with_capacity(samples.len());
+    for _ in 0..ITERATIONS {
+        abs_res.clear();
+        abs_res.extend(
+            samples
+                .iter()
+                .map(|s| (s.2[c] - p[0] - p[1] * (s.0 - u0) - p[2] * (s.1 - v0)).abs()),
+        );
+        let scale = (1.4826 * median(&mut abs_res.clone())).max(MIN_SCALE);
+        let cut = 4.685 * scale;
+        let (mut m, mut r) = ([[0.0; 3]; 3], [0.0; 3]);
+        for s in samples {
+            let (du, dv) = (s.0 - u0, s.1 - v0);
+            let res = s.2[c] - p[0] - p[1] * du - p[2] * dv;
+            let q = res / cut;
+            if q.abs() >= 1.0 {
+                continue;
+            }
+            let w = (1.0 - q * q).powi(2);
+            let x = [1.0, du, dv];
+            for i in 0..3 {
+                for j in 0..3 {
+                    m[i][j] += w * x[i] * x[j];
+                }
+                r[i] += w * x[i] * s.2[c];
+            }
+        }
+        p = solve3(&m, &r)?;
+    }
+    p.iter().all(|v| v.is_finite()).then_some(p)
+}
+
+/// Solve the symmetric 3 × 3 system `m x = r` (Cramer's rule); `None` when `m` is close to
+/// singular relative to its diagonal.
+fn solve3(m: &[[f64; 3]; 3], r: &[f64; 3]) -> Option<[f64; 3]> {
+    let det = |a: &[[f64; 3]; 3]| {
+        a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+            - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+            + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
+    };
+    let d = det(m);
+    let scale = m[0][0] * m[1][1] * m[2][2];
+    if !(scale > 0.0) || !(d.abs() > 1e-6 * scale) {
+        return None;
+    }
+    let mut x = [0.0; 3];
+    for (k, xk) in x.iter_mut().enumerate() {
+        let mut a = *m;
+        for i in 0..3 {
+            a[i][k] = r[i];
+        }
+        *xk = det(&a) / d;
+    }
+    Some(x)
 }

@@ -135,8 +135,9 @@ fn judge(
 /// `connectedComponentsWithStats`, 8-connectivity), filters on area, bounding box, image border
 /// and circularity (axis ratio from the second moments), then the sub-pixel centroid: first
 /// moments of a soft membership `w = clamp(((p − bg)·(fg − bg)) / |fg − bg|², 0, 1)` over the
-/// component's bounding box grown by `centroid_margin_px`, with `fg` the mean of the component's
-/// interior, `bg` the median of the window's outer ring, weights below `soft_weight_floor` and
+/// pixels within `centroid_margin_px` of the component, with `fg` the mean of the component's
+/// interior, `bg` a local background level fitted to the annulus outside that band
+/// (`background_fit`, see the `centroid` module), weights below `soft_weight_floor` and
 /// pixels of other components dropped. Blobs come in OpenCV label order (raster order of their first pixel).
 ///
 /// Errors: invalid `params`, empty frame, colour kind on a grey frame, OpenCV failure.

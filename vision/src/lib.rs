@@ -47,7 +47,7 @@ pub mod object;
 pub mod ordering;
 pub mod tracker;
 
-pub use blob::{Blob, BlobKind, BlobParams, PixelRect, Polarity};
+pub use blob::{BackgroundFit, Blob, BlobKind, BlobParams, PixelRect, Polarity};
 pub use detect::{detect_blobs, naive_full_frame_centroids};
 pub use error::{Result, VisionError};
 pub use frame::{Frame, FrameImage};
