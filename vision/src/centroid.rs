@@ -43,6 +43,13 @@ use crate::measurement::LostReason;
 /// Standard deviation of the Gaussian that spreads the annulus residuals along the rim
 /// ([`BackgroundFit::PlaneAndLocal`]), pixels.
 const LOCAL_SIGMA_PX: f64 = 1.0;
+/// Tukey biweight tuning constant (95 % efficiency for Gaussian residuals), robust sigmas.
+const TUKEY_C: f64 = 4.685;
+/// Median absolute deviation to standard deviation for Gaussian residuals.
+const MAD_TO_SIGMA: f64 = 1.4826;
+/// Floor of the robust scale of the background residuals: quantisation and sensor noise, grey
+/// levels.
+const MIN_SCALE_GREY: f64 = 1.0;
 
 /// Pixel values as the soft membership sees them: 1 channel (grey or luma) or 3 (RGB).
 #[derive(Clone, Copy)]
@@ -330,8 +337,9 @@ struct BackgroundModel {
 
 impl BackgroundModel {
     /// Fit to the annulus samples `(u, v, value)`: the per-channel median, refined to a robust
-    /// plane (Tukey biweight IRLS started from that median) for [`BackgroundFit::Plane`]; the
-    /// median stays when the plane is ill-conditioned (e.g. an annulus clipped to a strip).
+    /// plane (Tukey biweight IRLS started from that median) unless `kind` is
+    /// [`BackgroundFit::Median`]; the median stays when the plane is ill-conditioned (e.g. an
+    /// annulus clipped to a strip).
     fn fit(
         samples: &[(f64, f64, [f64; 3])],
         nch: usize,
@@ -360,6 +368,8 @@ impl BackgroundModel {
 
     /// Add the annulus residuals (value − model), smoothed by normalised convolution with a
     /// Gaussian of `sigma_px` over `win`: the background just outside each part of the rim.
+    /// Samples that the biweight rejects on any channel (residual beyond 4.685 robust sigmas:
+    /// another object in the annulus) are left out.
     fn add_local_residual(
         &mut self,
         win: &PixelRect,
@@ -368,14 +378,26 @@ impl BackgroundModel {
         sigma_px: f64,
     ) {
         let (w, h) = (win.w as usize, win.h as usize);
+        let residuals: Vec<[f64; 3]> = samples
+            .iter()
+            .map(|s| {
+                let m = self.at(s.0, s.1);
+                [s.2[0] - m[0], s.2[1] - m[1], s.2[2] - m[2]]
+            })
+            .collect();
+        let mut cut = [0.0; 3];
+        for (c, cut_c) in cut.iter_mut().enumerate().take(nch) {
+            let mut a: Vec<f64> = residuals.iter().map(|r| r[c].abs()).collect();
+            *cut_c = TUKEY_C * (MAD_TO_SIGMA * median(&mut a)).max(MIN_SCALE_GREY);
+        }
         let mut num = vec![[0.0; 3]; w * h];
         let mut den = vec![0.0; w * h];
-        for s in samples {
-            let i = (s.1 as usize - win.y as usize) * w + (s.0 as usize - win.x as usize);
-            let m = self.at(s.0, s.1);
-            for c in 0..nch {
-                num[i][c] = s.2[c] - m[c];
+        for (s, r) in samples.iter().zip(&residuals) {
+            if (0..nch).any(|c| r[c].abs() >= cut[c]) {
+                continue;
             }
+            let i = (s.1 as usize - win.y as usize) * w + (s.0 as usize - win.x as usize);
+            num[i] = *r;
             den[i] = 1.0;
         }
         let r = (3.0 * sigma_px).ceil() as i64;
@@ -454,8 +476,6 @@ fn robust_plane(
     start: f64,
 ) -> Option<[f64; 3]> {
     const ITERATIONS: usize = 4;
-    // Scale floor: quantisation and sensor noise, grey levels.
-    const MIN_SCALE: f64 = 1.0;
     let mut p = [start, 0.0, 0.0];
     let mut abs_res = Vec::with_capacity(samples.len());
     for _ in 0..ITERATIONS {
@@ -465,8 +485,7 @@ fn robust_plane(
                 .iter()
                 .map(|s| (s.2[c] - p[0] - p[1] * (s.0 - u0) - p[2] * (s.1 - v0)).abs()),
         );
-        let scale = (1.4826 * median(&mut abs_res.clone())).max(MIN_SCALE);
-        let cut = 4.685 * scale;
+        let cut = TUKEY_C * (MAD_TO_SIGMA * median(&mut abs_res)).max(MIN_SCALE_GREY);
         let (mut m, mut r) = ([[0.0; 3]; 3], [0.0; 3]);
         for s in samples {
             let (du, dv) = (s.0 - u0, s.1 - v0);

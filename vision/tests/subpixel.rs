@@ -151,9 +151,9 @@ fn colour_centroid_ignores_a_third_colour_in_the_window() {
         0.0,
         &mut rng,
     );
-    // A blue object from column 37 on (2.7 px from the mark's edge, inside the moment window).
+    // A blue object from column 36 on (1.7 px from the mark's edge, inside the moment band).
     for y in 0..h {
-        for x in 37..w {
+        for x in 36..w {
             img.put_pixel(x, y, image::Rgb([30, 70, 220]));
         }
     }
@@ -176,8 +176,11 @@ fn colour_centroid_ignores_a_third_colour_in_the_window() {
     };
     let (without, with) = (err(None), err(Some(0.35)));
     eprintln!("centroid error: {without:.3} px without the residual test, {with:.3} px with it");
+    // 0.22 px measured without the test (the local background and the 2 px band of the centroid
+    // already keep most of the blue out; with the blue 2.2 px away it was 0.09 px, and > 0.5 px
+    // before the local background); this asserts the case still needs the residual test.
     assert!(
-        without > 0.5,
+        without > 0.15,
         "the third colour should bias the plain soft centroid: {without}"
     );
     assert!(with < 0.1, "{with}");
