@@ -94,8 +94,10 @@ fn step2_errors_at_exact_alignment_are_small() {
 /// The error predicted at exact alignment (a model render there, `predicted_error_at_alignment`)
 /// is what the loop's own measurements show at exact alignment (other noise frames, the true
 /// cameras): measured 2026-12-15, plug-socket within 0.11 px and 0.001 rad of the prediction.
-/// Without the prediction the raw errors there are up to 0.73 px (n_F), and for cup-lid up to
-/// 3.3 px (k_F).
+/// Without the prediction the raw errors there were up to 0.73 px (n_F), and for cup-lid up to
+/// 3.3 px (k_F). Since the blob centroid's local background (issue 18, item 7) the plug-socket
+/// raw errors there are at most 0.16 px and the prediction is within 0.047 px, so the pixel
+/// bound is 0.1 px (below the raw error, so a zero prediction fails) instead of 0.3 px.
 #[test]
 fn predicted_error_at_alignment_matches_the_measured_one() {
     let mut al = at_taught_poses(FullTaskScenario::plug_socket(), 1);
@@ -109,7 +111,12 @@ fn predicted_error_at_alignment_matches_the_measured_one() {
         let mut col: Vec<f64> = errors.iter().map(|e| e[i]).collect();
         col.sort_by(f64::total_cmp);
         let d = col[n as usize / 2] - predicted[i];
-        let bound = if i == 1 || i == 3 { 0.003 } else { 0.3 };
+        eprintln!(
+            "row {i}: measured {:.4} predicted {:.4} difference {d:.4}",
+            col[n as usize / 2],
+            predicted[i]
+        );
+        let bound = if i == 1 || i == 3 { 0.003 } else { 0.1 };
         assert!(
             d.abs() < bound,
             "row {i}: measured {:.3} predicted {:.3}",
@@ -117,8 +124,8 @@ fn predicted_error_at_alignment_matches_the_measured_one() {
             predicted[i]
         );
     }
-    // The raw error there is not zero (what the prediction removes): n_F is 0.7 px off.
-    assert!(predicted.amax() > 0.3, "{predicted:.3}");
+    // The raw error there is not zero (what the prediction removes): 0.16 px on one row.
+    assert!(predicted.amax() > 0.1, "{predicted:.3}");
 }
 
 /// With the controller's camera models wrong (the Monte-Carlo's intrinsics ±3 %, poses ±5 mm /
