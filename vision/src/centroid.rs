@@ -242,7 +242,7 @@ pub(crate) fn measure(
             let bg = bg_model.at_pixel(x, y);
             let d = [fg[0] - bg[0], fg[1] - bg[1], fg[2] - bg[2]];
             let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            if !(dd >= 1.0) {
+            if dd.is_nan() || dd < 1.0 {
                 continue;
             }
             let proj = (p[0] - bg[0]) * d[0] + (p[1] - bg[1]) * d[1] + (p[2] - bg[2]) * d[2];
@@ -518,7 +518,7 @@ fn solve3(m: &[[f64; 3]; 3], r: &[f64; 3]) -> Option<[f64; 3]> {
     };
     let d = det(m);
     let scale = m[0][0] * m[1][1] * m[2][2];
-    if !(scale > 0.0) || !(d.abs() > 1e-6 * scale) {
+    if scale.is_nan() || scale <= 0.0 || d.is_nan() || d.abs() <= 1e-6 * scale {
         return None;
     }
     let mut x = [0.0; 3];
@@ -530,4 +530,66 @@ fn solve3(m: &[[f64; 3]; 3], r: &[f64; 3]) -> Option<[f64; 3]> {
         *xk = det(&a) / d;
     }
     Some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chamfer_distance_of_a_single_pixel() {
+        let win = PixelRect::new(10, 20, 7, 5);
+        let d = chamfer_distance(&win, |x, y| x == 12 && y == 22);
+        let at = |x: u32, y: u32| d[((y - 20) * 7 + (x - 10)) as usize];
+        assert_eq!(at(12, 22), 0.0);
+        assert_eq!(at(15, 22), 3.0);
+        assert!((at(14, 24) - 2.0 * std::f64::consts::SQRT_2).abs() < 1e-12);
+        assert!((at(16, 23) - (3.0 + std::f64::consts::SQRT_2)).abs() < 1e-12);
+        assert!(chamfer_distance(&win, |_, _| false)
+            .iter()
+            .all(|v| v.is_infinite()));
+    }
+
+    #[test]
+    fn robust_plane_ignores_another_object_in_the_annulus() {
+        // A ring of samples on the plane 50 + 0.5 du − 0.25 dv, a fifth of them replaced by a
+        // bright object (200).
+        let (u0, v0) = (30.0, 40.0);
+        let samples: Vec<(f64, f64, [f64; 3])> = (0..100)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / 100.0;
+                let (u, v) = (u0 + 9.0 * a.cos(), v0 + 9.0 * a.sin());
+                let g = if k < 20 {
+                    200.0
+                } else {
+                    50.0 + 0.5 * (u - u0) - 0.25 * (v - v0)
+                };
+                (u, v, [g, 0.0, 0.0])
+            })
+            .collect();
+        let m = BackgroundModel::fit(&samples, 1, u0, v0, BackgroundFit::Plane);
+        let p = m.coef[0];
+        assert!((p[0] - 50.0).abs() < 1e-6, "{p:?}");
+        assert!(
+            (p[1] - 0.5).abs() < 1e-6 && (p[2] + 0.25).abs() < 1e-6,
+            "{p:?}"
+        );
+        // All on one line: the plane is ill-conditioned and the median stays.
+        let line: Vec<(f64, f64, [f64; 3])> = (0..10)
+            .map(|k| (k as f64, 0.0, [k as f64, 0.0, 0.0]))
+            .collect();
+        let m = BackgroundModel::fit(&line, 1, 0.0, 0.0, BackgroundFit::Plane);
+        assert_eq!(m.coef[0], [4.5, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn solve3_solves_and_refuses_singular_systems() {
+        let m = [[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]];
+        let x = solve3(&m, &[5.0, 5.0, 3.0]).unwrap();
+        for (a, b) in x.iter().zip([1.0, 1.0, 1.0]) {
+            assert!((a - b).abs() < 1e-12, "{x:?}");
+        }
+        let singular = [[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [1.0, 0.0, 1.0]];
+        assert!(solve3(&singular, &[1.0, 2.0, 3.0]).is_none());
+    }
 }

@@ -8,8 +8,9 @@
 //! Conventions: pixel centres at integer coordinates (OpenCV's); OpenCV hue in 0..=180; OpenCV
 //! is used only inside the crate (segmentation and connected components) and never appears in
 //! a public signature. The sub-pixel centroid is the first moment of a soft membership weight
-//! in [0, 1] (the projection of each pixel's value on the local background → marker segment), so
-//! anti-aliased edge pixels count by their coverage.
+//! in [0, 1] (the projection of each pixel's value on the local background → marker segment, the
+//! background fitted to an annulus around each blob), so anti-aliased edge pixels count by
+//! their coverage.
 //!
 //! ```
 //! use image::{Rgb, RgbImage};
