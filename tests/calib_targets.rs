@@ -180,9 +180,21 @@ fn visp_apriltag_benchmark_images() {
     }
 }
 
-/// ViSP-images' AprilTag.pgm with ViSP's ground truth corners (rows `v u`, in the library's order
-/// and pixel convention): our corners are the same, in the same order, shifted by −½ px (pixel
-/// centres at integer coordinates).
+/// Pixel conventions on ViSP-images' `AprilTag/AprilTag.pgm` (12 tag36h11 tags) and its
+/// `ground_truth_detection.txt` (per tag a line `36h11_id:_<id>`, then four rows `v u`, in the
+/// library's corner order).
+///
+/// - The AprilTag library (3.2 vendored in apriltag-sys 0.3, Debian's 3.3 alike) puts the centre
+///   of pixel `x` at `x + ½`; [`TagDetector`] subtracts ½ once, so our corners have pixel centres
+///   at integer coordinates, as calib and the renderer (see `apriltag_grid_corners_match_truth`).
+/// - ViSP's `vpDetectorAprilTag` copies the library's corners into `vpImagePoint`s unchanged,
+///   although ViSP's own convention (`vpImage` indexing and interpolation, `vpDot` centroids) is
+///   integer pixel centres too. The ground-truth file was written that way, so it is in the
+///   library's convention: compared raw, every corner is off by about (½, ½) px (0.71-0.74 px).
+///
+/// The test does not take either side's word for it: it also fits the four outer edges of every
+/// tag itself (50 % crossings of bilinearly interpolated profiles, pixel centres at integer
+/// coordinates) and checks that the file sits (½, ½) px from those fits and our corners do not.
 #[test]
 fn visp_apriltag_ground_truth_corners() {
     let dir = std::path::Path::new("/usr/share/visp-images-data/ViSP-images/AprilTag");
@@ -193,6 +205,7 @@ fn visp_apriltag_ground_truth_corners() {
         dir.display()
     );
     let text = std::fs::read_to_string(dir.join("ground_truth_detection.txt")).unwrap();
+    // (id, corners (u, v) as the file has them: pixel centres at +½).
     let mut truth: Vec<(u32, Vec<(f64, f64)>)> = Vec::new();
     for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
         if let Some(id) = line.strip_prefix("36h11_id:_") {
@@ -202,29 +215,137 @@ fn visp_apriltag_ground_truth_corners() {
                 .split_whitespace()
                 .map(|x| x.parse().unwrap())
                 .collect();
+            assert_eq!(v.len(), 2, "row {line:?}");
             c.push((v[1], v[0]));
         }
     }
-    assert!(truth.len() >= 10);
+    assert_eq!(truth.len(), 12);
+    assert!(truth.iter().all(|(_, c)| c.len() == 4));
     let img = image::open(dir.join("AprilTag.pgm")).unwrap().to_luma8();
     let view = GrayView::new(img.width(), img.height(), img.as_raw()).unwrap();
-    let tags = TagDetector::new(TagFamily::Tag36h11)
-        .unwrap()
-        .detect(&view)
-        .unwrap();
-    let mut worst = 0.0f64;
-    for (id, corners) in &truth {
-        let t = tags
-            .iter()
-            .find(|t| t.id == *id)
-            .unwrap_or_else(|| panic!("id {id} not found"));
-        for (c, (u, v)) in t.corners.iter().zip(corners) {
-            worst = worst.max((c.u_px + 0.5 - u).hypot(c.v_px + 0.5 - v));
+    for (decimate, max_allowed_px) in [(1.0f32, 0.1), (2.0, 0.35)] {
+        let mut det = TagDetector::new(TagFamily::Tag36h11).unwrap();
+        det.set_decimate(decimate).unwrap();
+        let tags = det.detect(&view).unwrap();
+        let mut err_px = Vec::new();
+        let mut err_raw_px = Vec::new();
+        // Sums of (file − edge fit) and (ours − edge fit), per axis.
+        let (mut file_off, mut ours_off) = ([0.0f64; 2], [0.0f64; 2]);
+        for (id, corners) in &truth {
+            let t = tags
+                .iter()
+                .find(|t| t.id == *id)
+                .unwrap_or_else(|| panic!("decimate {decimate}: id {id} not found"));
+            let fit = edge_fit_corners(&img, &t.corners);
+            for ((c, &(u, v)), f) in t.corners.iter().zip(corners).zip(&fit) {
+                err_px.push((c.u_px - (u - 0.5)).hypot(c.v_px - (v - 0.5)));
+                err_raw_px.push((c.u_px - u).hypot(c.v_px - v));
+                file_off[0] += u - f.u_px;
+                file_off[1] += v - f.v_px;
+                ours_off[0] += c.u_px - f.u_px;
+                ours_off[1] += c.v_px - f.v_px;
+            }
         }
+        let n = err_px.len() as f64;
+        let (file_off, ours_off) = (file_off.map(|s| s / n), ours_off.map(|s| s / n));
+        let (median, max) = median_max(&mut err_px);
+        let (median_raw, max_raw) = median_max(&mut err_raw_px);
+        println!(
+            "ViSP AprilTag.pgm decimate {decimate}: corners − (file − ½): median {median:.4} px, \
+             max {max:.4} px (against the file as is: median {median_raw:.3}, max {max_raw:.3}); \
+             mean offset from our edge fits: file ({:.3}, {:.3}) px, ours ({:.3}, {:.3}) px",
+            file_off[0], file_off[1], ours_off[0], ours_off[1]
+        );
+        assert!(
+            max < max_allowed_px,
+            "decimate {decimate}: worst corner {max} px"
+        );
+        assert!(
+            file_off.iter().all(|o| (o - 0.5).abs() < 0.1),
+            "decimate {decimate}: the file is not at +½ px: {file_off:?}"
+        );
+        assert!(
+            ours_off.iter().all(|o| o.abs() < 0.1),
+            "decimate {decimate}: our corners are off the edge fits: {ours_off:?}"
+        );
     }
-    println!(
-        "ViSP AprilTag.pgm: {} tags, worst corner difference {worst:.4} px",
-        truth.len()
-    );
-    assert!(worst < 0.1, "{worst}");
+}
+
+/// Median and largest of some errors.
+fn median_max(e: &mut [f64]) -> (f64, f64) {
+    e.sort_by(f64::total_cmp);
+    (e[e.len() / 2], e[e.len() - 1])
+}
+
+/// Bilinear grey level at `(u, v)`, pixel centres at integer coordinates (inside the image).
+fn grey_at(img: &image::GrayImage, u: f64, v: f64) -> f64 {
+    let (u0, v0) = (u.floor(), v.floor());
+    let (a, b) = (u - u0, v - v0);
+    let g = |du: f64, dv: f64| f64::from(img.get_pixel((u0 + du) as u32, (v0 + dv) as u32)[0]);
+    (1.0 - a) * (1.0 - b) * g(0.0, 0.0)
+        + a * (1.0 - b) * g(1.0, 0.0)
+        + (1.0 - a) * b * g(0.0, 1.0)
+        + a * b * g(1.0, 1.0)
+}
+
+/// The corners of a dark tag border on a light surround, measured independently of the library:
+/// near each side of the quad `corners`, 30 profiles along the outward normal (±2.5 px, 0.05 px
+/// steps) give the 50 % crossing between the dark and light ends, a total least-squares line goes
+/// through them, and neighbouring lines meet at the corners (pixel centres at integer
+/// coordinates, same order as `corners`).
+fn edge_fit_corners(img: &image::GrayImage, corners: &[ImagePoint; 4]) -> [ImagePoint; 4] {
+    let cu = corners.iter().map(|p| p.u_px).sum::<f64>() / 4.0;
+    let cv = corners.iter().map(|p| p.v_px).sum::<f64>() / 4.0;
+    // (point on the line, unit direction) per side.
+    let mut lines = [([0.0f64; 2], [0.0f64; 2]); 4];
+    for (side, line) in lines.iter_mut().enumerate() {
+        let (a, b) = (corners[side], corners[(side + 1) % 4]);
+        let (du, dv) = (b.u_px - a.u_px, b.v_px - a.v_px);
+        let len = du.hypot(dv);
+        let (mut nu, mut nv) = (-dv / len, du / len);
+        if nu * ((a.u_px + b.u_px) / 2.0 - cu) + nv * ((a.v_px + b.v_px) / 2.0 - cv) < 0.0 {
+            (nu, nv) = (-nu, -nv);
+        }
+        let mut pts = Vec::new();
+        for s in 0..30 {
+            let t = 0.2 + 0.6 * f64::from(s) / 29.0;
+            let (pu, pv) = (a.u_px + t * du, a.v_px + t * dv);
+            let d: Vec<f64> = (0..=100).map(|k| -2.5 + 0.05 * f64::from(k)).collect();
+            let g: Vec<f64> = d
+                .iter()
+                .map(|d| grey_at(img, pu + d * nu, pv + d * nv))
+                .collect();
+            let dark = g[..20].iter().copied().fold(f64::MAX, f64::min);
+            let light = g[81..].iter().copied().fold(f64::MIN, f64::max);
+            let mid = 0.5 * (dark + light);
+            if let Some(k) = (0..100).find(|&k| g[k] < mid && g[k + 1] >= mid) {
+                let x = d[k] + 0.05 * (mid - g[k]) / (g[k + 1] - g[k]);
+                pts.push([pu + x * nu, pv + x * nv]);
+            }
+        }
+        assert!(pts.len() >= 20, "side {side}: {} edge points", pts.len());
+        let n = pts.len() as f64;
+        let m = [
+            pts.iter().map(|p| p[0]).sum::<f64>() / n,
+            pts.iter().map(|p| p[1]).sum::<f64>() / n,
+        ];
+        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+        for p in &pts {
+            let (x, y) = (p[0] - m[0], p[1] - m[1]);
+            sxx += x * x;
+            sxy += x * y;
+            syy += y * y;
+        }
+        let th = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        *line = (m, [th.cos(), th.sin()]);
+    }
+    let mut out = [ImagePoint::new(0.0, 0.0); 4];
+    for (i, c) in out.iter_mut().enumerate() {
+        // Corner i joins side i − 1 and side i: p + s dp = q + t dq.
+        let ((p, dp), (q, dq)) = (lines[(i + 3) % 4], lines[i]);
+        let det = dq[0] * dp[1] - dp[0] * dq[1];
+        let s = ((q[1] - p[1]) * dq[0] - (q[0] - p[0]) * dq[1]) / det;
+        *c = ImagePoint::new(p[0] + s * dp[0], p[1] + s * dp[1]);
+    }
+    out
 }

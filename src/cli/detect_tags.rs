@@ -1,7 +1,9 @@
 //! `vservo detect-tags`: AprilTags in image files, one CSV row per tag
 //! (`image,id,u0,v0,u1,v1,u2,v2,u3,v3`, corners in the AprilTag library's order —
 //! counter-clockwise from the printed tag's bottom-left corner — pixel centres at integer
-//! coordinates as everywhere in vservo), detection time per image on stderr.
+//! coordinates as everywhere in vservo), detection time per image on stderr. ViSP reports the
+//! library's raw corners (pixel centres at +½): subtract ½ from theirs (e.g. ViSP-images'
+//! `AprilTag/ground_truth_detection.txt`) before comparing.
 
 use crate::cli::calib::expand_glob;
 use anyhow::{Context, Result};

@@ -2,8 +2,14 @@
 //! of the tags of every family the library has.
 //!
 //! Pixel convention: the library samples pixel `(x, y)` over `[x, x+1] × [y, y+1]` (centre at
-//! `x + ½`); calib puts pixel centres at integer coordinates, so every corner the library returns
-//! is shifted by `−½` in both axes here (checked on rendered tags in `tests/calib_targets.rs`).
+//! `x + ½`: the quad fit adds ½ to the midpoints between pixel indices, the edge refinement reads
+//! pixel `floor(x)`, and releases from 3.4.3 on state this convention for every decimation);
+//! calib puts pixel centres at integer coordinates, so every corner (and the centre) the library
+//! returns is shifted by `−½` in both axes here, once, and nowhere else (calibration targets,
+//! `detect-tags`, the `track --mcap` tag tracker all read [`TagDetection`]). Checked in
+//! `tests/calib_targets.rs` on rendered tags (integer centres by construction) and on ViSP's
+//! `AprilTag.pgm`, whose `ground_truth_detection.txt` holds the library's raw corners (ViSP copies
+//! them into `vpImagePoint` unchanged), so it is ½ px off ours in both axes.
 //! Corner order is the library's: counter-clockwise in the image from the bottom-left corner of
 //! the printed tag (see [`crate::opencv::LIBRARY_CORNER_TO_PRINTED`]).
 
