@@ -1,4 +1,5 @@
-//! `vservo track-line` on ViSP's `line/` sequence (visp-images-data, read at test time) and on
+//! `vservo track-line` on ViSP's `line/` sequence (visp-images-data, read at test time; with a
+//! parameter file, and with the defaults from ViSP's own initialisation) and on
 //! bad input: init outside the image or identical points, a missing frame, a uniform image, a
 //! bad parameter file.
 
@@ -147,4 +148,58 @@ fn a_uniform_image_gives_lost_rows_not_a_panic() {
     let rows = rows(&out);
     assert_eq!(rows.len(), 3);
     assert!(rows.iter().all(|r| r[7] == "lost" && r[1].is_empty()));
+}
+
+/// `(rho, theta)` of every row, `None` for a lost one.
+fn polar_rows(rows: &[Vec<String>]) -> Vec<Option<(f64, f64)>> {
+    rows.iter()
+        .map(|r| (r[7] == "ok").then(|| (r[4].parse().unwrap(), r[5].parse().unwrap())))
+        .collect()
+}
+
+/// ViSP's own tracking of `line/` starts from (129, 20) -> (304, 236); the edge moves up to
+/// 15-20 px along its normal per frame, more than the default 10 px search. With the default
+/// parameters (motion prediction, a wider second search when most sites fail) every frame is
+/// tracked, and the line stays where a plain 20 px search without prediction puts it (ViSP's
+/// range). Measured: at most 0.05 deg and 0.05 px apart (at the foot of the image centre on the
+/// range-20 line); before the prediction and the second search the defaults lost frames 23-33.
+#[test]
+fn tracks_visp_line_from_visp_init_with_the_defaults() {
+    let tmp = tempfile::tempdir().unwrap();
+    let pattern = format!("{}/image.%04d.pgm", line_dir().display());
+    let init = "129,20,304,236";
+    let out = tmp.path().join("defaults.csv");
+    run(&pattern, init, &out, None).success();
+    let got = polar_rows(&rows(&out));
+    let reference = tmp.path().join("range20.toml");
+    std::fs::write(
+        &reference,
+        "range_px = 20\npredict_motion = false\nretry_range_px = 0\n",
+    )
+    .unwrap();
+    let out20 = tmp.path().join("range20.csv");
+    run(&pattern, init, &out20, Some(&reference)).success();
+    let want = polar_rows(&rows(&out20));
+    assert_eq!(got.len(), 33);
+    assert_eq!(want.len(), 33);
+    let (mut worst_deg, mut worst_px) = (0.0f64, 0.0f64);
+    for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+        let frame = k + 1;
+        let (rho, theta) = g.unwrap_or_else(|| panic!("frame {frame} lost with the defaults"));
+        let (rho20, theta20) = w.unwrap_or_else(|| panic!("frame {frame} lost with range 20"));
+        // Both lines have θ in (-π/2, π/2] and the edge stays near -40 deg: no wrap.
+        let angle_deg = (theta - theta20).to_degrees().abs();
+        // Distance of our line from the foot of the image centre on the reference line.
+        let (cu, cv) = (182.0, 128.0);
+        let d = cu * theta20.cos() + cv * theta20.sin() - rho20;
+        let (fu, fv) = (cu - d * theta20.cos(), cv - d * theta20.sin());
+        let offset_px = (fu * theta.cos() + fv * theta.sin() - rho).abs();
+        assert!(
+            angle_deg < 0.25 && offset_px < 0.25,
+            "frame {frame}: {angle_deg} deg, {offset_px} px from the range-20 line"
+        );
+        worst_deg = worst_deg.max(angle_deg);
+        worst_px = worst_px.max(offset_px);
+    }
+    println!("defaults vs range 20: at most {worst_deg:.3} deg, {worst_px:.3} px");
 }

@@ -71,8 +71,10 @@ impl HalfPlane {
 
 /// A moving-edge tracker of one straight edge.
 ///
-/// Each frame ([`MeLineTracker::track`]): every site searches the edge along the line normal
-/// (oriented masks, likelihood threshold, contrast test; see [`MeParams`]); the line is
+/// Each frame ([`MeLineTracker::track`]): the sites are moved by the motion predicted from the
+/// last two frames, in whole pixels (`predict_motion`); every site searches the edge along the
+/// line normal (oriented masks, likelihood threshold, contrast test; see [`MeParams`]), and when
+/// fewer than `retry_fraction` of them pass, they search again with `retry_range_px`; the line is
 /// re-estimated by IRLS with Tukey weights on a MAD scale and the outlier sites (weight 0) are
 /// dropped; holes longer than 1.5 sample steps are filled with new sites at the sample step;
 /// both extremities are extended one step at a time while the edge continues (a new site must
@@ -92,6 +94,8 @@ pub struct MeLineTracker {
     lost: bool,
     bounds: Vec<HalfPlane>,
     last: Option<MeLine>,
+    /// The line of the frame before the last one, when both were tracked (motion prediction).
+    before_last: Option<PixelLine>,
 }
 
 /// The grey view of a frame (borrowed when already grey).
@@ -132,6 +136,7 @@ impl MeLineTracker {
             lost: true,
             bounds: Vec::new(),
             last: None,
+            before_last: None,
         })
     }
 
@@ -229,6 +234,7 @@ impl MeLineTracker {
         self.line = Some(line);
         self.lost = false;
         self.last = None;
+        self.before_last = None;
         let (s1, s2) = (line.abscissa_px(&p1), line.abscissa_px(&p2));
         let (lo, hi) = (s1.min(s2), s1.max(s2));
         let positions = sample_positions(&line, lo, hi, self.params.sample_step_px);
@@ -302,22 +308,94 @@ impl MeLineTracker {
         let Some(line) = self.line else {
             return Ok(Tracked::lost(LostReason::PreviouslyLost));
         };
-        let normal = line.b.atan2(line.a);
-        self.sites = self
-            .sites
+        let predicted = match (self.params.predict_motion, self.before_last) {
+            (true, Some(before)) => line.extrapolated_from(&before).unwrap_or(line),
+            _ => line,
+        };
+        let starts = self.search_starts(&line, &predicted);
+        let mut found = self.search_sites(image, &line, &starts, self.params.range_px);
+        let retry = self.params.retry_range_px;
+        if retry > self.params.range_px
+            && (found.len() as f64) < self.params.retry_fraction * self.sites.len() as f64
+        {
+            let wide = self.search_sites(image, &line, &starts, retry);
+            if wide.len() > found.len() {
+                found = wide;
+            }
+        }
+        let shifted = starts
             .iter()
-            .filter_map(|s| {
+            .zip(&self.sites)
+            .any(|(q, s)| *q != s.position);
+        self.sites = found;
+        if shifted {
+            self.line = Some(predicted);
+        }
+        let m = self.process(image);
+        self.before_last = m.is_tracked().then_some(line);
+        Ok(m)
+    }
+
+    /// Where each current site (on `line`) starts its search: moved along `line`'s normal by the
+    /// whole number of pixels nearest to its distance to `predicted`. Whole pixels only: the
+    /// candidates stay on the grid of offsets the site had, so the sub-pixel estimate cannot
+    /// feed the prediction (a fractional shift changes the sampling phase, and on sharp edges
+    /// the estimate with it: a ±¼ px oscillation of a static edge, measured on the rod of
+    /// peg-in-hole).
+    fn search_starts(&self, line: &PixelLine, predicted: &PixelLine) -> Vec<ImagePoint> {
+        // The distance from the site's foot on `line` to `predicted`, along `line`'s normal.
+        let sign = if predicted.a * line.a + predicted.b * line.b >= 0.0 {
+            1.0
+        } else {
+            -1.0
+        };
+        self.sites
+            .iter()
+            .map(|s| {
+                let p = s.position;
+                let k = if predicted == line {
+                    0.0
+                } else {
+                    let cos = (predicted.a * line.a + predicted.b * line.b).abs().max(0.1);
+                    (-sign * predicted.signed_distance_px(&line.project(&p)) / cos).round()
+                };
+                if k == 0.0 {
+                    p
+                } else {
+                    ImagePoint::new(p.u_px + k * line.a, p.v_px + k * line.b)
+                }
+            })
+            .collect()
+    }
+
+    /// The current sites searched from `starts` along `line`'s normal over `range_px`; the
+    /// sites that pass.
+    fn search_sites(
+        &self,
+        image: &GrayImage,
+        line: &PixelLine,
+        starts: &[ImagePoint],
+        range_px: u32,
+    ) -> Vec<MeSite> {
+        let normal = line.b.atan2(line.a);
+        let params = MeParams {
+            range_px,
+            ..self.params.clone()
+        };
+        self.sites
+            .iter()
+            .zip(starts)
+            .filter_map(|(s, from)| {
                 search_site(
                     image,
                     &self.masks,
-                    &self.params,
-                    &s.position,
+                    &params,
+                    from,
                     normal,
                     Reference::Previous(s.response_grey),
                 )
             })
-            .collect();
-        Ok(self.process(image))
+            .collect()
     }
 
     fn allowed(&self, p: &ImagePoint) -> bool {
@@ -553,6 +631,82 @@ mod tests {
                     + m.line.abscissa_px(&m.extremities[1])),
             );
             assert!(truth.signed_distance_px(&mid).abs() < 0.1, "{m:?}");
+        }
+    }
+
+    /// An edge that starts, moves by 14 px along u (13.4 px along its normal, more than the
+    /// default 10 px range) per frame and stops: the second search catches the start and the
+    /// stop, the prediction the frames in between; without either the line is lost at once.
+    #[test]
+    fn follows_an_edge_faster_than_the_search_range() {
+        let x0s = [40.0, 40.0, 54.0, 68.0, 82.0, 96.0, 110.0, 110.0, 110.0];
+        let init = |t: &mut MeLineTracker| {
+            let img = oblique(260, 150, x0s[0], 0.3);
+            let (p, q) = (
+                ImagePoint::new(x0s[0] + 0.3 * 40.0, 40.0),
+                ImagePoint::new(x0s[0] + 0.3 * 100.0, 100.0),
+            );
+            assert!(t.init_gray(&img, p, q).unwrap().is_tracked());
+        };
+        let mut t = MeLineTracker::new(MeParams::default()).unwrap();
+        init(&mut t);
+        for (k, &x0) in x0s.iter().enumerate().skip(1) {
+            let r = t.track_gray(&oblique(260, 150, x0, 0.3)).unwrap();
+            let m = *r.tracked().unwrap_or_else(|| panic!("frame {k}: {r:?}"));
+            let truth = PixelLine::through_points(
+                &ImagePoint::new(x0, 0.0),
+                &ImagePoint::new(x0 + 30.0, 100.0),
+            )
+            .unwrap();
+            let mid = m.line.point_at(
+                0.5 * (m.line.abscissa_px(&m.extremities[0])
+                    + m.line.abscissa_px(&m.extremities[1])),
+            );
+            assert!(
+                m.line.angle_to_rad(&truth).to_degrees() < 0.1
+                    && truth.signed_distance_px(&mid).abs() < 0.1,
+                "frame {k}: {m:?}"
+            );
+        }
+        let plain = MeParams {
+            predict_motion: false,
+            retry_range_px: 0,
+            ..MeParams::default()
+        };
+        let mut t = MeLineTracker::new(plain).unwrap();
+        init(&mut t);
+        assert!(t
+            .track_gray(&oblique(260, 150, x0s[1], 0.3))
+            .unwrap()
+            .is_tracked());
+        assert!(!t
+            .track_gray(&oblique(260, 150, x0s[2], 0.3))
+            .unwrap()
+            .is_tracked());
+    }
+
+    /// The prediction moves sites by whole pixels only: on a static edge the line settles and
+    /// stays (a fractional shift would change the sampling phase and, through the sub-pixel
+    /// estimate, feed an oscillation).
+    #[test]
+    fn a_static_edge_stays_put() {
+        let mut t = MeLineTracker::new(MeParams::default()).unwrap();
+        let img = oblique(200, 150, 60.3, 0.27);
+        let (p, q) = (ImagePoint::new(70.0, 40.0), ImagePoint::new(86.0, 100.0));
+        assert!(t.init_gray(&img, p, q).unwrap().is_tracked());
+        let mut lines = Vec::new();
+        for k in 0..12 {
+            let r = t.track_gray(&img).unwrap();
+            lines.push(
+                r.tracked()
+                    .unwrap_or_else(|| panic!("frame {k}: {r:?}"))
+                    .line,
+            );
+        }
+        let at = ImagePoint::new(80.0, 75.0);
+        for (k, l) in lines.iter().enumerate().skip(2) {
+            let d = (l.signed_distance_px(&at) - lines[1].signed_distance_px(&at)).abs();
+            assert!(d < 0.01, "frame {k}: moved {d} px");
         }
     }
 

@@ -29,6 +29,19 @@ pub struct MeParams {
     pub mu1: f64,
     /// Contrast test: ... and below `1 + mu2`. Default 0.5.
     pub mu2: f64,
+    /// Predict the line's motion before the search: each site starts from the line
+    /// extrapolated at constant velocity from the last two frames
+    /// ([`crate::PixelLine::extrapolated_from`]), rounded to whole pixels along the normal, so
+    /// an edge moving by more than `range_px` per frame at a steady speed stays in range.
+    /// Default true.
+    pub predict_motion: bool,
+    /// When fewer than this fraction of the sites pass the search (a sudden start, stop or
+    /// jerk), every site searches again with `retry_range_px` before the fit; the second
+    /// search is kept when more sites pass it. Default 0.5.
+    pub retry_fraction: f64,
+    /// Half length of the second search, pixels (no second search when it is not larger than
+    /// `range_px`). Default 20.
+    pub retry_range_px: u32,
     /// The line is `lost` when fewer sites than this support the fit. Default 5.
     pub min_sites: usize,
     /// When fewer sites remain than this fraction of `length / sample_step_px`, the whole
@@ -57,6 +70,9 @@ impl Default for MeParams {
             threshold_grey: 20.0,
             mu1: 0.5,
             mu2: 0.5,
+            predict_motion: true,
+            retry_fraction: 0.5,
+            retry_range_px: 20,
             min_sites: 5,
             resample_fraction: 0.5,
             tukey_c: 4.6851,
@@ -101,6 +117,18 @@ impl MeParams {
         }
         if !(self.mu2.is_finite() && self.mu2 >= 0.0) {
             return bad("mu2", format!("{} must be finite and >= 0", self.mu2));
+        }
+        if !(self.retry_fraction.is_finite() && (0.0..=1.0).contains(&self.retry_fraction)) {
+            return bad(
+                "retry_fraction",
+                format!("{} is not in [0, 1]", self.retry_fraction),
+            );
+        }
+        if self.retry_range_px > 200 {
+            return bad(
+                "retry_range_px",
+                format!("{} is not in 0..=200", self.retry_range_px),
+            );
         }
         if self.min_sites < 2 {
             return bad(

@@ -119,6 +119,20 @@ impl PixelLine {
         ImagePoint::new(-self.c * self.a + s * du, -self.c * self.b + s * dv)
     }
 
+    /// The line one step further along the motion from `previous` to `self`: constant velocity
+    /// of the normal angle and of the distance to the origin (`θ₂ = 2θ₁ − θ₀`, `ρ₂ = 2ρ₁ − ρ₀`,
+    /// with `previous`'s normal turned to within 90° of this line's first, so the motion is the
+    /// smaller of the two descriptions of it). `None` when not finite.
+    pub fn extrapolated_from(&self, previous: &PixelLine) -> Option<PixelLine> {
+        let (rho1, theta1) = self.to_polar();
+        let (mut rho0, mut n0) = (-previous.c, [previous.a, previous.b]);
+        if n0[0] * self.a + n0[1] * self.b < 0.0 {
+            (rho0, n0) = (-rho0, [-n0[0], -n0[1]]);
+        }
+        let dtheta = (n0[0] * self.b - n0[1] * self.a).atan2(n0[0] * self.a + n0[1] * self.b);
+        PixelLine::from_polar(2.0 * rho1 - rho0, theta1 + dtheta)
+    }
+
     /// Angle between the two lines, radians in `[0, π/2]`.
     pub fn angle_to_rad(&self, other: &PixelLine) -> f64 {
         let cross = (self.a * other.b - self.b * other.a).abs();
@@ -192,6 +206,23 @@ mod tests {
         assert!(PixelLine::from_coefficients(f64::NAN, 1.0, 1.0).is_none());
         let h = PixelLine::from_coefficients(0.0, -1.0, 5.0).unwrap();
         assert_eq!((h.a, h.b, h.c), (0.0, 1.0, -5.0));
+    }
+
+    #[test]
+    fn extrapolation_continues_the_motion_across_the_canonical_flip() {
+        let l = |rho: f64, deg: f64| PixelLine::from_polar(rho, deg.to_radians()).unwrap();
+        let close = |x: PixelLine, y: PixelLine| {
+            (x.a - y.a).abs() < 1e-12 && (x.b - y.b).abs() < 1e-12 && (x.c - y.c).abs() < 1e-9
+        };
+        // θ from 88° to 91° (canonically -89° with ρ negated) goes on to 94°.
+        let e = l(14.0, 91.0).extrapolated_from(&l(10.0, 88.0)).unwrap();
+        assert!(close(e, l(18.0, 94.0)), "{e:?}");
+        // Either description of the previous line gives the same motion.
+        let e2 = l(14.0, 91.0).extrapolated_from(&l(-10.0, 268.0)).unwrap();
+        assert!(close(e, e2), "{e2:?}");
+        // No motion, no change.
+        let s = l(-30.0, -40.0);
+        assert!(close(s.extrapolated_from(&s).unwrap(), s));
     }
 
     #[test]
