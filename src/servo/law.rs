@@ -161,6 +161,23 @@ mod tests {
     use crate::runtime::pose_row::pose_from_row;
     use vservo_calib::TagFamily;
 
+    #[test]
+    fn adaptive_gain_runs_from_zero_to_infinity_with_the_given_slope() {
+        for (zero, inf) in [(4.0, 1.0), (0.3, 1.5)] {
+            let g = Gain::Adaptive { zero, inf, slope: 0.2 };
+            assert!((g.at(0.0) - zero).abs() < 1e-12);
+            assert!((g.at(1e6) - inf).abs() < 1e-9);
+            let slope = (g.at(1e-6) - g.at(0.0)) / 1e-6;
+            assert!((slope.abs() - 0.2).abs() < 1e-4, "{slope}");
+            assert_eq!(slope < 0.0, zero > inf);
+        }
+        // ViSP's form for λ0 > λ∞.
+        let (l0, li, s) = (4.0, 1.0, 30.0);
+        let x = 0.05;
+        let visp = (l0 - li) * (-s * x / (l0 - li)).exp() + li;
+        assert!((Gain::Adaptive { zero: l0, inf: li, slope: s }.at(x) - visp).abs() < 1e-12);
+    }
+
     /// The law on projected corners (no image): a KR210 with a flange camera converges on a tag
     /// from about 45 mm / 12 deg away, with each depth mode.
     #[test]

@@ -176,8 +176,10 @@ struct TaskFile {
 pub enum Gain {
     /// Constant λ, 1/s.
     Constant(f64),
-    /// ViSP's `vpAdaptiveGain`: `λ(x) = (λ0 − λ∞) exp(−λ'0 x / (λ0 − λ∞)) + λ∞` with `x = ‖e‖`
-    /// (pixels here): λ0 at zero error, λ∞ for large errors (λ0 ≥ λ∞), λ'0 the slope at zero.
+    /// `λ(x) = λ∞ + (λ0 − λ∞) exp(−λ'0 x / |λ0 − λ∞|)` with `x = ‖e‖` (pixels here): λ0 at zero
+    /// error, λ∞ for large errors, slope λ'0 at zero. With λ0 > λ∞ this is ViSP's
+    /// `vpAdaptiveGain` (fast near convergence); λ0 < λ∞ (not in ViSP) lowers the gain near
+    /// convergence, which averages the corner noise over more frames.
     Adaptive {
         /// λ0, 1/s.
         zero: f64,
@@ -198,7 +200,7 @@ impl Gain {
                 if a.abs() < 1e-12 {
                     zero
                 } else {
-                    a * (-slope * x / a).exp() + inf
+                    inf + a * (-slope * x / a.abs()).exp()
                 }
             }
         }
@@ -362,11 +364,11 @@ impl Task {
         let bad_gain = match gain {
             Gain::Constant(g) => !(g.is_finite() && g > 0.0),
             Gain::Adaptive { zero, inf, slope } => {
-                ![zero, inf, slope].iter().all(|v| v.is_finite() && *v > 0.0) || zero < inf
+                ![zero, inf, slope].iter().all(|v| v.is_finite() && *v > 0.0)
             }
         };
         if bad_gain {
-            bail!("[law] gains must be finite and > 0, with gain_zero >= gain_inf");
+            bail!("[law] gains must be finite and > 0");
         }
         if !(l.converge_px.is_finite() && l.converge_px > 0.0) || l.converge_frames == 0 {
             bail!("[law] converge_px must be > 0 and converge_frames >= 1");
