@@ -132,7 +132,7 @@ fn corner_errors(detected: &[[f64; 2]], truth: &[[f64; 2]]) -> Vec<f64> {
 
 /// The client asks for 15 fps through GenICam (the cell follows its registers): the cell's
 /// renderer and the client's tag detection at full resolution share two cores in this test
-/// (the 30 fps rate is measured with the release build, see the README).
+/// (30 fps over 60 s is `soak_60_s_at_30_fps_with_the_rsi_controller`'s measurement).
 fn client_settings() -> CameraSettings {
     CameraSettings {
         frame_rate_hz: Some(15.0),
@@ -631,8 +631,8 @@ table_square_m = 0.05
     assert!(moved > 5.0, "markers moved {moved:.2} px");
 }
 
-/// A measurement, not a check (run it with the release build, on a quiet machine):
-/// `cargo test --release --test virtual_cell soak -- --ignored --nocapture`. The KR210 cell at
+/// A measurement, not a check (on a quiet machine):
+/// `cargo test --test virtual_cell -- --ignored --nocapture soak`. The KR210 cell at
 /// 640x480, 30 fps, for 60 s, while the RSI driver streams a slow joint motion to the fake KR C4
 /// and the client decodes every frame; prints the cell's summary and the client's counters.
 #[test]
@@ -827,7 +827,7 @@ fn servo_converges_on_the_kr210_over_rsi_from_seeded_starts() {
 }
 
 /// A measurement (ten seeded starts 30-60 mm / 10-20 deg from the goal):
-/// `cargo test --release --test virtual_cell servo_ten -- --ignored --nocapture`.
+/// `cargo test --test virtual_cell -- --ignored --nocapture servo_ten`.
 #[test]
 #[ignore]
 fn servo_ten_seeded_starts() {
