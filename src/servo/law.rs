@@ -172,8 +172,8 @@ mod tests {
             assert_eq!(slope < 0.0, zero > inf);
         }
         // ViSP's form for λ0 > λ∞.
-        let (l0, li, s) = (4.0, 1.0, 30.0);
-        let x = 0.05;
+        let (l0, li, s) = (4.0f64, 1.0f64, 30.0f64);
+        let x = 0.05f64;
         let visp = (l0 - li) * (-s * x / (l0 - li)).exp() + li;
         assert!((Gain::Adaptive { zero: l0, inf: li, slope: s }.at(x) - visp).abs() < 1e-12);
     }
