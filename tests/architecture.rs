@@ -101,7 +101,10 @@ fn runtime_imports_no_task_and_nothing_imports_upwards() {
             ][..],
         ),
         ("tasks", &["runtime"][..]),
-        ("root", &["cell", "cli", "runtime", "servo", "tasks", "tools"][..]),
+        (
+            "root",
+            &["cell", "cli", "runtime", "servo", "tasks", "tools"][..],
+        ),
     ]
     .into_iter()
     .collect();

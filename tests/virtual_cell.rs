@@ -14,10 +14,10 @@ use std::time::{Duration, Instant};
 use nalgebra::DVector;
 use vservo_calib::opencv::{GrayView, TagDetector};
 use vservo_calib::TagFamily;
+use vservo_control::load_urdf_chain;
 use vservo_control::robot::motoros::{MotorosConfig, MotorosDriver};
 use vservo_control::robot::rsi::{RsiConfig, RsiDriver};
 use vservo_control::robot::Robot;
-use vservo_control::load_urdf_chain;
 use vservo_datasets::live::aravis::{AravisCamera, AravisSelector};
 use vservo_datasets::live::{CameraSettings, LiveSource};
 
@@ -195,10 +195,17 @@ fn judge(seen: &[Seen], truth: &HashMap<u64, serde_json::Value>, tol_px: f64, mi
     let (mut detected, mut judged) = (0, 0);
     let (mut first, mut last) = (None, None);
     for s in seen {
-        let t = truth
-            .get(&s.stamp_ns)
-            .unwrap_or_else(|| panic!("frame {} (stamp {}) is not in the truth file", s.frame_id, s.stamp_ns));
-        assert_eq!(t["frame_id"].as_u64().unwrap(), s.frame_id & 0xffff, "GVSP frame id");
+        let t = truth.get(&s.stamp_ns).unwrap_or_else(|| {
+            panic!(
+                "frame {} (stamp {}) is not in the truth file",
+                s.frame_id, s.stamp_ns
+            )
+        });
+        assert_eq!(
+            t["frame_id"].as_u64().unwrap(),
+            s.frame_id & 0xffff,
+            "GVSP frame id"
+        );
         let tf = features(t);
         first.get_or_insert(tf.clone());
         last = Some(tf.clone());
@@ -233,11 +240,28 @@ fn judge(seen: &[Seen], truth: &HashMap<u64, serde_json::Value>, tol_px: f64, mi
         seen.len(),
         all.get(all.len() / 2).copied().unwrap_or(f64::NAN)
     );
-    assert!(judged * 10 >= seen.len() * 9, "only {judged} of {} frames show the whole tag", seen.len());
-    assert_eq!(detected, judged, "the tag was not detected in every frame that shows it");
-    assert!(worst_frame < tol_px, "a frame's mean corner error {worst_frame:.3} px >= {tol_px} px");
-    assert!(p95 < tol_px, "95th percentile corner error {p95:.3} px >= {tol_px} px");
-    assert!(worst < 1.5 * tol_px, "worst corner error {worst:.3} px >= {} px", 1.5 * tol_px);
+    assert!(
+        judged * 10 >= seen.len() * 9,
+        "only {judged} of {} frames show the whole tag",
+        seen.len()
+    );
+    assert_eq!(
+        detected, judged,
+        "the tag was not detected in every frame that shows it"
+    );
+    assert!(
+        worst_frame < tol_px,
+        "a frame's mean corner error {worst_frame:.3} px >= {tol_px} px"
+    );
+    assert!(
+        p95 < tol_px,
+        "95th percentile corner error {p95:.3} px >= {tol_px} px"
+    );
+    assert!(
+        worst < 1.5 * tol_px,
+        "worst corner error {worst:.3} px >= {} px",
+        1.5 * tol_px
+    );
     assert!(motion > min_motion_px, "features moved only {motion:.1} px");
 }
 
@@ -265,7 +289,12 @@ fn kr210_eye_in_hand_apriltag_over_rsi() {
     let dir = tempfile::tempdir().unwrap();
     let truth = dir.path().join("truth.jsonl");
     let cell_file = root().join("examples/cells/kr210_apriltag.toml");
-    let chain = load_urdf_chain(&root().join("control/urdf/kr210l150.urdf"), "base_link", "tool0").unwrap();
+    let chain = load_urdf_chain(
+        &root().join("control/urdf/kr210l150.urdf"),
+        "base_link",
+        "tool0",
+    )
+    .unwrap();
     let mut driver = RsiDriver::bind("127.0.0.1:0", chain, RsiConfig::default()).unwrap();
     let target = driver.local_addr().to_string();
     let mut cell = CellProcess::start(&[
@@ -279,7 +308,9 @@ fn kr210_eye_in_hand_apriltag_over_rsi() {
         truth.to_str().unwrap(),
     ]);
     cell.wait_camera("Aravis-Fake-VCRSI");
-    driver.wait_running(10.0).expect("the cell's KR C4 talks RSI");
+    driver
+        .wait_running(10.0)
+        .expect("the cell's KR C4 talks RSI");
     let mut camera = AravisCamera::open(
         &AravisSelector::Id("Aravis-Fake-VCRSI".into()),
         &client_settings(),
@@ -378,12 +409,25 @@ fn sda5f_eye_in_hand_apriltag_over_motoros_two_groups() {
     let truth = truth_by_stamp(&truth);
     // Both groups moved.
     let q_of = |v: &serde_json::Value| -> Vec<f64> {
-        v["joints_rad"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+        v["joints_rad"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
     };
     let last = seen.last().unwrap().stamp_ns;
     let (q0, q1) = (q_of(&truth[&seen[0].stamp_ns]), q_of(&truth[&last]));
-    assert!((q1[0] - q0[0]).abs() > 0.03, "torso moved {} rad", q1[0] - q0[0]);
-    assert!((q1[7] - q0[7]).abs() > 0.2, "arm axis T moved {} rad", q1[7] - q0[7]);
+    assert!(
+        (q1[0] - q0[0]).abs() > 0.03,
+        "torso moved {} rad",
+        q1[0] - q0[0]
+    );
+    assert!(
+        (q1[7] - q0[7]).abs() > 0.2,
+        "arm axis T moved {} rad",
+        q1[7] - q0[7]
+    );
     judge(&seen, &truth, 0.3, 40.0);
 }
 
@@ -401,8 +445,14 @@ fn cell_copy(dir: &Path, example: &str, scene: &str) -> PathBuf {
             continue;
         }
         let line = line
-            .replace("\"../../control/", &format!("\"{}/", root().join("control").display()))
-            .replace("\"vga.yaml\"", &format!("\"{}\"", cells.join("vga.yaml").display()));
+            .replace(
+                "\"../../control/",
+                &format!("\"{}/", root().join("control").display()),
+            )
+            .replace(
+                "\"vga.yaml\"",
+                &format!("\"{}\"", cells.join("vga.yaml").display()),
+            );
         out.push_str(&line);
         out.push('\n');
     }
@@ -444,9 +494,18 @@ fn any_gige_client_sees_the_camera_in_mono8_and_bayer_rg8() {
     let _lock = one_cell_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     // Noise off: two frames of the still robot are the same image.
-    let cell_file = cell_copy(dir.path(), "sda5f_apriltag.toml", "noise_sigma_grey = 0.0\nblur_sigma_px = 0.8\n");
+    let cell_file = cell_copy(
+        dir.path(),
+        "sda5f_apriltag.toml",
+        "noise_sigma_grey = 0.0\nblur_sigma_px = 0.8\n",
+    );
     let id = "Aravis-Fake-VCPIX";
-    let mut cell = CellProcess::start(&["--cell", cell_file.to_str().unwrap(), "--camera-serial", "VCPIX"]);
+    let mut cell = CellProcess::start(&[
+        "--cell",
+        cell_file.to_str().unwrap(),
+        "--camera-serial",
+        "VCPIX",
+    ]);
     cell.wait_camera(id);
 
     // An independent GigE Vision client: Aravis' Python binding reads the GenICam features.
@@ -457,12 +516,22 @@ fn any_gige_client_sees_the_camera_in_mono8_and_bayer_rg8() {
          d.get_string_feature_value('PixelFormat'), round(c.get_frame_rate()))\n"
     );
     let (ok, out, err) = run(Command::new("/usr/bin/python3").args(["-c", &script]));
-    assert!(ok, "python3 gi Aravis client failed (Debian packages python3-gi gir1.2-aravis-0.8): {err}");
-    assert_eq!(out.trim(), "640 480 Mono8 30", "features read by the gi client");
+    assert!(
+        ok,
+        "python3 gi Aravis client failed (Debian packages python3-gi gir1.2-aravis-0.8): {err}"
+    );
+    assert_eq!(
+        out.trim(),
+        "640 480 Mono8 30",
+        "features read by the gi client"
+    );
 
     // `vservo cameras` lists it, `vservo capture` records it.
     let (ok, out, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).arg("cameras"));
-    assert!(ok && out.contains(&format!("aravis:{id}")) && out.contains("VCPIX"), "{out} {err}");
+    assert!(
+        ok && out.contains(&format!("aravis:{id}")) && out.contains("VCPIX"),
+        "{out} {err}"
+    );
     let mcap = dir.path().join("capture.mcap");
     let (ok, out, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args([
         "capture",
@@ -474,7 +543,12 @@ fn any_gige_client_sees_the_camera_in_mono8_and_bayer_rg8() {
         mcap.to_str().unwrap(),
     ]));
     assert!(ok, "capture: {err}");
-    assert!(out.contains("10 frames 640x480 Mono8") && out.contains("stamps increasing") && out.contains("dropped 0"), "{out}");
+    assert!(
+        out.contains("10 frames 640x480 Mono8")
+            && out.contains("stamps increasing")
+            && out.contains("dropped 0"),
+        "{out}"
+    );
     let size = std::fs::metadata(&mcap).unwrap().len();
     assert!(size > 2_000, "recording of {size} bytes");
 
@@ -493,7 +567,11 @@ fn any_gige_client_sees_the_camera_in_mono8_and_bayer_rg8() {
                 (1, 1) => 2,
                 _ => 1,
             };
-            assert_eq!(bayer.get_pixel(x, y).0[ch], mono.get_pixel(x, y).0[0], "pixel ({x}, {y})");
+            assert_eq!(
+                bayer.get_pixel(x, y).0[ch],
+                mono.get_pixel(x, y).0[0],
+                "pixel ({x}, {y})"
+            );
             checked += 1;
         }
     }
@@ -501,7 +579,10 @@ fn any_gige_client_sees_the_camera_in_mono8_and_bayer_rg8() {
 
     // A second cell with the same serial, and one on the same interface: one-line errors.
     let other = cell_copy(dir.path(), "kr210_apriltag.toml", "");
-    for (serial, expect) in [("VCPIX", "already on the network"), ("VCTWO", "another GigE Vision device")] {
+    for (serial, expect) in [
+        ("VCPIX", "already on the network"),
+        ("VCTWO", "another GigE Vision device"),
+    ] {
         let (ok, _, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args([
             "virtual-cell",
             "--cell",
@@ -512,16 +593,31 @@ fn any_gige_client_sees_the_camera_in_mono8_and_bayer_rg8() {
             "1",
         ]));
         assert!(!ok, "a second cell ({serial}) started");
-        assert!(err.trim().lines().count() == 1 && err.contains(expect), "{err}");
+        assert!(
+            err.trim().lines().count() == 1 && err.contains(expect),
+            "{err}"
+        );
     }
     // A MotoROS port in use.
     let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let port = busy.local_addr().unwrap().port().to_string();
     let (ok, _, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args([
-        "virtual-cell", "--cell", other.to_str().unwrap(), "--camera-serial", "VCTHREE",
-        "--interface", "127.0.0.2", "--motoros-port", &port, "--duration-s", "1",
+        "virtual-cell",
+        "--cell",
+        other.to_str().unwrap(),
+        "--camera-serial",
+        "VCTHREE",
+        "--interface",
+        "127.0.0.2",
+        "--motoros-port",
+        &port,
+        "--duration-s",
+        "1",
     ]));
-    assert!(!ok && err.trim().lines().count() == 1 && err.contains(&port), "{err}");
+    assert!(
+        !ok && err.trim().lines().count() == 1 && err.contains(&port),
+        "{err}"
+    );
     let (ok, _, _) = cell.stop();
     assert!(ok);
 }
@@ -544,19 +640,58 @@ fn bad_cell(file: &Path, expect: &str) {
 #[test]
 fn bad_cell_files_give_one_line_errors() {
     let dir = tempfile::tempdir().unwrap();
-    bad_cell(&dir.path().join("missing.toml"), "missing.toml: cannot read");
+    bad_cell(
+        &dir.path().join("missing.toml"),
+        "missing.toml: cannot read",
+    );
     let good = std::fs::read_to_string(cell_copy(dir.path(), "kr210_apriltag.toml", "")).unwrap();
     let cases: Vec<(&str, String, &str)> = vec![
         ("malformed", "[robot\nurdf = 1".into(), "line 1"),
-        ("unknown_key", good.replace("[camera]", "[camera]\nexposure = 3"), "unknown field `exposure`"),
-        ("unknown_section", format!("{good}\n[lights]\nx = 1\n"), "unknown field `lights`"),
-        ("missing_urdf", good.replace("kr210l150.urdf", "nope.urdf"), "nope.urdf"),
-        ("unknown_link", good.replace("\"tool0\"", "\"tool9\""), "tool9"),
-        ("bad_joints", good.replace("start_joints_rad = [0.0, -0.5", "start_joints_rad = [-0.5"), "start_joints_rad: 5 values"),
-        ("missing_info", good.replace("vga.yaml", "nope.yaml"), "nope.yaml"),
-        ("no_mount_pose", good.replace("tip_from_cam", "world_from_cam"), "needs tip_from_cam"),
-        ("bad_fps", good.replace("fps = 30.0", "fps = -3.0"), "fps = -3"),
-        ("bad_tag_size", good.replace("size_m = 0.1", "size_m = 0.0"), "size_m = 0"),
+        (
+            "unknown_key",
+            good.replace("[camera]", "[camera]\nexposure = 3"),
+            "unknown field `exposure`",
+        ),
+        (
+            "unknown_section",
+            format!("{good}\n[lights]\nx = 1\n"),
+            "unknown field `lights`",
+        ),
+        (
+            "missing_urdf",
+            good.replace("kr210l150.urdf", "nope.urdf"),
+            "nope.urdf",
+        ),
+        (
+            "unknown_link",
+            good.replace("\"tool0\"", "\"tool9\""),
+            "tool9",
+        ),
+        (
+            "bad_joints",
+            good.replace("start_joints_rad = [0.0, -0.5", "start_joints_rad = [-0.5"),
+            "start_joints_rad: 5 values",
+        ),
+        (
+            "missing_info",
+            good.replace("vga.yaml", "nope.yaml"),
+            "nope.yaml",
+        ),
+        (
+            "no_mount_pose",
+            good.replace("tip_from_cam", "world_from_cam"),
+            "needs tip_from_cam",
+        ),
+        (
+            "bad_fps",
+            good.replace("fps = 30.0", "fps = -3.0"),
+            "fps = -3",
+        ),
+        (
+            "bad_tag_size",
+            good.replace("size_m = 0.1", "size_m = 0.0"),
+            "size_m = 0",
+        ),
         ("bad_family", good.replace("tag36h11", "tag99h9"), "tag99h9"),
     ];
     for (name, text, expect) in cases {
@@ -568,7 +703,14 @@ fn bad_cell_files_give_one_line_errors() {
     let info = dir.path().join("broken.yaml");
     std::fs::write(&info, "image_width: 640\n").unwrap();
     let p = dir.path().join("broken_info.toml");
-    std::fs::write(&p, good.replace(&root().join("examples/cells/vga.yaml").display().to_string(), info.to_str().unwrap())).unwrap();
+    std::fs::write(
+        &p,
+        good.replace(
+            &root().join("examples/cells/vga.yaml").display().to_string(),
+            info.to_str().unwrap(),
+        ),
+    )
+    .unwrap();
     bad_cell(&p, "image_height");
 }
 
@@ -615,9 +757,16 @@ table_square_m = 0.05
     for f in &truth.features_px {
         let [u, v] = f.unwrap();
         let px = rgb.get_pixel(u.round() as u32, v.round() as u32).0;
-        assert!(px[0] > 150 && px[1] < 80 && px[2] < 80, "pixel at {u:.1},{v:.1} is {px:?}");
+        assert!(
+            px[0] > 150 && px[1] < 80 && px[2] < 80,
+            "pixel at {u:.1},{v:.1} is {px:?}"
+        );
     }
-    assert!((truth.cam_from_target[2] - 0.5).abs() < 0.01, "{:?}", truth.cam_from_target);
+    assert!(
+        (truth.cam_from_target[2] - 0.5).abs() < 0.01,
+        "{:?}",
+        truth.cam_from_target
+    );
     // The plate moves with the tool: turning the last axis rotates the markers in the image.
     let mut q1 = q0.clone();
     q1[7] += 0.3;
@@ -643,13 +792,29 @@ fn soak_60_s_at_30_fps_with_the_rsi_controller() {
     }
     let _lock = one_cell_at_a_time();
     let cell_file = root().join("examples/cells/kr210_apriltag.toml");
-    let chain = load_urdf_chain(&root().join("control/urdf/kr210l150.urdf"), "base_link", "tool0").unwrap();
+    let chain = load_urdf_chain(
+        &root().join("control/urdf/kr210l150.urdf"),
+        "base_link",
+        "tool0",
+    )
+    .unwrap();
     let mut driver = RsiDriver::bind("127.0.0.1:0", chain, RsiConfig::default()).unwrap();
     let target = driver.local_addr().to_string();
-    let mut cell = CellProcess::start(&["--cell", cell_file.to_str().unwrap(), "--camera-serial", "VCSOAK", "--rsi-target", &target]);
+    let mut cell = CellProcess::start(&[
+        "--cell",
+        cell_file.to_str().unwrap(),
+        "--camera-serial",
+        "VCSOAK",
+        "--rsi-target",
+        &target,
+    ]);
     cell.wait_camera("Aravis-Fake-VCSOAK");
     driver.wait_running(10.0).unwrap();
-    let mut camera = AravisCamera::open(&AravisSelector::Id("Aravis-Fake-VCSOAK".into()), &CameraSettings::default()).unwrap();
+    let mut camera = AravisCamera::open(
+        &AravisSelector::Id("Aravis-Fake-VCSOAK".into()),
+        &CameraSettings::default(),
+    )
+    .unwrap();
     let t0 = Instant::now();
     let mut frames = 0u64;
     while t0.elapsed().as_secs_f64() < 60.0 {
@@ -688,7 +853,11 @@ fn kr210_start(seed: u64, offset_mm: f64, offset_deg: f64) -> Vec<f64> {
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut unit = || {
-        let v: Vector3<f64> = Vector3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+        let v: Vector3<f64> = Vector3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
         v / v.norm().max(1e-9)
     };
     let (dt, dr) = (unit() * offset_mm * 1e-3, unit() * offset_deg.to_radians());
@@ -701,11 +870,28 @@ fn kr210_start(seed: u64, offset_mm: f64, offset_deg: f64) -> Vec<f64> {
     let world_from_target = pose([1.25054, 0.0, 1.161974, 0.0, std::f64::consts::PI, 0.0]);
     // The camera orbits the tag centre by `dr` (so the tag stays in view), then moves by `dt`.
     let target_from_cam_goal = pose(GOAL).inverse();
-    let orbit = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_scaled_axis(dr));
-    let start = world_from_target * orbit * target_from_cam_goal * Isometry3::from_parts(Translation3::from(dt), UnitQuaternion::identity());
-    let chain = load_urdf_chain(&root().join("control/urdf/kr210l150.urdf"), "base_link", "tool0").unwrap();
+    let orbit = Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_scaled_axis(dr),
+    );
+    let start = world_from_target
+        * orbit
+        * target_from_cam_goal
+        * Isometry3::from_parts(Translation3::from(dt), UnitQuaternion::identity());
+    let chain = load_urdf_chain(
+        &root().join("control/urdf/kr210l150.urdf"),
+        "base_link",
+        "tool0",
+    )
+    .unwrap();
     let seed_q = DVector::from_vec(vec![0.0, -0.5, 0.5, 0.0, 1.5708, 0.0]);
-    let q = vservo_control::solve_ik(&chain, &start, &seed_q, &vservo_control::IkOptions::default()).unwrap();
+    let q = vservo_control::solve_ik(
+        &chain,
+        &start,
+        &seed_q,
+        &vservo_control::IkOptions::default(),
+    )
+    .unwrap();
     q.iter().copied().collect()
 }
 
@@ -749,7 +935,12 @@ max_joint_speed_fraction = 0.5
 /// Pose error of a truth line's `cam_from_target` against the goal: (mm, deg).
 fn goal_error(line: &serde_json::Value) -> (f64, f64) {
     use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-    let r: Vec<f64> = line["cam_from_target"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let r: Vec<f64> = line["cam_from_target"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
     let pose = |r: &[f64]| {
         Isometry3::from_parts(
             Translation3::new(r[0], r[1], r[2]),
@@ -757,31 +948,62 @@ fn goal_error(line: &serde_json::Value) -> (f64, f64) {
         )
     };
     let e = pose(&GOAL).inverse() * pose(&r);
-    (e.translation.vector.norm() * 1e3, e.rotation.angle().to_degrees())
+    (
+        e.translation.vector.norm() * 1e3,
+        e.rotation.angle().to_degrees(),
+    )
 }
 
 /// One servo run against the cell: (summary.json, true final error mm, deg, cell summary line).
 fn servo_trial(seed: u64, mm: f64, deg: f64) -> (serde_json::Value, f64, f64, String) {
     let dir = tempfile::tempdir().unwrap();
     let q0 = kr210_start(seed, mm, deg);
-    let base = cell_copy(dir.path(), "kr210_apriltag.toml", "noise_sigma_grey = 1.0\nblur_sigma_px = 1.0\n");
+    let base = cell_copy(
+        dir.path(),
+        "kr210_apriltag.toml",
+        "noise_sigma_grey = 1.0\nblur_sigma_px = 1.0\n",
+    );
     let text = std::fs::read_to_string(&base).unwrap();
-    let start_line = text.lines().find(|l| l.starts_with("start_joints_rad")).unwrap().to_string();
-    std::fs::write(&base, text.replace(&start_line, &format!("start_joints_rad = {q0:?}"))).unwrap();
-    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let start_line = text
+        .lines()
+        .find(|l| l.starts_with("start_joints_rad"))
+        .unwrap()
+        .to_string();
+    std::fs::write(
+        &base,
+        text.replace(&start_line, &format!("start_joints_rad = {q0:?}")),
+    )
+    .unwrap();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let rsi = format!("127.0.0.1:{port}");
     let truth = dir.path().join("truth.jsonl");
     let serial = format!("VCS{seed}");
     let id = format!("Aravis-Fake-{serial}");
     let mut cell = CellProcess::start(&[
-        "--cell", base.to_str().unwrap(), "--camera-serial", &serial, "--rsi-target", &rsi,
-        "--truth-out", truth.to_str().unwrap(),
+        "--cell",
+        base.to_str().unwrap(),
+        "--camera-serial",
+        &serial,
+        "--rsi-target",
+        &rsi,
+        "--truth-out",
+        truth.to_str().unwrap(),
     ]);
     cell.wait_camera(&id);
     let task = servo_task(dir.path(), &rsi, &id, "");
     let out = dir.path().join("run");
     let (ok, stdout, stderr) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args([
-        "servo", "--task", task.to_str().unwrap(), "--out", out.to_str().unwrap(), "--duration-s", "40",
+        "servo",
+        "--task",
+        task.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--duration-s",
+        "40",
     ]));
     let (cell_ok, cell_out, cell_err) = cell.stop();
     assert!(ok, "servo failed: {stdout} {stderr} (cell: {cell_err})");
@@ -791,8 +1013,15 @@ fn servo_trial(seed: u64, mm: f64, deg: f64) -> (serde_json::Value, f64, f64, St
     if summary["converged"] != true {
         let steps = std::fs::read_to_string(out.join("steps.csv")).unwrap();
         let rows: Vec<&str> = steps.lines().collect();
-        let every: Vec<&str> = rows.iter().step_by((rows.len() / 40).max(1)).copied().collect();
-        panic!("seed {seed} did not converge: {summary}\n{}", every.join("\n"));
+        let every: Vec<&str> = rows
+            .iter()
+            .step_by((rows.len() / 40).max(1))
+            .copied()
+            .collect();
+        panic!(
+            "seed {seed} did not converge: {summary}\n{}",
+            every.join("\n")
+        );
     }
     let lines = vservo::cell::truth::read_truth(&truth).unwrap();
     let (e_mm, e_deg) = goal_error(lines.last().unwrap());
@@ -822,7 +1051,10 @@ fn servo_converges_on_the_kr210_over_rsi_from_seeded_starts() {
         let final_px = summary["final_feature_error_px"].as_f64().unwrap();
         assert!(final_px < 0.5, "{final_px} px");
         assert_eq!(summary_violations(&cell_out), 0, "{cell_out}");
-        assert!(e_mm < 1.0 && e_deg < 0.5, "seed {seed}: true final error {e_mm:.3} mm {e_deg:.3} deg");
+        assert!(
+            e_mm < 1.0 && e_deg < 0.5,
+            "seed {seed}: true final error {e_mm:.3} mm {e_deg:.3} deg"
+        );
     }
 }
 
@@ -845,34 +1077,96 @@ fn servo_ten_seeded_starts() {
         assert_eq!(summary_violations(&cell_out), 0, "{cell_out}");
         worst = (worst.0.max(e_mm), worst.1.max(e_deg));
     }
-    eprintln!("worst true error over 10 starts: {:.3} mm {:.3} deg", worst.0, worst.1);
+    eprintln!(
+        "worst true error over 10 starts: {:.3} mm {:.3} deg",
+        worst.0, worst.1
+    );
 }
 
 #[test]
 fn bad_task_files_give_one_line_errors() {
     let dir = tempfile::tempdir().unwrap();
-    let good = std::fs::read_to_string(servo_task(dir.path(), "127.0.0.1:49152", "Aravis-Fake-X", "")).unwrap();
+    let good = std::fs::read_to_string(servo_task(
+        dir.path(),
+        "127.0.0.1:49152",
+        "Aravis-Fake-X",
+        "",
+    ))
+    .unwrap();
     let cases: Vec<(&str, String, &str)> = vec![
-        ("unknown_key", good.replace("[law]", "[law]\nspeed = 3"), "unknown field `speed`"),
-        ("bad_url", good.replace("rsi://127.0.0.1:49152", "tcp://robot"), "expected rsi://HOST:PORT"),
-        ("unknown_link", good.replace("\"tool0\"", "\"tool7\""), "tool7"),
-        ("missing_info", good.replace("vga.yaml", "nope.yaml"), "nope.yaml"),
-        ("hand_eye_file", good.replace("tip_from_cam = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]", "tip_from_cam = \"he.yaml\""), "he.yaml"),
-        ("bad_gain", good.replace("gain = 1.0", "gain = -1.0"), "gains must be finite"),
-        ("goal_behind", good.replace("cam_from_target = [0.0, 0.0, 0.35,", "cam_from_target = [0.0, 0.0, -0.35,"), "z > 0"),
+        (
+            "unknown_key",
+            good.replace("[law]", "[law]\nspeed = 3"),
+            "unknown field `speed`",
+        ),
+        (
+            "bad_url",
+            good.replace("rsi://127.0.0.1:49152", "tcp://robot"),
+            "expected rsi://HOST:PORT",
+        ),
+        (
+            "unknown_link",
+            good.replace("\"tool0\"", "\"tool7\""),
+            "tool7",
+        ),
+        (
+            "missing_info",
+            good.replace("vga.yaml", "nope.yaml"),
+            "nope.yaml",
+        ),
+        (
+            "hand_eye_file",
+            good.replace(
+                "tip_from_cam = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+                "tip_from_cam = \"he.yaml\"",
+            ),
+            "he.yaml",
+        ),
+        (
+            "bad_gain",
+            good.replace("gain = 1.0", "gain = -1.0"),
+            "gains must be finite",
+        ),
+        (
+            "goal_behind",
+            good.replace(
+                "cam_from_target = [0.0, 0.0, 0.35,",
+                "cam_from_target = [0.0, 0.0, -0.35,",
+            ),
+            "z > 0",
+        ),
     ];
     for (name, text, expect) in cases {
         let p = dir.path().join(format!("{name}.toml"));
         std::fs::write(&p, text).unwrap();
-        let (ok, _, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args(["servo", "--task", p.to_str().unwrap()]));
+        let (ok, _, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args([
+            "servo",
+            "--task",
+            p.to_str().unwrap(),
+        ]));
         assert!(!ok, "{name} was accepted");
         assert_eq!(err.trim().lines().count(), 1, "{name}: {err}");
         assert!(err.contains(expect), "{name}: expected `{expect}` in {err}");
     }
     // A hand-eye YAML without the key `vservo calib hand-eye` writes.
-    std::fs::write(dir.path().join("he.yaml"), "base_from_cam:\n  translation_m: [0, 0, 0]\n").unwrap();
+    std::fs::write(
+        dir.path().join("he.yaml"),
+        "base_from_cam:\n  translation_m: [0, 0, 0]\n",
+    )
+    .unwrap();
     let p = dir.path().join("he_key.toml");
-    std::fs::write(&p, good.replace("tip_from_cam = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]", "tip_from_cam = \"he.yaml\"")).unwrap();
-    let (ok, _, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args(["servo", "--task", p.to_str().unwrap()]));
+    std::fs::write(
+        &p,
+        good.replace(
+            "tip_from_cam = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+            "tip_from_cam = \"he.yaml\"",
+        ),
+    )
+    .unwrap();
+    let (ok, _, err) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args([
+        "servo",
+        "--task",
+        p.to_str().unwrap(),
+    ]));
     assert!(!ok && err.contains("gripper_from_cam"), "{err}");
 }

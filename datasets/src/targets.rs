@@ -353,7 +353,8 @@ impl TargetRenderer {
         // Homography of the plane z = 0: n ~ H (X, Y, 1); its inverse maps rays to the plane.
         let r = cam_from_target.rotation.to_rotation_matrix();
         let t = cam_from_target.translation.vector;
-        let h = Matrix3::from_columns(&[r.matrix().column(0).into(), r.matrix().column(1).into(), t]);
+        let h =
+            Matrix3::from_columns(&[r.matrix().column(0).into(), r.matrix().column(1).into(), t]);
         let h_inv = h
             .try_inverse()
             .ok_or_else(|| invalid("the target plane passes through the camera centre".into()))?;
@@ -365,7 +366,12 @@ impl TargetRenderer {
         // distortion) bounds the pixels that can see it, with a margin of 2 px.
         let bounds = {
             let [x0, x1, y0, y1] = printed.sheet_m;
-            let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+            let mut b = [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ];
             let mut ok = true;
             for k in 0..32 {
                 let f = k as f64 / 32.0;
@@ -413,8 +419,7 @@ impl TargetRenderer {
         for (k, value) in acc.iter_mut().enumerate() {
             let samples = &self.rays[k * per..(k + 1) * per];
             let (u, v) = ((k as u32 % w) as f64, (k as u32 / w) as f64);
-            let outside =
-                bounds.is_some_and(|b| u < b[0] || v < b[1] || u > b[2] || v > b[3]);
+            let outside = bounds.is_some_and(|b| u < b[0] || v < b[1] || u > b[2] || v > b[3]);
             *value = if outside || samples[0][0].is_nan() {
                 options.background_grey
             } else {

@@ -298,7 +298,11 @@ impl Cell {
             None => vec![(0, chain.dof())],
             Some(g) => {
                 let n: u32 = g.iter().map(|x| x[1]).sum();
-                if g.is_empty() || g.len() > 4 || n as usize != chain.dof() || g.iter().any(|x| x[1] == 0 || x[0] > 3) {
+                if g.is_empty()
+                    || g.len() > 4
+                    || n as usize != chain.dof()
+                    || g.iter().any(|x| x[1] == 0 || x[0] > 3)
+                {
                     bail!(
                         "[robot] motoros_groups: {g:?} must be 1-4 groups [number 0-3, joints >= 1] whose joints add up to the chain's {}",
                         chain.dof()
@@ -309,7 +313,11 @@ impl Cell {
         };
         let info_path = dir.join(&f.camera.info);
         let camera = CameraInfo::load(&info_path).map_err(|e| anyhow::anyhow!("[camera] {e}"))?;
-        let camera_mount = match (f.camera.mount, &f.camera.tip_from_cam, &f.camera.world_from_cam) {
+        let camera_mount = match (
+            f.camera.mount,
+            &f.camera.tip_from_cam,
+            &f.camera.world_from_cam,
+        ) {
             (Mount::EyeInHand, Some(r), None) => {
                 CameraMount::EyeInHand(finite_row("[camera] tip_from_cam", r)?)
             }
@@ -326,7 +334,11 @@ impl Cell {
         if !(f.camera.fps.is_finite() && f.camera.fps > 0.0 && f.camera.fps <= 500.0) {
             bail!("[camera] fps = {} is not in (0, 500]", f.camera.fps);
         }
-        let pixel_format = f.camera.pixel_format.clone().unwrap_or_else(|| "Mono8".into());
+        let pixel_format = f
+            .camera
+            .pixel_format
+            .clone()
+            .unwrap_or_else(|| "Mono8".into());
         let t = &f.target;
         let target = match t.kind {
             TargetKind::Apriltag => {
@@ -339,7 +351,9 @@ impl Cell {
                     .unwrap_or("tag36h11")
                     .parse()
                     .map_err(|e| anyhow::anyhow!("[target] family: {e}"))?;
-                let size_m = t.size_m.context("[target] size_m is missing (kind = \"apriltag\")")?;
+                let size_m = t
+                    .size_m
+                    .context("[target] size_m is missing (kind = \"apriltag\")")?;
                 if !(size_m.is_finite() && size_m > 0.0) {
                     bail!("[target] size_m = {size_m} must be > 0");
                 }
@@ -354,8 +368,15 @@ impl Cell {
                 }
                 let half_side_m = t.half_side_m.unwrap_or(0.03);
                 let radius_m = t.radius_m.unwrap_or(0.008);
-                if !(half_side_m.is_finite() && radius_m.is_finite() && radius_m > 0.0 && half_side_m > 2.0 * radius_m) {
-                    bail!("[target] half_side_m = {half_side_m} must exceed 2 radius_m = {}", 2.0 * radius_m);
+                if !(half_side_m.is_finite()
+                    && radius_m.is_finite()
+                    && radius_m > 0.0
+                    && half_side_m > 2.0 * radius_m)
+                {
+                    bail!(
+                        "[target] half_side_m = {half_side_m} must exceed 2 radius_m = {}",
+                        2.0 * radius_m
+                    );
                 }
                 Target::Markers {
                     half_side_m,

@@ -183,7 +183,8 @@ impl FrameFiller for CellFiller {
             loop {
                 if let Some(n) = s.newest.clone() {
                     // (a frame rendered before an idle spell is not served: too old)
-                    let fresh = now_ns().saturating_sub(n.stamp_ns) < 4 * period.as_nanos() as u64 + 200_000_000;
+                    let fresh = now_ns().saturating_sub(n.stamp_ns)
+                        < 4 * period.as_nanos() as u64 + 200_000_000;
                     if n.seq > s.served_seq && fresh {
                         s.served_seq = n.seq;
                         frame = Some(n);
@@ -211,10 +212,14 @@ impl FrameFiller for CellFiller {
             }
         };
         let format = req.pixel_format.unwrap_or("?");
-        if !frame
-            .image
-            .write_region(format, req.x_offset, req.y_offset, req.width, req.height, req.data)
-        {
+        if !frame.image.write_region(
+            format,
+            req.x_offset,
+            req.y_offset,
+            req.width,
+            req.height,
+            req.data,
+        ) {
             req.data.fill(0);
             if !self.format_warned {
                 eprintln!("virtual-cell: a client set pixel format {format}, which the cell does not render: black frames");
@@ -267,7 +272,10 @@ fn render_loop(shared: Arc<Shared>, view: CellView, controller: Arc<CellControll
         let (image, truth) = match result {
             Ok(r) => r,
             Err(e) => {
-                eprintln!("virtual-cell: cannot render at joints {:?}: {e}", q.as_slice());
+                eprintln!(
+                    "virtual-cell: cannot render at joints {:?}: {e}",
+                    q.as_slice()
+                );
                 std::thread::sleep(Duration::from_millis(100));
                 continue;
             }
@@ -319,8 +327,12 @@ impl VirtualCell {
         let view = CellView::new(cell.clone())?;
         let q0 = DVector::from_vec(cell.start_q.clone());
         // Render once before anything starts: a scene that cannot be rendered is a start error.
-        view.render(&q0, 0)
-            .with_context(|| format!("cell file {}: cannot render the start pose", cell.path.display()))?;
+        view.render(&q0, 0).with_context(|| {
+            format!(
+                "cell file {}: cannot render the start pose",
+                cell.path.display()
+            )
+        })?;
         let (w, h) = (cell.camera.camera.width_px, cell.camera.camera.height_px);
         let shared = Arc::new(Shared {
             slot: Mutex::new(Slot::default()),

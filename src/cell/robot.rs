@@ -95,8 +95,13 @@ impl CellController {
         let inner = match kind {
             ControllerKind::None => Inner::Still(q0),
             ControllerKind::Rsi(target) => {
-                let fake = FakeKuka::start(*target, chain.clone(), q0.clone(), FakeKukaConfig::default())
-                    .with_context(|| format!("--rsi-target {target}"))?;
+                let fake = FakeKuka::start(
+                    *target,
+                    chain.clone(),
+                    q0.clone(),
+                    FakeKukaConfig::default(),
+                )
+                .with_context(|| format!("--rsi-target {target}"))?;
                 let state = Arc::new(Mutex::new(RsiState {
                     fake: Some(fake),
                     q: q0,
@@ -124,7 +129,11 @@ impl CellController {
                 let mut groups = Vec::new();
                 let mut from = 0;
                 for (no, n) in motoros_groups {
-                    groups.push((*no, sub_chain(chain, from, *n), q0.rows(from, *n).into_owned()));
+                    groups.push((
+                        *no,
+                        sub_chain(chain, from, *n),
+                        q0.rows(from, *n).into_owned(),
+                    ));
                     from += n;
                 }
                 let fake = FakeMotoros::start(groups, Some(*port), FakeMotorosConfig::default())
@@ -240,7 +249,12 @@ fn supervise_rsi(
         if s.fake.is_none()
             && stopped_at.is_some_and(|t| t.elapsed().as_secs_f64() >= RSI_RESTART_S)
         {
-            match FakeKuka::start(target, chain.clone(), s.q.clone(), FakeKukaConfig::default()) {
+            match FakeKuka::start(
+                target,
+                chain.clone(),
+                s.q.clone(),
+                FakeKukaConfig::default(),
+            ) {
                 Ok(f) => {
                     s.fake = Some(f);
                     s.tally.sessions += 1;

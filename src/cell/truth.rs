@@ -22,7 +22,8 @@ pub fn spawn_writer(path: &Path, rx: Receiver<TruthLine>) -> Result<JoinHandle<R
             let mut w = std::io::BufWriter::new(file);
             for line in rx {
                 serde_json::to_writer(&mut w, &line).with_context(|| format!("{name}: write"))?;
-                w.write_all(b"\n").with_context(|| format!("{name}: write"))?;
+                w.write_all(b"\n")
+                    .with_context(|| format!("{name}: write"))?;
                 w.flush().with_context(|| format!("{name}: write"))?;
             }
             Ok(())

@@ -13,7 +13,7 @@ use vservo_datasets::{
     Shape, TargetRenderOptions, TargetRenderer, WORLD_FRAME,
 };
 
-use super::config::{row_from_pose, Cell, CameraMount, PoseRow, Target, TargetMount};
+use super::config::{row_from_pose, CameraMount, Cell, PoseRow, Target, TargetMount};
 
 /// A rendered image: grey (AprilTag) or colour (markers).
 #[derive(Debug, Clone)]
@@ -59,7 +59,15 @@ impl CellImage {
     /// no padding): `Mono8`, `Mono16` (grey × 257), the four 8-bit Bayer mosaics (the mosaic's
     /// colour at each pixel; its phase is that of the sensor, i.e. of absolute pixel positions) and
     /// `RGB8`. Pixels outside the image are 0. Returns false for another format.
-    pub fn write_region(&self, format: &str, x0: u32, y0: u32, w: u32, h: u32, out: &mut [u8]) -> bool {
+    pub fn write_region(
+        &self,
+        format: &str,
+        x0: u32,
+        y0: u32,
+        w: u32,
+        h: u32,
+        out: &mut [u8],
+    ) -> bool {
         let (iw, ih) = self.size();
         // Bayer: which channel the sensor pixel (x, y) carries, by the pattern's 2x2 tile.
         let tile: Option<[usize; 4]> = match format {
@@ -88,7 +96,11 @@ impl CellImage {
                 match (format, tile) {
                     ("Mono8", _) => out[o] = if inside { self.grey(x, y) } else { 0 },
                     ("Mono16", _) => {
-                        let v = if inside { self.grey(x, y) as u16 * 257 } else { 0 };
+                        let v = if inside {
+                            self.grey(x, y) as u16 * 257
+                        } else {
+                            0
+                        };
                         out[o..o + 2].copy_from_slice(&v.to_le_bytes());
                     }
                     ("RGB8", _) => {
@@ -181,7 +193,9 @@ impl CellView {
                                 square_m: s.table_square_m,
                             }
                         } else {
-                            Material::Lambert { rgb: [110, 110, 110] }
+                            Material::Lambert {
+                                rgb: [110, 110, 110],
+                            }
                         },
                         is_marker: false,
                     });
@@ -230,45 +244,44 @@ impl CellView {
         let cam_from_target = world_from_cam.inverse() * world_from_target;
         let camera = self.camera();
         let s = &self.cell.scene;
-        let (image, features): (CellImage, Vec<Option<[f64; 2]>>) = if let Some((pattern, renderer, t_from_g)) = &self.tag {
-            let cam_from_grid = cam_from_target * t_from_g;
-            let opts = TargetRenderOptions {
-                supersample: s.supersample,
-                background_grey: s.background_grey,
-                noise_sigma_grey: s.noise_sigma_grey,
-                blur_sigma_px: s.blur_sigma_px,
-                seed,
-                ..TargetRenderOptions::default()
+        let (image, features): (CellImage, Vec<Option<[f64; 2]>>) =
+            if let Some((pattern, renderer, t_from_g)) = &self.tag {
+                let cam_from_grid = cam_from_target * t_from_g;
+                let opts = TargetRenderOptions {
+                    supersample: s.supersample,
+                    background_grey: s.background_grey,
+                    noise_sigma_grey: s.noise_sigma_grey,
+                    blur_sigma_px: s.blur_sigma_px,
+                    seed,
+                    ..TargetRenderOptions::default()
+                };
+                let img = renderer.render(&cam_from_grid, &opts)?;
+                let f = project_features(pattern, camera, &cam_from_grid)
+                    .into_iter()
+                    .map(|p| p.map(|p| [p.u_px, p.v_px]))
+                    .collect();
+                (CellImage::Grey(img), f)
+            } else {
+                let scene = self.scene.as_ref().expect("markers scene");
+                let mut poses = FramePoses::new();
+                poses.insert(WORLD_FRAME.into(), Isometry3::identity());
+                poses.insert(TARGET_FRAME.into(), world_from_target);
+                let opts = RenderOptions {
+                    supersample: s.supersample,
+                    noise_sigma_grey: s.noise_sigma_grey,
+                    blur_sigma_px: s.blur_sigma_px,
+                    seed,
+                };
+                let r = render(scene, &poses, camera, &world_from_cam.inverse(), &opts)?;
+                let f = r
+                    .markers
+                    .iter()
+                    .map(|m| m.centroid_px.map(|p| [p.u_px, p.v_px]))
+                    .collect();
+                (CellImage::Rgb(r.image), f)
             };
-            let img = renderer.render(&cam_from_grid, &opts)?;
-            let f = project_features(pattern, camera, &cam_from_grid)
-                .into_iter()
-                .map(|p| p.map(|p| [p.u_px, p.v_px]))
-                .collect();
-            (CellImage::Grey(img), f)
-        } else {
-            let scene = self.scene.as_ref().expect("markers scene");
-            let mut poses = FramePoses::new();
-            poses.insert(WORLD_FRAME.into(), Isometry3::identity());
-            poses.insert(TARGET_FRAME.into(), world_from_target);
-            let opts = RenderOptions {
-                supersample: s.supersample,
-                noise_sigma_grey: s.noise_sigma_grey,
-                blur_sigma_px: s.blur_sigma_px,
-                seed,
-            };
-            let r = render(scene, &poses, camera, &world_from_cam.inverse(), &opts)?;
-            let f = r
-                .markers
-                .iter()
-                .map(|m| m.centroid_px.map(|p| [p.u_px, p.v_px]))
-                .collect();
-            (CellImage::Rgb(r.image), f)
-        };
         let all_visible = features.iter().all(|f| {
-            f.is_some_and(|[u, v]| {
-                camera.contains(&vservo_calib::ImagePoint::new(u, v), 0.0)
-            })
+            f.is_some_and(|[u, v]| camera.contains(&vservo_calib::ImagePoint::new(u, v), 0.0))
         });
         Ok((
             image,

@@ -25,8 +25,12 @@ pub fn row_from_pose(pose: &Isometry3<f64>) -> PoseRow {
 pub fn toml_error(what: &str, text: &str, e: &toml::de::Error) -> anyhow::Error {
     let line = e
         .span()
-        .map(|s| format!("line {}: ", text[..s.start.min(text.len())].lines().count().max(1)))
+        .map(|s| {
+            format!(
+                "line {}: ",
+                text[..s.start.min(text.len())].lines().count().max(1)
+            )
+        })
         .unwrap_or_default();
     anyhow::anyhow!("{what}: {line}{}", e.message().replace('\n', " "))
 }
-

@@ -102,7 +102,9 @@ impl EyeInHandLaw {
         if s_px.len() != n || depth_m.len() != n {
             bail!("{} corners measured, {} expected", s_px.len(), n);
         }
-        if s_px.iter().any(|p| !p.is_finite()) || depth_m.iter().any(|z| !(z.is_finite() && *z > 0.0)) {
+        if s_px.iter().any(|p| !p.is_finite())
+            || depth_m.iter().any(|z| !(z.is_finite() && *z > 0.0))
+        {
             bail!("a measured corner or depth is not finite");
         }
         let mut e = DVector::zeros(2 * n);
@@ -123,7 +125,9 @@ impl EyeInHandLaw {
         let l = match self.depth {
             DepthMode::Current => stack(s_px, depth_m)?,
             DepthMode::Desired => stack(&self.desired_px, &self.desired_depth_m)?,
-            DepthMode::Mean => (stack(s_px, depth_m)? + stack(&self.desired_px, &self.desired_depth_m)?) * 0.5,
+            DepthMode::Mean => {
+                (stack(s_px, depth_m)? + stack(&self.desired_px, &self.desired_depth_m)?) * 0.5
+            }
         };
         // Tip twist (base axes, at the tip origin) -> camera twist (camera axes, at the camera).
         let base_from_tip = chain.forward(q)?;
@@ -164,7 +168,11 @@ mod tests {
     #[test]
     fn adaptive_gain_runs_from_zero_to_infinity_with_the_given_slope() {
         for (zero, inf) in [(4.0, 1.0), (0.3, 1.5)] {
-            let g = Gain::Adaptive { zero, inf, slope: 0.2 };
+            let g = Gain::Adaptive {
+                zero,
+                inf,
+                slope: 0.2,
+            };
             assert!((g.at(0.0) - zero).abs() < 1e-12);
             assert!((g.at(1e6) - inf).abs() < 1e-9);
             let slope = (g.at(1e-6) - g.at(0.0)) / 1e-6;
@@ -175,7 +183,17 @@ mod tests {
         let (l0, li, s) = (4.0f64, 1.0f64, 30.0f64);
         let x = 0.05f64;
         let visp = (l0 - li) * (-s * x / (l0 - li)).exp() + li;
-        assert!((Gain::Adaptive { zero: l0, inf: li, slope: s }.at(x) - visp).abs() < 1e-12);
+        assert!(
+            (Gain::Adaptive {
+                zero: l0,
+                inf: li,
+                slope: s
+            }
+            .at(x)
+                - visp)
+                .abs()
+                < 1e-12
+        );
     }
 
     /// The law on projected corners (no image): a KR210 with a flange camera converges on a tag
@@ -183,7 +201,9 @@ mod tests {
     #[test]
     fn eye_in_hand_ibvs_converges_on_projected_corners() {
         let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/control/urdf/kr210l150.urdf");
-        let chain = vservo_control::load_urdf_chain(std::path::Path::new(urdf), "base_link", "tool0").unwrap();
+        let chain =
+            vservo_control::load_urdf_chain(std::path::Path::new(urdf), "base_link", "tool0")
+                .unwrap();
         let camera = Camera::new(600.0, 600.0, 319.5, 239.5, 640, 480).unwrap();
         let tip_from_cam = pose_from_row(&[0.01, -0.02, 0.05, 0.0, 0.0, 0.3]);
         let corners = tag_corners_m(0.1, TagFamily::Tag36h11, 0);
@@ -193,7 +213,13 @@ mod tests {
         let world_from_cam_goal = chain.forward(&q_ref).unwrap() * tip_from_cam;
         let world_from_target = world_from_cam_goal * goal;
         let start = world_from_cam_goal * pose_from_row(&[0.03, -0.02, 0.025, 0.15, -0.12, 0.1]);
-        let q0 = vservo_control::solve_ik(&chain, &(start * tip_from_cam.inverse()), &q_ref, &Default::default()).unwrap();
+        let q0 = vservo_control::solve_ik(
+            &chain,
+            &(start * tip_from_cam.inverse()),
+            &q_ref,
+            &Default::default(),
+        )
+        .unwrap();
         for depth in [DepthMode::Current, DepthMode::Desired, DepthMode::Mean] {
             let law = EyeInHandLaw {
                 camera: camera.clone(),
@@ -208,7 +234,8 @@ mod tests {
             let mut first = None;
             let mut last = f64::NAN;
             for _ in 0..600 {
-                let cam_from_target = (chain.forward(&q).unwrap() * tip_from_cam).inverse() * world_from_target;
+                let cam_from_target =
+                    (chain.forward(&q).unwrap() * tip_from_cam).inverse() * world_from_target;
                 let (s, z) = project_corners(&camera, &cam_from_target, &corners).unwrap();
                 let step = law.step(&chain, &q, &s, &z).unwrap();
                 first.get_or_insert(step.mean_error_px);
@@ -216,7 +243,10 @@ mod tests {
                 q += step.qdot_rad_s * 0.02;
             }
             assert!(first.unwrap() > 30.0, "{first:?}");
-            assert!(last < 0.01, "{depth:?}: {last} px after 12 s (from {first:?})");
+            assert!(
+                last < 0.01,
+                "{depth:?}: {last} px after 12 s (from {first:?})"
+            );
         }
     }
 }

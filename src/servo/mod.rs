@@ -110,10 +110,14 @@ fn detector_process(task: &Task) -> Result<vservo_datasets::live::ProcessFn<TagM
     let id = task.tag_id;
     Ok(Box::new(move |f| {
         let grey = f.frame.image.to_gray();
-        let view = GrayView::new(grey.width(), grey.height(), grey.as_raw()).map_err(|e| e.to_string())?;
+        let view =
+            GrayView::new(grey.width(), grey.height(), grey.as_raw()).map_err(|e| e.to_string())?;
         let found = det.detect(&view).map_err(|e| e.to_string())?;
         let Some(d) = found.iter().find(|d| d.id == id) else {
-            return Ok(TagMeasurement { corners: None, depths_m: Vec::new() });
+            return Ok(TagMeasurement {
+                corners: None,
+                depths_m: Vec::new(),
+            });
         };
         let detection = TargetDetection {
             image_points: d.corners.to_vec(),
@@ -125,9 +129,15 @@ fn detector_process(task: &Task) -> Result<vservo_datasets::live::ProcessFn<TagM
             _ => Vec::new(),
         };
         if depths.len() != 4 || depths.iter().any(|z| !(z.is_finite() && *z > 0.0)) {
-            return Ok(TagMeasurement { corners: None, depths_m: Vec::new() });
+            return Ok(TagMeasurement {
+                corners: None,
+                depths_m: Vec::new(),
+            });
         }
-        Ok(TagMeasurement { corners: Some(d.corners.to_vec()), depths_m: depths })
+        Ok(TagMeasurement {
+            corners: Some(d.corners.to_vec()),
+            depths_m: depths,
+        })
     }))
 }
 
@@ -159,7 +169,11 @@ fn connect(task: &Task) -> Result<(Box<dyn Robot>, Box<dyn Fn() -> String>)> {
             };
             let driver = MotorosDriver::connect(config, vec![(0, task.chain.clone())])
                 .with_context(|| format!("motoros://{host}:{port}"))?;
-            let arm = driver.arms().into_iter().next().context("MotoROS: no group")?;
+            let arm = driver
+                .arms()
+                .into_iter()
+                .next()
+                .context("MotoROS: no group")?;
             let name = format!("MotoROS {host}:{port} group 0");
             Ok((Box::new(arm), Box::new(move || name.clone())))
         }
@@ -172,10 +186,14 @@ fn ms(ns: u64) -> f64 {
 
 /// Runs the servo loop of `task`; writes the run folder when `options.out` is set. Returns the
 /// summary.
-pub fn run_servo(task: &Task, options: &ServoOptions) -> Result<crate::runtime::summary::RunSummary<ServoDetails>> {
+pub fn run_servo(
+    task: &Task,
+    options: &ServoOptions,
+) -> Result<crate::runtime::summary::RunSummary<ServoDetails>> {
     use crate::runtime::summary::{RunStatus, RunSummary, StopCause};
     let corners_m = tag_corners_m(task.tag_size_m, task.family, task.tag_id);
-    let (desired_px, desired_depth_m) = project_corners(&task.camera.camera, &task.cam_from_target_goal, &corners_m)?;
+    let (desired_px, desired_depth_m) =
+        project_corners(&task.camera.camera, &task.cam_from_target_goal, &corners_m)?;
     let law = EyeInHandLaw {
         camera: task.camera.camera.clone(),
         tip_from_cam: task.tip_from_cam,
@@ -191,7 +209,12 @@ pub fn run_servo(task: &Task, options: &ServoOptions) -> Result<crate::runtime::
     let (mut robot, link) = connect(task)?;
     let camera = LiveCamera::open_spec(&task.source, &CameraSettings::default())
         .with_context(|| format!("[camera] source {}", task.source))?;
-    let pipeline = Pipeline::spawn(camera, detector_process(task)?, None, PipelineOptions::default());
+    let pipeline = Pipeline::spawn(
+        camera,
+        detector_process(task)?,
+        None,
+        PipelineOptions::default(),
+    );
     let interrupted = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupted.clone();
@@ -208,7 +231,10 @@ pub fn run_servo(task: &Task, options: &ServoOptions) -> Result<crate::runtime::
         if interrupted.load(Ordering::SeqCst) {
             break RunStatus::Interrupted;
         }
-        if options.duration_s.is_some_and(|d| t0.elapsed().as_secs_f64() > d) {
+        if options
+            .duration_s
+            .is_some_and(|d| t0.elapsed().as_secs_f64() > d)
+        {
             break RunStatus::BudgetExhausted { steps: None };
         }
         let event = match pipeline.recv_timeout(frame_timeout) {
@@ -217,7 +243,10 @@ pub fn run_servo(task: &Task, options: &ServoOptions) -> Result<crate::runtime::
                 let _ = robot.stop();
                 break RunStatus::Stopped {
                     cause: StopCause::FeatureLost,
-                    reasons: vec![format!("camera stopped: no frame for {:.1} s", frame_timeout.as_secs_f64())],
+                    reasons: vec![format!(
+                        "camera stopped: no frame for {:.1} s",
+                        frame_timeout.as_secs_f64()
+                    )],
                 };
             }
         };
@@ -225,11 +254,17 @@ pub fn run_servo(task: &Task, options: &ServoOptions) -> Result<crate::runtime::
             PipelineEvent::Output(p) => p,
             PipelineEvent::Finished => {
                 let _ = robot.stop();
-                break RunStatus::Stopped { cause: StopCause::FeatureLost, reasons: vec!["camera stopped: the source ended".into()] };
+                break RunStatus::Stopped {
+                    cause: StopCause::FeatureLost,
+                    reasons: vec!["camera stopped: the source ended".into()],
+                };
             }
             PipelineEvent::Failed(why) => {
                 let _ = robot.stop();
-                break RunStatus::Stopped { cause: StopCause::FeatureLost, reasons: vec![format!("camera failed: {why}")] };
+                break RunStatus::Stopped {
+                    cause: StopCause::FeatureLost,
+                    reasons: vec![format!("camera failed: {why}")],
+                };
             }
         };
         let m = &p.metrics;
@@ -239,7 +274,9 @@ pub fn run_servo(task: &Task, options: &ServoOptions) -> Result<crate::runtime::
             Ok(q) => q,
             Err(e) => {
                 let _ = robot.stop();
-                break RunStatus::RobotError { message: e.to_string() };
+                break RunStatus::RobotError {
+                    message: e.to_string(),
+                };
             }
         };
         for i in 0..q.len() {
@@ -252,7 +289,10 @@ pub fn run_servo(task: &Task, options: &ServoOptions) -> Result<crate::runtime::
                 Ok(s) => (true, s.qdot_rad_s, s.mean_error_px),
                 Err(e) => {
                     let _ = robot.stop();
-                    break RunStatus::Stopped { cause: StopCause::LawFailed, reasons: vec![e.to_string()] };
+                    break RunStatus::Stopped {
+                        cause: StopCause::LawFailed,
+                        reasons: vec![e.to_string()],
+                    };
                 }
             },
             None => (false, DVector::zeros(q.len()), f64::NAN),
@@ -268,7 +308,9 @@ pub fn run_servo(task: &Task, options: &ServoOptions) -> Result<crate::runtime::
         let commanded_at = host_now_ns();
         if let Err(e) = sent {
             let _ = robot.stop();
-            break RunStatus::RobotError { message: e.to_string() };
+            break RunStatus::RobotError {
+                message: e.to_string(),
+            };
         }
         steps.push(ServoStep {
             t_s: m.stamp_ns.saturating_sub(stamp0) as f64 * 1e-9,
@@ -293,7 +335,11 @@ pub fn run_servo(task: &Task, options: &ServoOptions) -> Result<crate::runtime::
             {
                 break RunStatus::Stopped {
                     cause: StopCause::FeatureLost,
-                    reasons: vec![format!("target lost: tag {} unseen for {:.2} s", task.tag_id, since.elapsed().as_secs_f64())],
+                    reasons: vec![format!(
+                        "target lost: tag {} unseen for {:.2} s",
+                        task.tag_id,
+                        since.elapsed().as_secs_f64()
+                    )],
                 };
             }
         }
@@ -301,9 +347,18 @@ pub fn run_servo(task: &Task, options: &ServoOptions) -> Result<crate::runtime::
     let _ = robot.stop();
     let metrics = pipeline.stop();
     let converged = matches!(status, RunStatus::Ok);
-    let mut c2c: Vec<u64> = steps.iter().map(|s| (s.capture_to_command_ms * 1e6) as u64).collect();
-    let mut c2f: Vec<u64> = steps.iter().map(|s| (s.capture_to_feature_ms * 1e6) as u64).collect();
-    let mut f2c: Vec<u64> = steps.iter().map(|s| (s.feature_to_command_ms * 1e6) as u64).collect();
+    let mut c2c: Vec<u64> = steps
+        .iter()
+        .map(|s| (s.capture_to_command_ms * 1e6) as u64)
+        .collect();
+    let mut c2f: Vec<u64> = steps
+        .iter()
+        .map(|s| (s.capture_to_feature_ms * 1e6) as u64)
+        .collect();
+    let mut f2c: Vec<u64> = steps
+        .iter()
+        .map(|s| (s.feature_to_command_ms * 1e6) as u64)
+        .collect();
     c2c.sort_unstable();
     c2f.sort_unstable();
     f2c.sort_unstable();
@@ -350,14 +405,22 @@ fn write_run_folder(
     crate::runtime::run_folder::write_json(&dir.join("summary.json"), summary)?;
     let path = dir.join("steps.csv");
     let mut w = std::io::BufWriter::new(
-        std::fs::File::create(&path).with_context(|| format!("{}: cannot create", path.display()))?,
+        std::fs::File::create(&path)
+            .with_context(|| format!("{}: cannot create", path.display()))?,
     );
     writeln!(w, "t_s,frame_id,seen,mean_error_px,capture_to_feature_ms,feature_to_command_ms,capture_to_command_ms,max_qdot_rad_s")?;
     for s in steps {
         writeln!(
             w,
             "{:.6},{},{},{:.4},{:.3},{:.3},{:.3},{:.6}",
-            s.t_s, s.frame_id, s.seen as u8, s.mean_error_px, s.capture_to_feature_ms, s.feature_to_command_ms, s.capture_to_command_ms, s.max_qdot_rad_s
+            s.t_s,
+            s.frame_id,
+            s.seen as u8,
+            s.mean_error_px,
+            s.capture_to_feature_ms,
+            s.feature_to_command_ms,
+            s.capture_to_command_ms,
+            s.max_qdot_rad_s
         )?;
     }
     Ok(())

@@ -260,19 +260,34 @@ pub struct Task {
 fn hand_eye_yaml(path: &Path, key: &str) -> Result<Isometry3<f64>> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("hand-eye file {}: cannot read", path.display()))?;
-    let v: serde_yaml::Value = serde_yaml::from_str(&text)
-        .map_err(|e| anyhow::anyhow!("hand-eye file {}: not YAML: {}", path.display(), e.to_string().replace('\n', " ")))?;
-    let pose = v
-        .get(key)
-        .with_context(|| format!("hand-eye file {}: no `{key}` (the file of `vservo calib hand-eye`)", path.display()))?;
+    let v: serde_yaml::Value = serde_yaml::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "hand-eye file {}: not YAML: {}",
+            path.display(),
+            e.to_string().replace('\n', " ")
+        )
+    })?;
+    let pose = v.get(key).with_context(|| {
+        format!(
+            "hand-eye file {}: no `{key}` (the file of `vservo calib hand-eye`)",
+            path.display()
+        )
+    })?;
     let nums = |k: &str, n: usize| -> Result<Vec<f64>> {
         let a = pose
             .get(k)
             .and_then(|x| x.as_sequence())
             .with_context(|| format!("hand-eye file {}: `{key}.{k}` is missing", path.display()))?;
-        let v: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).filter(|x| x.is_finite()).collect();
+        let v: Vec<f64> = a
+            .iter()
+            .filter_map(|x| x.as_f64())
+            .filter(|x| x.is_finite())
+            .collect();
         if v.len() != n {
-            bail!("hand-eye file {}: `{key}.{k}` needs {n} finite numbers", path.display());
+            bail!(
+                "hand-eye file {}: `{key}.{k}` needs {n} finite numbers",
+                path.display()
+            );
         }
         Ok(v)
     };
@@ -308,22 +323,34 @@ impl Task {
     pub fn load(path: &Path) -> Result<Self> {
         let name = format!("task file {}", path.display());
         let text = std::fs::read_to_string(path).with_context(|| format!("{name}: cannot read"))?;
-        let f: TaskFile =
-            toml::from_str(&text).map_err(|e| crate::runtime::pose_row::toml_error(&name, &text, &e))?;
+        let f: TaskFile = toml::from_str(&text)
+            .map_err(|e| crate::runtime::pose_row::toml_error(&name, &text, &e))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         Self::from_file(f, dir, path).with_context(|| name.clone())
     }
 
     fn from_file(f: TaskFile, dir: &Path, path: &Path) -> Result<Self> {
-        let chain = load_urdf_chain(&dir.join(&f.robot.urdf), &f.robot.base_link, &f.robot.tip_link)
-            .map_err(|e| anyhow::anyhow!("[robot] {e}"))?;
+        let chain = load_urdf_chain(
+            &dir.join(&f.robot.urdf),
+            &f.robot.base_link,
+            &f.robot.tip_link,
+        )
+        .map_err(|e| anyhow::anyhow!("[robot] {e}"))?;
         let url = parse_url(&f.robot.url)?;
-        let camera = CameraInfo::load(dir.join(&f.camera.info)).map_err(|e| anyhow::anyhow!("[camera] {e}"))?;
+        let camera = CameraInfo::load(dir.join(&f.camera.info))
+            .map_err(|e| anyhow::anyhow!("[camera] {e}"))?;
         let pose = |p: &PoseOrFile, key: &str| -> Result<Isometry3<f64>> {
             match p {
                 PoseOrFile::Inline(r) if r.iter().all(|v| v.is_finite()) => Ok(pose_from_row(r)),
                 PoseOrFile::Inline(r) => bail!("[camera] {key} = {r:?} is not finite"),
-                PoseOrFile::File(file) => hand_eye_yaml(&dir.join(file), if key == "tip_from_cam" { "gripper_from_cam" } else { key }),
+                PoseOrFile::File(file) => hand_eye_yaml(
+                    &dir.join(file),
+                    if key == "tip_from_cam" {
+                        "gripper_from_cam"
+                    } else {
+                        key
+                    },
+                ),
             }
         };
         let tip_from_cam = match (f.camera.mount, &f.camera.tip_from_cam, &f.camera.base_from_cam) {
@@ -353,11 +380,18 @@ impl Task {
         };
         let l = &f.law;
         if l.kind != "ibvs" {
-            bail!("[law] kind = \"{}\": this version has kind = \"ibvs\"", l.kind);
+            bail!(
+                "[law] kind = \"{}\": this version has kind = \"ibvs\"",
+                l.kind
+            );
         }
         let gain = match (l.gain, l.gain_zero, l.gain_inf, l.gain_slope) {
             (Some(g), None, None, None) => Gain::Constant(g),
-            (None, Some(z), Some(i), Some(s)) => Gain::Adaptive { zero: z, inf: i, slope: s },
+            (None, Some(z), Some(i), Some(s)) => Gain::Adaptive {
+                zero: z,
+                inf: i,
+                slope: s,
+            },
             (None, None, None, None) => Gain::Constant(0.8),
             _ => bail!("[law] give either gain or all of gain_zero, gain_inf, gain_slope"),
         };
@@ -374,12 +408,17 @@ impl Task {
             bail!("[law] converge_px must be > 0 and converge_frames >= 1");
         }
         if !(l.max_joint_speed_fraction > 0.0 && l.max_joint_speed_fraction <= 1.0) {
-            bail!("[law] max_joint_speed_fraction = {} is not in (0, 1]", l.max_joint_speed_fraction);
+            bail!(
+                "[law] max_joint_speed_fraction = {} is not in (0, 1]",
+                l.max_joint_speed_fraction
+            );
         }
         if !(l.lost_timeout_s.is_finite() && l.lost_timeout_s > 0.0) {
             bail!("[law] lost_timeout_s = {} must be > 0", l.lost_timeout_s);
         }
-        f.safety.validate().map_err(|e| anyhow::anyhow!("[safety] {e}"))?;
+        f.safety
+            .validate()
+            .map_err(|e| anyhow::anyhow!("[safety] {e}"))?;
         Ok(Task {
             path: path.to_path_buf(),
             chain,

@@ -53,7 +53,13 @@ pub fn isolated(name: &str) -> bool {
             "ip link set lo up && exec \"$0\" \"$@\"",
         ])
         .arg(&exe)
-        .args(["--exact", name, "--nocapture", "--test-threads=1", "--include-ignored"])
+        .args([
+            "--exact",
+            name,
+            "--nocapture",
+            "--test-threads=1",
+            "--include-ignored",
+        ])
         .env(NETNS_ENV, "1")
         .status()
         .expect("run the test in its network namespace");

@@ -20,8 +20,8 @@
 use std::ffi::c_void;
 use std::net::UdpSocket;
 
-use aravis::{FakeCamera, GvFakeCamera};
 use aravis::glib::translate::ToGlibPtr;
+use aravis::{FakeCamera, GvFakeCamera};
 
 use crate::error::{DatasetsError, Result};
 
@@ -102,7 +102,10 @@ fn format_of(code: u32) -> Option<(&'static str, usize)> {
 }
 
 fn code_of(name: &str) -> Option<u32> {
-    FORMATS.iter().find(|(_, n, _)| *n == name).map(|(c, _, _)| *c)
+    FORMATS
+        .iter()
+        .find(|(_, n, _)| *n == name)
+        .map(|(c, _, _)| *c)
 }
 
 /// The pixel formats a [`GigeDevice`] offers, for error messages.
@@ -167,10 +170,9 @@ unsafe extern "C" fn fill_trampoline(
         frame_period_us: reg(REG_FRAME_PERIOD_US),
         data: bytes,
     };
-    let stamp = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        filler.inner.fill(request)
-    }))
-    .unwrap_or(None);
+    let stamp =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| filler.inner.fill(request)))
+            .unwrap_or(None);
     if let Some(t) = stamp {
         aravis_sys::arv_buffer_set_timestamp(buffer, t);
         aravis_sys::arv_buffer_set_system_timestamp(buffer, t);
@@ -202,8 +204,7 @@ impl GigeDevice {
     /// 16384, an unknown pixel format or a frame rate outside (0, 1000] Hz.
     pub fn start(config: &GigeDeviceConfig, filler: Box<dyn FrameFiller>) -> Result<Self> {
         let serial = &config.serial;
-        if serial.is_empty() || serial.len() > 15 || !serial.chars().all(|c| c.is_ascii_graphic())
-        {
+        if serial.is_empty() || serial.len() > 15 || !serial.chars().all(|c| c.is_ascii_graphic()) {
             return Err(device_err(
                 serial,
                 "serial must be 1-15 printable ASCII characters",
@@ -212,7 +213,10 @@ impl GigeDevice {
         if !(1..=16384).contains(&config.width) || !(1..=16384).contains(&config.height) {
             return Err(device_err(
                 serial,
-                format!("size {}x{} is not in 1..=16384", config.width, config.height),
+                format!(
+                    "size {}x{} is not in 1..=16384",
+                    config.width, config.height
+                ),
             ));
         }
         let Some(code) = code_of(&config.pixel_format) else {

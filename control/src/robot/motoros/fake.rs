@@ -204,7 +204,9 @@ impl FakeMotoros {
             if p == u16::MAX || p == 0 {
                 return Err(ControlError::InvalidInput {
                     what: "fake MotoROS port".into(),
-                    problem: format!("{p}: the motion port must be in 1..65534 (state on the next)"),
+                    problem: format!(
+                        "{p}: the motion port must be in 1..65534 (state on the next)"
+                    ),
                 });
             }
             let m = TcpListener::bind(("127.0.0.1", p)).map_err(|e| busy(p, e))?;
