@@ -10,8 +10,8 @@
 //! `converged` (mean corner error under the threshold for N frames), `target lost` (unseen for
 //! the timeout: the robot is commanded zero at the first frame without the tag), `camera failed`
 //! / `camera stopped` (no frame for the timeout), `robot error` (the driver failed: controller
-//! silent, link lost), `interrupted` (Ctrl-C) or `time out` (`--duration-s`). Every end commands
-//! zero first.
+//! silent, link lost), `interrupted` (Ctrl-C) or `step budget exhausted` (`--duration-s`). Every
+//! end commands zero first.
 
 pub mod law;
 pub mod task;
@@ -86,9 +86,7 @@ pub struct ServoDetails {
     pub latency_capture_to_feature_ms_p99: f64,
     /// Features -> command latency, ms.
     pub latency_feature_to_command_ms_p99: f64,
-    /// The tag pose the model estimates at the end (`[x, y, z, rx, ry, rz]`).
-    pub final_cam_from_target_estimate: Option<[f64; 6]>,
-    /// The driver's one-line account.
+    /// The driver and its address.
     pub link: String,
     /// Why the position errors are null.
     pub note: String,
@@ -142,7 +140,7 @@ fn detector_process(task: &Task) -> Result<vservo_datasets::live::ProcessFn<TagM
 }
 
 /// The robot, through its driver.
-fn connect(task: &Task) -> Result<(Box<dyn Robot>, Box<dyn Fn() -> String>)> {
+fn connect(task: &Task) -> Result<(Box<dyn Robot>, String)> {
     match &task.url {
         task::RobotUrl::Rsi(addr) => {
             let config = RsiConfig {
@@ -156,7 +154,7 @@ fn connect(task: &Task) -> Result<(Box<dyn Robot>, Box<dyn Fn() -> String>)> {
                 .wait_running(10.0)
                 .with_context(|| format!("rsi://{addr}: no RSI telegrams from the controller"))?;
             let name = format!("RSI {addr}");
-            Ok((Box::new(driver), Box::new(move || name.clone())))
+            Ok((Box::new(driver), name))
         }
         task::RobotUrl::Motoros(host, port) => {
             let config = MotorosConfig {
@@ -175,7 +173,7 @@ fn connect(task: &Task) -> Result<(Box<dyn Robot>, Box<dyn Fn() -> String>)> {
                 .next()
                 .context("MotoROS: no group")?;
             let name = format!("MotoROS {host}:{port} group 0");
-            Ok((Box::new(arm), Box::new(move || name.clone())))
+            Ok((Box::new(arm), name))
         }
     }
 }
@@ -384,8 +382,7 @@ pub fn run_servo(
             latency_capture_to_feature_ms_p50: pct(&c2f, 0.5),
             latency_capture_to_feature_ms_p99: pct(&c2f, 0.99),
             latency_feature_to_command_ms_p99: pct(&f2c, 0.99),
-            final_cam_from_target_estimate: None,
-            link: link(),
+            link,
             note: "a live controller does not know its pose errors: they are null; the virtual cell's truth file has them".into(),
         },
         batch: None,
