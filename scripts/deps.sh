@@ -13,13 +13,19 @@
 # OpenCV 4.6, AprilTag, Aravis + libusb (datasets feature `aravis`, on by default), GStreamer
 # (OpenCV's videoio). Tests: ViSP's images, DejaVu (plot text), aravis-tools
 # (arv-fake-gv-camera-0.8), iproute2 and util-linux (the live tests' network and lock helpers),
-# python3-gi and gir1.2-aravis-0.8 (Aravis' Python binding: an independent client of the virtual cell).
+# python3-gi and gir1.2-aravis-0.8 (Aravis' Python binding: an independent client of the virtual cell),
+# Node.js and npm (the Foxglove WebSocket client of tests/live.rs; only when `node`/`npm` are not
+# already on PATH, e.g. from nodesource).
 VSERVO_DEBIAN_PACKAGES=(
   build-essential pkg-config clang libclang-dev libopencv-dev
   libapriltag-dev visp-images-data fonts-dejavu-core
   aravis-tools libaravis-dev libusb-1.0-0-dev gstreamer1.0-plugins-base iproute2 util-linux
   python3-gi gir1.2-aravis-0.8
 )
+VSERVO_NODE_PACKAGES=(nodejs npm)
+# npm packages of the live-view test client (tests/live/package.json, locked by
+# tests/live/package-lock.json): `npm ci` there when tests/live/node_modules is missing.
+VSERVO_NPM_DIR="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/tests/live"
 # Python packages (PyPI name -> module the tests import): the MCAP clients for tests/mcap_python.rs,
 # ur_rtde (Universal Robots' reference RTDE client, manylinux wheels) for tests/ur.rs.
 VSERVO_PIP_PACKAGES=(mcap mcap-ros2-support ur-rtde==1.6.5)
@@ -43,6 +49,9 @@ vservo_deps() {
   for pkg in "${VSERVO_DEBIAN_PACKAGES[@]}"; do
     [[ "$installed" == *" $pkg "* ]] || missing+=("$pkg")
   done
+  if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then
+    missing+=("${VSERVO_NODE_PACKAGES[@]}")
+  fi
   # Python modules that do not import (pip is only looked for when one is missing).
   local i missing_pip=()
   if command -v python3 >/dev/null 2>&1; then
@@ -80,6 +89,12 @@ vservo_deps() {
     python3 -m pip install --quiet "${user[@]}" "${missing_pip[@]}" \
       || python3 -m pip install --quiet "${user[@]}" --break-system-packages "${missing_pip[@]}" \
       || return 1
+  fi
+
+  # The live-view test client's npm packages (exact versions from package-lock.json).
+  if [ ! -d "$VSERVO_NPM_DIR/node_modules" ]; then
+    echo "deps.sh: installing the npm packages of tests/live (npm ci)"
+    (cd "$VSERVO_NPM_DIR" && npm ci --no-audit --no-fund --ignore-scripts) || return 1
   fi
 
   # The Rust toolchain.

@@ -113,6 +113,7 @@ fn discover_capture_record_and_track_live() {
         &TrackLiveOutputs {
             csv: Some(csv.clone()),
             record: Some(record.clone()),
+            ..Default::default()
         },
         None,
     )

@@ -44,6 +44,7 @@ fn an_image_sequence_is_tracked_live() {
         &TrackLiveOutputs {
             csv: Some(csv.clone()),
             record: None,
+            ..Default::default()
         },
         None,
     )

@@ -93,6 +93,7 @@ fn python_mcap_reads_a_vservo_run_recording() {
     let opts = RecordOptions {
         path: path.clone(),
         frames: FrameCompression::Raw,
+        ..Default::default()
     };
     let mut r = RunRecorder::create(&opts, &scenario, 2, &lp, &taught).unwrap();
     let steps = 4;

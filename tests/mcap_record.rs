@@ -33,6 +33,7 @@ fn record_steps(
     let opts = RecordOptions {
         path: path.to_path_buf(),
         frames: frames_kind,
+        ..Default::default()
     };
     let mut r = RunRecorder::create(&opts, &scenario, 3, &lp, &taught).unwrap();
     let (mut frames, mut recs) = (Vec::new(), Vec::new());
@@ -139,6 +140,7 @@ fn replay_of_a_recorded_closed_loop_reproduces_the_commands_exactly() {
     let opts = RecordOptions {
         path: path.clone(),
         frames: FrameCompression::Raw,
+        ..Default::default()
     };
     let (outcome, _) = run_trial_recorded(&scenario, 1, None, Some(&opts)).unwrap();
     assert!(outcome.summary.converged, "{}", outcome.summary.status);

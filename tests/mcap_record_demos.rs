@@ -111,6 +111,7 @@ fn plug_socket_records_both_steps_and_both_cameras() {
     let opts = RecordOptions {
         path: path.clone(),
         frames: FrameCompression::Raw,
+        ..Default::default()
     };
     let out = run_full_task_recorded(&sc, seed, None, Some(&opts)).unwrap();
     assert!(out.step1.summary.converged, "{}", out.step1.summary.status);
@@ -329,6 +330,7 @@ fn run_against_the_fake_rsi_controllers_is_recorded() {
         record: Some(RecordOptions {
             path: path.clone(),
             frames: FrameCompression::Png,
+            ..Default::default()
         }),
         ..RunOptions::default()
     };

@@ -75,3 +75,50 @@ pub fn frame_compression(f: FramesArg) -> vservo_datasets::mcap::FrameCompressio
         FramesArg::Jpeg => vservo_datasets::mcap::FrameCompression::Jpeg,
     }
 }
+
+/// The live view's flags (`demo`, `run`, `servo`, `track`, `replay`).
+#[derive(Args, Clone, Default)]
+pub struct LiveArgs {
+    /// Serve a live view over the Foxglove WebSocket protocol (foxglove.sdk.v1) at HOST:PORT
+    /// (default 127.0.0.1:8765; port 0 takes a free port). The address goes to stderr as
+    /// `live: ws://HOST:PORT ...`; open it in Foxglove.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1,
+          default_missing_value = crate::runtime::live::DEFAULT_ADDR)]
+    pub live: Option<String>,
+    /// Live frames as JPEG of this quality (1-100) instead of raw pixels.
+    #[arg(long, value_name = "QUALITY", requires = "live",
+          value_parser = clap::value_parser!(u8).range(1..=100))]
+    pub live_jpeg: Option<u8>,
+    /// Before the first step, wait until N clients have subscribed to every channel (at the
+    /// end, up to 10 s until they have disconnected).
+    #[arg(long, value_name = "N", requires = "live", default_value_t = 0)]
+    pub live_wait: usize,
+    /// Steps the loop may queue for the live view before it drops them (counted).
+    #[arg(long, value_name = "STEPS", requires = "live", default_value_t = 4)]
+    pub live_queue: usize,
+}
+
+impl LiveArgs {
+    /// Start the live view when `--live` is given, and say where on stderr.
+    pub fn start(&self) -> Result<Option<crate::runtime::live::LiveLink>> {
+        let Some(addr) = &self.live else {
+            return Ok(None);
+        };
+        let link = crate::runtime::live::LiveLink::start(&crate::runtime::live::LiveOptions {
+            addr: addr.clone(),
+            jpeg_quality: self.live_jpeg,
+            wait_clients: self.live_wait,
+            queue_steps: self.live_queue,
+        })?;
+        eprintln!("{}", link.banner());
+        Ok(Some(link))
+    }
+}
+
+/// End a live view (if any) and print its `live:` line on stderr.
+pub fn finish_live(live: Option<crate::runtime::live::LiveLink>) -> Result<()> {
+    if let Some(l) = live {
+        eprintln!("{}", l.finish()?);
+    }
+    Ok(())
+}

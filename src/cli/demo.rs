@@ -1,6 +1,7 @@
 //! `vservo demo`: the closed-loop demos on rendered frames.
 
-use super::common::{frame_compression, FramesArg};
+use super::common::{finish_live, frame_compression, FramesArg, LiveArgs};
+use crate::runtime::live::LiveLink;
 use crate::runtime::recorder::RecordOptions;
 use crate::runtime::run_folder;
 use crate::runtime::summary::RunSummary;
@@ -74,39 +75,51 @@ pub struct DemoArgs {
     /// How recorded frames are stored: raw (bit-exact), png (lossless) or jpeg (lossy).
     #[arg(long, value_enum, default_value_t = FramesArg::Raw)]
     pub frames: FramesArg,
+    #[command(flatten)]
+    pub live: LiveArgs,
 }
 
 /// The recording of a demo: `--record FILE` (default `run.mcap` in the run folder) unless
-/// `--no-record`, frames as `--frames`.
+/// `--no-record`, frames as `--frames`; streamed to `live` too (only there with `--no-record`).
 pub fn demo_record_options(
     a: &DemoArgs,
     out: &std::path::Path,
+    live: Option<&LiveLink>,
 ) -> Option<crate::runtime::recorder::RecordOptions> {
-    (!a.no_record).then(|| crate::runtime::recorder::RecordOptions {
+    (!a.no_record || live.is_some()).then(|| crate::runtime::recorder::RecordOptions {
         path: a.record.clone().unwrap_or_else(|| out.join("run.mcap")),
         frames: frame_compression(a.frames),
+        live: live.cloned(),
+        live_only: a.no_record,
     })
 }
 
 /// Run `vservo demo`.
 pub fn run(a: DemoArgs) -> Result<()> {
+    let live = if a.print_scenario {
+        None
+    } else {
+        a.live.start()?
+    };
+    let l = live.as_ref();
     match a.demo {
-        DemoName::PegInHole => peg_in_hole(a),
-        DemoName::PlugSocket | DemoName::CupLid => full_task(a),
-        DemoName::PreAlign => pre_align(a),
-    }
+        DemoName::PegInHole => peg_in_hole(a, l),
+        DemoName::PlugSocket | DemoName::CupLid => full_task(a, l),
+        DemoName::PreAlign => pre_align(a, l),
+    }?;
+    finish_live(live)
 }
 
 /// Ends a demo: where the recording went, the one-line result, the run folder.
 fn report<D>(s: &RunSummary<D>, record: Option<&RecordOptions>, out: &Path) {
-    if let Some(r) = record {
+    if let Some(r) = record.filter(|r| !r.live_only) {
         println!("recording: {}", r.path.display());
     }
     println!("{s}");
     println!("run folder: {}", out.display());
 }
 
-fn peg_in_hole(a: DemoArgs) -> Result<()> {
+fn peg_in_hole(a: DemoArgs, live: Option<&LiveLink>) -> Result<()> {
     let scenario = match &a.scenario {
         Some(p) => PegInHoleScenario::load(Path::new(p))?,
         None => PegInHoleScenario::default(),
@@ -122,7 +135,7 @@ fn peg_in_hole(a: DemoArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| run_folder::default_run_dir("peg-in-hole"));
-    let record = demo_record_options(&a, &out);
+    let record = demo_record_options(&a, &out, live);
     let s = demo_peg_in_hole_recorded(&scenario, &out, a.seed, a.trials, record.as_ref())?;
     let (ad, ib) = (&s.details.adaptive, &s.details.ibvs);
     println!(
@@ -135,7 +148,7 @@ fn peg_in_hole(a: DemoArgs) -> Result<()> {
     Ok(())
 }
 
-fn full_task(a: DemoArgs) -> Result<()> {
+fn full_task(a: DemoArgs, live: Option<&LiveLink>) -> Result<()> {
     let demo_name = if matches!(a.demo, DemoName::CupLid) {
         "cup-lid"
     } else {
@@ -181,7 +194,7 @@ fn full_task(a: DemoArgs) -> Result<()> {
     let bar =
         indicatif::ProgressBar::new((scenario.step1.control.max_steps + scenario.max_steps) as u64)
             .with_prefix(demo_name);
-    let record = demo_record_options(&a, &out);
+    let record = demo_record_options(&a, &out, live);
     let outcome = run_full_task_recorded(&scenario, a.seed, Some(&bar), record.as_ref())?;
     bar.finish_and_clear();
     let s = write_full_task_folder(&out, &scenario, a.seed, &outcome)?;
@@ -190,7 +203,7 @@ fn full_task(a: DemoArgs) -> Result<()> {
     Ok(())
 }
 
-fn pre_align(a: DemoArgs) -> Result<()> {
+fn pre_align(a: DemoArgs, live: Option<&LiveLink>) -> Result<()> {
     let mut scenario = match &a.scenario {
         Some(p) => PreAlignScenario::by_name_or_file(p)?,
         None => PreAlignScenario::builtin(),
@@ -213,7 +226,7 @@ fn pre_align(a: DemoArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| run_folder::default_run_dir("pre-align"));
-    let record = demo_record_options(&a, &out);
+    let record = demo_record_options(&a, &out, live);
     let s = demo_pre_align_recorded(&scenario, &out, a.seed, a.trials, record.as_ref())?;
     if let Some(u) = &s.details.unplanned {
         println!(

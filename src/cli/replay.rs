@@ -8,11 +8,15 @@ use std::path::PathBuf;
 pub struct ReplayArgs {
     /// A run recording (run.mcap of `vservo demo pre-align`).
     pub file: PathBuf,
+    #[command(flatten)]
+    pub live: super::common::LiveArgs,
 }
 
 /// Run `vservo replay`.
 pub fn run(a: ReplayArgs) -> Result<()> {
-    let r = crate::tasks::pre_align::replay::replay(&a.file, true)?;
+    let live = a.live.start()?;
+    let r = crate::tasks::pre_align::replay::replay_live(&a.file, true, live.as_ref())?;
+    super::common::finish_live(live)?;
     if !r.setup_frames_identical {
         println!(
             "note: the frames rendered at set-up differ from the recorded ones (lossy frames?)"

@@ -1,6 +1,6 @@
 //! `vservo run` and `vservo rsi-timing`: a scenario's loop against a real or fake robot controller.
 
-use super::common::{frame_compression, FramesArg};
+use super::common::{finish_live, frame_compression, FramesArg, LiveArgs};
 use anyhow::Result;
 use clap::Args;
 use std::path::PathBuf;
@@ -35,6 +35,8 @@ pub struct RunArgs {
     /// How recorded frames are stored: raw (bit-exact), png (lossless) or jpeg (lossy).
     #[arg(long, value_enum, default_value_t = FramesArg::Raw)]
     pub frames: FramesArg,
+    #[command(flatten)]
+    pub live: LiveArgs,
 }
 
 #[derive(Args)]
@@ -46,6 +48,7 @@ pub struct RsiTimingArgs {
 
 /// Run `vservo run`.
 pub fn run(a: RunArgs) -> Result<()> {
+    let live = a.live.start()?;
     crate::tasks::pre_align::drivers::cli_run(
         &a.scenario,
         &a.robot,
@@ -54,11 +57,14 @@ pub fn run(a: RunArgs) -> Result<()> {
         a.safety.as_deref(),
         !a.no_settle,
         // An empty path: run.mcap in the run folder (chosen by cli_run).
-        (!a.no_record).then(|| crate::runtime::recorder::RecordOptions {
+        (!a.no_record || live.is_some()).then(|| crate::runtime::recorder::RecordOptions {
             path: a.record.clone().unwrap_or_default(),
             frames: frame_compression(a.frames),
+            live: live.clone(),
+            live_only: a.no_record,
         }),
-    )
+    )?;
+    finish_live(live)
 }
 
 /// Run `vservo rsi-timing`.

@@ -26,6 +26,8 @@ pub struct ServoArgs {
     /// Do not record.
     #[arg(long, conflicts_with = "record")]
     pub no_record: bool,
+    #[command(flatten)]
+    pub live: super::common::LiveArgs,
 }
 
 /// Run `vservo servo`.
@@ -35,7 +37,11 @@ pub fn run(a: ServoArgs) -> Result<()> {
             bail!("--duration-s {d}: must be a positive number of seconds");
         }
     }
+    if a.no_record && a.live.live.is_some() {
+        bail!("--live streams what run.mcap records: it cannot be combined with --no-record");
+    }
     let task = Task::load(&a.task)?;
+    let live = a.live.start()?;
     let summary = run_servo(
         &task,
         &ServoOptions {
@@ -43,8 +49,10 @@ pub fn run(a: ServoArgs) -> Result<()> {
             duration_s: a.duration_s,
             record: a.record.clone(),
             no_record: a.no_record,
+            live: live.clone(),
         },
     )?;
+    super::common::finish_live(live)?;
     println!("{summary}");
     if let Some(o) = &a.out {
         println!("run folder: {}", o.display());

@@ -1,6 +1,6 @@
 //! `vservo track`: a configured tracker over a recording's image topic or a live camera.
 
-use super::common::LiveCameraArgs;
+use super::common::{finish_live, LiveArgs, LiveCameraArgs};
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
@@ -36,6 +36,8 @@ pub struct TrackArgs {
     /// Also write the frames and foxglove.ImageAnnotations of the tracked features here.
     #[arg(long)]
     pub annotate: Option<PathBuf>,
+    #[command(flatten)]
+    pub live_view: LiveArgs,
 }
 
 /// Run `vservo track`.
@@ -56,9 +58,11 @@ fn live(a: TrackArgs) -> Result<()> {
     let interrupt = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let flag = std::sync::Arc::clone(&interrupt);
     let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst));
+    let live = a.live_view.start()?;
     let outputs = crate::tools::track_live::TrackLiveOutputs {
         csv: a.out.clone(),
         record: a.record.clone(),
+        live: live.clone(),
     };
     let report = crate::tools::track_live::track_live(
         a.camera.as_deref().unwrap_or_default(),
@@ -69,6 +73,7 @@ fn live(a: TrackArgs) -> Result<()> {
         Some(interrupt),
     )
     .context("track --camera")?;
+    finish_live(live)?;
     println!("{}", report.lines());
     crate::tools::track_live::report_result(&report)
 }
@@ -78,15 +83,18 @@ fn recording(a: TrackArgs) -> Result<()> {
     let (Some(mcap), Some(out)) = (a.mcap.as_ref(), a.out.as_ref()) else {
         anyhow::bail!("track needs --mcap and --out (or --camera)");
     };
-    let stats = crate::tools::track_mcap::track_mcap(
+    let live = a.live_view.start()?;
+    let stats = crate::tools::track_mcap::track_mcap_live(
         mcap,
         a.topic.as_deref(),
         &config,
         out,
         a.annotate.as_deref(),
         true,
+        live.as_ref(),
     )
     .context("track")?;
+    finish_live(live)?;
     println!(
         "{} frames, {} lost -> {}",
         stats.frames,

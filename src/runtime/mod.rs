@@ -3,6 +3,7 @@
 //! task module (a test checks the `use` lines).
 
 pub mod episode;
+pub mod live;
 pub mod plots;
 pub mod pose_row;
 pub mod recorder;

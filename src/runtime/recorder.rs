@@ -17,6 +17,10 @@
 //! | `/vservo/task_error` | JSON `vservo.TaskError` | e = s − reference per arm, its norm and max |
 //! | `/vservo/<side>/joint_states` | `sensor_msgs/msg/JointState` | joint positions at the frame |
 //! | `/vservo/<side>/joint_commands` | `sensor_msgs/msg/JointState` | the joint velocities commanded after the frame |
+//!
+//! With [`RecordOptions::live`] every message also goes to the live view
+//! ([`crate::runtime::live`]), on the same topics; [`RecordOptions::live_only`] streams without
+//! writing the file.
 
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
@@ -26,6 +30,8 @@ use vservo_datasets::mcap::foxglove::{Color, ImageAnnotations, TextAnnotation};
 use vservo_datasets::mcap::ros2::{CameraInfo, Header, JointState};
 use vservo_datasets::mcap::{FrameCompression, McapWriter, SchemaSpec};
 use vservo_vision::Frame;
+
+use crate::runtime::live::LiveLink;
 
 /// Name of the metadata record that describes the run.
 pub const RUN_METADATA: &str = "vservo.run";
@@ -60,12 +66,16 @@ pub fn joint_names(side: &str, dof: usize) -> Vec<String> {
 }
 
 /// Where and how to record.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct RecordOptions {
     /// Output file.
     pub path: PathBuf,
     /// Frame compression (raw frames are bit-exact; PNG too; JPEG is lossy).
     pub frames: FrameCompression,
+    /// Also stream every message to this live view.
+    pub live: Option<LiveLink>,
+    /// Stream to `live` only: no file is written (`path` is not used).
+    pub live_only: bool,
 }
 
 pub fn json_schema(title: &str) -> serde_json::Value {
@@ -157,11 +167,15 @@ pub struct StepPayload<'a> {
 /// per step frames, annotations, features, task errors, joint states and commands
 /// ([`StepPayload`]). Every demo's recorder is built on it.
 pub struct Recorder {
-    w: McapWriter,
+    /// `None`: live only.
+    w: Option<McapWriter>,
+    live: Option<LiveLink>,
     compression: FrameCompression,
     cameras: Vec<RecordedCamera>,
     features_schema: SchemaSpec,
     error_schema: SchemaSpec,
+    annotations_schema: SchemaSpec,
+    joint_state_schema: SchemaSpec,
 }
 
 /// The `sensor_msgs/CameraInfo` of a camera model (plumb-bob distortion).
@@ -190,11 +204,10 @@ impl Recorder {
     /// frame compression, version) and the scenario as the attachment `scenario.json`.
     /// `camera_ids` fixes the camera indices of [`StepPayload`].
     pub fn create(opts: &RecordOptions, info: &RunInfo, camera_ids: &[&str]) -> Result<Self> {
-        if let Some(dir) = opts.path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("{}: cannot create", dir.display()))?;
-        }
-        let mut w = McapWriter::create(&opts.path)?;
+        anyhow::ensure!(
+            !opts.live_only || opts.live.is_some(),
+            "recording: live only, but no live view"
+        );
         let cameras: Vec<RecordedCamera> = camera_ids
             .iter()
             .map(|id| RecordedCamera {
@@ -224,19 +237,32 @@ impl Recorder {
             format!("{:?}", opts.frames).to_lowercase(),
         );
         meta.insert("vservo_version".into(), env!("CARGO_PKG_VERSION").into());
-        w.metadata(RUN_METADATA, meta)?;
-        w.attach(
-            "scenario.json",
-            "application/json",
-            info.scenario_json.as_bytes(),
-            0,
-        )?;
+        let w = if opts.live_only {
+            None
+        } else {
+            if let Some(dir) = opts.path.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("{}: cannot create", dir.display()))?;
+            }
+            let mut w = McapWriter::create(&opts.path)?;
+            w.metadata(RUN_METADATA, meta)?;
+            w.attach(
+                "scenario.json",
+                "application/json",
+                info.scenario_json.as_bytes(),
+                0,
+            )?;
+            Some(w)
+        };
         Ok(Self {
             w,
+            live: opts.live.clone(),
             compression: opts.frames,
             cameras,
             features_schema: SchemaSpec::json("vservo.Features", &json_schema("vservo.Features")),
             error_schema: SchemaSpec::json("vservo.TaskError", &json_schema("vservo.TaskError")),
+            annotations_schema: annotations_schema()?,
+            joint_state_schema: joint_state_schema()?,
         })
     }
 
@@ -255,23 +281,38 @@ impl Recorder {
     /// Write the calibration of camera `cam` at `t_ns`.
     pub fn camera_info(&mut self, cam: usize, camera: &Camera, t_ns: u64) -> Result<()> {
         let c = self.camera(cam)?.clone();
-        self.w
-            .write_camera_info(&c.info_topic, &camera_info(camera, &c.id, t_ns), t_ns)?;
+        let info = camera_info(camera, &c.id, t_ns);
+        if let Some(w) = self.w.as_mut() {
+            w.write_camera_info(&c.info_topic, &info, t_ns)?;
+        }
+        if let Some(l) = &self.live {
+            l.camera_info(&c.info_topic, &info, t_ns)?;
+        }
         Ok(())
     }
 
-    /// Record one step.
+    /// Record one step (on the live view: one step, see [`LiveLink::end_step`]).
     pub fn record(&mut self, p: &StepPayload<'_>) -> Result<()> {
         let t = p.t_ns;
         for (cam, frame) in &p.frames {
             let topic = self.camera(*cam)?.image_topic.clone();
-            let mut f = (*frame).clone();
-            f.stamp_ns = t;
-            self.w.write_frame(&topic, &f, self.compression)?;
+            if let Some(w) = self.w.as_mut() {
+                let mut f = (*frame).clone();
+                f.stamp_ns = t;
+                w.write_frame(&topic, &f, self.compression)?;
+            }
+            if let Some(l) = &self.live {
+                l.frame(&topic, frame, t, false)?;
+            }
         }
         for (cam, ann) in &p.annotations {
             let topic = self.camera(*cam)?.annotations_topic.clone();
-            self.w.write_annotations(&topic, ann, t)?;
+            if let Some(w) = self.w.as_mut() {
+                w.write_annotations(&topic, ann, t)?;
+            }
+            if let Some(l) = &self.live {
+                l.message(&topic, &self.annotations_schema, t, || ann.encode())?;
+            }
         }
         for j in &p.joints {
             let names = joint_names(j.side, j.q_rad.len().max(j.qdot_rad_s.len()));
@@ -279,43 +320,77 @@ impl Recorder {
                 stamp_ns: t,
                 frame_id: String::new(),
             };
-            self.w.write_joint_state(
-                &joint_state_topic(j.side),
-                &JointState {
-                    header: header.clone(),
-                    name: names.clone(),
-                    position: j.q_rad.to_vec(),
-                    ..Default::default()
-                },
-                t,
-            )?;
-            self.w.write_joint_state(
-                &command_topic(j.side),
-                &JointState {
-                    header,
-                    name: names,
-                    velocity: j.qdot_rad_s.to_vec(),
-                    ..Default::default()
-                },
-                t,
-            )?;
+            let state = JointState {
+                header: header.clone(),
+                name: names.clone(),
+                position: j.q_rad.to_vec(),
+                ..Default::default()
+            };
+            let command = JointState {
+                header,
+                name: names,
+                velocity: j.qdot_rad_s.to_vec(),
+                ..Default::default()
+            };
+            for (topic, js) in [
+                (joint_state_topic(j.side), state),
+                (command_topic(j.side), command),
+            ] {
+                if let Some(w) = self.w.as_mut() {
+                    w.write_joint_state(&topic, &js, t)?;
+                }
+                if let Some(l) = &self.live {
+                    l.message(&topic, &self.joint_state_schema, t, || js.encode())?;
+                }
+            }
         }
-        self.w
-            .write_json(FEATURES_TOPIC, &self.features_schema, &p.features, t)?;
-        self.w
-            .write_json(TASK_ERROR_TOPIC, &self.error_schema, &p.task_error, t)?;
+        for (topic, schema, value) in [
+            (FEATURES_TOPIC, &self.features_schema, &p.features),
+            (TASK_ERROR_TOPIC, &self.error_schema, &p.task_error),
+        ] {
+            if let Some(w) = self.w.as_mut() {
+                w.write_json(topic, schema, value, t)?;
+            }
+            if let Some(l) = &self.live {
+                l.message(topic, schema, t, || value.to_string().into_bytes())?;
+            }
+        }
+        if let Some(l) = &self.live {
+            l.end_step()?;
+        }
         Ok(())
     }
 
-    /// The writer, for messages outside [`StepPayload`] (the taught frame).
-    pub fn writer(&mut self) -> &mut McapWriter {
-        &mut self.w
+    /// A frame outside [`StepPayload`] (the taught frame), stored raw; latched on the live
+    /// view.
+    pub fn frame(&mut self, topic: &str, frame: &Frame) -> Result<()> {
+        if let Some(w) = self.w.as_mut() {
+            w.write_frame(topic, frame, FrameCompression::Raw)?;
+        }
+        if let Some(l) = &self.live {
+            l.frame(topic, frame, frame.stamp_ns, true)?;
+        }
+        Ok(())
     }
 
-    /// Write the summary and close the file.
+    /// Write the summary and close the file (the live view goes on until its owner finishes
+    /// it).
     pub fn finish(self) -> Result<()> {
-        Ok(self.w.finish()?)
+        if let Some(w) = self.w {
+            w.finish()?;
+        }
+        Ok(())
     }
+}
+
+fn annotations_schema() -> Result<SchemaSpec> {
+    SchemaSpec::known(vservo_datasets::mcap::foxglove::IMAGE_ANNOTATIONS)
+        .context("recording: no schema foxglove.ImageAnnotations")
+}
+
+fn joint_state_schema() -> Result<SchemaSpec> {
+    SchemaSpec::known(vservo_datasets::mcap::ros2::JOINT_STATE)
+        .context("recording: no schema sensor_msgs/msg/JointState")
 }
 
 /// A text annotation on a translucent black background.

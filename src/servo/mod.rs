@@ -133,6 +133,8 @@ pub struct ServoOptions {
     pub record: Option<PathBuf>,
     /// Do not record.
     pub no_record: bool,
+    /// Stream what is recorded to this live view too.
+    pub live: Option<crate::runtime::live::LiveLink>,
 }
 
 /// The robot, through its driver.
@@ -343,6 +345,7 @@ pub fn run_servo(
             &task.camera.camera,
             desired_px.clone(),
             &link,
+            options.live.clone(),
         )?),
         None => None,
     };

@@ -67,13 +67,15 @@ pub struct ServoRecorder {
 const QUEUE: usize = 64;
 
 impl ServoRecorder {
-    /// Creates `path` and starts the writer. `desired` are the goal corners, drawn on every frame.
+    /// Creates `path` and starts the writer (which also streams to `live`). `desired` are the
+    /// goal corners, drawn on every frame.
     pub fn start(
         path: &Path,
         task_toml: String,
         camera: &Camera,
         desired: Vec<ImagePoint>,
         link: &str,
+        live: Option<crate::runtime::live::LiveLink>,
     ) -> Result<Self> {
         let mut extra = BTreeMap::new();
         extra.insert("robot".into(), link.to_string());
@@ -87,6 +89,8 @@ impl ServoRecorder {
             &RecordOptions {
                 path: path.to_path_buf(),
                 frames: FrameCompression::Raw,
+                live,
+                live_only: false,
             },
             &info,
             &[CAMERA_ID],

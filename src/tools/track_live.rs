@@ -34,6 +34,8 @@ pub struct TrackLiveOutputs {
     pub csv: Option<PathBuf>,
     /// MCAP recording.
     pub record: Option<PathBuf>,
+    /// Live view: the frames, annotations and metrics of the recording, per processed frame.
+    pub live: Option<crate::runtime::live::LiveLink>,
 }
 
 /// How a live tracking run ended.
@@ -138,6 +140,11 @@ pub fn track_live_from<S: LiveSource + 'static>(
     let record = {
         let sinks = Arc::clone(&sinks);
         let schema = metrics_schema();
+        let live = outputs.live.clone();
+        let ann_schema = vservo_datasets::mcap::SchemaSpec::known(
+            vservo_datasets::mcap::foxglove::IMAGE_ANNOTATIONS,
+        )
+        .context("no schema foxglove.ImageAnnotations")?;
         Box::new(
             move |f: &vservo_datasets::live::LiveFrame,
                   p: &vservo_datasets::live::Processed<TrackedFrame>| {
@@ -160,6 +167,17 @@ pub fn track_live_from<S: LiveSource + 'static>(
                         .map_err(err)?;
                     let m = serde_json::to_value(&p.metrics).map_err(|e| e.to_string())?;
                     w.write_json(METRICS_TOPIC, &schema, &m, t).map_err(err)?;
+                }
+                if let Some(l) = &live {
+                    let t = f.frame.stamp_ns;
+                    let err = |e: anyhow::Error| format!("live view: {e:#}");
+                    l.frame(&image_topic, &f.frame, t, false).map_err(err)?;
+                    l.message(&ann_topic, &ann_schema, t, || p.output.annotations.encode())
+                        .map_err(err)?;
+                    let m = serde_json::to_value(&p.metrics).map_err(|e| e.to_string())?;
+                    l.message(METRICS_TOPIC, &schema, t, || m.to_string().into_bytes())
+                        .map_err(err)?;
+                    l.end_step().map_err(err)?;
                 }
                 Ok(())
             },

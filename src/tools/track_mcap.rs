@@ -624,6 +624,24 @@ pub fn track_mcap(
     annotate: Option<&Path>,
     progress: bool,
 ) -> Result<TrackMcapStats> {
+    track_mcap_live(input, topic, config, out, annotate, progress, None)
+}
+
+/// [`track_mcap`], streaming what `annotate` writes (each frame and its annotations) to a live
+/// view too.
+pub fn track_mcap_live(
+    input: &Path,
+    topic: Option<&str>,
+    config: &TrackerConfig,
+    out: &Path,
+    annotate: Option<&Path>,
+    progress: bool,
+    live: Option<&crate::runtime::live::LiveLink>,
+) -> Result<TrackMcapStats> {
+    let ann_schema = vservo_datasets::mcap::SchemaSpec::known(
+        vservo_datasets::mcap::foxglove::IMAGE_ANNOTATIONS,
+    )
+    .context("no schema foxglove.ImageAnnotations")?;
     let file = McapFile::open(input)?;
     let mut frames = McapFrames::new(&file, topic)?;
     let topic = frames.topic().to_string();
@@ -668,6 +686,11 @@ pub fn track_mcap(
         if let Some(a) = ann_out.as_mut() {
             a.write_frame(&topic, &frame, FrameCompression::Raw)?;
             a.write_annotations(&ann_topic, &found.annotations, t)?;
+        }
+        if let Some(l) = live {
+            l.frame(&topic, &frame, t, false)?;
+            l.message(&ann_topic, &ann_schema, t, || found.annotations.encode())?;
+            l.end_step()?;
         }
         stats.frames += 1;
         bar.inc(1);

@@ -9,7 +9,6 @@ use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 use std::path::Path;
 use vservo_datasets::mcap::foxglove::{Color, ImageAnnotations, PointsAnnotation, PointsType};
-use vservo_datasets::mcap::FrameCompression;
 use vservo_vision::Frame;
 
 /// A `demo pre-align` / `vservo run` recording (see the module doc), on a [`Recorder`] with one
@@ -66,8 +65,7 @@ impl RunRecorder {
         rec.camera_info(0, &lp.world.camera, 0)?;
         let mut taught = taught_frame.clone();
         taught.stamp_ns = 0;
-        rec.writer()
-            .write_frame(TAUGHT_TOPIC, &taught, FrameCompression::Raw)?;
+        rec.frame(TAUGHT_TOPIC, &taught)?;
         Ok(Self {
             rec,
             sides: lp

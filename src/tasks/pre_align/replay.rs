@@ -39,6 +39,16 @@ impl ReplayReport {
 
 /// Replay `path` (see the module doc).
 pub fn replay(path: &Path, progress: bool) -> Result<ReplayReport> {
+    replay_live(path, progress, None)
+}
+
+/// [`replay`], streaming each replayed step to a live view as the recorder formats it (the
+/// recorded frame, the replayed features, errors, joints and commands).
+pub fn replay_live(
+    path: &Path,
+    progress: bool,
+    live: Option<&crate::runtime::live::LiveLink>,
+) -> Result<ReplayReport> {
     let file = McapFile::open(path)?;
     let run = read_run_metadata(&file)?;
     if serde_json::to_string(&run.scenario)? != run.scenario_json {
@@ -94,6 +104,20 @@ pub fn replay(path: &Path, progress: bool) -> Result<ReplayReport> {
             setup_same &= t.image == lp.world.taught_frame()?.image;
         }
     }
+    let mut streamed = match live {
+        Some(l) => Some(super::record::RunRecorder::create(
+            &crate::runtime::recorder::RecordOptions {
+                live: Some(l.clone()),
+                live_only: true,
+                ..Default::default()
+            },
+            &run.scenario,
+            run.seed,
+            &lp,
+            &lp.world.taught_frame()?,
+        )?),
+        None => None,
+    };
     let mut frames = McapFrames::new(&file, Some(&run.image_topic))?;
     let bar = if progress {
         ProgressBar::new(n_steps as u64).with_style(
@@ -126,6 +150,9 @@ pub fn replay(path: &Path, progress: bool) -> Result<ReplayReport> {
         };
         report.steps += 1;
         bar.inc(1);
+        if let Some(s) = streamed.as_mut() {
+            s.record_step(step, &frame, &rec)?;
+        }
         for (k, arm) in rec.arms.iter().enumerate() {
             let Some(want) = recorded[k].get(step) else {
                 break;

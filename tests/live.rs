@@ -1,0 +1,339 @@
+//! The live view (`--live`): a short `demo pre-align` served over the Foxglove WebSocket
+//! protocol and watched by an independent client (tests/live/client.mjs: npm
+//! `@foxglove/ws-protocol`, `ws`, `protobufjs`; installed by scripts/deps.sh), which checks the
+//! stream against the run.mcap of the same run; clients that stall or join mid-run change
+//! nothing in summary.json and the stall is counted; bad addresses are one-line errors.
+//!
+//! Without `node` or the npm packages these tests fail (they never skip): run scripts/deps.sh.
+
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStderr, Command, Output, Stdio};
+use vservo_datasets::mcap::foxglove::ImageAnnotations;
+use vservo_datasets::mcap::ros2::Image;
+use vservo_datasets::mcap::McapFile;
+
+fn client_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/live")
+}
+
+/// `node` with the client's packages, or a failure saying how to get them.
+fn node() -> Command {
+    let modules = client_dir().join("node_modules");
+    for pkg in ["@foxglove/ws-protocol", "ws", "protobufjs"] {
+        assert!(
+            modules.join(pkg).join("package.json").is_file(),
+            "{}: npm package {pkg} is missing: run scripts/deps.sh (npm ci in tests/live)",
+            modules.display()
+        );
+    }
+    let probe = Command::new("node").arg("--version").output();
+    assert!(
+        probe.as_ref().is_ok_and(|o| o.status.success()),
+        "node is not installed: run scripts/deps.sh (Debian packages nodejs npm)"
+    );
+    let mut c = Command::new("node");
+    c.arg(client_dir().join("client.mjs"));
+    c
+}
+
+/// A pre-align scenario with a step budget of `steps`, written to `dir/scenario.json`.
+fn short_scenario(dir: &Path, steps: u64) -> PathBuf {
+    let out = Command::new(env!("CARGO_BIN_EXE_vservo"))
+        .args(["demo", "pre-align", "--print-scenario"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    s["control"]["max_steps"] = json!(steps);
+    let path = dir.join("scenario.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&s).unwrap()).unwrap();
+    path
+}
+
+fn demo_args(scenario: &Path, out: &Path) -> Vec<String> {
+    [
+        "demo",
+        "pre-align",
+        "--no-planning",
+        "--scenario",
+        &scenario.display().to_string(),
+        "--out",
+        &out.display().to_string(),
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+/// Start the demo with `extra` flags; read stderr up to the `live: ws://ADDR` line.
+fn start_live_demo(args: &[String], extra: &[&str]) -> (Child, String, BufReader<ChildStderr>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vservo"))
+        .args(args)
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut seen = String::new();
+    loop {
+        let mut line = String::new();
+        let n = err.read_line(&mut line).unwrap();
+        assert!(n > 0, "the demo ended before it served: {seen}");
+        seen.push_str(&line);
+        if let Some(rest) = line.strip_prefix("live: ws://") {
+            let addr = rest.split_whitespace().next().unwrap().to_string();
+            return (child, format!("ws://{addr}"), err);
+        }
+    }
+}
+
+/// Wait for the demo; its stdout, and its stderr after the banner.
+fn finish_demo(mut child: Child, mut err: BufReader<ChildStderr>) -> (String, String) {
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "demo failed:\n{stdout}\n{rest}");
+    (stdout, rest)
+}
+
+fn ok_json(o: &Output, what: &str) -> Value {
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{what} failed: {}{}",
+        stdout,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_str(stdout.lines().last().unwrap_or_default())
+        .unwrap_or_else(|e| panic!("{what}: not JSON ({e}): {stdout}"))
+}
+
+/// What the client must have received, read from `run.mcap` with vservo's reader: message
+/// counts per topic, the frames (their pixels in `frames_<n>.bin`), the annotations' points
+/// and texts, the JSON messages.
+fn write_expected(mcap: &Path, dir: &Path) {
+    std::fs::create_dir_all(dir).unwrap();
+    let file = McapFile::open(mcap).unwrap();
+    let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    let mut frames: BTreeMap<String, (Vec<Value>, Vec<u8>)> = BTreeMap::new();
+    let mut annotations: BTreeMap<String, Vec<Value>> = BTreeMap::new();
+    let mut jsons: BTreeMap<String, Vec<Value>> = BTreeMap::new();
+    for m in file.messages() {
+        let m = m.unwrap();
+        let topic = m.channel.topic.clone();
+        *counts.entry(topic.clone()).or_default() += 1;
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.clone())
+            .unwrap_or_default();
+        match schema.as_str() {
+            "sensor_msgs/msg/Image" => {
+                let img = Image::decode(&m.data).unwrap();
+                let (meta, pixels) = frames.entry(topic).or_default();
+                meta.push(json!({
+                    "width": img.width, "height": img.height, "encoding": img.encoding,
+                    "step": img.step, "frame_id": img.header.frame_id,
+                    "stamp_ns": img.header.stamp_ns.to_string(), "bytes": img.data.len(),
+                }));
+                pixels.extend_from_slice(img.data);
+            }
+            "foxglove.ImageAnnotations" => {
+                let a = ImageAnnotations::decode(&m.data).unwrap();
+                annotations.entry(topic).or_default().push(json!({
+                    "points": a.points.iter().map(|p| p.points.clone()).collect::<Vec<_>>(),
+                    "texts": a.texts.iter().map(|t| t.text.clone()).collect::<Vec<_>>(),
+                }));
+            }
+            _ if m.channel.message_encoding == "json" => {
+                jsons
+                    .entry(topic)
+                    .or_default()
+                    .push(serde_json::from_slice(&m.data).unwrap());
+            }
+            _ => {}
+        }
+    }
+    let mut frame_index = serde_json::Map::new();
+    for (k, (topic, (meta, pixels))) in frames.into_iter().enumerate() {
+        let name = format!("frames_{k}.bin");
+        std::fs::write(dir.join(&name), pixels).unwrap();
+        frame_index.insert(topic, json!({"file": name, "frames": meta}));
+    }
+    let expected = json!({
+        "counts": counts, "frames": frame_index, "annotations": annotations, "json": jsons,
+    });
+    let mut f = std::fs::File::create(dir.join("expected.json")).unwrap();
+    f.write_all(expected.to_string().as_bytes()).unwrap();
+}
+
+#[test]
+fn an_independent_client_sees_what_run_mcap_records() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = short_scenario(tmp.path(), 25);
+    let out = tmp.path().join("run");
+    let args = demo_args(&scenario, &out);
+    // The loop waits for the client; the queues hold the whole (short) run: nothing is dropped.
+    let (child, url, err) = start_live_demo(
+        &args,
+        &[
+            "--live",
+            "127.0.0.1:0",
+            "--live-wait",
+            "1",
+            "--live-queue",
+            "64",
+        ],
+    );
+    let received = tmp.path().join("received");
+    let client = node()
+        .args(["record", &url, &received.display().to_string()])
+        .output()
+        .unwrap();
+    let got = ok_json(&client, "client record");
+    let (_, stderr) = finish_demo(child, err);
+    assert!(stderr.contains("0 dropped (live thread busy)"), "{stderr}");
+    assert_eq!(got["status"]["state"], "finished", "{got}");
+
+    let expected = tmp.path().join("expected");
+    write_expected(&out.join("run.mcap"), &expected);
+    let cmp = node()
+        .args([
+            "compare",
+            &received.display().to_string(),
+            &expected.display().to_string(),
+        ])
+        .output()
+        .unwrap();
+    let r = ok_json(&cmp, "client compare");
+    // A frame per step (25) and the taught frame, each compared pixel for pixel.
+    assert!(r["frames"].as_u64().unwrap() >= 26, "{r}");
+    assert!(r["points"].as_u64().unwrap() >= 25 * 8, "{r}");
+}
+
+#[test]
+fn stalled_and_mid_run_clients_change_nothing_and_the_stall_is_counted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = short_scenario(tmp.path(), 60);
+    let plain = tmp.path().join("plain");
+    let out = Command::new(env!("CARGO_BIN_EXE_vservo"))
+        .args(demo_args(&scenario, &plain))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let watched = tmp.path().join("watched");
+    let (child, url, err) = start_live_demo(
+        &demo_args(&scenario, &watched),
+        &["--live", "127.0.0.1:0", "--live-wait", "1"],
+    );
+    let client = node().args(["stall", &url, "3"]).output().unwrap();
+    let got = ok_json(&client, "client stall");
+    let (_, stderr) = finish_demo(child, err);
+
+    let a = std::fs::read(plain.join("summary.json")).unwrap();
+    let b = std::fs::read(watched.join("summary.json")).unwrap();
+    assert!(
+        a == b,
+        "summary.json differs with live clients:\n{}\n{}",
+        String::from_utf8_lossy(&a),
+        String::from_utf8_lossy(&b)
+    );
+    assert_eq!(
+        std::fs::read(plain.join("steps.csv")).unwrap(),
+        std::fs::read(watched.join("steps.csv")).unwrap()
+    );
+
+    // The joiner saw frames; the stalled client missed some, and the server counted them.
+    let steps = std::fs::read_to_string(plain.join("steps.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert!(got["joiner_frames"].as_u64().unwrap() >= 1, "{got}");
+    assert!(
+        got["stalled_frames"].as_u64().unwrap() < steps as u64,
+        "{got}"
+    );
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("live: ws://") && l.contains("served"))
+        .unwrap_or_else(|| panic!("no live: report line in\n{stderr}"));
+    let counted: u64 = line
+        .split("dropped for clients not reading: ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no stall counted: {line}"));
+    assert!(counted >= 1, "{line}");
+    assert!(line.contains("served 2 clients"), "{line}");
+}
+
+/// Runs and expects failure with exactly one stderr line that contains every `needle`.
+fn fails_with(args: &[&str], needles: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_vservo"))
+        .args(args)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{args:?} succeeded");
+    assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(
+        lines.len(),
+        1,
+        "{args:?}: expected a one-line error, got:\n{stderr}"
+    );
+    for n in needles {
+        assert!(
+            lines[0].contains(n),
+            "{args:?}: `{}` does not mention `{n}`",
+            lines[0]
+        );
+    }
+}
+
+#[test]
+fn a_port_in_use_and_bad_addresses_are_one_line_errors() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run").display().to_string();
+    for (live, needles) in [
+        (
+            addr.as_str(),
+            vec![addr.as_str(), "cannot listen", "in use"],
+        ),
+        ("127.0.0.1", vec!["--live 127.0.0.1:", "HOST:PORT"]),
+        ("127.0.0.1:70000", vec!["--live 127.0.0.1:70000:", "port"]),
+        (
+            "no.such.host.invalid:8765",
+            vec!["--live no.such.host.invalid:8765:", "unknown host"],
+        ),
+    ] {
+        fails_with(
+            &["demo", "pre-align", "--out", &out, "--live", live],
+            &needles,
+        );
+    }
+    for args in [
+        vec!["replay", "missing.mcap", "--live", &addr],
+        vec!["run", "pre-align", "--robot", "sim", "--live", "nonsense"],
+    ] {
+        fails_with(&args, &["--live"]);
+    }
+    drop(taken);
+}
