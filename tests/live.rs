@@ -95,7 +95,7 @@ fn start_live_demo(args: &[String], extra: &[&str]) -> (Child, String, BufReader
 }
 
 /// Wait for the demo; its stdout, and its stderr after the banner.
-fn finish_demo(mut child: Child, mut err: BufReader<ChildStderr>) -> (String, String) {
+fn finish_demo(child: Child, mut err: BufReader<ChildStderr>) -> (String, String) {
     let mut rest = String::new();
     std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
     let out = child.wait_with_output().unwrap();
