@@ -15,8 +15,8 @@
 //     and then connect a second client mid-run. When the second client has seen the end of the
 //     run, the first resumes reading to the end. Prints one JSON line: frames each received.
 //   node client.mjs rate URL
-//     Subscribe to every channel and count the frames; prints frames and frames per second
-//     (first to last frame) as one JSON line.
+//     Subscribe to every channel and count the frames (not decoded: the rate is the server's);
+//     prints frames and frames per second (first to last frame) as one JSON line.
 
 import { createRequire } from "node:module";
 import fs from "node:fs";
@@ -62,7 +62,7 @@ function decoderFor(channel) {
  * Connect, subscribe to every channel as it is advertised, call onMessage(topic, channel,
  * decoded, raw) per message. Resolves to { client, ws } once open.
  */
-function connect(url, onMessage, onClose) {
+function connect(url, onMessage, onClose, decode = true) {
   const ws = new WebSocket(url, [SUBPROTOCOL]);
   const client = new FoxgloveClient({ ws });
   const channels = new Map(); // subscription id -> { channel, decode }
@@ -70,7 +70,7 @@ function connect(url, onMessage, onClose) {
   client.on("advertise", (list) => {
     for (const channel of list) {
       const id = client.subscribe(channel.id);
-      channels.set(id, { channel, decode: decoderFor(channel) });
+      channels.set(id, { channel, decode: decode ? decoderFor(channel) : () => null });
     }
   });
   client.on("message", ({ subscriptionId, data }) => {
@@ -253,7 +253,7 @@ function rate(url) {
       process.exit(0);
     }
     got.add(topic, channel, null);
-  }, () => fail("closed before the end-of-run status"));
+  }, () => fail("closed before the end-of-run status"), false);
 }
 
 const [mode, url, arg] = process.argv.slice(2);
