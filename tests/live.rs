@@ -71,7 +71,10 @@ fn demo_args(scenario: &Path, out: &Path) -> Vec<String> {
     .to_vec()
 }
 
-/// Start the demo with `extra` flags; read stderr up to the `live: ws://ADDR` line.
+/// Start the demo with `extra` flags (with `--live-wait`); read stderr up to the `live: ws://ADDR`
+/// line and then to the `live: waiting` line: the loop's channels exist then, so the client gets
+/// every advertisement when it connects (a channel made while a client connects can miss it:
+/// seen once under load with foxglove 0.30).
 fn start_live_demo(args: &[String], extra: &[&str]) -> (Child, String, BufReader<ChildStderr>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_vservo"))
         .args(args)
@@ -82,14 +85,18 @@ fn start_live_demo(args: &[String], extra: &[&str]) -> (Child, String, BufReader
         .unwrap();
     let mut err = BufReader::new(child.stderr.take().unwrap());
     let mut seen = String::new();
+    let mut url = None;
     loop {
         let mut line = String::new();
         let n = err.read_line(&mut line).unwrap();
         assert!(n > 0, "the demo ended before it served: {seen}");
         seen.push_str(&line);
         if let Some(rest) = line.strip_prefix("live: ws://") {
-            let addr = rest.split_whitespace().next().unwrap().to_string();
-            return (child, format!("ws://{addr}"), err);
+            url = Some(format!("ws://{}", rest.split_whitespace().next().unwrap()));
+        }
+        if line.starts_with("live: waiting") {
+            let url = url.unwrap_or_else(|| panic!("no live: ws:// line before: {seen}"));
+            return (child, url, err);
         }
     }
 }

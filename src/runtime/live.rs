@@ -165,7 +165,7 @@ enum Kind<'a> {
 #[derive(Debug, Clone)]
 enum Payload {
     Frame(Frame),
-    Calibration(CameraInfo),
+    Calibration(Box<CameraInfo>),
     Bytes(Vec<u8>),
 }
 
@@ -184,7 +184,7 @@ enum Job {
     /// A client subscribed to a channel: deliver its latched message, if any.
     Subscribed(SinkId, u64),
     /// The end-of-run status, to every subscriber.
-    Status(Message),
+    Status(Box<Message>),
     Stop,
 }
 
@@ -546,7 +546,7 @@ impl LiveLink {
     /// A camera calibration as `foxglove.CameraCalibration` (latched).
     pub fn camera_info(&self, topic: &str, info: &CameraInfo, t_ns: u64) -> Result<()> {
         self.push(topic, Kind::Calibration, t_ns, true, || {
-            Payload::Calibration(info.clone())
+            Payload::Calibration(Box::new(info.clone()))
         })
     }
 
@@ -645,11 +645,11 @@ impl LiveLink {
             "steps_published": published,
             "steps_dropped_busy": dropped_busy,
         });
-        self.send(Job::Status(Message {
+        self.send(Job::Status(Box::new(Message {
             channel: status,
             t_ns: self.0.last_t_ns.load(Ordering::SeqCst),
             payload: Payload::Bytes(body.to_string().into_bytes()),
-        }))?;
+        })))?;
         self.send(Job::Stop)?;
         let stalled = thread
             .join()
