@@ -75,6 +75,7 @@ fn demo_args(scenario: &Path, out: &Path) -> Vec<String> {
 /// line and then to the `live: waiting` line: the loop's channels exist then, so the client gets
 /// every advertisement when it connects (a channel made while a client connects can miss it:
 /// seen once under load with foxglove 0.30).
+#[allow(clippy::zombie_processes)] // The child is handed back: `finish_demo` waits for it.
 fn start_live_demo(args: &[String], extra: &[&str]) -> (Child, String, BufReader<ChildStderr>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_vservo"))
         .args(args)
@@ -88,8 +89,12 @@ fn start_live_demo(args: &[String], extra: &[&str]) -> (Child, String, BufReader
     let mut url = None;
     loop {
         let mut line = String::new();
-        let n = err.read_line(&mut line).unwrap();
-        assert!(n > 0, "the demo ended before it served: {seen}");
+        let n = err.read_line(&mut line).unwrap_or(0);
+        if n == 0 {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the demo ended before it served: {seen}");
+        }
         seen.push_str(&line);
         if let Some(rest) = line.strip_prefix("live: ws://") {
             url = Some(format!("ws://{}", rest.split_whitespace().next().unwrap()));
