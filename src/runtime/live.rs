@@ -27,9 +27,10 @@
 //!   does not read fills its outbox and the server drops its oldest messages. The `foxglove`
 //!   crate does not count those drops, so the live thread counts them itself from the kernel's
 //!   view of each connection (Linux `/proc/net/tcp`, `/proc/net/tcp6`): a step published while
-//!   a client's TCP send queue is non-empty and has not moved since the previous step is a step
-//!   that client did not get (`steps_dropped` per client address; it includes the steps that
-//!   still fitted into the outbox, at most `12 * queue_steps` messages).
+//!   a client's TCP send queue is non-empty and has not moved over the last two steps is a step
+//!   that client is taken not to get (`steps_dropped` per client address). An estimate: it
+//!   includes steps that still fitted into the outbox (at most `12 * queue_steps` messages) and
+//!   misses the drops of a client that reads, but slower than the loop.
 //!
 //! [`LiveLink::finish`] publishes the status message, stops the server and reports both counts
 //! (the commands print the report as one `live:` line on stderr; never in `summary.json`, which
@@ -772,11 +773,12 @@ pub fn encode_frame(f: &Frame, jpeg: Option<u8>) -> Option<Vec<u8>> {
 }
 
 /// Counts, per client connection of the server's port, the steps published while that
-/// connection's TCP send queue was non-empty and had not moved since the previous step (the
+/// connection's TCP send queue was non-empty and had not moved over the last two steps (the
 /// client read nothing): see the module doc.
 struct StallCounter {
     port: u16,
-    last_tx: HashMap<String, u64>,
+    /// Last send queue of each connection and for how many observations it has not moved.
+    last_tx: HashMap<String, (u64, u32)>,
     counts: BTreeMap<String, u64>,
 }
 
@@ -794,14 +796,23 @@ impl StallCounter {
         self.observe_queues(now);
     }
 
+    /// A step counts for a connection whose non-empty send queue has not moved over the last
+    /// two steps: one still step is common for a reading client that is short of CPU (or busy
+    /// with a large frame), two in a row mean it is not reading.
     fn observe_queues(&mut self, now: HashMap<String, u64>) {
-        for (peer, tx) in &now {
+        let mut next = HashMap::new();
+        for (peer, tx) in now {
+            let still = match self.last_tx.get(&peer) {
+                Some((last, n)) if tx > 0 && *last == tx => n + 1,
+                _ => 0,
+            };
             let count = self.counts.entry(peer.clone()).or_insert(0);
-            if *tx > 0 && self.last_tx.get(peer) == Some(tx) {
+            if still >= 2 {
                 *count += 1;
             }
+            next.insert(peer, (tx, still));
         }
-        self.last_tx = now;
+        self.last_tx = next;
     }
 }
 
@@ -897,10 +908,18 @@ mod tests {
     #[test]
     fn a_stuck_send_queue_counts_steps() {
         let mut s = StallCounter::new(1);
-        for tx in [[0u64, 100], [0, 200], [50, 200], [0, 200]] {
+        // a: reading (moving or empty), one still step; b: stuck from the second step on.
+        for tx in [
+            [0u64, 100],
+            [7, 200],
+            [7, 200],
+            [0, 200],
+            [50, 200],
+            [0, 200],
+        ] {
             s.observe_queues([("a".to_string(), tx[0]), ("b".to_string(), tx[1])].into());
         }
         assert_eq!(s.counts["a"], 0);
-        assert_eq!(s.counts["b"], 2);
+        assert_eq!(s.counts["b"], 3);
     }
 }
