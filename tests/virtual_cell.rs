@@ -1294,9 +1294,12 @@ fn bad_task_files_give_one_line_errors() {
             "nope.json: cannot read",
         ),
         (
-            "uncalibrated_eye_in_hand",
-            good.replace("kind = \"ibvs\"", "kind = \"uncalibrated\""),
-            "is for a fixed camera",
+            "uncalibrated_bad_control",
+            good.replace(
+                "kind = \"ibvs\"",
+                "kind = \"uncalibrated\"\ncontrol = \"transpose\"",
+            ),
+            "control = \"transpose\": expected",
         ),
         (
             "uncalibrated_key_on_ibvs",
@@ -2390,6 +2393,81 @@ fn uncalibrated_eye_to_hand_markers_converge_from_a_wrong_calibration() {
         results.push((uncalibrated, summary));
     }
     let (_, uncal) = &results[0];
+    assert_eq!(uncal["converged"], true, "{uncal}");
+    assert!(
+        uncal["final_feature_error_px"].as_f64().unwrap() < 1.0,
+        "{uncal}"
+    );
+}
+
+/// The KR210 servo task with a wrong calibration: focal lengths +10 % / −10 %, principal point
+/// 10 px off, `tip_from_cam` 20 mm / 5 deg off (the cell renders with the truth).
+fn wrong_kr210_calibration(t: String) -> String {
+    let wrong = std::env::temp_dir().join(format!("vservo-vga-10pct-{}.yaml", std::process::id()));
+    let yaml = std::fs::read_to_string(root().join("examples/cells/vga.yaml"))
+        .unwrap()
+        .replace("600.0, 0.0, 319.5", "660.0, 0.0, 330.0")
+        .replace("0.0, 600.0, 239.5", "0.0, 540.0, 230.0");
+    std::fs::write(&wrong, yaml).unwrap();
+    t.replace(
+        &format!("\"{}\"", root().join("examples/cells/vga.yaml").display()),
+        &format!("\"{}\"", wrong.display()),
+    )
+    .replace(
+        "tip_from_cam = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+        "tip_from_cam = [0.012, -0.016, 0.0, 0.0617, -0.0617, 0.0]",
+    )
+}
+
+/// Uncalibrated eye-in-hand: the adaptive law on the KR210's AprilTag over RSI, with the
+/// intrinsics 10 % off and the hand-eye guess 20 mm / 5 deg off, to a taught goal from a seeded
+/// start 50 mm / 15 deg away: converges to < 1 px. Plain IBVS on the same wrong calibration, from the same
+/// start, is run beside it; both are printed for the note. Seed 21 was not used for tuning (the
+/// law's tuning starts are the projected-points test's in `src/servo/uncalibrated.rs`).
+#[test]
+fn uncalibrated_eye_in_hand_apriltag_converges_from_a_wrong_calibration() {
+    if !live_common::isolated(
+        "uncalibrated_eye_in_hand_apriltag_converges_from_a_wrong_calibration",
+    ) {
+        return;
+    }
+    let _lock = one_cell_at_a_time();
+    // A user without a calibration teaches the goal: desired features from the wrong camera
+    // model would not be reachable (a square tag does not look 22 % stretched).
+    let keep = tempfile::tempdir().unwrap();
+    let desired = keep.path().join("desired.json");
+    let (ok, stdout, stderr, _) = teach_at_goal(22, &desired, &[]);
+    assert!(ok, "teach failed: {stdout} {stderr}");
+    let mut results = Vec::new();
+    for uncalibrated in [true, false] {
+        let mut s = Session::new(21, 50.0, 15.0);
+        s.desired = Some(desired.clone());
+        s.task_edit = if uncalibrated {
+            |t| wrong_kr210_calibration(t).replace("kind = \"ibvs\"", "kind = \"uncalibrated\"")
+        } else {
+            wrong_kr210_calibration
+        };
+        let r = servo_session(&s);
+        assert!(r.ok, "servo failed: {} {}", r.stdout, r.stderr);
+        assert_eq!(summary_violations(&r.cell_out), 0, "{}", r.cell_out);
+        let (e_mm, e_deg) = goal_error(r.truth.last().unwrap());
+        let name = if uncalibrated { "uncalibrated" } else { "IBVS" };
+        eprintln!(
+            "{name} eye-in-hand on the wrong calibration: converged {} in {} frames ({:.1} s), {:.3} px, status {}; true pose against the goal {e_mm:.3} mm {e_deg:.3} deg",
+            r.summary["converged"],
+            r.summary["steps"],
+            r.summary["sim_time_s"].as_f64().unwrap_or(f64::NAN),
+            r.summary["final_feature_error_px"].as_f64().unwrap_or(f64::NAN),
+            r.summary["status"]
+        );
+        let steps = std::fs::read_to_string(r.run.join("steps.csv")).unwrap_or_default();
+        let rows: Vec<&str> = steps.lines().collect();
+        for row in rows.iter().step_by((rows.len() / 25).max(1)) {
+            eprintln!("  {row}");
+        }
+        results.push(r.summary);
+    }
+    let uncal = &results[0];
     assert_eq!(uncal["converged"], true, "{uncal}");
     assert!(
         uncal["final_feature_error_px"].as_f64().unwrap() < 1.0,

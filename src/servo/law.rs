@@ -249,7 +249,8 @@ pub enum ServoLaw {
     EyeInHand(EyeInHandLaw),
     /// Fixed camera, target on the tip.
     EyeToHand(EyeToHandLaw),
-    /// Fixed camera, target on the tip, adaptive ([`super::uncalibrated`]).
+    /// Adaptive, from a coarse calibration ([`super::uncalibrated`]): fixed camera and target on
+    /// the tip, or camera on the tip and fixed target.
     Uncalibrated(Box<super::uncalibrated::UncalibratedLaw>),
 }
 

@@ -302,6 +302,16 @@ pub fn run_servo(
                 ibvs,
             )?))
         }
+        (task::CameraMount::EyeInHand(tip_from_cam), task::LawKind::Uncalibrated(options)) => {
+            ServoLaw::Uncalibrated(Box::new(uncalibrated::UncalibratedLaw::eye_in_hand(
+                &task.camera.camera,
+                &tip_from_cam,
+                &task.target.points_m(),
+                desired_px.clone(),
+                options,
+                ibvs,
+            )?))
+        }
         (task::CameraMount::EyeInHand(tip_from_cam), _) => ServoLaw::EyeInHand(EyeInHandLaw {
             camera: task.camera.camera.clone(),
             tip_from_cam,

@@ -645,13 +645,14 @@ impl Task {
             }
             "uncalibrated" => {
                 use super::uncalibrated::{UncalibratedControl, UncalibratedOptions};
-                if !matches!(mount, CameraMount::EyeToHand(_)) {
-                    bail!("[law] kind = \"uncalibrated\" is for a fixed camera (mount = \"eye_to_hand\"): its model is points on the end effector seen by a fixed camera");
-                }
-                if f.target.tip_from_target.is_none() {
+                if matches!(mount, CameraMount::EyeToHand(_)) && f.target.tip_from_target.is_none()
+                {
                     bail!("[law] kind = \"uncalibrated\" needs [target] tip_from_target (the nominal grasp)");
                 }
-                let d = UncalibratedOptions::default();
+                let d = match mount {
+                    CameraMount::EyeInHand(_) => UncalibratedOptions::eye_in_hand(),
+                    CameraMount::EyeToHand(_) => UncalibratedOptions::default(),
+                };
                 let control = match l.control.as_deref() {
                     None | Some("pseudo_inverse") => UncalibratedControl::PseudoInverse,
                     Some("paper") => UncalibratedControl::Paper,
