@@ -949,7 +949,7 @@ kind = "ibvs"
 gain = 1.0
 depth = "current"
 converge_px = 0.4
-converge_frames = 20
+converge_frames = 60
 max_joint_speed_fraction = 0.5
 {extra_law}
 "#,
@@ -1156,12 +1156,13 @@ fn assert_converged(r: &SessionResult, seed: u64) -> (serde_json::Value, f64, f6
     (summary, e_mm, e_deg, r.cell_out.clone())
 }
 
-/// Eye-in-hand IBVS on an AprilTag, KR210 over RSI: converges to < 0.5 px and within 1 mm of the
-/// goal (the cell's truth), without a violation at the controller. The orientation bound is
-/// 0.5 deg, not issue 17's 0.2 deg: measured 0.11-0.31 deg, the tilt of a 171 px tag seen by its
-/// four corners being at the level of the detector's corner noise and bias (0.2 deg of tilt moves
-/// the corners by about 0.08 px). Two of the seeded starts here (the suite's time); ten with
-/// `servo_ten_seeded_starts`.
+/// Eye-in-hand IBVS on an AprilTag, KR210 over RSI: converges to < 0.5 px and within 1 mm /
+/// 0.2 deg of the goal (the cell's truth), without a violation at the controller. The tilt of a
+/// 171 px tag traded against a translation hardly shows in its four corners (0.2 deg moves them
+/// by about 0.08 px), so it settles after the image error does: the tasks ask for the error
+/// under 0.4 px for 60 frames (2 s; with 20 frames the tuning seeds 901-903 ended 0.10-0.17 deg
+/// off, with 60 frames 0.03-0.04 deg). Seeds 1 and 2 here (the suite's time; tuning seeds of
+/// the gains); ten evaluation seeds with `servo_ten_seeded_starts`.
 #[test]
 fn servo_converges_on_the_kr210_over_rsi_from_seeded_starts() {
     if !live_common::isolated("servo_converges_on_the_kr210_over_rsi_from_seeded_starts") {
@@ -1174,14 +1175,15 @@ fn servo_converges_on_the_kr210_over_rsi_from_seeded_starts() {
         assert!(final_px < 0.5, "{final_px} px");
         assert_eq!(summary_violations(&cell_out), 0, "{cell_out}");
         assert!(
-            e_mm < 1.0 && e_deg < 0.5,
+            e_mm < 1.0 && e_deg < 0.2,
             "seed {seed}: true final error {e_mm:.3} mm {e_deg:.3} deg"
         );
     }
 }
 
-/// A measurement (ten seeded starts 30-60 mm / 10-20 deg from the goal):
-/// `cargo test --test virtual_cell -- --ignored --nocapture servo_ten`.
+/// A measurement (ten seeded starts 30-60 mm / 10-20 deg from the goal, evaluation seeds
+/// 1101-1110, never used for tuning): `cargo test --test virtual_cell -- --ignored --nocapture
+/// servo_ten`.
 #[test]
 #[ignore]
 fn servo_ten_seeded_starts() {
@@ -1190,15 +1192,16 @@ fn servo_ten_seeded_starts() {
     }
     let _lock = one_cell_at_a_time();
     use rand::{Rng, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1001);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1101);
     let mut worst = (0.0f64, 0.0f64);
-    for seed in 1001..1011u64 {
+    for seed in 1101..1111u64 {
         let (mm, deg) = (rng.gen_range(30.0..60.0), rng.gen_range(10.0..20.0));
         let (summary, e_mm, e_deg, cell_out) = servo_trial(seed, mm, deg);
         assert!(summary["final_feature_error_px"].as_f64().unwrap() < 0.5);
         assert_eq!(summary_violations(&cell_out), 0, "{cell_out}");
         worst = (worst.0.max(e_mm), worst.1.max(e_deg));
     }
+    assert!(worst.0 < 1.0 && worst.1 < 0.2, "worst {worst:?}");
     eprintln!(
         "worst true error over 10 starts: {:.3} mm {:.3} deg",
         worst.0, worst.1
@@ -2016,7 +2019,7 @@ kind = "ibvs"
 gain = 1.0
 depth = "current"
 converge_px = 0.3
-converge_frames = 20
+converge_frames = 60
 max_joint_speed_fraction = 0.5
 "#,
         urdf = root().join("control/urdf/sda5f.urdf").display(),
@@ -2082,7 +2085,7 @@ fn eye_to_hand_markers_on_the_sda5f_over_motoros_taught_goal() {
     let taught = taught_truth.last().unwrap().clone();
     // Servo from 50 mm / 15 deg away.
     let dir = tempfile::tempdir().unwrap();
-    let q0 = sda5f_markers_start(12, 50.0, 15.0);
+    let q0 = sda5f_markers_start(32, 50.0, 15.0);
     let goal = format!("[goal]\ndesired = {:?}", desired.display().to_string());
     let (cell, task, truth) = markers_cell(dir.path(), &q0, "VCM2", &goal);
     let out = dir.path().join("run");
@@ -2114,7 +2117,7 @@ fn eye_to_hand_markers_on_the_sda5f_over_motoros_taught_goal() {
         summary["latency_capture_to_command_ms_p99"].as_f64().unwrap()
     );
     assert!(start_mm > 30.0, "the start is {start_mm} mm from the goal");
-    assert!(e_mm < 1.0 && e_deg < 1.0, "{e_mm} mm {e_deg} deg");
+    assert!(e_mm < 1.0 && e_deg < 0.2, "{e_mm} mm {e_deg} deg");
 }
 
 /// A measurement, not a check (on a quiet machine): capture -> command latency at 30 fps VGA with
@@ -2474,3 +2477,4 @@ fn uncalibrated_eye_in_hand_apriltag_converges_from_a_wrong_calibration() {
         "{uncal}"
     );
 }
+
