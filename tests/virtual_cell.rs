@@ -1297,6 +1297,27 @@ fn bad_task_files_give_one_line_errors() {
             "nope.json: cannot read",
         ),
         (
+            "sim_without_start",
+            good.replace("url = \"rsi://127.0.0.1:49152\"", "url = \"sim\""),
+            "url = \"sim\" needs start_joints_rad",
+        ),
+        (
+            "sim_start_wrong_length",
+            good.replace(
+                "url = \"rsi://127.0.0.1:49152\"",
+                "url = \"sim\"\nstart_joints_rad = [0.0, 0.0]",
+            ),
+            "start_joints_rad has 2 values for the 6 joints",
+        ),
+        (
+            "start_joints_on_rsi",
+            good.replace(
+                "url = \"rsi://127.0.0.1:49152\"",
+                "url = \"rsi://127.0.0.1:49152\"\nstart_joints_rad = [0.0, 0.0]",
+            ),
+            "start_joints_rad is for url = \"sim\"",
+        ),
+        (
             "uncalibrated_bad_control",
             good.replace(
                 "kind = \"ibvs\"",
@@ -2478,3 +2499,91 @@ fn uncalibrated_eye_in_hand_apriltag_converges_from_a_wrong_calibration() {
     );
 }
 
+/// `url = "sim"`, the dry run: the cell's camera, a simulated robot at the cell's start joints.
+/// The loop servos (commands through the safety layer into the simulation), nothing reaches the
+/// cell's controller (its camera pose does not change), and the run ends at `--duration-s`
+/// with its folder written.
+#[test]
+fn servo_dry_run_on_a_simulated_robot() {
+    if !live_common::isolated("servo_dry_run_on_a_simulated_robot") {
+        return;
+    }
+    let _lock = one_cell_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let q0 = kr210_start(23, 50.0, 15.0);
+    let base = kr210_cell_at(
+        dir.path(),
+        &q0,
+        "noise_sigma_grey = 1.0\nblur_sigma_px = 1.0\n",
+    );
+    let rsi = format!("127.0.0.1:{}", free_udp_port());
+    let truth = dir.path().join("truth.jsonl");
+    let mut cell = CellProcess::start(&[
+        "--cell",
+        base.to_str().unwrap(),
+        "--camera-serial",
+        "VCSIM",
+        "--rsi-target",
+        &rsi,
+        "--truth-out",
+        truth.to_str().unwrap(),
+    ]);
+    cell.wait_camera("Aravis-Fake-VCSIM");
+    let text = std::fs::read_to_string(servo_task(dir.path(), &rsi, "Aravis-Fake-VCSIM", ""))
+        .unwrap()
+        .replace(
+            &format!("url = \"rsi://{rsi}\""),
+            &format!("url = \"sim\"\nstart_joints_rad = {q0:?}"),
+        );
+    assert!(text.contains("url = \"sim\""));
+    let task = dir.path().join("task.toml");
+    std::fs::write(&task, text).unwrap();
+    let out = dir.path().join("run");
+    let (ok, stdout, stderr) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args([
+        "servo",
+        "--task",
+        task.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--duration-s",
+        "2",
+    ]));
+    let (cell_ok, _, cell_err) = cell.stop();
+    assert!(cell_ok, "{cell_err}");
+    assert!(ok, "servo failed: {stdout} {stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["link"], "sim (dry run: no controller)", "{summary}");
+    assert_eq!(summary["converged"], false);
+    assert_eq!(summary["status"], "step budget exhausted", "{summary}");
+    let steps = std::fs::read_to_string(out.join("steps.csv")).unwrap();
+    let header: Vec<&str> = steps.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (qd, action) = (col("max_qdot_rad_s"), col("action"));
+    let servoed: Vec<f64> = steps
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|r| r[action] == "servo")
+        .map(|r| r[qd].parse::<f64>().unwrap())
+        .collect();
+    assert!(servoed.len() >= 30, "{} frames servoed", servoed.len());
+    assert!(servoed.iter().all(|v| v.is_finite() && *v > 0.0));
+    // The cell's robot stood still: its camera saw the target from the same pose throughout.
+    let lines = vservo::cell::truth::read_truth(&truth).unwrap();
+    assert!(lines.len() > 30);
+    assert_eq!(
+        lines.first().unwrap()["cam_from_target"],
+        lines.last().unwrap()["cam_from_target"]
+    );
+    let (sim_mm, _) = goal_error(lines.last().unwrap());
+    assert!(
+        sim_mm > 30.0,
+        "the cell moved towards the goal: {sim_mm} mm"
+    );
+    eprintln!(
+        "dry run: {} frames servoed, largest command {:.4} rad/s",
+        servoed.len(),
+        servoed.iter().cloned().fold(0.0, f64::max)
+    );
+}

@@ -72,7 +72,7 @@ pub use path_planning::{
     DualArmPlan, PlannedWaypoints, ProjectivePath, RelativeParams, RotationEigen,
 };
 pub use robot::safety::{SafetyConfig, SafetyLayer};
-pub use robot::{Robot, SimRobot, SteppedRobot};
+pub use robot::{RealTimeSim, Robot, SimRobot, SteppedRobot};
 pub use self_motion::{
     hold_self_motion, null_space_posture_error, posture_step, scale_to_speed_limits,
     tool_row_space_projector, PostureStep, SELF_MOTION_PINV_TOLERANCE,

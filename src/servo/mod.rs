@@ -185,6 +185,16 @@ pub(crate) fn connect(task: &Task) -> Result<(Box<dyn Robot>, String)> {
             let name = format!("UR {host}:{port}");
             Ok((Box::new(driver), name))
         }
+        task::RobotUrl::Sim(q0) => {
+            let robot = vservo_control::RealTimeSim::start(
+                task.chain.clone(),
+                task.safety.clone(),
+                DVector::from_column_slice(q0),
+                0.004,
+            )
+            .context("url = \"sim\"")?;
+            Ok((Box::new(robot), "sim (dry run: no controller)".to_string()))
+        }
     }
 }
 

@@ -8,7 +8,8 @@
 //! urdf = "kr210l150.urdf"
 //! base_link = "base_link"
 //! tip_link = "tool0"
-//! url = "rsi://127.0.0.1:49152"   # the address the KR C4 sends its RSI telegrams to
+//! url = "rsi://127.0.0.1:49152"   # the address the KR C4 sends its RSI telegrams to; or
+//!                                 # "sim" with start_joints_rad = [...] (a dry run)
 //!
 //! [camera]
 //! source = "aravis:Aravis-Fake-VC01"
@@ -55,6 +56,8 @@ struct RobotSection {
     url: String,
     #[serde(default)]
     motoros_group: Option<i32>,
+    #[serde(default)]
+    start_joints_rad: Option<Vec<f64>>,
 }
 
 /// A pose given inline or as the YAML file `vservo calib hand-eye` writes.
@@ -345,6 +348,11 @@ pub enum RobotUrl {
     /// Universal Robots: RTDE at HOST:PORT (30004 by default; the script port is 30002, or
     /// PORT - 2 when PORT is given).
     Ur(String, u16),
+    /// `sim`: a dry run: the robot exists only in software ([`vservo_control::RealTimeSim`],
+    /// the drivers' safety layer and integration ticked every 4 ms on the host clock), starting
+    /// at `[robot] start_joints_rad`. Nothing reaches a controller; a live camera sees nothing
+    /// move, so the loop shows the commands it would send.
+    Sim(Vec<f64>),
 }
 
 /// What the servo drives the features to.
@@ -469,6 +477,9 @@ fn parse_url(url: &str, group: Option<i32>) -> Result<RobotUrl> {
         }
         return Ok(RobotUrl::Motoros(host, port, g));
     }
+    if url == "sim" {
+        return Ok(RobotUrl::Sim(Vec::new()));
+    }
     if let Some(a) = url.strip_prefix("ur://") {
         let (host, port) = match a.rsplit_once(':') {
             Some((h, p)) => (
@@ -485,7 +496,7 @@ fn parse_url(url: &str, group: Option<i32>) -> Result<RobotUrl> {
         }
         return Ok(RobotUrl::Ur(host, port));
     }
-    bail!("[robot] url = \"{url}\": expected rsi://HOST:PORT, motoros://HOST[:PORT] or ur://HOST[:PORT]")
+    bail!("[robot] url = \"{url}\": expected rsi://HOST:PORT, motoros://HOST[:PORT], ur://HOST[:PORT] or sim")
 }
 
 impl Task {
@@ -519,7 +530,19 @@ impl Task {
             &f.robot.tip_link,
         )
         .map_err(|e| anyhow::anyhow!("[robot] {e}"))?;
-        let url = parse_url(&f.robot.url, f.robot.motoros_group)?;
+        let url = match (parse_url(&f.robot.url, f.robot.motoros_group)?, &f.robot.start_joints_rad) {
+            (RobotUrl::Sim(_), None) => bail!("[robot] url = \"sim\" needs start_joints_rad (the joints the simulated robot starts at)"),
+            (RobotUrl::Sim(_), Some(q)) => {
+                let q0 = nalgebra::DVector::from_column_slice(q);
+                if q.len() != chain.dof() {
+                    bail!("[robot] start_joints_rad has {} values for the {} joints of {} -> {}", q.len(), chain.dof(), f.robot.base_link, f.robot.tip_link);
+                }
+                chain.check_limits(&q0).map_err(|e| anyhow::anyhow!("[robot] start_joints_rad: {e}"))?;
+                RobotUrl::Sim(q.clone())
+            }
+            (_, Some(_)) => bail!("[robot] start_joints_rad is for url = \"sim\" (a driver reads the joints from its controller)"),
+            (u, None) => u,
+        };
         let camera = CameraInfo::load(dir.join(&f.camera.info))
             .map_err(|e| anyhow::anyhow!("[camera] {e}"))?;
         let pose = |p: &PoseOrFile, key: &str| -> Result<Isometry3<f64>> {

@@ -19,6 +19,7 @@ use crate::error::Result;
 use crate::kinematics::SerialChain;
 
 pub mod motoros;
+mod realtime_sim;
 pub mod rsi;
 pub mod safety;
 mod sim;
@@ -26,6 +27,7 @@ pub mod stream;
 pub mod ur;
 mod wait;
 
+pub use realtime_sim::RealTimeSim;
 pub use sim::SimRobot;
 
 /// A robot driven by joint velocities: [`SimRobot`] and the real drivers implement it.
