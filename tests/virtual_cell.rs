@@ -1889,20 +1889,11 @@ fn servo_converges_in_the_image_with_a_wrong_calibration() {
     let _lock = one_cell_at_a_time();
     let mut s = Session::new(11, 50.0, 15.0);
     s.task_edit = |t| {
-        let wrong =
-            std::env::temp_dir().join(format!("vservo-vga-3pct-{}.yaml", std::process::id()));
-        let yaml = std::fs::read_to_string(root().join("examples/cells/vga.yaml"))
-            .unwrap()
-            .replace("600.0, 0.0, 319.5", "618.0, 0.0, 319.5")
-            .replace("0.0, 600.0, 239.5", "0.0, 618.0, 239.5");
-        std::fs::write(&wrong, yaml).unwrap();
-        t.replace(
-            &format!("\"{}\"", root().join("examples/cells/vga.yaml").display()),
-            &format!("\"{}\"", wrong.display()),
-        )
-        .replace(
-            "tip_from_cam = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
-            "tip_from_cam = [0.003, -0.004, 0.0, 0.0, 0.034907, 0.0]",
+        kr210_task_with_calibration(
+            t,
+            "3pct",
+            ["618.0, 0.0, 319.5", "0.0, 618.0, 239.5"],
+            "[0.003, -0.004, 0.0, 0.0, 0.034907, 0.0]",
         )
     };
     let r = servo_session(&s);
@@ -2424,14 +2415,21 @@ fn uncalibrated_eye_to_hand_markers_converge_from_a_wrong_calibration() {
     );
 }
 
-/// The KR210 servo task with a wrong calibration: focal lengths +10 % / −10 %, principal point
-/// 10 px off, `tip_from_cam` 20 mm / 5 deg off (the cell renders with the truth).
-fn wrong_kr210_calibration(t: String) -> String {
-    let wrong = std::env::temp_dir().join(format!("vservo-vga-10pct-{}.yaml", std::process::id()));
+/// The KR210 servo task `t` with a wrong calibration (the cell renders with the truth): the
+/// camera matrix's first two rows as `k_rows` (YAML text of `examples/cells/vga.yaml`'s
+/// `600.0, 0.0, 319.5` and `0.0, 600.0, 239.5`), written to a file named after `name`, and
+/// `tip_from_cam` as the row `tip_from_cam`.
+fn kr210_task_with_calibration(
+    t: String,
+    name: &str,
+    k_rows: [&str; 2],
+    tip_from_cam: &str,
+) -> String {
+    let wrong = std::env::temp_dir().join(format!("vservo-vga-{name}-{}.yaml", std::process::id()));
     let yaml = std::fs::read_to_string(root().join("examples/cells/vga.yaml"))
         .unwrap()
-        .replace("600.0, 0.0, 319.5", "660.0, 0.0, 330.0")
-        .replace("0.0, 600.0, 239.5", "0.0, 540.0, 230.0");
+        .replace("600.0, 0.0, 319.5", k_rows[0])
+        .replace("0.0, 600.0, 239.5", k_rows[1]);
     std::fs::write(&wrong, yaml).unwrap();
     t.replace(
         &format!("\"{}\"", root().join("examples/cells/vga.yaml").display()),
@@ -2439,7 +2437,17 @@ fn wrong_kr210_calibration(t: String) -> String {
     )
     .replace(
         "tip_from_cam = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
-        "tip_from_cam = [0.012, -0.016, 0.0, 0.0617, -0.0617, 0.0]",
+        &format!("tip_from_cam = {tip_from_cam}"),
+    )
+}
+
+/// Focal lengths +10 % / −10 %, principal point 10 px off, `tip_from_cam` 20 mm / 5 deg off.
+fn wrong_kr210_calibration(t: String) -> String {
+    kr210_task_with_calibration(
+        t,
+        "10pct",
+        ["660.0, 0.0, 330.0", "0.0, 540.0, 230.0"],
+        "[0.012, -0.016, 0.0, 0.0617, -0.0617, 0.0]",
     )
 }
 

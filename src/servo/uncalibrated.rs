@@ -533,6 +533,28 @@ mod tests {
     use super::*;
     use crate::runtime::pose_row::pose_from_row;
 
+    /// 30 s of the law at 30 Hz on the points `project` makes of the joints (the robot does
+    /// what it is told): the mean error at the first and the last frame, px.
+    fn closed_loop(
+        law: &mut UncalibratedLaw,
+        chain: &SerialChain,
+        q: &mut DVector<f64>,
+        project: &dyn Fn(&DVector<f64>) -> Vec<ImagePoint>,
+    ) -> (f64, f64) {
+        let dt = 1.0 / 30.0;
+        let mut first = None;
+        let mut last = f64::NAN;
+        for i in 0..900 {
+            let s = project(q);
+            let step = law.step(chain, q, q, &s, i as f64 * dt).unwrap();
+            assert!(step.qdot_rad_s.iter().all(|v| v.is_finite()));
+            first.get_or_insert(step.mean_error_px);
+            last = step.mean_error_px;
+            *q += step.qdot_rad_s * dt;
+        }
+        (first.unwrap(), last)
+    }
+
     /// The twist map of the inverse pose against a finite difference of `tip_from_base`, and
     /// its inverse.
     #[test]
@@ -629,18 +651,7 @@ mod tests {
                     vservo_control::IbvsOptions::default(),
                 )
                 .unwrap();
-                let dt = 1.0 / 30.0;
-                let mut first = None;
-                let mut last = f64::NAN;
-                for i in 0..900 {
-                    let s = project(&q);
-                    let step = law.step(&chain, &q, &q, &s, i as f64 * dt).unwrap();
-                    assert!(step.qdot_rad_s.iter().all(|v| v.is_finite()));
-                    first.get_or_insert(step.mean_error_px);
-                    last = step.mean_error_px;
-                    q += step.qdot_rad_s * dt;
-                }
-                let first = first.unwrap();
+                let (first, last) = closed_loop(&mut law, &chain, &mut q, &project);
                 eprintln!("eye-in-hand start {k} {control:?}: {first:.2} px -> {last:.4} px");
                 assert!(first > 30.0, "start {k}: {first}");
                 match control {
@@ -727,18 +738,7 @@ mod tests {
                     vservo_control::IbvsOptions::default(),
                 )
                 .unwrap();
-                let dt = 1.0 / 30.0;
-                let mut first = None;
-                let mut last = f64::NAN;
-                for i in 0..900 {
-                    let s = project(&q);
-                    let step = law.step(&chain, &q, &q, &s, i as f64 * dt).unwrap();
-                    assert!(step.qdot_rad_s.iter().all(|v| v.is_finite()));
-                    first.get_or_insert(step.mean_error_px);
-                    last = step.mean_error_px;
-                    q += step.qdot_rad_s * dt;
-                }
-                let first = first.unwrap();
+                let (first, last) = closed_loop(&mut law, &chain, &mut q, &project);
                 assert!(first > 30.0, "start {k}: {first}");
                 match control {
                     // Measured: under 0.01 px within 9 s.
