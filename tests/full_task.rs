@@ -48,7 +48,7 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
 /// At exact alignment every step-2 error should vanish: what the measurements report there is
 /// their bias (plus noise), which bounds the final accuracy of step 2. Measured (2026-12-14,
 /// mean of 4 noisy frames): lines within 0.11 px / 0.001 rad in both cameras, k and n within
-/// 0.74 px. (Before the tip mark's soft centroid dropped non-blend pixels, `max_blend_residual`,
+/// 0.74 px; 2026-12-22 (after the blob centroid's local background): every row within 0.113 px. (Before the tip mark's soft centroid dropped non-blend pixels, `max_blend_residual`,
 /// k and n were off by up to 2.7 px: the marks sit 7 mm from the junction and blue socket
 /// pixels counted as magenta mark.)
 #[test]
@@ -70,15 +70,17 @@ fn step2_errors_at_exact_alignment_are_small() {
     }
     eprintln!("mean step-2 error at exact alignment: {mean:.3?}");
     // rows: rho_M, theta_M, rho_F, theta_F, k_M, n_M (2), k_F, n_F (2)
+    // Measured 2026-12-22: every pixel row within 0.113 px (n_M), so one bound of 0.3 px; it was
+    // 3.5 px for k and n, which a regression back to 0.74 px (or to 2.7 px) would have passed.
     for (i, bound) in [
         (0, 0.3),
         (2, 0.3),
-        (4, 3.5),
-        (5, 3.5),
-        (6, 3.5),
-        (7, 2.0),
-        (8, 2.0),
-        (9, 2.0),
+        (4, 0.3),
+        (5, 0.3),
+        (6, 0.3),
+        (7, 0.3),
+        (8, 0.3),
+        (9, 0.3),
     ] {
         assert!(
             mean[i].abs() < bound,

@@ -60,32 +60,45 @@ fn tilted_markers_are_ellipses_not_failures() {
 }
 
 /// Seed 95: the socket hides a plug marker about 1 s into the run. The hidden marker is reported
-/// lost (its feature is `None`), the arm keeps servoing on three markers, and with
-/// `min_tracked_markers = 4` the same run stops the arm with the marker named.
+/// lost (its feature is `None`), the arm keeps servoing on three markers, the marker is found
+/// again when it reappears, and the run converges with all four; with `min_tracked_markers = 4`
+/// the same run stops the arm with the marker named.
 #[test]
 fn a_hidden_marker_is_reported_lost_while_the_arm_servoes_on_three() {
-    let run = |min_tracked: usize| {
+    // (steps with the marker hidden, steps with it found again after that, stop, converged)
+    let run = |min_tracked: usize, max_steps: usize| {
         let mut s = trial_step1();
         s.control.min_tracked_markers = min_tracked;
         let mut lp = PreAlignLoop::new(s, 95).unwrap();
-        let mut hidden_steps = 0;
-        for _ in 0..60 {
+        let (mut hidden_steps, mut found_again) = (0, 0);
+        for _ in 0..max_steps {
             lp.step().unwrap();
-            if lp.ctl.arms[1].current_px.iter().any(|c| c.is_none())
-                && lp.ctl.arms[1].stopped.is_none()
-            {
+            let hidden = lp.ctl.arms[1].current_px.iter().any(|c| c.is_none());
+            if hidden && lp.ctl.arms[1].stopped.is_none() {
                 hidden_steps += 1;
+            } else if !hidden && hidden_steps > 0 {
+                found_again += 1;
             }
-            if lp.ctl.arms.iter().any(|a| a.stopped.is_some()) {
+            if lp.ctl.arms.iter().any(|a| a.stopped.is_some()) || lp.converged() {
                 break;
             }
         }
-        (hidden_steps, lp.ctl.arms[1].stopped.clone())
+        (
+            hidden_steps,
+            found_again,
+            lp.ctl.arms[1].stopped.clone(),
+            lp.converged(),
+        )
     };
-    let (hidden, stopped) = run(3);
+    let (hidden, found_again, stopped, converged) = run(3, 600);
     assert!(stopped.is_none(), "{stopped:?}");
     assert!(hidden > 0, "the marker was never hidden");
-    let (_, stopped) = run(4);
+    assert!(found_again > 0, "the hidden marker was never found again");
+    assert!(
+        converged,
+        "the run did not converge after the marker came back"
+    );
+    let (_, _, stopped, _) = run(4, 60);
     let s = stopped.expect("with 4 markers required the arm stops");
     assert!(s.starts_with("marker right/0 lost"), "{s}");
 }
