@@ -46,6 +46,8 @@ pub mod servo;
 
 #[cfg(test)]
 mod closed_loop_tests;
+#[cfg(test)]
+mod error_tests;
 
 pub use adaptive::{FeatureEstimator, FeatureGains};
 pub use ibvs_baseline::{rod_ibvs_twist, RodIbvsOptions};
