@@ -364,3 +364,75 @@ fn robot_prints_the_urdf_chains_kinematics_as_the_hand_written_chain() {
         );
     }
 }
+
+/// `--shard 0/2` and `--shard 1/2` of a `--trials 5` batch write the whole batch's trials.csv
+/// rows between them, in order (contiguous blocks with the batch-wide indices and seeds).
+#[test]
+fn shards_of_a_batch_together_write_the_whole_batchs_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = vservo::tasks::pre_align::scenario::PreAlignScenario::builtin();
+    s.control.max_steps = 5;
+    let scenario = dir.path().join("short.json");
+    std::fs::write(&scenario, serde_json::to_string(&s).unwrap()).unwrap();
+    let scenario = scenario.to_str().unwrap();
+    let run = |name: &str, shard: Option<&str>| -> String {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "demo",
+            "pre-align",
+            "--scenario",
+            scenario,
+            "--trials",
+            "5",
+            "--seed",
+            "3",
+            "--no-record",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        if let Some(sh) = shard {
+            args.extend(["--shard", sh]);
+        }
+        let o = vservo().args(&args).output().unwrap();
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        std::fs::read_to_string(out.join("trials.csv")).unwrap()
+    };
+    let whole = run("whole", None);
+    let (a, b) = (run("s0", Some("0/2")), run("s1", Some("1/2")));
+    assert_eq!(whole.lines().count(), 6, "{whole}");
+    assert_eq!(a.lines().count(), 3, "{a}");
+    assert_eq!(b.lines().count(), 4, "{b}");
+    let header = whole.lines().next().unwrap();
+    assert_eq!(a.lines().next(), Some(header));
+    assert_eq!(b.lines().next(), Some(header));
+    let joined: Vec<&str> = std::iter::once(header)
+        .chain(a.lines().skip(1))
+        .chain(b.lines().skip(1))
+        .collect();
+    assert_eq!(joined, whole.lines().collect::<Vec<_>>());
+    assert!(b.lines().nth(1).unwrap().starts_with("2,5,"), "{b}");
+    fails_with(
+        &["demo", "pre-align", "--trials", "4", "--shard", "2/2"],
+        &["--shard `2/2`", "I/N"],
+    );
+    fails_with(
+        &[
+            "demo",
+            "pre-align",
+            "--trials",
+            "1",
+            "--shard",
+            "0/2",
+            "--no-record",
+        ],
+        &["--shard 0/2", "--trials N"],
+    );
+    fails_with(
+        &["demo", "peg-in-hole", "--trials", "4", "--shard", "0/2"],
+        &["--shard", "pre-align"],
+    );
+}

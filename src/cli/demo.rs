@@ -8,7 +8,7 @@ use crate::runtime::trials;
 use crate::tasks::full_task::trials::{run_trials, trial_scenario, RobustnessSpec};
 use crate::tasks::full_task::{run_full_task_recorded, write_full_task_folder, FullTaskScenario};
 use crate::tasks::peg_in_hole::{demo_peg_in_hole_recorded, PegInHoleScenario};
-use crate::tasks::pre_align::episode::demo_pre_align_recorded;
+use crate::tasks::pre_align::episode::demo_pre_align_shard;
 use crate::tasks::pre_align::scenario::PreAlignScenario;
 use anyhow::Result;
 use clap::{Args, ValueEnum};
@@ -71,6 +71,11 @@ pub struct DemoArgs {
     /// failed trial.
     #[arg(long)]
     pub perturbed: bool,
+    /// With --trials N (demo pre-align): run only shard I of N of the batch, the contiguous
+    /// block of trials I*N_trials/N .. (I+1)*N_trials/N with their batch-wide indices and seeds;
+    /// the trials.csv rows of shards 0/N .. N-1/N one after the other are the whole batch's.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
     /// How recorded frames are stored: raw (bit-exact), png (lossless) or jpeg (lossy).
     #[arg(long, value_enum, default_value_t = FramesArg::Raw)]
     pub frames: FramesArg,
@@ -90,6 +95,9 @@ pub fn demo_record_options(
 
 /// Run `vservo demo`.
 pub fn run(a: DemoArgs) -> Result<()> {
+    if a.shard.is_some() && !matches!(a.demo, DemoName::PreAlign) {
+        anyhow::bail!("--shard is for demo pre-align --trials N");
+    }
     match a.demo {
         DemoName::PegInHole => peg_in_hole(a),
         DemoName::PlugSocket | DemoName::CupLid => full_task(a),
@@ -214,7 +222,11 @@ fn pre_align(a: DemoArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| run_folder::default_run_dir("pre-align"));
     let record = demo_record_options(&a, &out);
-    let s = demo_pre_align_recorded(&scenario, &out, a.seed, a.trials, record.as_ref())?;
+    let shard = match &a.shard {
+        Some(t) => trials::Shard::parse(t)?,
+        None => trials::Shard::WHOLE,
+    };
+    let s = demo_pre_align_shard(&scenario, &out, a.seed, a.trials, shard, record.as_ref())?;
     if let Some(u) = &s.details.unplanned {
         println!(
             "without planning: converged={} steps={} min_border_margin={:.1}px status={}",

@@ -67,6 +67,47 @@ pub fn run_seeded<T: Send>(
         .collect()
 }
 
+/// One part of a batch (`--shard I/N`): shard `index` of `count` takes the contiguous block of
+/// trials `index * T / count .. (index + 1) * T / count` (rounded down) of a batch of `T`, with
+/// their batch-wide indices and seeds, so the `trials.csv` rows of shards `0/N` .. `N-1/N` put
+/// one after the other are the rows of the whole batch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    /// Which part, `0..count`.
+    pub index: usize,
+    /// Number of parts, at least 1.
+    pub count: usize,
+}
+
+impl Shard {
+    /// The whole batch (`0/1`).
+    pub const WHOLE: Shard = Shard { index: 0, count: 1 };
+
+    /// Parse `I/N` (`0 <= I < N`).
+    pub fn parse(text: &str) -> Result<Self> {
+        let bad = || anyhow::anyhow!("--shard `{text}`: expected I/N with 0 <= I < N, e.g. 0/2");
+        let (i, n) = text.split_once('/').ok_or_else(bad)?;
+        let index: usize = i.trim().parse().map_err(|_| bad())?;
+        let count: usize = n.trim().parse().map_err(|_| bad())?;
+        if count == 0 || index >= count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// The trials of this shard in a batch of `trials`.
+    pub fn range(&self, trials: usize) -> std::ops::Range<usize> {
+        let at = |i: usize| (i as u128 * trials as u128 / self.count.max(1) as u128) as usize;
+        at(self.index)..at(self.index + 1)
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
 /// Write `trials.csv`: a header line (the common columns, then the task's), one row per trial.
 pub fn write_trials_csv(path: &Path, rows: &[TrialRow]) -> Result<()> {
     let mut w = csv::Writer::from_path(path)
@@ -106,5 +147,28 @@ mod tests {
         );
         assert_eq!(one[3].1, 103);
         assert!(run_seeded(1, 0, 2, f).is_empty());
+    }
+
+    #[test]
+    fn shards_split_a_batch_into_contiguous_blocks() {
+        for trials in [0, 1, 7, 8, 50] {
+            for count in 1..=5 {
+                let mut all = Vec::new();
+                for index in 0..count {
+                    all.extend(Shard { index, count }.range(trials));
+                }
+                assert_eq!(
+                    all,
+                    (0..trials).collect::<Vec<_>>(),
+                    "{trials} trials, {count}"
+                );
+            }
+        }
+        assert_eq!(Shard::parse("1/2").unwrap(), Shard { index: 1, count: 2 });
+        assert_eq!(Shard::parse("0/2").unwrap().range(8), 0..4);
+        for bad in ["2/2", "0/0", "1", "a/2", "-1/2", "1/2/3"] {
+            let e = Shard::parse(bad).unwrap_err().to_string();
+            assert!(e.contains(bad) && e.contains("I/N"), "{e}");
+        }
     }
 }

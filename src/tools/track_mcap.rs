@@ -169,45 +169,43 @@ fn object_params(preset: ObjectPreset, table: Option<&toml::Table>) -> Result<Ob
 pub fn load_config(path: &Path) -> Result<TrackerConfig> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("tracker config {}: cannot read", path.display()))?;
-    let c: TrackerConfig = toml::from_str(&text).map_err(|e| {
-        anyhow::anyhow!(
-            "tracker config {}: {}",
-            path.display(),
-            e.to_string().replace('\n', " ")
-        )
-    })?;
+    config_from_toml(&text, &format!("tracker config {}", path.display()))
+}
+
+/// Parse and check the TOML text of a tracker file; errors start with `name`.
+pub fn config_from_toml(text: &str, name: &str) -> Result<TrackerConfig> {
+    let c: TrackerConfig = toml::from_str(text)
+        .map_err(|e| anyhow::anyhow!("{name}: {}", e.to_string().replace('\n', " ")))?;
     match &c {
         TrackerConfig::Blobs { seeds, .. } => {
             if seeds.is_empty() {
-                bail!("tracker config {}: `seeds` is empty", path.display());
+                bail!("{name}: `seeds` is empty");
             }
             if seeds.iter().flatten().any(|v| !v.is_finite()) {
-                bail!("tracker config {}: a seed is not finite", path.display());
+                bail!("{name}: a seed is not finite");
             }
         }
         TrackerConfig::Line { init, me, .. } => {
             if init.iter().any(|v| !v.is_finite()) {
-                bail!("tracker config {}: `init` is not finite", path.display());
+                bail!("{name}: `init` is not finite");
             }
-            me.validate()
-                .with_context(|| format!("tracker config {}: [me]", path.display()))?;
+            me.validate().with_context(|| format!("{name}: [me]"))?;
         }
         TrackerConfig::Object {
             preset,
             roi,
             params,
         } => {
-            object_params(*preset, params.as_ref())
-                .with_context(|| format!("tracker config {}", path.display()))?;
+            object_params(*preset, params.as_ref()).with_context(|| name.to_string())?;
             if let Some(r) = roi {
                 if r[2] == 0 || r[3] == 0 {
-                    bail!("tracker config {}: `roi` {r:?} is empty", path.display());
+                    bail!("{name}: `roi` {r:?} is empty");
                 }
             }
         }
         TrackerConfig::Apriltag { .. } => {
             // Family, decimation and margin are checked by building the detector.
-            FrameTracker::new(&c).with_context(|| format!("tracker config {}", path.display()))?;
+            FrameTracker::new(&c).with_context(|| name.to_string())?;
         }
     }
     Ok(c)

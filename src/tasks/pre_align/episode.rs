@@ -537,6 +537,23 @@ pub fn demo_pre_align_recorded(
     trials: usize,
     record: Option<&RecordOptions>,
 ) -> Result<PreAlignSummary> {
+    demo_pre_align_shard(scenario, out, seed, trials, trials::Shard::WHOLE, record)
+}
+
+/// [`demo_pre_align_recorded`] for one shard of a batch (`--shard I/N`, see
+/// [`demo_batch_shard`]); a shard other than the whole needs `trials >= 2`.
+pub fn demo_pre_align_shard(
+    scenario: &PreAlignScenario,
+    out: &Path,
+    seed: u64,
+    trials: usize,
+    shard: trials::Shard,
+    record: Option<&RecordOptions>,
+) -> Result<PreAlignSummary> {
+    anyhow::ensure!(
+        shard == trials::Shard::WHOLE || trials >= 2,
+        "--shard {shard} splits a batch: it needs --trials N with N >= 2"
+    );
     anyhow::ensure!(trials >= 1, "--trials must be at least 1");
     run_folder::create(out)?;
     let style = ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps {msg}")
@@ -550,11 +567,12 @@ pub fn demo_pre_align_recorded(
         write_run_folder(out, &outcome)?;
         return Ok(outcome.summary);
     }
-    demo_batch(
+    demo_batch_shard(
         scenario,
         out,
         seed,
         trials,
+        shard,
         record,
         trials::default_threads(trials)?,
     )
@@ -570,16 +588,62 @@ pub fn demo_batch(
     record: Option<&RecordOptions>,
     threads: usize,
 ) -> Result<PreAlignSummary> {
-    run_folder::create(out)?;
+    demo_batch_shard(
+        scenario,
+        out,
+        seed,
+        trials,
+        trials::Shard::WHOLE,
+        record,
+        threads,
+    )
+}
+
+/// The scenario every trial of a batch runs: the paper's start keeps its magnitudes and takes
+/// random directions.
+pub fn batch_scenario(scenario: &PreAlignScenario) -> PreAlignScenario {
     let mut scenario = scenario.clone();
     if let Some(rel) = scenario.start.relative_error.as_mut() {
         // Monte Carlo over the paper's start: same magnitudes, random directions.
         rel.random_directions = true;
     }
+    scenario
+}
+
+/// Trial `trial` of a batch on its own: the `trials.csv` row that [`demo_batch`] writes for it
+/// when `seed` is the trial's seed (the batch's seed + `trial`). `scenario` is the scenario as
+/// given to the batch.
+pub fn batch_trial_row(scenario: &PreAlignScenario, trial: usize, seed: u64) -> Result<TrialRow> {
+    let o = run_with_comparison(&batch_scenario(scenario), seed, None, None, None)
+        .with_context(|| format!("trial {trial} (seed {seed})"))?;
+    Ok(trial_row(trial, &o.summary))
+}
+
+/// [`demo_batch`] for the trials of `shard` only (`--shard I/N`): `trials.csv` has their rows
+/// (batch-wide indices and seeds), the run folder the shard's first trial, the summary the
+/// shard's statistics.
+pub fn demo_batch_shard(
+    scenario: &PreAlignScenario,
+    out: &Path,
+    seed: u64,
+    trials: usize,
+    shard: trials::Shard,
+    record: Option<&RecordOptions>,
+    threads: usize,
+) -> Result<PreAlignSummary> {
+    run_folder::create(out)?;
+    let scenario = batch_scenario(scenario);
+    let range = shard.range(trials);
+    anyhow::ensure!(
+        !range.is_empty(),
+        "--shard {shard}: no trial of {trials} falls in this shard"
+    );
+    let (first_trial, trials) = (range.start, range.len());
+    let seed = trials::trial_seed(seed, first_trial);
     let bar = ProgressBar::new(trials as u64).with_prefix("trials");
     let outcomes = trials::run_seeded(seed, trials, threads, |t, s| {
         let o = run_with_comparison(&scenario, s, None, None, record.filter(|_| t == 0))
-            .with_context(|| format!("trial {t} (seed {s})"));
+            .with_context(|| format!("trial {} (seed {s})", first_trial + t));
         bar.inc(1);
         o
     });
@@ -588,7 +652,7 @@ pub fn demo_batch(
     let mut first: Option<RunOutcome> = None;
     for (t, o) in outcomes.into_iter().enumerate() {
         let o = o?;
-        rows.push(trial_row(t, &o.summary));
+        rows.push(trial_row(first_trial + t, &o.summary));
         if first.is_none() {
             first = Some(o);
         }
