@@ -5,7 +5,8 @@
 #   . scripts/deps.sh          the same from another script; also puts ~/.cargo/bin on PATH
 #
 # Debian packages go through apt-get (with sudo when not root; `apt-get update` only when something
-# is missing), the Python MCAP and RTDE clients through pip, and the Rust toolchain (rust-version 1.85 in
+# is missing), the Python MCAP and RTDE clients through pip, maturin, pytest, NumPy and Ray into
+# the venv .venv-py (the Python package's build and tests), and the Rust toolchain (rust-version 1.85 in
 # Cargo.toml; Debian 12's own rustc is 1.63) through rustup when `cargo` is not found.
 # README.md, .ci/run, the Makefile and scripts/demo, scripts/test all use this file.
 
@@ -18,13 +19,18 @@ VSERVO_DEBIAN_PACKAGES=(
   build-essential pkg-config clang libclang-dev libopencv-dev
   libapriltag-dev visp-images-data fonts-dejavu-core
   aravis-tools libaravis-dev libusb-1.0-0-dev gstreamer1.0-plugins-base iproute2 util-linux
-  python3-gi gir1.2-aravis-0.8
+  python3-gi gir1.2-aravis-0.8 python3-venv
 )
 # Python packages (PyPI name -> module the tests import): the MCAP clients for tests/mcap_python.rs,
 # ur_rtde (Universal Robots' reference RTDE client, manylinux wheels) for tests/ur.rs.
 VSERVO_PIP_PACKAGES=(mcap mcap-ros2-support ur-rtde==1.6.5)
 VSERVO_PIP_MODULES=(mcap mcap_ros2 rtde_receive)
 VSERVO_RUST_MIN=1.85
+# The Python package (python/, issue 21): built with maturin and tested with pytest in a venv of
+# the repository (.venv-py, git-ignored; Debian's python3), with NumPy and Ray for vservo.batch.
+VSERVO_VENV="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/.venv-py"
+VSERVO_VENV_PACKAGES=("maturin==1.16.*" pytest numpy "ray==2.60.*")
+VSERVO_VENV_MODULES=(maturin pytest numpy ray)
 
 vservo_deps() {
   local sudo=()
@@ -81,6 +87,22 @@ vservo_deps() {
       || python3 -m pip install --quiet "${user[@]}" --break-system-packages "${missing_pip[@]}" \
       || return 1
   fi
+
+  # The venv of the Python package and its build and test dependencies.
+  if [ ! -x "$VSERVO_VENV/bin/python" ]; then
+    echo "deps.sh: creating the Python venv $VSERVO_VENV"
+    /usr/bin/python3 -m venv "$VSERVO_VENV" || return 1
+  fi
+  local missing_venv=()
+  for i in "${!VSERVO_VENV_MODULES[@]}"; do
+    "$VSERVO_VENV/bin/python" -c "import ${VSERVO_VENV_MODULES[$i]}" >/dev/null 2>&1 \
+      || missing_venv+=("${VSERVO_VENV_PACKAGES[$i]}")
+  done
+  if [ "${#missing_venv[@]}" -gt 0 ]; then
+    echo "deps.sh: installing into $VSERVO_VENV: ${missing_venv[*]}"
+    "$VSERVO_VENV/bin/python" -m pip install --quiet "${missing_venv[@]}" || return 1
+  fi
+  export VSERVO_VENV
 
   # The Rust toolchain.
   if ! command -v cargo >/dev/null 2>&1; then

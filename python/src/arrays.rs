@@ -44,11 +44,14 @@ fn u8_image_array<'py>(
     Ok(arr.cast::<PyArrayDyn<u8>>()?.clone())
 }
 
-/// The pixels of an image array in row-major order: borrowed when C-contiguous, else copied.
+/// The pixels of an image array in row-major order: borrowed when C-contiguous, else copied
+/// (numpy's `as_slice` also accepts Fortran order, whose memory is column-major).
 fn with_pixels<R>(arr: &Bound<'_, PyArrayDyn<u8>>, f: impl FnOnce(&[u8]) -> R) -> PyResult<R> {
     let ro = arr.try_readonly().map_err(|e| value_error("image", e))?;
-    if let Ok(s) = ro.as_slice() {
-        return Ok(f(s));
+    if arr.is_c_contiguous() {
+        if let Ok(s) = ro.as_slice() {
+            return Ok(f(s));
+        }
     }
     let copied: Vec<u8> = ro.as_array().iter().copied().collect();
     Ok(f(&copied))

@@ -15,7 +15,7 @@ use vservo_control::uncalibrated::{self, BodyFeature, FeatureGains};
 use vservo_control::{IbvsOptions, SerialChain};
 
 /// A rigid transform from a 4 x 4 homogeneous matrix (rotation orthonormal to 1e-6).
-fn isometry(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Isometry3<f64>> {
+pub(crate) fn isometry(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Isometry3<f64>> {
     let m = matrix(obj, what)?;
     if m.shape() != (4, 4) {
         return Err(value_error(

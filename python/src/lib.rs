@@ -21,8 +21,9 @@ mod mcap;
 mod run;
 mod vision;
 
+// Module `vservo`: the class is `vservo.Error` for pickle too (Ray sends a task's exception back).
 pyo3::create_exception!(
-    _native,
+    vservo,
     Error,
     PyValueError,
     "An error reported by vservo: bad parameters, unreadable files, a failed run. The message is \

@@ -457,7 +457,45 @@ fn read_image(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Bound<'_, Py
     image_to_py(py, &img)
 }
 
+/// A frame of the renderer (datasets' `render`) showing the plug of the dual-arm task (orange
+/// body, magenta tip mark) at `cam_from_plug` (4 x 4, the plug's tool frame in the camera frame),
+/// with grey noise `noise_sigma_grey` drawn from `seed`: an RGB array. Also the plug's body
+/// length along its axis, `(axis_start_z_m, terminal_z_m)`, for placing it.
+#[pyfunction]
+#[pyo3(signature = (camera, cam_from_plug, noise_sigma_grey=0.0, seed=1))]
+fn render_plug<'py>(
+    py: Python<'py>,
+    camera: PyRef<'py, Camera>,
+    cam_from_plug: &Bound<'py, PyAny>,
+    noise_sigma_grey: f64,
+    seed: u64,
+) -> PyResult<(Bound<'py, PyAny>, (f64, f64))> {
+    use vservo_datasets::{render, FramePoses, HeldObject, RenderOptions, Scene};
+    let pose = crate::control::isometry(cam_from_plug, "cam_from_plug")?;
+    let plug = HeldObject::plug("plug", "p_");
+    let mut scene = Scene::default();
+    scene.primitives.extend(plug.primitives.clone());
+    let mut poses = FramePoses::new();
+    poses.insert("plug".into(), pose);
+    let opts = RenderOptions {
+        noise_sigma_grey,
+        seed,
+        ..RenderOptions::default()
+    };
+    let out = render(
+        &scene,
+        &poses,
+        &camera.inner,
+        &nalgebra::Isometry3::identity(),
+        &opts,
+    )
+    .map_err(err)?;
+    let img = image_to_py(py, &vservo_vision::FrameImage::Rgb(out.image))?;
+    Ok((img, (plug.axis_start_m.z, plug.terminal_m.z)))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(render_plug, m)?)?;
     m.add_class::<Camera>()?;
     m.add_class::<BlobTracker>()?;
     m.add_class::<MeLineTracker>()?;

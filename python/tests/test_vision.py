@@ -149,7 +149,9 @@ def test_grey_only_and_bad_parameters_name_what_is_wrong():
     with pytest.raises(vservo.Error, match="tag99h99"):
         vservo.TagDetector("tag99h99")
     with pytest.raises(vservo.Error, match="outside"):
-        vservo.BlobTracker().init(np.zeros((8, 8), dtype=np.uint8), [(100, 100)])
+        vservo.BlobTracker(preset="white_dots").init(np.zeros((8, 8), dtype=np.uint8), [(100, 100)])
+    with pytest.raises(vservo.Error, match="RGB"):
+        vservo.BlobTracker().track(np.zeros((8, 8), dtype=np.uint8))
 
 
 def test_camera_errors_are_the_clis_one_line_message(cli, tmp_path):
@@ -183,3 +185,53 @@ def test_camera_projects_and_round_trips(tmp_path):
     assert vservo.Camera.from_yaml(yaml).to_dict() == cam.to_dict()
     with pytest.raises(vservo.Error):
         vservo.Camera(-1.0, 1.0, 0.0, 0.0, 10, 10)
+
+
+def plug_pose(centre, in_plane_deg, mid_z):
+    """cam_from_plug: the plug's axis in the image plane at `in_plane_deg` from +u, its tip mark
+    facing the camera, the body's middle at `centre` (metres)."""
+    a = np.radians(in_plane_deg)
+    d = np.array([np.cos(a), np.sin(a), 0.0])
+    x = np.array([0.0, 0.0, -1.0])
+    y = np.cross(d, x)
+    t = np.eye(4)
+    t[:3, :3] = np.column_stack([x, y, d])
+    t[:3, 3] = np.asarray(centre) - mid_z * d
+    return t
+
+
+def test_measure_object_on_rendered_plug_frames_equals_track_mcap(cli, tmp_path):
+    cam = vservo.Camera(554.2562584220407, 554.2562584220407, 319.5, 239.5, 640, 480)
+    _, (z0, z1) = vservo.render_plug(cam, np.eye(4))
+    mid = 0.5 * (z0 + z1)
+    rec = tmp_path / "plug.mcap"
+    frames = []
+    with vservo.mcap.Writer(rec) as w:
+        for k in range(3):
+            pose = plug_pose([-0.05 + 0.02 * k, 0.01, 0.45], 15.0 + 5.0 * k, mid)
+            img, _ = vservo.render_plug(cam, pose, noise_sigma_grey=1.0, seed=5 + k)
+            assert img.shape == (480, 640, 3) and img.dtype == np.uint8
+            stamp = 1000 + k * 33_000_000
+            w.write_frame("/cam/image_raw", img, stamp)
+            frames.append((img, stamp))
+    cfg = tmp_path / "object.toml"
+    cfg.write_text('kind = "object"\n')
+    cli("track", "--mcap", rec, "--config", cfg, "--out", tmp_path / "o.csv")
+    want = (tmp_path / "o.csv").read_text().splitlines()
+    nominal = vservo.Camera(640.0, 640.0, 320.0, 240.0, 640, 480)
+
+    def pt(p):
+        return f"{p['Tracked']['u_px']:.4f},{p['Tracked']['v_px']:.4f}" if "Tracked" in p else ","
+
+    got = [want[0]]
+    for k, (img, stamp) in enumerate(frames):
+        m = vservo.measure_object(img, nominal)
+        assert m["status"] == "tracked", m
+        cl = m["centerline"]
+        partial = {None: "", "TouchesBorder": "border", "EdgesNotFound": "no_edges"}.get(
+            m["partial"], "too_short")
+        got.append(
+            f"{k},{stamp},{cl['rho_px']:.6f},{cl['theta_rad']:.9f},{m['centroid']['u_px']:.4f},"
+            f"{m['centroid']['v_px']:.4f},{pt(m['tip'])},{pt(m['terminal'])},{m['area_px']:.1f},"
+            f"{m['length_px']:.3f},{m['width_px']:.3f},{partial},ok")
+    assert got == want

@@ -34,6 +34,7 @@ from ._native import (
     point_interaction,
     point_interaction_px,
     read_image,
+    render_plug,
     scenario_dict,
     vanishing_point,
 )
@@ -58,6 +59,7 @@ __all__ = [
     "point_interaction",
     "point_interaction_px",
     "read_image",
+    "render_plug",
     "run",
     "scenario_dict",
     "vanishing_point",

@@ -74,6 +74,9 @@ def measure_object(image: Image, camera: Camera, params: dict[str, Any] | None =
     """Object features of one coloured object in an RGB frame (centerline, tip, terminal, ...)."""
 def vanishing_point(l1: Any, l2: Any) -> dict[str, Any]:
     """Vanishing point of two pixel lines (a, b, c) or {a, b, c}."""
+def render_plug(camera: Camera, cam_from_plug: Any, noise_sigma_grey: float = 0.0,
+                seed: int = 1) -> tuple[Image, tuple[float, float]]:
+    """A rendered RGB frame of the plug at cam_from_plug (4 x 4); also (axis_start_z_m, terminal_z_m)."""
 def read_image(path: Path) -> Image:
     """An image file (PNG, PGM/PPM, JPEG) as vservo reads it."""
 

@@ -29,6 +29,20 @@ def _remote(fn):
     return _REMOTE[fn]
 
 
+def _get(refs: list) -> list:
+    """ray.get, re-raising a task's own exception (e.g. vservo.Error with its one-line message)
+    instead of Ray's wrapper."""
+    import ray
+
+    try:
+        return ray.get(refs)
+    except ray.exceptions.RayTaskError as e:
+        cause = getattr(e, "cause", None)
+        if isinstance(cause, BaseException):
+            raise cause from None
+        raise
+
+
 def _connect(cluster: str | None) -> bool:
     """Connect to or start Ray; True when this call started (and must stop) it."""
     import ray
@@ -67,15 +81,13 @@ def trials(scenario: Any, seeds: Iterable[int], cluster: str | None = None) -> l
     trial ``k`` runs with ``seeds[k]`` (``range(S, S + N)`` gives exactly the rows of
     ``--trials N --seed S``). Each row is a dict column -> the CSV's text, in the CSV's column
     order; ``write_csv`` writes them as ``trials.csv``."""
-    import ray
-
     payload = _scenario_payload(scenario)
     seeds = [int(s) for s in seeds]
     started = _connect(cluster)
     try:
         task = _remote(_trial)
         refs = [task.remote(payload, k, s) for k, s in enumerate(seeds)]
-        results = ray.get(refs)
+        results = _get(refs)
     finally:
         if started:
             ray.shutdown()
@@ -119,14 +131,12 @@ def track(
     """``vservo track --mcap REC [--topic T] --config CONFIG`` over every recording, one Ray task
     each: the CSV texts in the order of ``recordings`` (written to ``out_dir/<name>.csv`` too when
     given). ``tracker_config``: a tracker file (TOML) or a dict of its content."""
-    import ray
-
     paths = [os.path.abspath(os.fspath(r)) for r in recordings]
     config = tracker_config if isinstance(tracker_config, dict) else os.path.abspath(os.fspath(tracker_config))
     started = _connect(cluster)
     try:
         task = _remote(_track)
-        texts = ray.get([task.remote(p, config, topic) for p in paths])
+        texts = _get([task.remote(p, config, topic) for p in paths])
     finally:
         if started:
             ray.shutdown()
