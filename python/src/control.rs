@@ -102,17 +102,17 @@ fn point_interaction_px<'py>(
 fn line_interaction_px<'py>(
     py: Python<'py>,
     camera: PyRef<'py, Camera>,
-    c: (f64, f64),
+    c: &Bound<'py, PyAny>,
     z_c_m: f64,
-    t: (f64, f64),
+    t: &Bound<'py, PyAny>,
     z_t_m: f64,
     theta_rad: f64,
 ) -> PyResult<Bound<'py, PyAny>> {
     let l = vservo_control::multitask::line_interaction_px(
         &camera.inner,
-        ImagePoint::new(c.0, c.1),
+        crate::vision::point(c, "c")?,
         z_c_m,
-        ImagePoint::new(t.0, t.1),
+        crate::vision::point(t, "t")?,
         z_t_m,
         theta_rad,
     )

@@ -69,11 +69,18 @@ fn frame(image: &Bound<'_, PyAny>, stamp_ns: u64) -> PyResult<Frame> {
     Ok(Frame::new(stamp_ns, "python", frame_image(image, "image")?))
 }
 
-fn point(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<ImagePoint> {
-    let (u, v): (f64, f64) = obj
+/// A pixel `(u, v)` from any sequence of two numbers (tuple, list, array).
+pub fn point(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<ImagePoint> {
+    let v: Vec<f64> = obj
         .extract()
         .map_err(|_| type_error(what, "expected (u, v) pixels"))?;
-    Ok(ImagePoint::new(u, v))
+    match v.as_slice() {
+        [u, v] => Ok(ImagePoint::new(*u, *v)),
+        _ => Err(value_error(
+            what,
+            format!("{} values, expected (u, v) pixels", v.len()),
+        )),
+    }
 }
 
 /// A pinhole camera with distortion (calib's `Camera`): intrinsics in pixels, OpenCV's

@@ -150,6 +150,12 @@ def test_grey_only_and_bad_parameters_name_what_is_wrong():
         vservo.TagDetector("tag99h99")
     with pytest.raises(vservo.Error, match="outside"):
         vservo.BlobTracker(preset="white_dots").init(np.zeros((8, 8), dtype=np.uint8), [(100, 100)])
+    # Seeds as lists or an N x 2 array work like tuples.
+    img = np.zeros((8, 8), dtype=np.uint8)
+    assert vservo.BlobTracker(preset="white_dots").init(img, np.array([[3.0, 3.0]])) == \
+        vservo.BlobTracker(preset="white_dots").init(img, [(3, 3)])
+    with pytest.raises(ValueError, match=r"seeds\[0\]: 3 values"):
+        vservo.BlobTracker().init(img, [[1, 2, 3]])
     with pytest.raises(vservo.Error, match="RGB"):
         vservo.BlobTracker().track(np.zeros((8, 8), dtype=np.uint8))
 
