@@ -71,7 +71,7 @@ fn body_feature(kind: &str, x_ee: &Bound<'_, PyAny>) -> PyResult<BodyFeature> {
 /// (camera velocity `[v; ω]`).
 #[pyfunction]
 fn point_interaction(py: Python<'_>, x: f64, y: f64, depth_m: f64) -> PyResult<Bound<'_, PyAny>> {
-    if !(depth_m.is_finite() && depth_m > 0.0) || !x.is_finite() || !y.is_finite() {
+    if !(depth_m.is_finite() && depth_m > 0.0 && x.is_finite() && y.is_finite()) {
         return Err(value_error(
             "depth_m",
             format!("{depth_m} must be finite and > 0 (x, y finite)"),

@@ -20,10 +20,8 @@ pub fn merged<T: Serialize + DeserializeOwned>(
     what: &str,
 ) -> PyResult<T> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
-        return Ok(serde_json::from_value(
-            serde_json::to_value(base).map_err(|e| err_in(what, e))?,
-        )
-        .map_err(|e| err_in(what, e))?);
+        let v = serde_json::to_value(base).map_err(|e| err_in(what, e))?;
+        return serde_json::from_value(v).map_err(|e| err_in(what, e));
     };
     let mut b = serde_json::to_value(base).map_err(|e| err_in(what, e))?;
     let user: serde_json::Value = from_py(obj, what)?;
