@@ -315,6 +315,8 @@ mod tests {
     /// The law on projected corners (no image): a KR210 with a flange camera converges on a tag
     /// from about 45 mm / 12 deg away, with each depth mode.
     #[test]
+    // 1.5708 rad: the example cell's start joint as its file gives it, not π/2.
+    #[allow(clippy::approx_constant)]
     fn eye_in_hand_ibvs_converges_on_projected_corners() {
         let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/control/urdf/kr210l150.urdf");
         let chain =

@@ -589,6 +589,8 @@ mod tests {
     /// 40 mm / 10 deg away. Tuning seeds of the eye-in-hand law: these two starts (the
     /// virtual-cell test uses other, seeded ones).
     #[test]
+    // 1.5708 rad: the example cell's start joint as its file gives it, not π/2.
+    #[allow(clippy::approx_constant)]
     fn uncalibrated_eye_in_hand_converges_on_projected_points_from_a_wrong_calibration() {
         let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/control/urdf/kr210l150.urdf");
         let chain =

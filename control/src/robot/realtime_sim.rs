@@ -144,6 +144,8 @@ mod tests {
     /// non-finite command is refused. Judged by the cycles the thread ticked, not by waiting for
     /// a time.
     #[test]
+    // 1.5708 rad: the example cell's start joint, not π/2.
+    #[allow(clippy::approx_constant)]
     fn moves_by_the_safe_velocity_and_refuses_a_non_finite_command() {
         let chain = crate::kr210::kr210_l150();
         let q0 = DVector::from_vec(vec![0.0, -0.5, 0.5, 0.0, 1.5708, 0.0]);
