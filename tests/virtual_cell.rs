@@ -949,7 +949,7 @@ kind = "ibvs"
 gain = 1.0
 depth = "current"
 converge_px = 0.4
-converge_frames = 20
+converge_frames = 60
 max_joint_speed_fraction = 0.5
 {extra_law}
 "#,
@@ -1156,12 +1156,13 @@ fn assert_converged(r: &SessionResult, seed: u64) -> (serde_json::Value, f64, f6
     (summary, e_mm, e_deg, r.cell_out.clone())
 }
 
-/// Eye-in-hand IBVS on an AprilTag, KR210 over RSI: converges to < 0.5 px and within 1 mm of the
-/// goal (the cell's truth), without a violation at the controller. The orientation bound is
-/// 0.5 deg, not issue 17's 0.2 deg: measured 0.11-0.31 deg, the tilt of a 171 px tag seen by its
-/// four corners being at the level of the detector's corner noise and bias (0.2 deg of tilt moves
-/// the corners by about 0.08 px). Two of the seeded starts here (the suite's time); ten with
-/// `servo_ten_seeded_starts`.
+/// Eye-in-hand IBVS on an AprilTag, KR210 over RSI: converges to < 0.5 px and within 1 mm /
+/// 0.2 deg of the goal (the cell's truth), without a violation at the controller. The tilt of a
+/// 171 px tag traded against a translation hardly shows in its four corners (0.2 deg moves them
+/// by about 0.08 px), so it settles after the image error does: the tasks ask for the error
+/// under 0.4 px for 60 frames (2 s; with 20 frames the tuning seeds 901-903 ended 0.10-0.17 deg
+/// off, with 60 frames 0.03-0.04 deg). Seeds 1 and 2 here (the suite's time; tuning seeds of
+/// the gains); ten evaluation seeds with `servo_ten_seeded_starts`.
 #[test]
 fn servo_converges_on_the_kr210_over_rsi_from_seeded_starts() {
     if !live_common::isolated("servo_converges_on_the_kr210_over_rsi_from_seeded_starts") {
@@ -1174,14 +1175,15 @@ fn servo_converges_on_the_kr210_over_rsi_from_seeded_starts() {
         assert!(final_px < 0.5, "{final_px} px");
         assert_eq!(summary_violations(&cell_out), 0, "{cell_out}");
         assert!(
-            e_mm < 1.0 && e_deg < 0.5,
+            e_mm < 1.0 && e_deg < 0.2,
             "seed {seed}: true final error {e_mm:.3} mm {e_deg:.3} deg"
         );
     }
 }
 
-/// A measurement (ten seeded starts 30-60 mm / 10-20 deg from the goal):
-/// `cargo test --test virtual_cell -- --ignored --nocapture servo_ten`.
+/// A measurement (ten seeded starts 30-60 mm / 10-20 deg from the goal, evaluation seeds
+/// 1101-1110, never used for tuning): `cargo test --test virtual_cell -- --ignored --nocapture
+/// servo_ten`.
 #[test]
 #[ignore]
 fn servo_ten_seeded_starts() {
@@ -1190,15 +1192,16 @@ fn servo_ten_seeded_starts() {
     }
     let _lock = one_cell_at_a_time();
     use rand::{Rng, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1001);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1101);
     let mut worst = (0.0f64, 0.0f64);
-    for seed in 1001..1011u64 {
+    for seed in 1101..1111u64 {
         let (mm, deg) = (rng.gen_range(30.0..60.0), rng.gen_range(10.0..20.0));
         let (summary, e_mm, e_deg, cell_out) = servo_trial(seed, mm, deg);
         assert!(summary["final_feature_error_px"].as_f64().unwrap() < 0.5);
         assert_eq!(summary_violations(&cell_out), 0, "{cell_out}");
         worst = (worst.0.max(e_mm), worst.1.max(e_deg));
     }
+    assert!(worst.0 < 1.0 && worst.1 < 0.2, "worst {worst:?}");
     eprintln!(
         "worst true error over 10 starts: {:.3} mm {:.3} deg",
         worst.0, worst.1
@@ -1294,9 +1297,33 @@ fn bad_task_files_give_one_line_errors() {
             "nope.json: cannot read",
         ),
         (
-            "uncalibrated_eye_in_hand",
-            good.replace("kind = \"ibvs\"", "kind = \"uncalibrated\""),
-            "is for a fixed camera",
+            "sim_without_start",
+            good.replace("url = \"rsi://127.0.0.1:49152\"", "url = \"sim\""),
+            "url = \"sim\" needs start_joints_rad",
+        ),
+        (
+            "sim_start_wrong_length",
+            good.replace(
+                "url = \"rsi://127.0.0.1:49152\"",
+                "url = \"sim\"\nstart_joints_rad = [0.0, 0.0]",
+            ),
+            "start_joints_rad has 2 values for the 6 joints",
+        ),
+        (
+            "start_joints_on_rsi",
+            good.replace(
+                "url = \"rsi://127.0.0.1:49152\"",
+                "url = \"rsi://127.0.0.1:49152\"\nstart_joints_rad = [0.0, 0.0]",
+            ),
+            "start_joints_rad is for url = \"sim\"",
+        ),
+        (
+            "uncalibrated_bad_control",
+            good.replace(
+                "kind = \"ibvs\"",
+                "kind = \"uncalibrated\"\ncontrol = \"transpose\"",
+            ),
+            "control = \"transpose\": expected",
         ),
         (
             "uncalibrated_key_on_ibvs",
@@ -1862,20 +1889,11 @@ fn servo_converges_in_the_image_with_a_wrong_calibration() {
     let _lock = one_cell_at_a_time();
     let mut s = Session::new(11, 50.0, 15.0);
     s.task_edit = |t| {
-        let wrong =
-            std::env::temp_dir().join(format!("vservo-vga-3pct-{}.yaml", std::process::id()));
-        let yaml = std::fs::read_to_string(root().join("examples/cells/vga.yaml"))
-            .unwrap()
-            .replace("600.0, 0.0, 319.5", "618.0, 0.0, 319.5")
-            .replace("0.0, 600.0, 239.5", "0.0, 618.0, 239.5");
-        std::fs::write(&wrong, yaml).unwrap();
-        t.replace(
-            &format!("\"{}\"", root().join("examples/cells/vga.yaml").display()),
-            &format!("\"{}\"", wrong.display()),
-        )
-        .replace(
-            "tip_from_cam = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
-            "tip_from_cam = [0.003, -0.004, 0.0, 0.0, 0.034907, 0.0]",
+        kr210_task_with_calibration(
+            t,
+            "3pct",
+            ["618.0, 0.0, 319.5", "0.0, 618.0, 239.5"],
+            "[0.003, -0.004, 0.0, 0.0, 0.034907, 0.0]",
         )
     };
     let r = servo_session(&s);
@@ -2013,7 +2031,7 @@ kind = "ibvs"
 gain = 1.0
 depth = "current"
 converge_px = 0.3
-converge_frames = 20
+converge_frames = 60
 max_joint_speed_fraction = 0.5
 "#,
         urdf = root().join("control/urdf/sda5f.urdf").display(),
@@ -2079,7 +2097,7 @@ fn eye_to_hand_markers_on_the_sda5f_over_motoros_taught_goal() {
     let taught = taught_truth.last().unwrap().clone();
     // Servo from 50 mm / 15 deg away.
     let dir = tempfile::tempdir().unwrap();
-    let q0 = sda5f_markers_start(12, 50.0, 15.0);
+    let q0 = sda5f_markers_start(32, 50.0, 15.0);
     let goal = format!("[goal]\ndesired = {:?}", desired.display().to_string());
     let (cell, task, truth) = markers_cell(dir.path(), &q0, "VCM2", &goal);
     let out = dir.path().join("run");
@@ -2111,7 +2129,7 @@ fn eye_to_hand_markers_on_the_sda5f_over_motoros_taught_goal() {
         summary["latency_capture_to_command_ms_p99"].as_f64().unwrap()
     );
     assert!(start_mm > 30.0, "the start is {start_mm} mm from the goal");
-    assert!(e_mm < 1.0 && e_deg < 1.0, "{e_mm} mm {e_deg} deg");
+    assert!(e_mm < 1.0 && e_deg < 0.2, "{e_mm} mm {e_deg} deg");
 }
 
 /// A measurement, not a check (on a quiet machine): capture -> command latency at 30 fps VGA with
@@ -2394,5 +2412,186 @@ fn uncalibrated_eye_to_hand_markers_converge_from_a_wrong_calibration() {
     assert!(
         uncal["final_feature_error_px"].as_f64().unwrap() < 1.0,
         "{uncal}"
+    );
+}
+
+/// The KR210 servo task `t` with a wrong calibration (the cell renders with the truth): the
+/// camera matrix's first two rows as `k_rows` (YAML text of `examples/cells/vga.yaml`'s
+/// `600.0, 0.0, 319.5` and `0.0, 600.0, 239.5`), written to a file named after `name`, and
+/// `tip_from_cam` as the row `tip_from_cam`.
+fn kr210_task_with_calibration(
+    t: String,
+    name: &str,
+    k_rows: [&str; 2],
+    tip_from_cam: &str,
+) -> String {
+    let wrong = std::env::temp_dir().join(format!("vservo-vga-{name}-{}.yaml", std::process::id()));
+    let yaml = std::fs::read_to_string(root().join("examples/cells/vga.yaml"))
+        .unwrap()
+        .replace("600.0, 0.0, 319.5", k_rows[0])
+        .replace("0.0, 600.0, 239.5", k_rows[1]);
+    std::fs::write(&wrong, yaml).unwrap();
+    t.replace(
+        &format!("\"{}\"", root().join("examples/cells/vga.yaml").display()),
+        &format!("\"{}\"", wrong.display()),
+    )
+    .replace(
+        "tip_from_cam = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+        &format!("tip_from_cam = {tip_from_cam}"),
+    )
+}
+
+/// Focal lengths +10 % / −10 %, principal point 10 px off, `tip_from_cam` 20 mm / 5 deg off.
+fn wrong_kr210_calibration(t: String) -> String {
+    kr210_task_with_calibration(
+        t,
+        "10pct",
+        ["660.0, 0.0, 330.0", "0.0, 540.0, 230.0"],
+        "[0.012, -0.016, 0.0, 0.0617, -0.0617, 0.0]",
+    )
+}
+
+/// Uncalibrated eye-in-hand: the adaptive law on the KR210's AprilTag over RSI, with the
+/// intrinsics 10 % off and the hand-eye guess 20 mm / 5 deg off, to a taught goal from a seeded
+/// start 50 mm / 15 deg away: converges to < 1 px. Plain IBVS on the same wrong calibration, from the same
+/// start, is run beside it; both are printed for the note. Seed 21 was not used for tuning (the
+/// law's tuning starts are the projected-points test's in `src/servo/uncalibrated.rs`).
+#[test]
+fn uncalibrated_eye_in_hand_apriltag_converges_from_a_wrong_calibration() {
+    if !live_common::isolated(
+        "uncalibrated_eye_in_hand_apriltag_converges_from_a_wrong_calibration",
+    ) {
+        return;
+    }
+    let _lock = one_cell_at_a_time();
+    // A user without a calibration teaches the goal: desired features from the wrong camera
+    // model would not be reachable (a square tag does not look 22 % stretched).
+    let keep = tempfile::tempdir().unwrap();
+    let desired = keep.path().join("desired.json");
+    let (ok, stdout, stderr, _) = teach_at_goal(22, &desired, &[]);
+    assert!(ok, "teach failed: {stdout} {stderr}");
+    let mut results = Vec::new();
+    for uncalibrated in [true, false] {
+        let mut s = Session::new(21, 50.0, 15.0);
+        s.desired = Some(desired.clone());
+        s.task_edit = if uncalibrated {
+            |t| wrong_kr210_calibration(t).replace("kind = \"ibvs\"", "kind = \"uncalibrated\"")
+        } else {
+            wrong_kr210_calibration
+        };
+        let r = servo_session(&s);
+        assert!(r.ok, "servo failed: {} {}", r.stdout, r.stderr);
+        assert_eq!(summary_violations(&r.cell_out), 0, "{}", r.cell_out);
+        let (e_mm, e_deg) = goal_error(r.truth.last().unwrap());
+        let name = if uncalibrated { "uncalibrated" } else { "IBVS" };
+        eprintln!(
+            "{name} eye-in-hand on the wrong calibration: converged {} in {} frames ({:.1} s), {:.3} px, status {}; true pose against the goal {e_mm:.3} mm {e_deg:.3} deg",
+            r.summary["converged"],
+            r.summary["steps"],
+            r.summary["sim_time_s"].as_f64().unwrap_or(f64::NAN),
+            r.summary["final_feature_error_px"].as_f64().unwrap_or(f64::NAN),
+            r.summary["status"]
+        );
+        let steps = std::fs::read_to_string(r.run.join("steps.csv")).unwrap_or_default();
+        let rows: Vec<&str> = steps.lines().collect();
+        for row in rows.iter().step_by((rows.len() / 25).max(1)) {
+            eprintln!("  {row}");
+        }
+        results.push(r.summary);
+    }
+    let uncal = &results[0];
+    assert_eq!(uncal["converged"], true, "{uncal}");
+    assert!(
+        uncal["final_feature_error_px"].as_f64().unwrap() < 1.0,
+        "{uncal}"
+    );
+}
+
+/// `url = "sim"`, the dry run: the cell's camera, a simulated robot at the cell's start joints.
+/// The loop servos (commands through the safety layer into the simulation), nothing reaches the
+/// cell's controller (its camera pose does not change), and the run ends at `--duration-s`
+/// with its folder written.
+#[test]
+fn servo_dry_run_on_a_simulated_robot() {
+    if !live_common::isolated("servo_dry_run_on_a_simulated_robot") {
+        return;
+    }
+    let _lock = one_cell_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let q0 = kr210_start(23, 50.0, 15.0);
+    let base = kr210_cell_at(
+        dir.path(),
+        &q0,
+        "noise_sigma_grey = 1.0\nblur_sigma_px = 1.0\n",
+    );
+    let rsi = format!("127.0.0.1:{}", free_udp_port());
+    let truth = dir.path().join("truth.jsonl");
+    let mut cell = CellProcess::start(&[
+        "--cell",
+        base.to_str().unwrap(),
+        "--camera-serial",
+        "VCSIM",
+        "--rsi-target",
+        &rsi,
+        "--truth-out",
+        truth.to_str().unwrap(),
+    ]);
+    cell.wait_camera("Aravis-Fake-VCSIM");
+    let text = std::fs::read_to_string(servo_task(dir.path(), &rsi, "Aravis-Fake-VCSIM", ""))
+        .unwrap()
+        .replace(
+            &format!("url = \"rsi://{rsi}\""),
+            &format!("url = \"sim\"\nstart_joints_rad = {q0:?}"),
+        );
+    assert!(text.contains("url = \"sim\""));
+    let task = dir.path().join("task.toml");
+    std::fs::write(&task, text).unwrap();
+    let out = dir.path().join("run");
+    let (ok, stdout, stderr) = run(Command::new(env!("CARGO_BIN_EXE_vservo")).args([
+        "servo",
+        "--task",
+        task.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--duration-s",
+        "2",
+    ]));
+    let (cell_ok, _, cell_err) = cell.stop();
+    assert!(cell_ok, "{cell_err}");
+    assert!(ok, "servo failed: {stdout} {stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["link"], "sim (dry run: no controller)", "{summary}");
+    assert_eq!(summary["converged"], false);
+    assert_eq!(summary["status"], "step budget exhausted", "{summary}");
+    let steps = std::fs::read_to_string(out.join("steps.csv")).unwrap();
+    let header: Vec<&str> = steps.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (qd, action) = (col("max_qdot_rad_s"), col("action"));
+    let servoed: Vec<f64> = steps
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|r| r[action] == "servo")
+        .map(|r| r[qd].parse::<f64>().unwrap())
+        .collect();
+    assert!(servoed.len() >= 30, "{} frames servoed", servoed.len());
+    assert!(servoed.iter().all(|v| v.is_finite() && *v > 0.0));
+    // The cell's robot stood still: its camera saw the target from the same pose throughout.
+    let lines = vservo::cell::truth::read_truth(&truth).unwrap();
+    assert!(lines.len() > 30);
+    assert_eq!(
+        lines.first().unwrap()["cam_from_target"],
+        lines.last().unwrap()["cam_from_target"]
+    );
+    let (sim_mm, _) = goal_error(lines.last().unwrap());
+    assert!(
+        sim_mm > 30.0,
+        "the cell moved towards the goal: {sim_mm} mm"
+    );
+    eprintln!(
+        "dry run: {} frames servoed, largest command {:.4} rad/s",
+        servoed.len(),
+        servoed.iter().cloned().fold(0.0, f64::max)
     );
 }

@@ -187,6 +187,16 @@ pub(crate) fn connect(task: &Task) -> Result<(Box<dyn Robot>, String)> {
             let name = format!("UR {host}:{port}");
             Ok((Box::new(driver), name))
         }
+        task::RobotUrl::Sim(q0) => {
+            let robot = vservo_control::RealTimeSim::start(
+                task.chain.clone(),
+                task.safety.clone(),
+                DVector::from_column_slice(q0),
+                0.004,
+            )
+            .context("url = \"sim\"")?;
+            Ok((Box::new(robot), "sim (dry run: no controller)".to_string()))
+        }
     }
 }
 
@@ -299,6 +309,16 @@ pub fn run_servo(
                 &task.camera.camera,
                 &base_from_cam.inverse(),
                 &points,
+                desired_px.clone(),
+                options,
+                ibvs,
+            )?))
+        }
+        (task::CameraMount::EyeInHand(tip_from_cam), task::LawKind::Uncalibrated(options)) => {
+            ServoLaw::Uncalibrated(Box::new(uncalibrated::UncalibratedLaw::eye_in_hand(
+                &task.camera.camera,
+                &tip_from_cam,
+                &task.target.points_m(),
                 desired_px.clone(),
                 options,
                 ibvs,
