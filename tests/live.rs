@@ -349,3 +349,85 @@ fn a_port_in_use_and_bad_addresses_are_one_line_errors() {
     }
     drop(taken);
 }
+
+/// `track --mcap --live`: the frames and annotations streamed while tracking a recording are
+/// what `--annotate` writes to its file in the same run (two discs moving through 8 frames).
+#[test]
+fn track_mcap_live_streams_what_annotate_writes() {
+    use vservo_datasets::mcap::{FrameCompression, McapWriter};
+    use vservo_vision::{Frame, FrameImage};
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("in.mcap");
+    {
+        let mut w = McapWriter::create(&rec).unwrap();
+        for k in 0..8u64 {
+            let mut img = image::GrayImage::from_pixel(200, 120, image::Luma([30]));
+            for (x, y, p) in img.enumerate_pixels_mut() {
+                let (x, y) = (x as f64, y as f64);
+                let inside = |cx: f64, cy: f64| (x - cx).powi(2) + (y - cy).powi(2) <= 36.0;
+                if inside(40.0 + k as f64, 40.0) || inside(60.0, 80.0 + k as f64) {
+                    p[0] = 255;
+                }
+            }
+            let f = Frame::new(k * 40_000_000, "cam", FrameImage::Gray(img));
+            w.write_frame("/camera/image_raw", &f, FrameCompression::Raw)
+                .unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let cfg = tmp.path().join("blobs.toml");
+    std::fs::write(
+        &cfg,
+        "kind = \"blobs\"\nseeds = [[40.0, 40.0], [60.0, 80.0]]\nthreshold = 128\n",
+    )
+    .unwrap();
+    let ann = tmp.path().join("ann.mcap");
+    let args: Vec<String> = [
+        "track",
+        "--mcap",
+        &rec.display().to_string(),
+        "--topic",
+        "/camera/image_raw",
+        "--config",
+        &cfg.display().to_string(),
+        "--out",
+        &tmp.path().join("blobs.csv").display().to_string(),
+        "--annotate",
+        &ann.display().to_string(),
+    ]
+    .map(String::from)
+    .to_vec();
+    let (child, url, err) = start_live_demo(
+        &args,
+        &[
+            "--live",
+            "127.0.0.1:0",
+            "--live-wait",
+            "1",
+            "--live-queue",
+            "64",
+        ],
+    );
+    let received = tmp.path().join("received");
+    let client = node()
+        .args(["record", &url, &received.display().to_string()])
+        .output()
+        .unwrap();
+    let got = ok_json(&client, "client record");
+    let (_, stderr) = finish_demo(child, err);
+    assert!(stderr.contains("0 dropped (live thread busy)"), "{stderr}");
+    assert_eq!(got["status"]["state"], "finished", "{got}");
+    let expected = tmp.path().join("expected");
+    write_expected(&ann, &expected);
+    let cmp = node()
+        .args([
+            "compare",
+            &received.display().to_string(),
+            &expected.display().to_string(),
+        ])
+        .output()
+        .unwrap();
+    let r = ok_json(&cmp, "client compare");
+    assert_eq!(r["frames"].as_u64(), Some(8), "{r}");
+    assert!(r["points"].as_u64().unwrap() >= 8 * 2, "{r}");
+}

@@ -421,7 +421,7 @@ fn bad_ur_urls_give_one_line_errors() {
         ("ur://robot:2", "bad port"),
         (
             "ur:/robot",
-            "expected rsi://HOST:PORT, motoros://HOST[:PORT] or ur://HOST[:PORT]",
+            "expected rsi://HOST:PORT, motoros://HOST[:PORT], ur://HOST[:PORT] or sim",
         ),
         // nothing listens there (the servo connects before it opens the camera)
         (
