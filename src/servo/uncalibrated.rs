@@ -359,12 +359,6 @@ impl UncalibratedLaw {
         Ok(())
     }
 
-    /// The model points: on the tip (eye-to-hand, nominal) or of the target in the base
-    /// (eye-in-hand, located at the first frame; empty before).
-    pub fn model_points_m(&self) -> &[Vector3<f64>] {
-        &self.points_ee_m
-    }
-
     /// Which body point each measured point is: the measured points come in the order of the
     /// desired ones (taught or projected), which need not be the layout's. At the first frame the
     /// body points are projected with the coarse `M₀` and matched to the measured points (least
