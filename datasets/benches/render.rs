@@ -219,7 +219,10 @@ fn bench(c: &mut Criterion) {
 }
 
 /// The virtual cell's AprilTag frame (VGA, f = 600 px, a 0.1 m tag 0.35 m away and tilted,
-/// supersample 2, blur 1 px, noise 1) on one thread (the baseline) and on two.
+/// supersample 2, blur 1 px, noise 1): the reference (every pixel sampled) on one thread is the
+/// baseline; the fast path (regions proven to see one shade filled without sampling, the same
+/// image bit for bit) on one and two threads; and both at the cell's own settings (no blur, two
+/// threads). Prints the ratios reference / fast.
 fn bench_cell_tag(c: &mut Criterion) {
     use vservo_calib::{Pattern, TagFamily};
     use vservo_datasets::{TargetRenderOptions, TargetRenderer};
@@ -232,26 +235,61 @@ fn bench_cell_tag(c: &mut Criterion) {
         family: TagFamily::Tag36h11,
         start_id: 0,
     };
-    let renderer = TargetRenderer::new(&grid, &camera, 2).unwrap();
+    let fast = TargetRenderer::new(&grid, &camera, 2).unwrap();
+    let reference = TargetRenderer::new(&grid, &camera, 2)
+        .unwrap()
+        .into_reference();
     let pose = Isometry3::from_parts(
         nalgebra::Translation3::new(-0.05, -0.05, 0.35),
         nalgebra::UnitQuaternion::from_euler_angles(0.15, -0.1, 0.2),
     );
+    let opts = |threads: usize, blur_sigma_px: f64| TargetRenderOptions {
+        supersample: 2,
+        noise_sigma_grey: 1.0,
+        blur_sigma_px,
+        seed: 3,
+        threads,
+        ..TargetRenderOptions::default()
+    };
+    assert!(
+        fast.render(&pose, &opts(1, 1.0)).unwrap()
+            == reference.render(&pose, &opts(1, 1.0)).unwrap()
+    );
     let mut group = c.benchmark_group("render_cell_tag_640x480");
+    group.bench_function("reference_1_thread", |b| {
+        b.iter(|| black_box(reference.render(&pose, &opts(1, 1.0)).unwrap()))
+    });
     for threads in [1usize, 2] {
-        let opts = TargetRenderOptions {
-            supersample: 2,
-            noise_sigma_grey: 1.0,
-            blur_sigma_px: 1.0,
-            seed: 3,
-            threads,
-            ..TargetRenderOptions::default()
-        };
-        group.bench_function(format!("{threads}_threads"), |b| {
-            b.iter(|| black_box(renderer.render(&pose, &opts).unwrap()))
+        group.bench_function(format!("fast_{threads}_threads"), |b| {
+            b.iter(|| black_box(fast.render(&pose, &opts(threads, 1.0)).unwrap()))
         });
     }
+    group.bench_function("reference_2_threads_no_blur", |b| {
+        b.iter(|| black_box(reference.render(&pose, &opts(2, 0.0)).unwrap()))
+    });
+    group.bench_function("fast_2_threads_no_blur", |b| {
+        b.iter(|| black_box(fast.render(&pose, &opts(2, 0.0)).unwrap()))
+    });
     group.finish();
+    let time = |r: &TargetRenderer, o: &TargetRenderOptions| {
+        let n = 20;
+        let t0 = std::time::Instant::now();
+        for _ in 0..n {
+            black_box(r.render(&pose, o).unwrap());
+        }
+        t0.elapsed().as_secs_f64() / n as f64 * 1e3
+    };
+    let base = time(&reference, &opts(1, 1.0));
+    let one = time(&fast, &opts(1, 1.0));
+    let two = time(&fast, &opts(2, 1.0));
+    let cell_base = time(&reference, &opts(2, 0.0));
+    let cell = time(&fast, &opts(2, 0.0));
+    println!(
+        "cell tag 640x480, blur 1: reference {base:.2} ms, fast {one:.2} ms (ratio {:.1}x), fast on 2 threads {two:.2} ms ({:.1}x); the cell's settings (no blur, 2 threads): reference {cell_base:.2} ms, fast {cell:.2} ms (ratio {:.1}x)",
+        base / one,
+        base / two,
+        cell_base / cell
+    );
 }
 
 criterion_group!(benches, bench_pre_align, bench, bench_cell_tag);

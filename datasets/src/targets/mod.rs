@@ -31,6 +31,8 @@ use serde::{Deserialize, Serialize};
 use vservo_calib::opencv::{tag_bit_image, TagBitImage};
 use vservo_calib::{Camera, ImagePoint, Pattern};
 
+mod tiles;
+
 /// Grey levels and sampling of a target rendering.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -162,13 +164,7 @@ impl Printed {
         let (cols, rows) = self.pattern.grid();
         let dark = match &self.pattern {
             Pattern::Chessboard { square_m: s, .. } => {
-                let a = (x / s).floor();
-                let b = (y / s).floor();
-                a >= -1.0
-                    && a <= cols as f64 - 1.0
-                    && b >= -1.0
-                    && b <= rows as f64 - 1.0
-                    && (a + b).rem_euclid(2.0) == 0.0
+                chess_dark((x / s).floor(), (y / s).floor(), cols, rows)
             }
             Pattern::Circles {
                 spacing_m: s,
@@ -208,21 +204,14 @@ impl Printed {
                 tag_m, spacing_m, ..
             } => {
                 let p = tag_m + spacing_m;
-                // Nearest tag centre (bit images may reach past the black border square).
-                let c = ((x - 0.5 * tag_m) / p)
-                    .round()
-                    .clamp(0.0, cols as f64 - 1.0);
-                let r = ((y - 0.5 * tag_m) / p)
-                    .round()
-                    .clamp(0.0, rows as f64 - 1.0);
+                let c = tag_index(x, *tag_m, p, cols);
+                let r = tag_index(y, *tag_m, p, rows);
                 let idx = (r as u32 * cols + c as u32) as usize;
                 let Some(t) = tags.get(idx) else {
                     return Some(1.0);
                 };
-                let cell = tag_m / t.width_at_border as f64;
-                let start = (t.total_width - t.width_at_border) as f64 / 2.0;
-                let gx = ((x - c * p) / cell + start).floor();
-                let gy = ((y - r * p) / cell + start).floor();
+                let gx = bit_index(x, c, p, *tag_m, t);
+                let gy = bit_index(y, r, p, *tag_m, t);
                 let w = t.total_width as f64;
                 if gx < 0.0 || gy < 0.0 || gx >= w || gy >= w {
                     false
@@ -233,6 +222,40 @@ impl Printed {
         };
         Some(if dark { 0.0 } else { 1.0 })
     }
+}
+
+/// `g.round().clamp(0.0, 255.0) as u8` without the call to `round` (a library call without
+/// SSE4.1) or branches: the same value for every `g`.
+fn round_to_u8(g: f64) -> u8 {
+    // Below 0 (and NaN) both give 0; from 255.25 up both give 255.
+    let g = g.max(0.0).min(255.25);
+    let t = g as u32; // towards zero
+    (t + ((g - t as f64) >= 0.5) as u32) as u8 // the difference is exact
+}
+
+/// Chessboard: is square `(a, b)` (`floor` of the coordinates over the square size) dark?
+fn chess_dark(a: f64, b: f64, cols: u32, rows: u32) -> bool {
+    a >= -1.0
+        && a <= cols as f64 - 1.0
+        && b >= -1.0
+        && b <= rows as f64 - 1.0
+        && (a + b).rem_euclid(2.0) == 0.0
+}
+
+/// AprilTag grid: the column (of `x`) or row (of `y`) of the nearest tag centre (bit images may
+/// reach past the black border square); non-decreasing in the coordinate.
+fn tag_index(x: f64, tag_m: f64, pitch_m: f64, count: u32) -> f64 {
+    ((x - 0.5 * tag_m) / pitch_m)
+        .round()
+        .clamp(0.0, count as f64 - 1.0)
+}
+
+/// AprilTag grid: the bit column (of `x`) or row (of `y`) in tag `index`'s bit image (may be
+/// outside `0..total_width`); non-decreasing in the coordinate.
+fn bit_index(x: f64, index: f64, pitch_m: f64, tag_m: f64, t: &TagBitImage) -> f64 {
+    let cell = tag_m / t.width_at_border as f64;
+    let start = (t.total_width - t.width_at_border) as f64 / 2.0;
+    ((x - index * pitch_m) / cell + start).floor()
 }
 
 /// Render the target seen by `camera` at pose `cam_from_target`.
@@ -255,6 +278,10 @@ pub struct TargetRenderer {
     /// Per pixel, row-major: `n²` sample rays `(x, y)` in normalised coordinates; NaN for a
     /// pixel whose centre does not undistort (it shows the background).
     rays: Vec<[f64; 2]>,
+    /// The rays' bounding rectangles per block of pixels (the fast path).
+    blocks: tiles::BlockRects,
+    /// Sample every pixel (the reference), not only those the fast path cannot prove uniform.
+    reference: bool,
 }
 
 impl TargetRenderer {
@@ -310,12 +337,23 @@ impl TargetRenderer {
                 }
             }
         }
+        let blocks = tiles::BlockRects::new(&rays, (n * n) as usize, w, hgt);
         Ok(Self {
             printed,
             camera: camera.clone(),
             n,
             rays,
+            blocks,
+            reference: false,
         })
+    }
+
+    /// The same renderer, sampling every pixel: the reference its fast path (regions proven to
+    /// see one shade are filled without sampling, see `tiles`) is tested and benched against.
+    /// Both give the same image, bit for bit.
+    pub fn into_reference(mut self) -> Self {
+        self.reference = true;
+        self
     }
 
     /// Renders the target at `cam_from_target`; `options.supersample` must be the one the
@@ -420,69 +458,118 @@ impl TargetRenderer {
             (ok && monotonic).then_some([b[0] - 2.0, b[1] - 2.0, b[2] + 2.0, b[3] + 2.0])
         };
         let mut acc = vec![0f64; (w * hgt) as usize];
-        // Pixels `first..first + band.len()`.
-        let sample_band = |first: usize, band: &mut [f64]| {
-            for (i, value) in band.iter_mut().enumerate() {
-                let k = first + i;
-                let samples = &self.rays[k * per..(k + 1) * per];
-                let (u, v) = ((k as u32 % w) as f64, (k as u32 / w) as f64);
-                let outside = bounds.is_some_and(|b| u < b[0] || v < b[1] || u > b[2] || v > b[3]);
-                *value = if outside || samples[0][0].is_nan() {
-                    options.background_grey
-                } else {
-                    let mut sum = 0.0;
-                    for &[xn, yn] in samples {
-                        let q = h_inv * Vector3::new(xn, yn, 1.0);
-                        // The ray meets the plane in front of the camera when the scale is
-                        // positive (third row of H maps (X, Y, 1) to the depth).
-                        let shade = if q.z.abs() > 1e-15 && q.z > 0.0 {
-                            printed.shade(q.x / q.z, q.y / q.z)
-                        } else {
-                            None
-                        };
-                        sum += match shade {
-                            Some(s) => {
-                                options.dark_grey + s * (options.light_grey - options.dark_grey)
-                            }
-                            None => options.background_grey,
-                        };
-                    }
-                    sum / nn
-                };
+        // Pixel `k`, from its samples.
+        let sample = |k: usize| -> f64 {
+            let samples = &self.rays[k * per..(k + 1) * per];
+            let (u, v) = ((k as u32 % w) as f64, (k as u32 / w) as f64);
+            let outside = bounds.is_some_and(|b| u < b[0] || v < b[1] || u > b[2] || v > b[3]);
+            if outside || samples[0][0].is_nan() {
+                options.background_grey
+            } else {
+                let mut sum = 0.0;
+                for &[xn, yn] in samples {
+                    let q = h_inv * Vector3::new(xn, yn, 1.0);
+                    // The ray meets the plane in front of the camera when the scale is
+                    // positive (third row of H maps (X, Y, 1) to the depth).
+                    let shade = if q.z.abs() > 1e-15 && q.z > 0.0 {
+                        printed.shade(q.x / q.z, q.y / q.z)
+                    } else {
+                        None
+                    };
+                    sum += match shade {
+                        Some(s) => options.dark_grey + s * (options.light_grey - options.dark_grey),
+                        None => options.background_grey,
+                    };
+                }
+                sum / nn
+            }
+        };
+        let fill = tiles::TileFill {
+            blocks: &self.blocks,
+            printed,
+            h_inv,
+            width: w,
+            height: hgt,
+            per,
+            greys: [
+                options.dark_grey,
+                options.light_grey,
+                options.background_grey,
+            ],
+            bounds,
+        };
+        // Rows `v0..` of the image.
+        let sample_band = |v0: u32, band: &mut [f64]| {
+            if self.reference {
+                let first = (v0 * w) as usize;
+                for (i, value) in band.iter_mut().enumerate() {
+                    *value = sample(first + i);
+                }
+            } else {
+                fill.band(v0, band, &sample);
             }
         };
         let threads = options.threads.clamp(1, 64).min(hgt.max(1) as usize);
-        if threads == 1 {
-            sample_band(0, &mut acc);
-        } else {
-            let rows_per = (hgt as usize).div_ceil(threads);
-            let chunk = rows_per * w as usize;
-            std::thread::scope(|scope| {
-                for (j, band) in acc.chunks_mut(chunk).enumerate() {
-                    let f = &sample_band;
-                    scope.spawn(move || f(j * chunk, band));
-                }
-            });
-        }
-        if options.blur_sigma_px > 0.0 {
-            blur(
-                &mut acc,
-                w as usize,
-                hgt as usize,
-                options.blur_sigma_px,
-                threads,
-            );
-        }
-        let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
         let noise = if options.noise_sigma_grey > 0.0 {
             Normal::new(0.0, options.noise_sigma_grey).ok()
         } else {
             None
         };
+        // The noise, in raster order from one generator.
+        let pixels = acc.len();
+        let draw_noise = move |nd: Normal<f64>| -> Vec<f64> {
+            let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
+            (0..pixels).map(|_| nd.sample(&mut rng)).collect()
+        };
+        let noise_px = std::thread::scope(|scope| {
+            // On more than one thread, the noise is drawn beside the sampling and the blur.
+            let job = noise
+                .filter(|_| threads > 1)
+                .map(|nd| scope.spawn(move || draw_noise(nd)));
+            if threads == 1 {
+                sample_band(0, &mut acc);
+            } else {
+                // Bands of whole tiles.
+                let rows_per = (hgt as usize)
+                    .div_ceil(threads)
+                    .next_multiple_of(tiles::TILE_PX as usize);
+                let chunk = rows_per * w as usize;
+                std::thread::scope(|scope| {
+                    for (j, band) in acc.chunks_mut(chunk).enumerate() {
+                        let f = &sample_band;
+                        scope.spawn(move || f((j * rows_per) as u32, band));
+                    }
+                });
+            }
+            if options.blur_sigma_px > 0.0 {
+                blur(
+                    &mut acc,
+                    w as usize,
+                    hgt as usize,
+                    options.blur_sigma_px,
+                    threads,
+                );
+            }
+            match job {
+                Some(j) => j
+                    .join()
+                    .map(Some)
+                    .map_err(|_| invalid("the noise thread panicked".into())),
+                None => Ok(noise.map(draw_noise)),
+            }
+        })?;
         let mut img = GrayImage::new(w, hgt);
-        for (px, a) in img.pixels_mut().zip(acc.iter()) {
-            let g = a + noise.map(|nd| nd.sample(&mut rng)).unwrap_or(0.0);
-            px.0[0] = g.round().clamp(0.0, 255.0) as u8;
+        match noise_px {
+            Some(noise_px) => {
+                for ((px, a), n) in img.pixels_mut().zip(acc.iter()).zip(noise_px) {
+                    px.0[0] = round_to_u8(a + n);
+                }
+            }
+            None => {
+                for (px, a) in img.pixels_mut().zip(acc.iter()) {
+                    px.0[0] = round_to_u8(a + 0.0);
+                }
+            }
         }
         Ok(img)
     }
@@ -697,6 +784,38 @@ mod tests {
             }
         }
         assert!(checked > 1000);
+    }
+
+    /// The rounding without `round` agrees with it, at the halves and around every grey level.
+    #[test]
+    fn round_to_u8_is_round_and_clamp() {
+        let mut xs = vec![
+            f64::MIN,
+            -1e300,
+            -3.0,
+            -1.0,
+            -0.5,
+            0.0,
+            1e300,
+            f64::MAX,
+            f64::NAN,
+        ];
+        for k in -4..264 {
+            for d in [
+                -0.5,
+                -0.4999999999999999,
+                0.0,
+                0.49999999999999994,
+                0.5,
+                0.5000000000000001,
+            ] {
+                xs.push(k as f64 + d);
+                xs.push(-(k as f64 + d));
+            }
+        }
+        for x in xs {
+            assert_eq!(round_to_u8(x), x.round().clamp(0.0, 255.0) as u8, "{x}");
+        }
     }
 
     /// Rendering on several threads gives the same image, bit for bit, as on one (noise, blur
