@@ -4,7 +4,12 @@
 //! stream against the run.mcap of the same run; clients that stall or join mid-run change
 //! nothing in summary.json and the stall is counted; bad addresses are one-line errors.
 //!
+//! `servo --live` against the virtual cell and `track --camera --live` on Aravis's fake camera
+//! are watched the same way (each in its own network namespace, see `live_common`).
+//!
 //! Without `node` or the npm packages these tests fail (they never skip): run scripts/deps.sh.
+
+mod live_common;
 
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -12,7 +17,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStderr, Command, Output, Stdio};
 use vservo_datasets::mcap::foxglove::ImageAnnotations;
-use vservo_datasets::mcap::ros2::Image;
+use vservo_datasets::mcap::ros2::{CameraInfo, Image};
 use vservo_datasets::mcap::McapFile;
 
 fn client_dir() -> PathBuf {
@@ -130,7 +135,7 @@ fn ok_json(o: &Output, what: &str) -> Value {
 
 /// What the client must have received, read from `run.mcap` with vservo's reader: message
 /// counts per topic, the frames (their pixels in `frames_<n>.bin`), the annotations' points
-/// and texts, the JSON messages.
+/// and texts, the camera calibrations, the JSON messages.
 fn write_expected(mcap: &Path, dir: &Path) {
     std::fs::create_dir_all(dir).unwrap();
     let file = McapFile::open(mcap).unwrap();
@@ -138,6 +143,7 @@ fn write_expected(mcap: &Path, dir: &Path) {
     let mut frames: BTreeMap<String, (Vec<Value>, Vec<u8>)> = BTreeMap::new();
     let mut annotations: BTreeMap<String, Vec<Value>> = BTreeMap::new();
     let mut jsons: BTreeMap<String, Vec<Value>> = BTreeMap::new();
+    let mut calibrations: BTreeMap<String, Vec<Value>> = BTreeMap::new();
     for m in file.messages() {
         let m = m.unwrap();
         let topic = m.channel.topic.clone();
@@ -166,6 +172,14 @@ fn write_expected(mcap: &Path, dir: &Path) {
                     "texts": a.texts.iter().map(|t| t.text.clone()).collect::<Vec<_>>(),
                 }));
             }
+            "sensor_msgs/msg/CameraInfo" => {
+                let c = CameraInfo::decode(&m.data).unwrap();
+                calibrations.entry(topic).or_default().push(json!({
+                    "frame_id": c.header.frame_id, "stamp_ns": c.header.stamp_ns.to_string(),
+                    "width": c.width, "height": c.height, "distortion_model": c.distortion_model,
+                    "d": c.d, "k": c.k, "r": c.r, "p": c.p,
+                }));
+            }
             _ if m.channel.message_encoding == "json" => {
                 jsons
                     .entry(topic)
@@ -183,6 +197,7 @@ fn write_expected(mcap: &Path, dir: &Path) {
     }
     let expected = json!({
         "counts": counts, "frames": frame_index, "annotations": annotations, "json": jsons,
+        "calibrations": calibrations,
     });
     let mut f = std::fs::File::create(dir.join("expected.json")).unwrap();
     f.write_all(expected.to_string().as_bytes()).unwrap();
@@ -430,4 +445,186 @@ fn track_mcap_live_streams_what_annotate_writes() {
     let r = ok_json(&cmp, "client compare");
     assert_eq!(r["frames"].as_u64(), Some(8), "{r}");
     assert!(r["points"].as_u64().unwrap() >= 8 * 2, "{r}");
+}
+
+/// Record with the client while `child` runs, wait for `child`, and compare what the client got
+/// with `mcap` (the recording of the same run): the compare report, the client's record report
+/// and the child's stderr after the `live: waiting` line.
+fn watch_and_compare(
+    tmp: &Path,
+    started: (Child, String, BufReader<ChildStderr>),
+    mcap: &Path,
+) -> (Value, Value, String) {
+    let (mut child, url, err) = started;
+    let received = tmp.join("received");
+    let client = node()
+        .args(["record", &url, &received.display().to_string()])
+        .output()
+        .unwrap();
+    if !client.status.success() {
+        // The run would wait for its client for ever.
+        let _ = child.kill();
+        let _ = child.wait();
+        panic!(
+            "client record failed: {}{}",
+            String::from_utf8_lossy(&client.stdout),
+            String::from_utf8_lossy(&client.stderr)
+        );
+    }
+    let (_, stderr) = finish_demo(child, err);
+    let got = ok_json(&client, "client record");
+    assert_eq!(got["status"]["state"], "finished", "{got}");
+    // With a queue longer than the run, the live thread cannot have dropped a step.
+    assert_eq!(got["status"]["steps_dropped_busy"], 0, "{got}");
+    assert!(stderr.contains("0 dropped (live thread busy)"), "{stderr}");
+    let expected = tmp.join("expected");
+    write_expected(mcap, &expected);
+    let cmp = node()
+        .args([
+            "compare",
+            &received.display().to_string(),
+            &expected.display().to_string(),
+        ])
+        .output()
+        .unwrap();
+    (ok_json(&cmp, "client compare"), got, stderr)
+}
+
+/// The number of messages on `topic` in `mcap`.
+fn count_on(mcap: &Path, topic: &str) -> u64 {
+    McapFile::open(mcap)
+        .unwrap()
+        .messages_on(&[topic])
+        .map(|m| m.unwrap())
+        .count() as u64
+}
+
+/// `servo --live` on the KR210 AprilTag cell of the README (the example cell and task files): a
+/// few seconds of real-time servoing (frames the pipeline drops are in neither), and the client
+/// got exactly what run.mcap holds: every frame pixel for pixel, every annotation, the camera
+/// calibration as `foxglove.CameraCalibration`, features, task errors, joint states and
+/// commands.
+#[test]
+fn servo_live_streams_what_run_mcap_records() {
+    if !live_common::isolated("servo_live_streams_what_run_mcap_records") {
+        return;
+    }
+    let _lock = live_common::cell::one_cell_at_a_time();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let tmp = tempfile::tempdir().unwrap();
+    let mut cell = live_common::cell::CellProcess::start(&[
+        "--cell",
+        root.join("examples/cells/kr210_apriltag.toml")
+            .to_str()
+            .unwrap(),
+        "--rsi-target",
+        "127.0.0.1:49152",
+    ]);
+    cell.wait_camera("Aravis-Fake-VC01");
+    let out = tmp.path().join("run");
+    let args: Vec<String> = [
+        "servo",
+        "--task",
+        root.join("examples/servo/kr210_apriltag.toml")
+            .to_str()
+            .unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--duration-s",
+        "3",
+    ]
+    .map(String::from)
+    .to_vec();
+    // 3 s at the cell's 30 fps: about 90 steps, fewer than the live queue holds.
+    let started = start_live_demo(
+        &args,
+        &[
+            "--live",
+            "127.0.0.1:0",
+            "--live-wait",
+            "1",
+            "--live-queue",
+            "256",
+        ],
+    );
+    let (r, _, stderr) = watch_and_compare(tmp.path(), started, &out.join("run.mcap"));
+    let (cell_ok, _, cell_err) = cell.stop();
+    assert!(cell_ok, "{cell_err}");
+    let mcap = out.join("run.mcap");
+    let frames = count_on(&mcap, "/camera/image_raw");
+    let steps = count_on(&mcap, "/vservo/features");
+    eprintln!("servo --live: {r} ({frames} frames, {steps} steps recorded)\n{stderr}");
+    assert!(frames >= 30, "{frames} frames recorded: {r}");
+    assert_eq!(r["frames"].as_u64(), Some(frames), "{r}");
+    assert_eq!(r["calibrations"].as_u64(), Some(1), "{r}");
+    assert_eq!(count_on(&mcap, "/vservo/robot/joint_states"), steps);
+    assert_eq!(count_on(&mcap, "/vservo/robot/joint_commands"), steps);
+    // features and task_error per step; the desired corners on every step.
+    assert_eq!(r["json_messages"].as_u64(), Some(2 * steps), "{r}");
+    assert!(r["points"].as_u64().unwrap() >= 4 * steps, "{r}");
+}
+
+/// `track --camera --record --live` on Aravis's fake camera (the line tracker on its moving
+/// edge): the client got exactly what the recording of the same run holds, frame for frame.
+#[test]
+fn track_camera_live_streams_what_record_writes() {
+    if !live_common::isolated("track_camera_live_streams_what_record_writes") {
+        return;
+    }
+    let Some(fake) = live_common::FakeCamera::start("W") else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("edge.toml");
+    std::fs::write(
+        &cfg,
+        "kind = \"line\"\ninit = [250.0, 450.0, 450.0, 250.0]\n[me]\nrange_px = 95\n",
+    )
+    .unwrap();
+    let rec = tmp.path().join("run.mcap");
+    let args: Vec<String> = [
+        "track",
+        "--camera",
+        &format!("aravis:{}", fake.id()),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--frames",
+        "60",
+        "--fps",
+        "100",
+        "--record",
+        rec.to_str().unwrap(),
+        "--out",
+        tmp.path().join("edge.csv").to_str().unwrap(),
+    ]
+    .map(String::from)
+    .to_vec();
+    let started = start_live_demo(
+        &args,
+        &[
+            "--live",
+            "127.0.0.1:0",
+            "--live-wait",
+            "1",
+            "--live-queue",
+            "128",
+        ],
+    );
+    let (r, _, stderr) = watch_and_compare(tmp.path(), started, &rec);
+    let file = McapFile::open(&rec).unwrap();
+    let info = file.info().unwrap();
+    let frames: u64 = info
+        .topics
+        .iter()
+        .filter(|t| t.topic.ends_with("/image_raw"))
+        .map(|t| t.message_count)
+        .sum();
+    let metrics = count_on(&rec, vservo::tools::capture::METRICS_TOPIC);
+    eprintln!("track --camera --live: {r} ({frames} frames recorded)\n{stderr}");
+    assert!(frames >= 60, "{frames} frames recorded: {r}");
+    assert_eq!(r["frames"].as_u64(), Some(frames), "{r}");
+    assert_eq!(metrics, frames);
+    assert_eq!(r["json_messages"].as_u64(), Some(frames), "{r}");
+    // The tracked segment's two ends on every frame.
+    assert!(r["points"].as_u64().unwrap() >= 2 * frames, "{r}");
 }

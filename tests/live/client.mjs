@@ -9,7 +9,9 @@
 //   node client.mjs compare RECEIVED_DIR EXPECTED_DIR
 //     Compare with EXPECTED_DIR/expected.json (what tests/live.rs read from the run.mcap of the
 //     same run): same topics and message counts, same frames (size, encoding, stamp, pixels),
-//     same annotation points and texts, same JSON. Exits 1 with the first difference.
+//     same annotation points and texts, same camera calibrations (foxglove.CameraCalibration
+//     live for each sensor_msgs/msg/CameraInfo recorded: size, model, D, K, R, P, stamp), same
+//     JSON. Exits 1 with the first difference.
 //   node client.mjs stall URL PAUSE_AFTER_FRAMES
 //     Subscribe to everything, stop reading (pause the socket) after PAUSE_AFTER_FRAMES frames,
 //     and then connect a second client mid-run. When the second client has seen the end of the
@@ -106,7 +108,7 @@ class Received {
 }
 
 function stampNs(ts) {
-  return BigInt(ts.seconds ?? 0) * 1000000000n + BigInt(ts.nanos ?? 0);
+  return BigInt(ts?.seconds ?? 0) * 1000000000n + BigInt(ts?.nanos ?? 0);
 }
 
 function record(url, dir) {
@@ -132,6 +134,10 @@ function record(url, dir) {
       t.file = file;
       t.messages.push({ width: msg.width, height: msg.height, encoding: msg.encoding, step: msg.step,
         frame_id: msg.frame_id, stamp_ns: String(stampNs(msg.timestamp)), bytes: msg.data.length });
+    } else if (channel.schemaName === "foxglove.CameraCalibration") {
+      t.messages.push({ frame_id: msg.frame_id, stamp_ns: String(stampNs(msg.timestamp)),
+        width: msg.width, height: msg.height, distortion_model: msg.distortion_model,
+        d: msg.D, k: msg.K, r: msg.R, p: msg.P });
     } else if (channel.schemaName === "foxglove.ImageAnnotations") {
       t.messages.push({
         points: msg.points.map((p) => p.points.map((q) => [q.x, q.y])),
@@ -187,6 +193,18 @@ function compare(got, expected) {
       points += w.points.flat().length;
     });
   }
+  let calibrations = 0;
+  for (const [topic, msgs] of Object.entries(expected.calibrations ?? {})) {
+    const live = got.topics[topic];
+    if (live.schema !== "foxglove.CameraCalibration") say(`${topic}: schema ${live.schema}, expected foxglove.CameraCalibration`);
+    msgs.forEach((w, k) => {
+      const m = live.messages[k];
+      for (const key of ["frame_id", "stamp_ns", "width", "height", "distortion_model", "d", "k", "r", "p"]) {
+        if (JSON.stringify(m[key]) !== JSON.stringify(w[key])) say(`${topic} message ${k}: ${key} ${JSON.stringify(m[key])} live, ${JSON.stringify(w[key])} in run.mcap`);
+      }
+      calibrations += 1;
+    });
+  }
   let json = 0;
   for (const [topic, msgs] of Object.entries(expected.json)) {
     msgs.forEach((w, k) => {
@@ -194,7 +212,7 @@ function compare(got, expected) {
       json += 1;
     });
   }
-  console.log(JSON.stringify({ ok: true, frames, pixel_bytes: pixels, points, json_messages: json }));
+  console.log(JSON.stringify({ ok: true, frames, pixel_bytes: pixels, points, calibrations, json_messages: json }));
   process.exit(0);
 }
 

@@ -9,6 +9,8 @@
 
 #![allow(dead_code)]
 
+pub mod cell;
+
 use std::net::TcpListener;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
