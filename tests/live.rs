@@ -553,8 +553,29 @@ fn servo_live_streams_what_run_mcap_records() {
     let mcap = out.join("run.mcap");
     let frames = count_on(&mcap, "/camera/image_raw");
     let steps = count_on(&mcap, "/vservo/features");
-    eprintln!("servo --live: {r} ({frames} frames, {steps} steps recorded)\n{stderr}");
+    // What the loop did at each recorded step (`servo`, `zero: no frame`, ...).
+    let mut actions: BTreeMap<String, u64> = BTreeMap::new();
+    for m in McapFile::open(&mcap)
+        .unwrap()
+        .messages_on(&["/vservo/task_error"])
+    {
+        let v: Value = serde_json::from_slice(&m.unwrap().data).unwrap();
+        *actions
+            .entry(v["action"].as_str().unwrap_or_default().to_string())
+            .or_default() += 1;
+    }
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    eprintln!(
+        "servo --live: {r} ({frames} frames, {steps} steps recorded: {actions:?}; {} not recorded)\n{stderr}",
+        summary["recording_dropped"]
+    );
     assert!(frames >= 30, "{frames} frames recorded: {r}");
+    assert!(
+        actions.get("servo").copied().unwrap_or(0) >= 20,
+        "{actions:?}"
+    );
+    assert_eq!(summary["recorded_steps"].as_u64(), Some(steps), "{summary}");
     assert_eq!(r["frames"].as_u64(), Some(frames), "{r}");
     assert_eq!(r["calibrations"].as_u64(), Some(1), "{r}");
     assert_eq!(count_on(&mcap, "/vservo/robot/joint_states"), steps);
