@@ -531,11 +531,12 @@ fn servo_live_streams_what_run_mcap_records() {
         "--out",
         out.to_str().unwrap(),
         "--duration-s",
-        "3",
+        "5",
     ]
     .map(String::from)
     .to_vec();
-    // 3 s at the cell's 30 fps: about 90 steps, fewer than the live queue holds.
+    // 5 s at the cell's 30 fps: at most about 150 steps (on 2 loaded cores, with the cell
+    // rendering beside the loop and the client, 40 to 80), fewer than the live queue holds.
     let started = start_live_demo(
         &args,
         &[
