@@ -587,30 +587,48 @@ fn blur(img: &mut [f64], w: usize, h: usize, sigma: f64, threads: usize) {
     let mut tmp = vec![0.0; img.len()];
     let rows_per = h.div_ceil(threads.clamp(1, h.max(1)));
     let chunk = rows_per * w;
-    // Rows `y0..` of `out` from `src` along x, then along y.
+    let r = rad as usize;
+    // Rows `y0..` of `out` from `src` along x, then along y. Each output sums its taps in kernel
+    // order from 0 (the order of a per-pixel loop), tap by tap over the whole row so the inner
+    // loops run on contiguous slices; clamped (replicated) borders.
     let along_x = |y0: usize, out: &mut [f64], src: &[f64]| {
-        for (r, row) in out.chunks_mut(w).enumerate() {
-            let y = y0 + r;
-            for (x, o) in row.iter_mut().enumerate() {
-                let mut s = 0.0;
-                for (t, kv) in k.iter().enumerate() {
-                    let xx = (x as isize + t as isize - rad).clamp(0, w as isize - 1) as usize;
-                    s += kv * src[y * w + xx];
+        for (j, row) in out.chunks_mut(w).enumerate() {
+            let line = &src[(y0 + j) * w..(y0 + j + 1) * w];
+            row.fill(0.0);
+            for (t, &kv) in k.iter().enumerate() {
+                // Output x reads line[x + t - r], clamped to 0..w.
+                let lo = r.saturating_sub(t).min(w);
+                let hi = (w + r).saturating_sub(t).min(w).max(lo);
+                for o in &mut row[..lo] {
+                    *o += kv * line[0];
                 }
-                *o = s / ks;
+                if hi > lo {
+                    let from = lo + t - r;
+                    for (o, v) in row[lo..hi].iter_mut().zip(&line[from..from + (hi - lo)]) {
+                        *o += kv * v;
+                    }
+                }
+                for o in &mut row[hi..] {
+                    *o += kv * line[w - 1];
+                }
+            }
+            for o in row.iter_mut() {
+                *o /= ks;
             }
         }
     };
     let along_y = |y0: usize, out: &mut [f64], src: &[f64]| {
-        for (r, row) in out.chunks_mut(w).enumerate() {
-            let y = y0 + r;
-            for (x, o) in row.iter_mut().enumerate() {
-                let mut s = 0.0;
-                for (t, kv) in k.iter().enumerate() {
-                    let yy = (y as isize + t as isize - rad).clamp(0, h as isize - 1) as usize;
-                    s += kv * src[yy * w + x];
+        for (j, row) in out.chunks_mut(w).enumerate() {
+            let y = y0 + j;
+            row.fill(0.0);
+            for (t, &kv) in k.iter().enumerate() {
+                let yy = (y as isize + t as isize - rad).clamp(0, h as isize - 1) as usize;
+                for (o, v) in row.iter_mut().zip(&src[yy * w..(yy + 1) * w]) {
+                    *o += kv * v;
                 }
-                *o = s / ks;
+            }
+            for o in row.iter_mut() {
+                *o /= ks;
             }
         }
     };
@@ -784,6 +802,54 @@ mod tests {
             }
         }
         assert!(checked > 1000);
+    }
+
+    /// The blur equals a per-pixel loop over clamped taps, bit for bit, on one and on several
+    /// threads, images narrower and wider than the kernel.
+    #[test]
+    fn blur_is_the_per_pixel_sum_bit_for_bit() {
+        use rand::Rng;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for (w, h, sigma) in [
+            (37usize, 23usize, 0.8f64),
+            (5, 9, 1.7),
+            (2, 3, 1.0),
+            (64, 48, 2.2),
+        ] {
+            let img: Vec<f64> = (0..w * h).map(|_| rng.gen_range(0.0..255.0)).collect();
+            let rad = (3.0 * sigma).ceil() as isize;
+            let k: Vec<f64> = (-rad..=rad)
+                .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
+                .collect();
+            let ks: f64 = k.iter().sum();
+            let pass = |src: &[f64], dx: isize, dy: isize| -> Vec<f64> {
+                let mut out = vec![0.0; w * h];
+                for y in 0..h as isize {
+                    for x in 0..w as isize {
+                        let mut s = 0.0;
+                        for (t, kv) in k.iter().enumerate() {
+                            let d = t as isize - rad;
+                            let xx = (x + d * dx).clamp(0, w as isize - 1);
+                            let yy = (y + d * dy).clamp(0, h as isize - 1);
+                            s += kv * src[(yy * w as isize + xx) as usize];
+                        }
+                        out[(y * w as isize + x) as usize] = s / ks;
+                    }
+                }
+                out
+            };
+            let want = pass(&pass(&img, 1, 0), 0, 1);
+            for threads in [1, 2, 3] {
+                let mut got = img.clone();
+                blur(&mut got, w, h, sigma, threads);
+                assert!(
+                    got.iter()
+                        .zip(&want)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{w}x{h} sigma {sigma}, {threads} threads"
+                );
+            }
+        }
     }
 
     /// The rounding without `round` agrees with it, at the halves and around every grey level.
