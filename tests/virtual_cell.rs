@@ -1249,8 +1249,22 @@ fn bad_task_files_give_one_line_errors() {
             good.replace(
                 "kind = \"ibvs\"",
                 "kind = \"uncalibrated\"\ncontrol = \"transpose\"",
-            ),
+            )
+            .replace("gain = 1.0\n", "")
+            .replace("depth = \"current\"\n", ""),
             "control = \"transpose\": expected",
+        ),
+        (
+            "ibvs_gain_on_uncalibrated",
+            good.replace("kind = \"ibvs\"", "kind = \"uncalibrated\"")
+                .replace("depth = \"current\"\n", ""),
+            "gain is for kind = \"ibvs\"",
+        ),
+        (
+            "ibvs_depth_on_uncalibrated",
+            good.replace("kind = \"ibvs\"", "kind = \"uncalibrated\"")
+                .replace("gain = 1.0\n", ""),
+            "depth is for kind = \"ibvs\"",
         ),
         (
             "uncalibrated_key_on_ibvs",
@@ -2293,6 +2307,7 @@ fn uncalibrated_eye_to_hand_markers_converge_from_a_wrong_calibration() {
             let t = wrong(t);
             if uncalibrated {
                 t.replace("kind = \"ibvs\"", "kind = \"uncalibrated\"")
+                    .replace("gain = 1.0\n", "")
                     .replace("depth = \"current\"\n", "")
                     .replace(
                         "hsv_high = [10, 255, 255]",
@@ -2402,7 +2417,12 @@ fn uncalibrated_eye_in_hand_apriltag_converges_from_a_wrong_calibration() {
         let mut s = Session::new(21, 50.0, 15.0);
         s.desired = Some(desired.clone());
         s.task_edit = if uncalibrated {
-            |t| wrong_kr210_calibration(t).replace("kind = \"ibvs\"", "kind = \"uncalibrated\"")
+            |t| {
+                wrong_kr210_calibration(t)
+                    .replace("kind = \"ibvs\"", "kind = \"uncalibrated\"")
+                    .replace("gain = 1.0\n", "")
+                    .replace("depth = \"current\"\n", "")
+            }
         } else {
             wrong_kr210_calibration
         };

@@ -231,8 +231,8 @@ struct LawSection {
     gain_inf: Option<f64>,
     #[serde(default)]
     gain_slope: Option<f64>,
-    #[serde(default = "default_depth")]
-    depth: DepthMode,
+    #[serde(default)]
+    depth: Option<DepthMode>,
     #[serde(default = "default_converge_px")]
     converge_px: f64,
     #[serde(default = "default_converge_frames")]
@@ -668,6 +668,16 @@ impl Task {
             }
             "uncalibrated" => {
                 use super::uncalibrated::{UncalibratedControl, UncalibratedOptions};
+                let ibvs_keys = [
+                    ("gain", l.gain.is_some()),
+                    ("gain_zero", l.gain_zero.is_some()),
+                    ("gain_inf", l.gain_inf.is_some()),
+                    ("gain_slope", l.gain_slope.is_some()),
+                    ("depth", l.depth.is_some()),
+                ];
+                if let Some((k, _)) = ibvs_keys.iter().find(|(_, set)| *set) {
+                    bail!("[law] {k} is for kind = \"ibvs\" (the uncalibrated law has lambda and k1, k2, k3, and needs no depth)");
+                }
                 if matches!(mount, CameraMount::EyeToHand(_)) && f.target.tip_from_target.is_none()
                 {
                     bail!("[law] kind = \"uncalibrated\" needs [target] tip_from_target (the nominal grasp)");
@@ -765,7 +775,7 @@ impl Task {
             decimate,
             clock: f.camera.clock.unwrap_or(ClockMode::Auto),
             gain,
-            depth: l.depth,
+            depth: l.depth.unwrap_or_else(default_depth),
             converge_px: l.converge_px,
             converge_frames: l.converge_frames,
             max_joint_speed_fraction: l.max_joint_speed_fraction,

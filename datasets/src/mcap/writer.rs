@@ -16,7 +16,9 @@ use vservo_vision::Frame;
 /// Chunk compression of a written file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ChunkCompression {
-    /// zstd (the default; what `ros2 bag record` uses).
+    /// zstd (the default; what `ros2 bag record` uses), at level 1: the fastest of the
+    /// positive levels, since a recording of live frames competes with the loop for the cores
+    /// (raw frames: about twice the speed of the default level 3 for a slightly larger file).
     #[default]
     Zstd,
     /// lz4.
@@ -124,6 +126,10 @@ impl McapWriter {
             .profile("ros2")
             .library(concat!("vservo-datasets ", env!("CARGO_PKG_VERSION")))
             .compression(compression)
+            .compression_level(match opts.compression {
+                ChunkCompression::Zstd => 1,
+                _ => 0,
+            })
             .use_chunks(opts.chunked)
             .chunk_size(Some(opts.chunk_size))
             .emit_summary_records(opts.summary)
