@@ -37,6 +37,7 @@ pub mod objects;
 pub mod peg_in_hole;
 mod ray_table;
 pub mod render;
+mod render_fast;
 pub mod rod;
 pub mod scene;
 pub mod source;
@@ -49,7 +50,9 @@ pub use marker_truth::{projected_circle_centre_norm, MarkerTruth};
 pub use markers::{marker_layout_m, marker_plate, MARKER_LIFT_M, PLATE_RGB, PLATE_THICKNESS_M};
 pub use objects::{centerline_truth, CenterlineTruth, HeldObject};
 pub use ray_table::RAY_TABLE_CACHE_SIZE;
-pub use render::{render, RenderOptions, Rendered, MAX_SUPERSAMPLE};
+pub use render::{
+    render, render_reference, render_with_threads, RenderOptions, Rendered, MAX_SUPERSAMPLE,
+};
 pub use rod::{
     cam_from_rod_edge_on, rod_cam_from_world, rod_camera, rod_scene, rod_sequence_pose, rod_truth,
     RodTruth, ROD_CAMERA_TILT_DEG, ROD_DIAMETER_M, ROD_FRAME, ROD_LENGTH_M,

@@ -115,7 +115,7 @@ pub struct Rendered {
 }
 
 /// A primitive in camera-ready form.
-struct Prepared {
+pub(crate) struct Prepared {
     shape: Shape,
     /// `prim_from_cam` rotation (applied to camera-frame ray directions).
     prim_from_cam_rot: Matrix3<f64>,
@@ -213,13 +213,13 @@ const FULL_RECT: NormRect = [
 ];
 
 /// Hit id of the background.
-const BACKGROUND_ID: u32 = 0;
+pub(crate) const BACKGROUND_ID: u32 = 0;
 
 fn hit_id(prim: usize, face: u8, parity: u8) -> u32 {
     ((prim as u32 + 1) << 4) | (u32::from(face) << 1) | u32::from(parity)
 }
 
-fn prim_of_id(id: u32) -> Option<usize> {
+pub(crate) fn prim_of_id(id: u32) -> Option<usize> {
     (id != BACKGROUND_ID).then(|| (id >> 4) as usize - 1)
 }
 
@@ -252,7 +252,7 @@ fn bounding_rect(shape: &Shape, cam_from_prim: &Isometry3<f64>) -> NormRect {
     [r[0] - m, r[1] + m, r[2] - m, r[3] + m]
 }
 
-fn prepare(
+pub(crate) fn prepare(
     scene: &Scene,
     poses: &FramePoses,
     cam_from_world: &Isometry3<f64>,
@@ -287,13 +287,13 @@ fn prepare(
         .collect()
 }
 
-fn rgb_f(c: [u8; 3]) -> [f32; 3] {
+pub(crate) fn rgb_f(c: [u8; 3]) -> [f32; 3] {
     [c[0] as f32, c[1] as f32, c[2] as f32]
 }
 
 /// Trace the ray `(x, y, 1)` (camera frame) against the listed primitives: hit id and colour.
 #[inline]
-fn trace(
+pub(crate) fn trace(
     prims: &[Prepared],
     list: &[u32],
     xy: [f64; 2],
@@ -486,7 +486,7 @@ fn checker_coverage(c: [f64; 2], ga: [f64; 2], gb: [f64; 2]) -> Option<(f64, i64
 /// quadrilateral of the corner hits, at depths at least the smallest corner depth; one convex cell
 /// (bounds ∩ square) holding the 4 corners holds them all. The colour is constant there (planar
 /// face, constant normal and light side).
-fn uniform_tile(
+pub(crate) fn uniform_tile(
     prims: &[Prepared],
     list: &[u32],
     rect: &NormRect,
@@ -555,14 +555,14 @@ fn uniform_tile(
 }
 
 /// Primitive lists per tile, flattened.
-struct TileLists {
+pub(crate) struct TileLists {
     tiles_x: u32,
     offsets: Vec<usize>,
     items: Vec<u32>,
 }
 
 impl TileLists {
-    fn build(rays: &Rays, camera: &Camera, prims: &[Prepared]) -> TileLists {
+    pub(crate) fn build(rays: &Rays, camera: &Camera, prims: &[Prepared]) -> TileLists {
         let (tiles_x, tiles_y) = tile_counts(camera);
         let mut offsets = Vec::with_capacity((tiles_x * tiles_y) as usize + 1);
         let mut items = Vec::new();
@@ -590,7 +590,7 @@ impl TileLists {
         }
     }
 
-    fn list(&self, u: u32, v: u32) -> &[u32] {
+    pub(crate) fn list(&self, u: u32, v: u32) -> &[u32] {
         let t = ((v / TILE_PX) * self.tiles_x + u / TILE_PX) as usize;
         &self.items[self.offsets[t]..self.offsets[t + 1]]
     }
@@ -598,7 +598,7 @@ impl TileLists {
 
 /// Round to nearest (halves up) and clamp to 8 bits, without a libm call.
 #[inline]
-fn to_u8(c: f32) -> u8 {
+pub(crate) fn to_u8(c: f32) -> u8 {
     (c.clamp(0.0, 255.0) + 0.5) as u8
 }
 
@@ -616,7 +616,47 @@ fn floor_i64(x: f64) -> i64 {
 /// sampling, culling, shading (`rgb × (ambient + (1 - ambient) max(0, n·l))`, normals flipped
 /// towards the viewer so discs and planes are double-sided; `Flat` ignores the light) and
 /// post-processing.
+///
+/// Runs on [`default_render_threads`] threads (bands of tile rows, noise drawn beside the
+/// tracing); the result does not depend on the thread count and is, bit for bit, the image and
+/// the marker truths of [`render_reference`].
 pub fn render(
+    scene: &Scene,
+    poses: &FramePoses,
+    camera: &Camera,
+    cam_from_world: &Isometry3<f64>,
+    opts: &RenderOptions,
+) -> Result<Rendered> {
+    render_with_threads(
+        scene,
+        poses,
+        camera,
+        cam_from_world,
+        opts,
+        default_render_threads(),
+    )
+}
+
+/// [`render`] on `threads` threads (clamped to `1..=64`; 1 = no thread is spawned).
+pub fn render_with_threads(
+    scene: &Scene,
+    poses: &FramePoses,
+    camera: &Camera,
+    cam_from_world: &Isometry3<f64>,
+    opts: &RenderOptions,
+    threads: usize,
+) -> Result<Rendered> {
+    crate::render_fast::render_fast(scene, poses, camera, cam_from_world, opts, threads)
+}
+
+/// The thread count of [`render`]: the available parallelism, at most 4.
+pub fn default_render_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get().min(4))
+}
+
+/// The reference algorithm of [`render`]: one thread, the passes over the whole image in raster
+/// order, the noise drawn after the tracing. The baseline of the fast path's tests and bench.
+pub fn render_reference(
     scene: &Scene,
     poses: &FramePoses,
     camera: &Camera,
@@ -636,21 +676,7 @@ fn render_culled(
     opts: &RenderOptions,
     fast: bool,
 ) -> Result<Rendered> {
-    camera
-        .validate()
-        .map_err(|e| DatasetsError::InvalidCamera {
-            problem: e.to_string(),
-        })?;
-    opts.validate()?;
-    scene.validate()?;
-    if !isometry_is_finite(cam_from_world) {
-        return Err(DatasetsError::InvalidPose {
-            name: "cam_from_world".into(),
-        });
-    }
-    if let Some((name, _)) = poses.iter().find(|(_, p)| !isometry_is_finite(p)) {
-        return Err(DatasetsError::InvalidPose { name: name.clone() });
-    }
+    check_inputs(scene, poses, camera, cam_from_world, opts)?;
     let prims = prepare(scene, poses, cam_from_world, fast)?;
     let rays = Rays::for_camera(camera);
     let tiles = TileLists::build(&rays, camera, &prims);
@@ -816,7 +842,61 @@ fn render_culled(
         }
     }
 
-    // Marker truths.
+    let markers = marker_truths(
+        scene,
+        poses,
+        camera,
+        cam_from_world,
+        &rays,
+        &prims,
+        &visible_area,
+        &front_centres,
+    )?;
+    let pixels = post_process(pixels, wu, hu, opts, None);
+    let image = RgbImage::from_raw(w, h, pixels).ok_or_else(|| DatasetsError::InvalidCamera {
+        problem: format!("image size {w}x{h} overflows"),
+    })?;
+    Ok(Rendered { image, markers })
+}
+
+/// Check the camera, options, scene and poses (the errors of [`render`]).
+pub(crate) fn check_inputs(
+    scene: &Scene,
+    poses: &FramePoses,
+    camera: &Camera,
+    cam_from_world: &Isometry3<f64>,
+    opts: &RenderOptions,
+) -> Result<()> {
+    camera
+        .validate()
+        .map_err(|e| DatasetsError::InvalidCamera {
+            problem: e.to_string(),
+        })?;
+    opts.validate()?;
+    scene.validate()?;
+    if !isometry_is_finite(cam_from_world) {
+        return Err(DatasetsError::InvalidPose {
+            name: "cam_from_world".into(),
+        });
+    }
+    if let Some((name, _)) = poses.iter().find(|(_, p)| !isometry_is_finite(p)) {
+        return Err(DatasetsError::InvalidPose { name: name.clone() });
+    }
+    Ok(())
+}
+
+/// The marker truths from the accumulated visible areas (pixels²) and front centre counts.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn marker_truths(
+    scene: &Scene,
+    poses: &FramePoses,
+    camera: &Camera,
+    cam_from_world: &Isometry3<f64>,
+    rays: &Rays,
+    prims: &[Prepared],
+    visible_area: &[f64],
+    front_centres: &[usize],
+) -> Result<Vec<MarkerTruth>> {
     let mut markers = Vec::new();
     for (k, prim) in scene.primitives.iter().enumerate() {
         if !prim.is_marker {
@@ -834,7 +914,7 @@ fn render_culled(
             Some(area) if area > 0.0 => (visible_area[k] / area).clamp(0.0, 1.0),
             Some(_) => 0.0,
             None => {
-                let alone = unoccluded_centres(&rays, camera, &prims, k);
+                let alone = unoccluded_centres(rays, camera, prims, k);
                 if alone == 0 {
                     0.0
                 } else {
@@ -845,28 +925,54 @@ fn render_culled(
         markers.push(truth);
     }
 
-    // Post-processing.
+    Ok(markers)
+}
+
+/// The `len` noise samples of [`post_process`], in the order it adds them.
+pub(crate) fn draw_noise(opts: &RenderOptions, len: usize) -> Vec<f32> {
+    let mut g = GaussianNoise::new(ChaCha8Rng::seed_from_u64(opts.seed), opts.noise_sigma_grey);
+    (0..len).map(|_| g.sample()).collect()
+}
+
+/// Blur, noise and rounding of the 8-bit anti-aliased image (see the module docs); `noise`: the
+/// noise samples drawn beforehand (the same stream, in raster order), or `None` to draw them here.
+pub(crate) fn post_process(
+    mut pixels: Vec<u8>,
+    wu: usize,
+    hu: usize,
+    opts: &RenderOptions,
+    drawn: Option<&[f32]>,
+) -> Vec<u8> {
     let noise = |sigma: f64| GaussianNoise::new(ChaCha8Rng::seed_from_u64(opts.seed), sigma);
     if opts.blur_sigma_px > 0.0 {
         let mut f: Vec<f32> = pixels.iter().map(|&p| p as f32).collect();
         blur(&mut f, wu, hu, opts.blur_sigma_px);
         if opts.noise_sigma_grey > 0.0 {
-            let mut g = noise(opts.noise_sigma_grey);
-            for x in f.iter_mut() {
-                *x += g.sample();
+            if let Some(d) = drawn {
+                for (x, n) in f.iter_mut().zip(d) {
+                    *x += n;
+                }
+            } else {
+                let mut g = noise(opts.noise_sigma_grey);
+                for x in f.iter_mut() {
+                    *x += g.sample();
+                }
             }
         }
         pixels = f.into_iter().map(to_u8).collect();
     } else if opts.noise_sigma_grey > 0.0 {
-        let mut g = noise(opts.noise_sigma_grey);
-        for x in pixels.iter_mut() {
-            *x = to_u8(*x as f32 + g.sample());
+        if let Some(d) = drawn {
+            for (x, n) in pixels.iter_mut().zip(d) {
+                *x = to_u8(*x as f32 + n);
+            }
+        } else {
+            let mut g = noise(opts.noise_sigma_grey);
+            for x in pixels.iter_mut() {
+                *x = to_u8(*x as f32 + g.sample());
+            }
         }
     }
-    let image = RgbImage::from_raw(w, h, pixels).ok_or_else(|| DatasetsError::InvalidCamera {
-        problem: format!("image size {w}x{h} overflows"),
-    })?;
-    Ok(Rendered { image, markers })
+    pixels
 }
 
 /// Analytic anti-aliasing of an edge pixel whose 3×3 neighbourhood sees one planar checker face
@@ -876,7 +982,7 @@ fn render_culled(
 /// the two square colours inside that parallelogram. `None` when the pixel does not qualify, or
 /// its footprint crosses more than one square boundary along an axis (then it is supersampled).
 #[allow(clippy::too_many_arguments)]
-fn checker_pixel(
+pub(crate) fn checker_pixel(
     prims: &[Prepared],
     rays: &Rays,
     ids: &[u32],

@@ -1,0 +1,533 @@
+//! The fast path of [`crate::render::render`]: the same algorithm, per pixel the same arithmetic,
+//! so the same image and marker truths bit for bit, on several threads.
+//!
+//! The image is cut into bands of [`BAND_TILE_ROWS`] tile rows. Pass 1 (one sample per pixel
+//! centre) runs band by band on a pool of scoped threads; then, band by band again, the edge
+//! marks (a pixel is an edge pixel when one of its 8 neighbours has another hit id — the set the
+//! reference marks pair by pair) and pass 3 (checker footprints and supersampling) write the
+//! pixels of their own band only, reading the hit ids of the whole image. Which thread renders
+//! which band does not matter: every pixel is computed by the same function of the same inputs.
+//!
+//! The marker areas are floating-point sums whose rounding depends on their order (`c / n²` is
+//! not a dyadic number for odd `n`), so the bands record the sample counts of their supersampled
+//! pixels and the sums are replayed afterwards on one thread in the reference's raster order.
+//! The noise stream (one generator, raster order) is drawn on its own thread beside the tracing
+//! and added afterwards, as the reference adds it.
+
+use crate::error::Result;
+use crate::ray_table::{tile_counts, Rays, TILE_PX};
+use crate::render::{
+    check_inputs, checker_pixel, draw_noise, marker_truths, post_process, prepare, prim_of_id,
+    rgb_f, to_u8, trace, uniform_tile, Prepared, RenderOptions, Rendered, TileLists, BACKGROUND_ID,
+};
+use crate::scene::{FramePoses, Scene};
+use image::RgbImage;
+use nalgebra::Isometry3;
+use std::sync::Mutex;
+use vservo_calib::Camera;
+
+/// Tile rows per band (the unit of work of a thread).
+const BAND_TILE_ROWS: u32 = 2;
+
+/// Edge state of a pixel: not an edge, an edge, an edge that was supersampled.
+const PLAIN: u8 = 0;
+const EDGE: u8 = 1;
+const SUPERSAMPLED: u8 = 2;
+
+/// What every band reads.
+struct Frame<'a> {
+    prims: &'a [Prepared],
+    rays: &'a Rays,
+    tiles: &'a TileLists,
+    w: u32,
+    h: u32,
+    tiles_x: u32,
+    ambient: f64,
+    background: [f32; 3],
+    bg_u8: [u8; 3],
+}
+
+/// Run `work` on every job, on `threads` threads (the calling one included).
+fn run_pool<J: Send, F: Fn(J) + Sync>(jobs: Vec<J>, threads: usize, work: F) {
+    if threads <= 1 || jobs.len() <= 1 {
+        jobs.into_iter().for_each(work);
+        return;
+    }
+    let queue = Mutex::new(jobs);
+    let next = || queue.lock().unwrap_or_else(|e| e.into_inner()).pop();
+    let drain = || {
+        while let Some(j) = next() {
+            work(j);
+        }
+    };
+    std::thread::scope(|s| {
+        for _ in 1..threads {
+            s.spawn(drain);
+        }
+        drain();
+    });
+}
+
+/// Pass 1 on the tile rows `ty0..` of one band: `ids` and `pixels` are the band's rows, `touched`
+/// its tiles (as the reference's pass 1).
+fn pass1(f: &Frame, ty0: u32, ids: &mut [u32], pixels: &mut [u8], touched: &mut [bool]) {
+    let wu = f.w as usize;
+    let v0 = ty0 * TILE_PX;
+    let band_tile_rows = touched.len() / f.tiles_x as usize;
+    for ty in ty0..ty0 + band_tile_rows as u32 {
+        for tx in 0..f.tiles_x {
+            let list = f.tiles.list(tx * TILE_PX, ty * TILE_PX);
+            if list.is_empty() {
+                continue;
+            }
+            touched[(ty - ty0) as usize * f.tiles_x as usize + tx as usize] = true;
+            let uniform = uniform_tile(f.prims, list, &f.rays.tile_rect(tx, ty), f.ambient)
+                .map(|(id, c)| (id, c.map(to_u8)));
+            for v in ty * TILE_PX..((ty + 1) * TILE_PX).min(f.h) {
+                for u in tx * TILE_PX..((tx + 1) * TILE_PX).min(f.w) {
+                    let i = (v - v0) as usize * wu + u as usize;
+                    let (id, c) = match (uniform, f.rays.centre(u, v)) {
+                        (Some(uc), Some(_)) => uc,
+                        (None, Some(xy)) => {
+                            let (id, c) = trace(f.prims, list, xy, f.ambient, f.background);
+                            (id, c.map(to_u8))
+                        }
+                        (_, None) => (BACKGROUND_ID, f.bg_u8),
+                    };
+                    ids[i] = id;
+                    pixels[3 * i..3 * i + 3].copy_from_slice(&c);
+                }
+            }
+        }
+    }
+}
+
+/// Edge marks and pass 3 on the rows `v0..v0 + state.len() / w` of one band: `state` and
+/// `pixels` are the band's rows, `ids` the whole image. Returns the sample counts of the
+/// supersampled pixels: (pixel, primitive, count) in raster and primitive order.
+#[allow(clippy::too_many_arguments)]
+fn pass3(
+    f: &Frame,
+    n: u32,
+    offsets: &[(f64, f64)],
+    active: &[bool],
+    ids: &[u32],
+    v0: u32,
+    state: &mut [u8],
+    pixels: &mut [u8],
+) -> Vec<(usize, u32, u32)> {
+    let (wu, hu) = (f.w as usize, f.h as usize);
+    let txu = f.tiles_x as usize;
+    let rows = (state.len() / wu) as u32;
+    let mut counts = vec![0u32; f.prims.len()];
+    let mut events = Vec::new();
+    for v in v0..v0 + rows {
+        let row = (v / TILE_PX) as usize * txu;
+        let (vl, vh) = (v.saturating_sub(1) as usize, (v as usize + 2).min(hu));
+        for tx in (0..f.tiles_x).filter(|&tx| active[row + tx as usize]) {
+            for u in tx * TILE_PX..((tx + 1) * TILE_PX).min(f.w) {
+                let (uu, vu) = (u as usize, v as usize);
+                let i = vu * wu + uu;
+                let li = (v - v0) as usize * wu + uu;
+                let id = ids[i];
+                let (ul, uh) = (uu.saturating_sub(1), (uu + 2).min(wu));
+                let edge =
+                    (vl..vh).any(|vv| ids[vv * wu + ul..vv * wu + uh].iter().any(|&j| j != id));
+                if !edge {
+                    continue;
+                }
+                state[li] = EDGE;
+                if n == 1 {
+                    continue;
+                }
+                if let Some(c) = checker_pixel(f.prims, f.rays, ids, u, v, f.w, f.h, f.ambient) {
+                    pixels[3 * li..3 * li + 3].copy_from_slice(&c.map(to_u8));
+                    continue;
+                }
+                state[li] = SUPERSAMPLED;
+                let list = f.tiles.list(u, v);
+                let px_rays = f.rays.pixel(u, v);
+                let mut acc = [0.0f32; 3];
+                for &(du, dv) in offsets {
+                    let (id, c) = match px_rays.sub(du, dv) {
+                        Some(xy) => trace(f.prims, list, xy, f.ambient, f.background),
+                        None => (BACKGROUND_ID, f.background),
+                    };
+                    for k in 0..3 {
+                        acc[k] += c[k];
+                    }
+                    if let Some(p) = prim_of_id(id) {
+                        counts[p] += 1;
+                    }
+                }
+                for (p, c) in counts.iter_mut().enumerate() {
+                    if *c > 0 {
+                        events.push((i, p as u32, *c));
+                        *c = 0;
+                    }
+                }
+                let s = (1.0 / (n * n) as f64) as f32;
+                pixels[3 * li..3 * li + 3].copy_from_slice(&acc.map(|a| to_u8(a * s)));
+            }
+        }
+    }
+    events
+}
+
+/// [`crate::render::render`] on `threads` threads (see the module docs): the same result for
+/// every thread count.
+pub(crate) fn render_fast(
+    scene: &Scene,
+    poses: &FramePoses,
+    camera: &Camera,
+    cam_from_world: &Isometry3<f64>,
+    opts: &RenderOptions,
+    threads: usize,
+) -> Result<Rendered> {
+    check_inputs(scene, poses, camera, cam_from_world, opts)?;
+    let threads = threads.clamp(1, 64);
+    let (w, h) = (camera.width_px, camera.height_px);
+    let (wu, hu) = (w as usize, h as usize);
+    let noise_len = 3 * wu * hu;
+    let want_noise = opts.noise_sigma_grey > 0.0 && threads > 1;
+    std::thread::scope(|scope| {
+        let noise = want_noise.then(|| scope.spawn(|| draw_noise(opts, noise_len)));
+        let prims = prepare(scene, poses, cam_from_world, true)?;
+        let rays = Rays::for_camera(camera);
+        let tiles = TileLists::build(&rays, camera, &prims);
+        let (tiles_x, tiles_y) = tile_counts(camera);
+        let (txu, tyu) = (tiles_x as usize, tiles_y as usize);
+        let background = rgb_f(scene.background_rgb);
+        let f = Frame {
+            prims: &prims,
+            rays: &rays,
+            tiles: &tiles,
+            w,
+            h,
+            tiles_x,
+            ambient: scene.ambient,
+            background,
+            bg_u8: background.map(to_u8),
+        };
+        let bg_u8 = f.bg_u8;
+
+        // Pass 1, band by band.
+        let mut ids = vec![BACKGROUND_ID; wu * hu];
+        let mut pixels = vec![bg_u8[0]; 3 * wu * hu];
+        if bg_u8[1..] != [bg_u8[0]; 2] {
+            pixels
+                .chunks_exact_mut(3)
+                .for_each(|p| p.copy_from_slice(&bg_u8));
+        }
+        let mut touched = vec![false; txu * tyu];
+        let band_rows = (BAND_TILE_ROWS * TILE_PX) as usize;
+        {
+            let jobs: Vec<_> = ids
+                .chunks_mut(band_rows * wu)
+                .zip(pixels.chunks_mut(3 * band_rows * wu))
+                .zip(touched.chunks_mut(BAND_TILE_ROWS as usize * txu))
+                .enumerate()
+                .map(|(b, ((i, p), t))| (b as u32 * BAND_TILE_ROWS, i, p, t))
+                .collect();
+            run_pool(jobs, threads, |(ty0, i, p, t)| pass1(&f, ty0, i, p, t));
+        }
+
+        // Tiles that may hold a non-background or edge pixel (as the reference).
+        let mut active = vec![false; txu * tyu];
+        for ty in 0..tyu {
+            for tx in 0..txu {
+                if touched[ty * txu + tx] {
+                    for a in ty.saturating_sub(1)..(ty + 2).min(tyu) {
+                        for b in tx.saturating_sub(1)..(tx + 2).min(txu) {
+                            active[a * txu + b] = true;
+                        }
+                    }
+                }
+            }
+        }
+
+        // Edge marks and pass 3, band by band.
+        let n = opts.supersample;
+        let inv_n2 = 1.0 / (n * n) as f64;
+        let offsets: Vec<(f64, f64)> = (0..n)
+            .flat_map(|i| (0..n).map(move |j| (i, j)))
+            .map(|(i, j)| {
+                let nn = (n * n) as f64;
+                (
+                    ((i * n + j) as f64 + 0.5) / nn - 0.5,
+                    ((j * n + i) as f64 + 0.5) / nn - 0.5,
+                )
+            })
+            .collect();
+        let mut state = vec![PLAIN; wu * hu];
+        let bands = hu.div_ceil(band_rows);
+        let events: Vec<Mutex<Vec<(usize, u32, u32)>>> =
+            (0..bands).map(|_| Mutex::new(Vec::new())).collect();
+        {
+            let jobs: Vec<_> = state
+                .chunks_mut(band_rows * wu)
+                .zip(pixels.chunks_mut(3 * band_rows * wu))
+                .enumerate()
+                .collect();
+            let (ids, active, offsets, events) = (&ids, &active, &offsets, &events);
+            run_pool(jobs, threads, |(b, (s, p))| {
+                let v0 = (b * band_rows) as u32;
+                let ev = pass3(&f, n, offsets, active, ids, v0, s, p);
+                *events[b].lock().unwrap_or_else(|e| e.into_inner()) = ev;
+            });
+        }
+
+        // Marker areas, replayed in the reference's order.
+        let mut visible_area = vec![0.0f64; prims.len()];
+        let mut front_centres = vec![0usize; prims.len()];
+        let mut all = events
+            .into_iter()
+            .flat_map(|m| m.into_inner().unwrap_or_else(|e| e.into_inner()))
+            .peekable();
+        for v in 0..h {
+            let row = (v / TILE_PX) as usize * txu;
+            for tx in (0..tiles_x).filter(|&tx| active[row + tx as usize]) {
+                for u in tx * TILE_PX..((tx + 1) * TILE_PX).min(w) {
+                    let i = v as usize * wu + u as usize;
+                    let prim = prim_of_id(ids[i]);
+                    if let Some(p) = prim {
+                        front_centres[p] += 1;
+                    }
+                    if state[i] == SUPERSAMPLED {
+                        while let Some((_, p, c)) = all.next_if(|e| e.0 == i) {
+                            visible_area[p as usize] += c as f64 * inv_n2;
+                        }
+                    } else if let Some(p) = prim {
+                        visible_area[p] += 1.0;
+                    }
+                }
+            }
+        }
+
+        let markers = marker_truths(
+            scene,
+            poses,
+            camera,
+            cam_from_world,
+            &rays,
+            &prims,
+            &visible_area,
+            &front_centres,
+        )?;
+        let drawn = noise.map(|t| t.join().expect("the noise thread does not panic"));
+        let pixels = post_process(pixels, wu, hu, opts, drawn.as_deref());
+        let image = RgbImage::from_raw(w, h, pixels).ok_or_else(|| {
+            crate::error::DatasetsError::InvalidCamera {
+                problem: format!("image size {w}x{h} overflows"),
+            }
+        })?;
+        Ok(Rendered { image, markers })
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::render::{render_reference, render_with_threads, RenderOptions};
+    use crate::scene::{FramePoses, Material, Primitive, Scene, Shape};
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use vservo_calib::{Camera, Distortion};
+
+    fn random_shape(rng: &mut ChaCha8Rng) -> Shape {
+        match rng.gen_range(0..6) {
+            0 => Shape::Sphere {
+                radius_m: rng.gen_range(0.02..0.3),
+            },
+            1 => Shape::Box {
+                half_extents_m: [
+                    rng.gen_range(0.002..0.3),
+                    rng.gen_range(0.01..0.3),
+                    rng.gen_range(0.01..0.6),
+                ],
+            },
+            2 => Shape::Cylinder {
+                radius_m: rng.gen_range(0.005..0.1),
+                half_length_m: rng.gen_range(0.05..1.0),
+            },
+            3 => Shape::Disc {
+                radius_m: rng.gen_range(0.005..0.3),
+            },
+            4 => Shape::Plane {
+                half_width_m: Some(rng.gen_range(0.05..0.8)),
+                half_height_m: Some(rng.gen_range(0.05..0.8)),
+            },
+            _ => Shape::Plane {
+                half_width_m: None,
+                half_height_m: rng.gen_bool(0.5).then(|| rng.gen_range(0.2..2.0)),
+            },
+        }
+    }
+
+    fn random_material(rng: &mut ChaCha8Rng) -> Material {
+        match rng.gen_range(0..3) {
+            0 => Material::Checker {
+                rgb_a: [rng.gen(), rng.gen(), rng.gen()],
+                rgb_b: [rng.gen(), rng.gen(), rng.gen()],
+                square_m: rng.gen_range(0.01..0.2),
+            },
+            1 => Material::Flat {
+                rgb: [rng.gen(), rng.gen(), rng.gen()],
+            },
+            _ => Material::Lambert {
+                rgb: [rng.gen(), rng.gen(), rng.gen()],
+            },
+        }
+    }
+
+    /// A random scene: 1..12 primitives of every shape and material (markers among them), some
+    /// close to or partly behind the camera, on a world frame and a moving frame.
+    fn random_scene(rng: &mut ChaCha8Rng) -> (Scene, FramePoses) {
+        let n = rng.gen_range(1..13);
+        let primitives = (0..n)
+            .map(|i| Primitive {
+                name: format!("p{i}"),
+                frame: if i % 3 == 1 { "tool" } else { "world" }.into(),
+                frame_from_primitive: Isometry3::from_parts(
+                    Translation3::new(
+                        rng.gen_range(-0.6..0.6),
+                        rng.gen_range(-0.5..0.5),
+                        rng.gen_range(-0.2..2.5),
+                    ),
+                    UnitQuaternion::from_scaled_axis(Vector3::new(
+                        rng.gen_range(-3.0..3.0),
+                        rng.gen_range(-3.0..3.0),
+                        rng.gen_range(-3.0..3.0),
+                    )),
+                ),
+                shape: random_shape(rng),
+                material: random_material(rng),
+                is_marker: rng.gen_bool(0.4),
+            })
+            .collect();
+        let mut poses = FramePoses::new();
+        poses.insert(
+            "tool".into(),
+            Isometry3::new(
+                Vector3::new(
+                    rng.gen_range(-0.2..0.2),
+                    rng.gen_range(-0.2..0.2),
+                    rng.gen_range(0.0..0.8),
+                ),
+                Vector3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), 0.0),
+            ),
+        );
+        let scene = Scene {
+            primitives,
+            ambient: rng.gen_range(0.0..0.6),
+            background_rgb: [rng.gen(), rng.gen(), rng.gen()],
+            light_dir_world: [
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(0.2..1.0),
+            ],
+        };
+        (scene, poses)
+    }
+
+    /// Exactness claim of the fast path: on 120 random scenes (random primitives of every shape
+    /// and material, markers, random poses, distortion-free and distorted cameras of sizes that
+    /// are and are not multiples of the tile and band heights, supersample 1..=5, noise and blur
+    /// on and off) and on the pre-align bench scene, the image and the marker truths (`Rendered`,
+    /// compared with `==`: every pixel and every f64 of the truths) equal the reference's bit for
+    /// bit, on 1, 2, 3 and 5 threads.
+    #[test]
+    fn fast_path_equals_the_reference_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1919);
+        let mut supersampled = 0;
+        for k in 0..120 {
+            let (w, h) = [(160, 120), (97, 61), (203, 150), (64, 200)][k % 4];
+            let mut camera = Camera::from_hfov(rng.gen_range(40.0..90.0), w, h).unwrap();
+            if k % 3 == 1 {
+                camera.distortion = Distortion {
+                    k1: rng.gen_range(-0.3..0.1),
+                    k2: rng.gen_range(-0.02..0.08),
+                    p1: rng.gen_range(-0.002..0.002),
+                    p2: rng.gen_range(-0.002..0.002),
+                    k3: 0.0,
+                };
+            }
+            let (scene, poses) = random_scene(&mut rng);
+            let cam_from_world = Isometry3::from_parts(
+                Translation3::new(
+                    rng.gen_range(-0.1..0.1),
+                    rng.gen_range(-0.1..0.1),
+                    rng.gen_range(-0.1..0.3),
+                ),
+                UnitQuaternion::from_scaled_axis(Vector3::new(
+                    rng.gen_range(-0.3..0.3),
+                    rng.gen_range(-0.3..0.3),
+                    rng.gen_range(-0.3..0.3),
+                )),
+            );
+            let opts = RenderOptions {
+                supersample: 1 + (k as u32 / 4) % 5,
+                noise_sigma_grey: if k % 2 == 0 {
+                    rng.gen_range(0.5..3.0)
+                } else {
+                    0.0
+                },
+                blur_sigma_px: if k % 5 == 3 {
+                    rng.gen_range(0.3..1.5)
+                } else {
+                    0.0
+                },
+                seed: k as u64,
+            };
+            let want = render_reference(&scene, &poses, &camera, &cam_from_world, &opts).unwrap();
+            supersampled += usize::from(opts.supersample > 1);
+            for threads in [1, 2, 3, 5] {
+                let got =
+                    render_with_threads(&scene, &poses, &camera, &cam_from_world, &opts, threads)
+                        .unwrap();
+                assert!(
+                    got == want,
+                    "scene {k}, {threads} threads: {scene:?} {opts:?} {camera:?}"
+                );
+            }
+        }
+        assert!(supersampled >= 90);
+        // The pre-align bench scene (VGA, distorted head camera, supersample 4, noise 1).
+        #[derive(serde::Deserialize)]
+        struct Cam {
+            hfov_deg: f64,
+            width_px: u32,
+            height_px: u32,
+            distortion: Distortion,
+        }
+        #[derive(serde::Deserialize)]
+        struct Fixture {
+            camera: Cam,
+            cam_from_world: Isometry3<f64>,
+            render: RenderOptions,
+            scene: Scene,
+            poses: FramePoses,
+        }
+        let f: Fixture =
+            serde_json::from_str(include_str!("../benches/pre_align_scene.json")).unwrap();
+        let cam = Camera::from_hfov(f.camera.hfov_deg, f.camera.width_px, f.camera.height_px)
+            .unwrap()
+            .with_distortion(f.camera.distortion);
+        let want = render_reference(&f.scene, &f.poses, &cam, &f.cam_from_world, &f.render);
+        for threads in [1, 2] {
+            let got = render_with_threads(
+                &f.scene,
+                &f.poses,
+                &cam,
+                &f.cam_from_world,
+                &f.render,
+                threads,
+            );
+            assert!(
+                got.unwrap() == *want.as_ref().unwrap(),
+                "pre-align, {threads} threads"
+            );
+        }
+        assert!(want.unwrap().markers.iter().all(|m| m.in_image));
+    }
+}
