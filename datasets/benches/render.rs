@@ -5,7 +5,9 @@
 //! 2592×2048 (same field of view and distortion); and of a demo-like scene (two end-effector plates with 4 discs each, two boxes, two
 //! cylinders, a plain or checkered table plane) at 640×480 and 2592×2048, distortion-free and distorted
 //! (ray table warmed up before timing); and the virtual cell's AprilTag frame on one and two
-//! threads. Run: `cargo bench -p vservo-datasets --bench render`.
+//! threads. The pre-align scene is timed with the reference algorithm (`render_reference`) next to
+//! the fast path on one and two threads, the ratios printed at the end of the group.
+//! Run: `cargo bench -p vservo-datasets --bench render`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -13,7 +15,8 @@ use serde::Deserialize;
 use std::hint::black_box;
 use vservo_calib::{Camera, Distortion};
 use vservo_datasets::{
-    marker_plate, render, FramePoses, Material, Primitive, RenderOptions, Scene, Shape,
+    marker_plate, render, render_reference, render_with_threads, FramePoses, Material, Primitive,
+    RenderOptions, Scene, Shape,
 };
 
 fn demo_scene(checker_table: bool) -> (Scene, FramePoses, Isometry3<f64>) {
@@ -133,6 +136,7 @@ fn bench_pre_align(c: &mut Criterion) {
     let f = pre_align_fixture();
     let mut group = c.benchmark_group("render_pre_align");
     group.sample_size(20);
+    let mut ratios = Vec::new();
     for (w, h) in [(f.camera.width_px, f.camera.height_px), (2592, 2048)] {
         let cam = Camera::from_hfov(f.camera.hfov_deg, w, h)
             .unwrap()
@@ -145,17 +149,57 @@ fn bench_pre_align(c: &mut Criterion) {
             out.markers.iter().filter(|m| m.in_image).count(),
             out.markers.len()
         );
+        let reference =
+            || render_reference(&f.scene, &f.poses, &cam, &f.cam_from_world, &f.render).unwrap();
+        let fast = |threads: usize| {
+            render_with_threads(
+                &f.scene,
+                &f.poses,
+                &cam,
+                &f.cam_from_world,
+                &f.render,
+                threads,
+            )
+            .unwrap()
+        };
+        assert!(
+            reference() == out && fast(1) == out,
+            "fast path = reference"
+        );
         if let Some(dir) = std::env::var_os("VSERVO_BENCH_PNG") {
             let path = std::path::Path::new(&dir).join(format!("pre_align_{w}x{h}.png"));
             let _ = out.image.save(path);
         }
-        group.bench_function(format!("{w}x{h}"), |b| {
-            b.iter(|| {
-                black_box(render(&f.scene, &f.poses, &cam, &f.cam_from_world, &f.render).unwrap())
-            })
+        group.bench_function(format!("{w}x{h}_reference"), |b| {
+            b.iter(|| black_box(reference()))
         });
+        for threads in [1usize, 2] {
+            group.bench_function(format!("{w}x{h}_fast_{threads}_threads"), |b| {
+                b.iter(|| black_box(fast(threads)))
+            });
+        }
+        // The same in-process timing as `bench_cell_tag`, for the printed ratios.
+        let time = |g: &dyn Fn() -> vservo_datasets::Rendered| {
+            let n = if w > 1000 { 5 } else { 30 };
+            let t0 = std::time::Instant::now();
+            for _ in 0..n {
+                black_box(g());
+            }
+            t0.elapsed().as_secs_f64() / n as f64 * 1e3
+        };
+        let base = time(&reference);
+        let one = time(&|| fast(1));
+        let two = time(&|| fast(2));
+        ratios.push(format!(
+            "pre_align {w}x{h}: reference {base:.2} ms, fast on 1 thread {one:.2} ms (ratio {:.2}x), on 2 threads {two:.2} ms (ratio {:.2}x)",
+            base / one,
+            base / two
+        ));
     }
     group.finish();
+    for r in ratios {
+        println!("{r}");
+    }
 }
 
 fn bench(c: &mut Criterion) {

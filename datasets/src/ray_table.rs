@@ -27,6 +27,8 @@ pub(crate) struct RayTable {
     xy: Vec<[f64; 2]>,
     valid: Vec<bool>,
     tile_rects: Vec<NormRect>,
+    /// Per tile: every pixel-centre ray of the tile is valid.
+    tile_valid: Vec<bool>,
 }
 
 impl RayTable {
@@ -46,6 +48,7 @@ impl RayTable {
         }
         let (tx_n, ty_n) = tile_counts(camera);
         let mut tile_rects = Vec::with_capacity((tx_n * ty_n) as usize);
+        let mut tile_valid = Vec::with_capacity((tx_n * ty_n) as usize);
         for ty in 0..ty_n {
             for tx in 0..tx_n {
                 let mut r = [
@@ -56,10 +59,12 @@ impl RayTable {
                 ];
                 let mut span = 0.0f64;
                 let (u0, v0) = ((tx * TILE_PX) as usize, (ty * TILE_PX) as usize);
+                let mut all_valid = true;
                 for v in v0..(v0 + TILE_PX as usize).min(h) {
                     for u in u0..(u0 + TILE_PX as usize).min(w) {
                         let i = v * w + u;
                         if !valid[i] {
+                            all_valid = false;
                             continue;
                         }
                         let p = xy[i];
@@ -84,6 +89,7 @@ impl RayTable {
                 // A full pixel span of margin covers the sub-pixel rays of the border pixels.
                 let m = 1.01 * span + 1e-12;
                 tile_rects.push([r[0] - m, r[1] + m, r[2] - m, r[3] + m]);
+                tile_valid.push(all_valid);
             }
         }
         RayTable {
@@ -91,6 +97,7 @@ impl RayTable {
             xy,
             valid,
             tile_rects,
+            tile_valid,
         }
     }
 }
@@ -211,6 +218,14 @@ impl Rays {
             u,
             v,
             chord,
+        }
+    }
+
+    /// Whether [`Rays::centre`] is `Some` for every pixel of the tile.
+    pub(crate) fn tile_all_valid(&self, tx: u32, ty: u32) -> bool {
+        match self {
+            Rays::Pinhole { .. } => true,
+            Rays::Table(t) => t.tile_valid[(ty * tile_counts(&t.camera).0 + tx) as usize],
         }
     }
 

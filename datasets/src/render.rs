@@ -852,7 +852,7 @@ fn render_culled(
         &visible_area,
         &front_centres,
     )?;
-    let pixels = post_process(pixels, wu, hu, opts, None);
+    let pixels = post_process(pixels, wu, hu, opts);
     let image = RgbImage::from_raw(w, h, pixels).ok_or_else(|| DatasetsError::InvalidCamera {
         problem: format!("image size {w}x{h} overflows"),
     })?;
@@ -928,48 +928,28 @@ pub(crate) fn marker_truths(
     Ok(markers)
 }
 
-/// The `len` noise samples of [`post_process`], in the order it adds them.
-pub(crate) fn draw_noise(opts: &RenderOptions, len: usize) -> Vec<f32> {
-    let mut g = GaussianNoise::new(ChaCha8Rng::seed_from_u64(opts.seed), opts.noise_sigma_grey);
-    (0..len).map(|_| g.sample()).collect()
-}
-
-/// Blur, noise and rounding of the 8-bit anti-aliased image (see the module docs); `noise`: the
-/// noise samples drawn beforehand (the same stream, in raster order), or `None` to draw them here.
+/// Blur, noise and rounding of the 8-bit anti-aliased image (see the module docs).
 pub(crate) fn post_process(
     mut pixels: Vec<u8>,
     wu: usize,
     hu: usize,
     opts: &RenderOptions,
-    drawn: Option<&[f32]>,
 ) -> Vec<u8> {
     let noise = |sigma: f64| GaussianNoise::new(ChaCha8Rng::seed_from_u64(opts.seed), sigma);
     if opts.blur_sigma_px > 0.0 {
         let mut f: Vec<f32> = pixels.iter().map(|&p| p as f32).collect();
         blur(&mut f, wu, hu, opts.blur_sigma_px);
         if opts.noise_sigma_grey > 0.0 {
-            if let Some(d) = drawn {
-                for (x, n) in f.iter_mut().zip(d) {
-                    *x += n;
-                }
-            } else {
-                let mut g = noise(opts.noise_sigma_grey);
-                for x in f.iter_mut() {
-                    *x += g.sample();
-                }
+            let mut g = noise(opts.noise_sigma_grey);
+            for x in f.iter_mut() {
+                *x += g.sample();
             }
         }
         pixels = f.into_iter().map(to_u8).collect();
     } else if opts.noise_sigma_grey > 0.0 {
-        if let Some(d) = drawn {
-            for (x, n) in pixels.iter_mut().zip(d) {
-                *x = to_u8(*x as f32 + n);
-            }
-        } else {
-            let mut g = noise(opts.noise_sigma_grey);
-            for x in pixels.iter_mut() {
-                *x = to_u8(*x as f32 + g.sample());
-            }
+        let mut g = noise(opts.noise_sigma_grey);
+        for x in pixels.iter_mut() {
+            *x = to_u8(*x as f32 + g.sample());
         }
     }
     pixels
@@ -1057,7 +1037,7 @@ fn unoccluded_centres(rays: &Rays, camera: &Camera, prims: &[Prepared], k: usize
 }
 
 /// In-place separable Gaussian blur of an interleaved RGB f32 image, borders replicated.
-fn blur(img: &mut [f32], w: usize, h: usize, sigma: f64) {
+pub(crate) fn blur(img: &mut [f32], w: usize, h: usize, sigma: f64) {
     let radius = (3.0 * sigma).ceil() as isize;
     let mut k: Vec<f32> = (-radius..=radius)
         .map(|x| (-(x * x) as f64 / (2.0 * sigma * sigma)).exp() as f32)

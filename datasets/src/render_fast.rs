@@ -11,18 +11,21 @@
 //! The marker areas are floating-point sums whose rounding depends on their order (`c / n²` is
 //! not a dyadic number for odd `n`), so the bands record the sample counts of their supersampled
 //! pixels and the sums are replayed afterwards on one thread in the reference's raster order.
-//! The noise stream (one generator, raster order) is drawn on its own thread beside the tracing
-//! and added afterwards, as the reference adds it.
+//! The noise stream (one generator, raster order) is drawn and added in chunks on the threads,
+//! each chunk's generator started at the chunk's word of the stream (see [`add_noise`]).
 
 use crate::error::Result;
+use crate::noise::GaussianNoise;
 use crate::ray_table::{tile_counts, Rays, TILE_PX};
 use crate::render::{
-    check_inputs, checker_pixel, draw_noise, marker_truths, post_process, prepare, prim_of_id,
-    rgb_f, to_u8, trace, uniform_tile, Prepared, RenderOptions, Rendered, TileLists, BACKGROUND_ID,
+    blur, check_inputs, checker_pixel, marker_truths, post_process, prepare, prim_of_id, rgb_f,
+    to_u8, trace, uniform_tile, Prepared, RenderOptions, Rendered, TileLists, BACKGROUND_ID,
 };
 use crate::scene::{FramePoses, Scene};
 use image::RgbImage;
 use nalgebra::Isometry3;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use std::sync::Mutex;
 use vservo_calib::Camera;
 
@@ -83,6 +86,20 @@ fn pass1(f: &Frame, ty0: u32, ids: &mut [u32], pixels: &mut [u8], touched: &mut 
             touched[(ty - ty0) as usize * f.tiles_x as usize + tx as usize] = true;
             let uniform = uniform_tile(f.prims, list, &f.rays.tile_rect(tx, ty), f.ambient)
                 .map(|(id, c)| (id, c.map(to_u8)));
+            let (u0, u1) = (tx * TILE_PX, ((tx + 1) * TILE_PX).min(f.w));
+            if let (Some((id, c)), true) = (uniform, f.rays.tile_all_valid(tx, ty)) {
+                // Every centre ray is valid: the whole tile gets the shared hit.
+                for v in ty * TILE_PX..((ty + 1) * TILE_PX).min(f.h) {
+                    let row = (v - v0) as usize * wu;
+                    ids[row + u0 as usize..row + u1 as usize].fill(id);
+                    for p in
+                        pixels[3 * (row + u0 as usize)..3 * (row + u1 as usize)].chunks_exact_mut(3)
+                    {
+                        p.copy_from_slice(&c);
+                    }
+                }
+                continue;
+            }
             for v in ty * TILE_PX..((ty + 1) * TILE_PX).min(f.h) {
                 for u in tx * TILE_PX..((tx + 1) * TILE_PX).min(f.w) {
                     let i = (v - v0) as usize * wu + u as usize;
@@ -125,7 +142,15 @@ fn pass3(
         let row = (v / TILE_PX) as usize * txu;
         let (vl, vh) = (v.saturating_sub(1) as usize, (v as usize + 2).min(hu));
         for tx in (0..f.tiles_x).filter(|&tx| active[row + tx as usize]) {
-            for u in tx * TILE_PX..((tx + 1) * TILE_PX).min(f.w) {
+            let (u0, u1) = (tx * TILE_PX, ((tx + 1) * TILE_PX).min(f.w));
+            // No pixel of this row segment is an edge when its rows v-1..=v+1, one pixel wider
+            // on both sides, hold one id.
+            let (sl, sh) = (u0.saturating_sub(1) as usize, (u1 as usize + 1).min(wu));
+            let first = ids[v as usize * wu + u0 as usize];
+            if (vl..vh).all(|vv| ids[vv * wu + sl..vv * wu + sh].iter().all(|&j| j == first)) {
+                continue;
+            }
+            for u in u0..u1 {
                 let (uu, vu) = (u as usize, v as usize);
                 let i = vu * wu + uu;
                 let li = (v - v0) as usize * wu + uu;
@@ -188,10 +213,7 @@ pub(crate) fn render_fast(
     let threads = threads.clamp(1, 64);
     let (w, h) = (camera.width_px, camera.height_px);
     let (wu, hu) = (w as usize, h as usize);
-    let noise_len = 3 * wu * hu;
-    let want_noise = opts.noise_sigma_grey > 0.0 && threads > 1;
-    std::thread::scope(|scope| {
-        let noise = want_noise.then(|| scope.spawn(|| draw_noise(opts, noise_len)));
+    {
         let prims = prepare(scene, poses, cam_from_world, true)?;
         let rays = Rays::for_camera(camera);
         let tiles = TileLists::build(&rays, camera, &prims);
@@ -314,15 +336,54 @@ pub(crate) fn render_fast(
             &visible_area,
             &front_centres,
         )?;
-        let drawn = noise.map(|t| t.join().expect("the noise thread does not panic"));
-        let pixels = post_process(pixels, wu, hu, opts, drawn.as_deref());
+        let pixels = if opts.noise_sigma_grey > 0.0 && threads > 1 {
+            let mut out = vec![0u8; pixels.len()];
+            if opts.blur_sigma_px > 0.0 {
+                let mut f: Vec<f32> = pixels.iter().map(|&p| p as f32).collect();
+                blur(&mut f, wu, hu, opts.blur_sigma_px);
+                add_noise(&f, &mut out, opts, threads);
+            } else {
+                add_noise(&pixels, &mut out, opts, threads);
+            }
+            out
+        } else {
+            post_process(pixels, wu, hu, opts)
+        };
         let image = RgbImage::from_raw(w, h, pixels).ok_or_else(|| {
             crate::error::DatasetsError::InvalidCamera {
                 problem: format!("image size {w}x{h} overflows"),
             }
         })?;
         Ok(Rendered { image, markers })
-    })
+    }
+}
+
+/// Samples per noise chunk (a multiple of 4: chunks start on a generator word).
+const NOISE_CHUNK: usize = 1 << 16;
+
+/// `out[k] = to_u8(src[k] + noise[k])` with the noise stream of the reference (one generator
+/// from the seed, four samples per 64-bit word, raster order), in chunks on `threads` threads:
+/// chunk `c` starts its own generator at the word of sample `c · NOISE_CHUNK` (`set_word_pos`
+/// counts 32-bit words), which continues the stream exactly where the previous chunk stops.
+fn add_noise<T: Copy + Into<f32> + Sync>(
+    src: &[T],
+    out: &mut [u8],
+    opts: &RenderOptions,
+    threads: usize,
+) {
+    let jobs: Vec<_> = src
+        .chunks(NOISE_CHUNK)
+        .zip(out.chunks_mut(NOISE_CHUNK))
+        .enumerate()
+        .collect();
+    run_pool(jobs, threads, |(c, (s, o))| {
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        rng.set_word_pos((c * NOISE_CHUNK / 4 * 2) as u128);
+        let mut g = GaussianNoise::new(rng, opts.noise_sigma_grey);
+        for (x, y) in s.iter().zip(o) {
+            *y = to_u8((*x).into() + g.sample());
+        }
+    });
 }
 
 #[cfg(test)]
