@@ -271,14 +271,26 @@ fn stalled_and_mid_run_clients_change_nothing_and_the_stall_is_counted() {
     let got = ok_json(&client, "client stall");
     let (_, stderr) = finish_demo(child, err);
 
-    let a = std::fs::read(plain.join("summary.json")).unwrap();
-    let b = std::fs::read(watched.join("summary.json")).unwrap();
-    assert!(
-        a == b,
-        "summary.json differs with live clients:\n{}\n{}",
-        String::from_utf8_lossy(&a),
-        String::from_utf8_lossy(&b)
-    );
+    // summary.json is the same with live clients, key for key and bit for bit in every number,
+    // except `realtime_factor`: simulated over wall time, the one wall-clock key, which differs
+    // between any two runs (it is checked to be there and positive, and then left out).
+    let summary = |dir: &std::path::Path| {
+        let mut v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
+        let rtf = v
+            .as_object_mut()
+            .unwrap()
+            .remove("realtime_factor")
+            .and_then(|x| x.as_f64());
+        assert!(
+            rtf.is_some_and(|x| x > 0.0),
+            "{}: realtime_factor",
+            dir.display()
+        );
+        serde_json::to_string_pretty(&v).unwrap()
+    };
+    let (a, b) = (summary(&plain), summary(&watched));
+    assert!(a == b, "summary.json differs with live clients:\n{a}\n{b}");
     assert_eq!(
         std::fs::read(plain.join("steps.csv")).unwrap(),
         std::fs::read(watched.join("steps.csv")).unwrap()

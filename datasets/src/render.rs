@@ -124,9 +124,9 @@ pub(crate) struct Prepared {
     /// Unit direction to the light in the primitive frame.
     light_local: Vector3<f64>,
     material: Material,
-    rect: NormRect,
+    pub(crate) rect: NormRect,
     /// Bounding capsule in the camera frame (`None`: no capsule cull).
-    capsule: Option<Capsule>,
+    pub(crate) capsule: Option<Capsule>,
     /// `1 / square_m` of a checker material (0 otherwise).
     inv_square: f64,
 }
@@ -144,7 +144,7 @@ pub(crate) struct Prepared {
 /// the primitive only if its normalised point is within `radius · max|p| / z_min` of the projected
 /// segment. A tile whose centre is farther than that plus its half-diagonal is skipped.
 #[derive(Debug, Clone, Copy)]
-struct Capsule {
+pub(crate) struct Capsule {
     /// Projected segment ends on the normalised plane.
     a: [f64; 2],
     b: [f64; 2],
@@ -178,7 +178,7 @@ impl Capsule {
     }
 
     /// False only when no ray of the normalised rectangle `r` can meet the capsule.
-    fn may_hit(&self, r: &NormRect) -> bool {
+    pub(crate) fn may_hit(&self, r: &NormRect) -> bool {
         if !r.iter().all(|c| c.is_finite()) {
             return true;
         }
@@ -223,7 +223,7 @@ pub(crate) fn prim_of_id(id: u32) -> Option<usize> {
     (id != BACKGROUND_ID).then(|| (id >> 4) as usize - 1)
 }
 
-fn rect_overlaps(a: &NormRect, b: &NormRect) -> bool {
+pub(crate) fn rect_overlaps(a: &NormRect, b: &NormRect) -> bool {
     a[0] <= b[1] && b[0] <= a[1] && a[2] <= b[3] && b[2] <= a[3]
 }
 

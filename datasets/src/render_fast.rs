@@ -17,6 +17,7 @@
 use crate::error::Result;
 use crate::noise::GaussianNoise;
 use crate::ray_table::{tile_counts, Rays, TILE_PX};
+use crate::render::rect_overlaps;
 use crate::render::{
     blur, check_inputs, checker_pixel, marker_truths, post_process, prepare, prim_of_id, rgb_f,
     to_u8, trace, uniform_tile, Prepared, RenderOptions, Rendered, TileLists, BACKGROUND_ID,
@@ -138,6 +139,8 @@ fn pass3(
     let rows = (state.len() / wu) as u32;
     let mut counts = vec![0u32; f.prims.len()];
     let mut events = Vec::new();
+    let mut rays_buf: Vec<Option<[f64; 2]>> = Vec::with_capacity(offsets.len());
+    let mut sub_list: Vec<u32> = Vec::new();
     for v in v0..v0 + rows {
         let row = (v / TILE_PX) as usize * txu;
         let (vl, vh) = (v.saturating_sub(1) as usize, (v as usize + 2).min(hu));
@@ -170,12 +173,38 @@ fn pass3(
                     continue;
                 }
                 state[li] = SUPERSAMPLED;
-                let list = f.tiles.list(u, v);
+                // The sample rays first, then the tile's list cut to the primitives whose
+                // rectangle and capsule reach the samples' bounding rectangle (in list order:
+                // every primitive a sample can hit is kept, so each sample's trace is the same).
                 let px_rays = f.rays.pixel(u, v);
-                let mut acc = [0.0f32; 3];
+                rays_buf.clear();
+                let mut bb = [
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                ];
                 for &(du, dv) in offsets {
-                    let (id, c) = match px_rays.sub(du, dv) {
-                        Some(xy) => trace(f.prims, list, xy, f.ambient, f.background),
+                    let r = px_rays.sub(du, dv);
+                    if let Some(p) = r {
+                        bb = [
+                            bb[0].min(p[0]),
+                            bb[1].max(p[0]),
+                            bb[2].min(p[1]),
+                            bb[3].max(p[1]),
+                        ];
+                    }
+                    rays_buf.push(r);
+                }
+                sub_list.clear();
+                sub_list.extend(f.tiles.list(u, v).iter().copied().filter(|&k| {
+                    let p = &f.prims[k as usize];
+                    rect_overlaps(&p.rect, &bb) && p.capsule.as_ref().is_none_or(|c| c.may_hit(&bb))
+                }));
+                let mut acc = [0.0f32; 3];
+                for r in &rays_buf {
+                    let (id, c) = match *r {
+                        Some(xy) => trace(f.prims, &sub_list, xy, f.ambient, f.background),
                         None => (BACKGROUND_ID, f.background),
                     };
                     for k in 0..3 {

@@ -356,6 +356,11 @@ pub struct RunSummary<D> {
     pub phases: Vec<Phase>,
     /// How the run ended.
     pub status: RunStatus,
+    /// Simulated time over the wall time of the run's loop (`demo pre-align` single runs; `None`
+    /// elsewhere, and then not written). The one wall-clock number of `summary.json`: it differs
+    /// from run to run, everything else is deterministic.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub realtime_factor: Option<f64>,
     /// What is specific to the task.
     #[serde(flatten)]
     pub details: D,
@@ -379,6 +384,7 @@ impl<D> RunSummary<D> {
             joint_limit_margin_min_rad: self.joint_limit_margin_min_rad,
             phases: self.phases,
             status: self.status,
+            realtime_factor: self.realtime_factor,
             details: f(self.details),
             batch: self.batch,
         }
@@ -396,7 +402,11 @@ impl<D> fmt::Display for RunSummary<D> {
                 "{}: converged={} steps={} sim_time={:.2}s feature_error={:.3}px position_error_mm=[{:.3}, {:.3}, {:.3}] orientation_error_deg=[{:.3}, {:.3}, {:.3}] status={}",
                 self.scenario, self.converged, self.steps, self.sim_time_s,
                 self.final_feature_error_px, p[0], p[1], p[2], r[0], r[1], r[2], self.status
-            ),
+            )
+            .and_then(|()| match self.realtime_factor {
+                Some(x) => write!(f, " realtime_factor={x:.1}x"),
+                None => Ok(()),
+            }),
             Some(b) => {
                 write!(
                     f,

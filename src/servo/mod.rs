@@ -715,6 +715,7 @@ pub fn run_servo(
         joint_limit_margin_min_rad: margin,
         phases: Vec::new(),
         status,
+        realtime_factor: None,
         details: ServoDetails {
             frames: steps.len() as u64,
             frames_without_target: unseen,

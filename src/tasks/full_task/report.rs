@@ -81,6 +81,7 @@ pub fn full_task_summary(
         joint_limit_margin_min_rad: margin,
         phases,
         status: out.status.clone(),
+        realtime_factor: None,
         details: FullTaskDetails {
             initial_position_error_mm: out.initial_position_error_mm,
             initial_orientation_error_deg: out.initial_orientation_error_deg,

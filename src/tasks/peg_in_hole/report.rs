@@ -254,6 +254,7 @@ pub fn demo_peg_in_hole_recorded(
         joint_limit_margin_min_rad: a.joint_limit_margin_min_rad,
         phases,
         status: a.status.clone(),
+        realtime_factor: None,
         details: PegInHoleDetails {
             inserted: a.insertion.is_some_and(|c| c.inserted),
             insertion_clearance_mm: a.insertion.map(|c| c.clearance_mm),

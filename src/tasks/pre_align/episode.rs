@@ -343,6 +343,7 @@ fn outcome<R: SteppedRobot>(
         joint_limit_margin_min_rad: margin_min,
         phases,
         status,
+        realtime_factor: None,
         details: PreAlignDetails {
             arms,
             min_border_margin_px,
@@ -503,7 +504,10 @@ fn run_with_comparison(
     out: Option<&Path>,
     record: Option<&RecordOptions>,
 ) -> Result<RunOutcome> {
+    let t0 = std::time::Instant::now();
     let mut outcome = run_trial_recorded(scenario, seed, bar, record)?.0;
+    let wall_s = t0.elapsed().as_secs_f64();
+    outcome.summary.realtime_factor = Some(outcome.summary.sim_time_s / wall_s.max(1e-9));
     if scenario.control.planning.enabled {
         let mut plain = scenario.clone();
         plain.control.planning.enabled = false;
