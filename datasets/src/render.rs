@@ -29,6 +29,10 @@
 //! otherwise. Both culls are conservative, so they change which rays are traced but not one
 //! pixel of the image.
 //!
+//! [`render`] runs the fast path (`render_fast`: the same per-pixel arithmetic on bands of tile
+//! rows over several threads, with a few more proven skips; bit for bit this module's reference
+//! loops, [`render_reference`], for every thread count, tested on random scenes).
+//!
 //! Post-processing, in this order on the 8-bit anti-aliased image: separable Gaussian blur
 //! (borders replicated), then Gaussian noise per channel from `ChaCha8Rng::seed_from_u64(seed)`
 //! in raster order (R, G, B; four samples per generator word from a 2¹⁶-quantile table, tails

@@ -8,6 +8,15 @@
 //! pixels of their own band only, reading the hit ids of the whole image. Which thread renders
 //! which band does not matter: every pixel is computed by the same function of the same inputs.
 //!
+//! Work the reference does that the fast path skips, each skip proven not to change a value:
+//! uniform tiles are filled row by row without looking up each centre ray (when the ray table
+//! says all are valid); a tile whose list is one primitive but that is not uniform (a checker
+//! plane crossed by a square line) is split into quarters, each filled when `uniform_tile`
+//! proves its centre rays' bounding rectangle uniform; row segments whose 3×3 neighbourhoods
+//! hold one id have no edge pixel; a supersampled pixel traces its samples only against the
+//! primitives whose rectangle and capsule reach the bounding rectangle of its sample rays (in
+//! list order, so the nearest hit and its ties are the same).
+//!
 //! The marker areas are floating-point sums whose rounding depends on their order (`c / n²` is
 //! not a dyadic number for odd `n`), so the bands record the sample counts of their supersampled
 //! pixels and the sums are replayed afterwards on one thread in the reference's raster order.
@@ -101,6 +110,19 @@ fn pass1(f: &Frame, ty0: u32, ids: &mut [u32], pixels: &mut [u8], touched: &mut 
                 }
                 continue;
             }
+            if uniform.is_none() && list.len() == 1 {
+                // A lone primitive that is not uniform over the tile (a plane crossed by a
+                // square line, or its border): each quarter of the tile whose centre rays'
+                // bounding rectangle passes `uniform_tile` gets the shared hit, by the same
+                // argument (the rectangle holds every centre ray of the quarter).
+                let (v1, h2) = (((ty + 1) * TILE_PX).min(f.h), TILE_PX / 2);
+                for (qu, qv) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    let (su0, sv0) = (u0 + qu * h2, ty * TILE_PX + qv * h2);
+                    let (su1, sv1) = ((su0 + h2).min(u1), (sv0 + h2).min(v1));
+                    quarter(f, list, (su0, su1, sv0, sv1), v0, ids, pixels);
+                }
+                continue;
+            }
             for v in ty * TILE_PX..((ty + 1) * TILE_PX).min(f.h) {
                 for u in tx * TILE_PX..((tx + 1) * TILE_PX).min(f.w) {
                     let i = (v - v0) as usize * wu + u as usize;
@@ -116,6 +138,65 @@ fn pass1(f: &Frame, ty0: u32, ids: &mut [u32], pixels: &mut [u8], touched: &mut 
                     pixels[3 * i..3 * i + 3].copy_from_slice(&c);
                 }
             }
+        }
+    }
+}
+
+/// Pass 1 on the pixels `u0..u1 × v0..v1` (`r`) of a tile whose list is the one primitive
+/// `list`: filled with the hit shared by the rectangle of their centre rays when
+/// [`uniform_tile`] proves one, traced pixel by pixel otherwise. `band_v0`: the band's first row.
+fn quarter(
+    f: &Frame,
+    list: &[u32],
+    r: (u32, u32, u32, u32),
+    band_v0: u32,
+    ids: &mut [u32],
+    pixels: &mut [u8],
+) {
+    let (u0, u1, v0, v1) = r;
+    if u0 >= u1 || v0 >= v1 {
+        return;
+    }
+    let wu = f.w as usize;
+    let mut bb = [
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    ];
+    let mut all_valid = true;
+    for v in v0..v1 {
+        for u in u0..u1 {
+            match f.rays.centre(u, v) {
+                Some(p) => {
+                    bb = [
+                        bb[0].min(p[0]),
+                        bb[1].max(p[0]),
+                        bb[2].min(p[1]),
+                        bb[3].max(p[1]),
+                    ];
+                }
+                None => all_valid = false,
+            }
+        }
+    }
+    let uniform = all_valid
+        .then(|| uniform_tile(f.prims, list, &bb, f.ambient))
+        .flatten()
+        .map(|(id, c)| (id, c.map(to_u8)));
+    for v in v0..v1 {
+        for u in u0..u1 {
+            let i = (v - band_v0) as usize * wu + u as usize;
+            let (id, c) = match (uniform, f.rays.centre(u, v)) {
+                (Some(uc), _) => uc,
+                (None, Some(xy)) => {
+                    let (id, c) = trace(f.prims, list, xy, f.ambient, f.background);
+                    (id, c.map(to_u8))
+                }
+                (None, None) => (BACKGROUND_ID, f.bg_u8),
+            };
+            ids[i] = id;
+            pixels[3 * i..3 * i + 3].copy_from_slice(&c);
         }
     }
 }
