@@ -137,6 +137,39 @@ impl GaussianNoise<'_> {
     }
 }
 
+impl GaussianNoise<'_> {
+    /// `out[k] = round(src[k] + sample)` for the next `src.len()` samples, rounding by `round`:
+    /// the values of [`GaussianNoise::sample`] one by one, four per generator word taken at once.
+    #[inline]
+    pub(crate) fn add_rounded<T: Copy + Into<f32>>(
+        &mut self,
+        src: &[T],
+        out: &mut [u8],
+        round: impl Fn(f32) -> u8,
+    ) {
+        let mut k = 0;
+        // Finish the current word one sample at a time.
+        while self.left > 0 && k < src.len().min(out.len()) {
+            out[k] = round(src[k].into() + self.sample());
+            k += 1;
+        }
+        let n = src.len().min(out.len());
+        let (table, sigma) = (self.table, self.sigma);
+        while k + 4 <= n {
+            let word = self.rng.next_u64();
+            for j in 0..4 {
+                let q = ((word >> (16 * j)) & 0xffff) as usize;
+                out[k + j] = round(src[k + j].into() + sigma * table[q]);
+            }
+            k += 4;
+        }
+        while k < n {
+            out[k] = round(src[k].into() + self.sample());
+            k += 1;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -161,6 +194,32 @@ mod tests {
         }
         let var = t.iter().map(|&x| (x as f64).powi(2)).sum::<f64>() / QUANTILES as f64;
         assert!((var - 1.0).abs() < 1e-3, "table variance {var}");
+    }
+
+    /// `add_rounded` gives the values of `sample` one by one, from any position in a word.
+    #[test]
+    fn add_rounded_is_sample_by_sample() {
+        let src: Vec<f32> = (0..23).map(|k| 10.0 + 9.7 * k as f32).collect();
+        let round = |x: f32| (x.clamp(0.0, 255.0) + 0.5) as u8;
+        for skip in 0..6 {
+            for len in 0..src.len() {
+                let mut a = GaussianNoise::new(ChaCha8Rng::seed_from_u64(9), 3.0);
+                let mut b = GaussianNoise::new(ChaCha8Rng::seed_from_u64(9), 3.0);
+                for _ in 0..skip {
+                    a.sample();
+                    b.sample();
+                }
+                let mut got = vec![0u8; len];
+                a.add_rounded(&src[..len], &mut got, round);
+                let want: Vec<u8> = src[..len].iter().map(|&x| round(x + b.sample())).collect();
+                assert_eq!(got, want, "skip {skip} len {len}");
+                assert_eq!(
+                    a.sample(),
+                    b.sample(),
+                    "skip {skip} len {len}: stream position"
+                );
+            }
+        }
     }
 
     #[test]

@@ -20,7 +20,8 @@
 //! The marker areas are floating-point sums whose rounding depends on their order (`c / n²` is
 //! not a dyadic number for odd `n`), so the bands record the sample counts of their supersampled
 //! pixels and the sums are replayed afterwards on one thread in the reference's raster order.
-//! The noise stream (one generator, raster order) is drawn and added in chunks on the threads,
+//! The noise stream (one generator, raster order) is drawn and added in chunks on the threads
+//! (four samples per generator word at once, `GaussianNoise::add_rounded`),
 //! each chunk's generator started at the chunk's word of the stream (see [`add_noise`]).
 
 use crate::error::Result;
@@ -446,7 +447,7 @@ pub(crate) fn render_fast(
             &visible_area,
             &front_centres,
         )?;
-        let pixels = if opts.noise_sigma_grey > 0.0 && threads > 1 {
+        let pixels = if opts.noise_sigma_grey > 0.0 {
             let mut out = vec![0u8; pixels.len()];
             if opts.blur_sigma_px > 0.0 {
                 let mut f: Vec<f32> = pixels.iter().map(|&p| p as f32).collect();
@@ -489,10 +490,7 @@ fn add_noise<T: Copy + Into<f32> + Sync>(
     run_pool(jobs, threads, |(c, (s, o))| {
         let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
         rng.set_word_pos((c * NOISE_CHUNK / 4 * 2) as u128);
-        let mut g = GaussianNoise::new(rng, opts.noise_sigma_grey);
-        for (x, y) in s.iter().zip(o) {
-            *y = to_u8((*x).into() + g.sample());
-        }
+        GaussianNoise::new(rng, opts.noise_sigma_grey).add_rounded(s, o, to_u8);
     });
 }
 
