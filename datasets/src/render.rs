@@ -976,9 +976,40 @@ pub(crate) fn checker_pixel(
     h: u32,
     ambient: f64,
 ) -> Option<[f32; 3]> {
+    checker_pixel_with(prims, ids, u, v, w, h, ambient, |k, uu, vv, face| {
+        face_hit(&prims[k], rays, uu, vv, face)
+    })
+}
+
+/// Local hit point, normal and local ray direction of a face hit.
+pub(crate) type FaceHit = (Vector3<f64>, Vector3<f64>, Vector3<f64>);
+
+/// The hit of the centre ray of pixel (uu, vv) on primitive `p`, if it is on face `face`.
+#[inline]
+pub(crate) fn face_hit(p: &Prepared, rays: &Rays, uu: u32, vv: u32, face: u8) -> Option<FaceHit> {
+    let xy = rays.centre(uu, vv)?;
+    let d = p.prim_from_cam_rot * Vector3::new(xy[0], xy[1], 1.0);
+    let hit = intersect(&p.shape, &p.origin_local, &d, MIN_DEPTH_M)?;
+    (hit.face == face).then_some((hit.point_local.coords, hit.normal_local, d))
+}
+
+/// [`checker_pixel`] with the centre hits given by `local(primitive, uu, vv, face)`, which must
+/// return [`face_hit`]'s value (the fast path looks them up in a cache).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn checker_pixel_with(
+    prims: &[Prepared],
+    ids: &[u32],
+    u: u32,
+    v: u32,
+    w: u32,
+    h: u32,
+    ambient: f64,
+    mut local_of: impl FnMut(usize, u32, u32, u8) -> Option<FaceHit>,
+) -> Option<[f32; 3]> {
     let wu = w as usize;
     let id = ids[v as usize * wu + u as usize];
-    let p = &prims[prim_of_id(id)?];
+    let k = prim_of_id(id)?;
+    let p = &prims[k];
     if p.inv_square == 0.0 {
         return None;
     }
@@ -991,14 +1022,9 @@ pub(crate) fn checker_pixel(
             }
         }
     }
-    let local = |uu: u32, vv: u32| {
-        let xy = rays.centre(uu, vv)?;
-        let d = p.prim_from_cam_rot * Vector3::new(xy[0], xy[1], 1.0);
-        let hit = intersect(&p.shape, &p.origin_local, &d, MIN_DEPTH_M)?;
-        (hit.face == face).then_some((hit.point_local.coords, hit.normal_local, d))
-    };
+    let mut local = |uu: u32, vv: u32| local_of(k, uu, vv, face);
     let (p0, normal, d0) = local(u, v)?;
-    let grad = |minus: Option<(u32, u32)>, plus: Option<(u32, u32)>| match (minus, plus) {
+    let mut grad = |minus: Option<(u32, u32)>, plus: Option<(u32, u32)>| match (minus, plus) {
         (Some(a), Some(b)) => Some((local(b.0, b.1)?.0 - local(a.0, a.1)?.0) * 0.5),
         (Some(a), None) => Some(p0 - local(a.0, a.1)?.0),
         (None, Some(b)) => Some(local(b.0, b.1)?.0 - p0),

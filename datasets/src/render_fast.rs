@@ -27,11 +27,11 @@
 use crate::error::Result;
 use crate::noise::GaussianNoise;
 use crate::ray_table::{tile_counts, Rays, TILE_PX};
-use crate::render::rect_overlaps;
 use crate::render::{
-    blur, check_inputs, checker_pixel, marker_truths, post_process, prepare, prim_of_id, rgb_f,
-    to_u8, trace, uniform_tile, Prepared, RenderOptions, Rendered, TileLists, BACKGROUND_ID,
+    blur, check_inputs, marker_truths, post_process, prepare, prim_of_id, rgb_f, to_u8, trace,
+    uniform_tile, Prepared, RenderOptions, Rendered, TileLists, BACKGROUND_ID,
 };
+use crate::render::{checker_pixel_with, face_hit, rect_overlaps, FaceHit};
 use crate::scene::{FramePoses, Scene};
 use image::RgbImage;
 use nalgebra::Isometry3;
@@ -42,6 +42,9 @@ use vservo_calib::Camera;
 
 /// Tile rows per band (the unit of work of a thread).
 const BAND_TILE_ROWS: u32 = 2;
+
+/// Slots of the checker centre-hit cache of a band.
+const HIT_CACHE: usize = 4096;
 
 /// Edge state of a pixel: not an edge, an edge, an edge that was supersampled.
 const PLAIN: u8 = 0;
@@ -223,6 +226,8 @@ fn pass3(
     let mut events = Vec::new();
     let mut rays_buf: Vec<Option<[f64; 2]>> = Vec::with_capacity(offsets.len());
     let mut sub_list: Vec<u32> = Vec::new();
+    // Centre hits of checker pixels, direct-mapped by pixel (neighbouring pixels share them).
+    let mut hits: Vec<(u64, Option<FaceHit>)> = vec![(u64::MAX, None); HIT_CACHE];
     for v in v0..v0 + rows {
         let row = (v / TILE_PX) as usize * txu;
         let (vl, vh) = (v.saturating_sub(1) as usize, (v as usize + 2).min(hu));
@@ -250,7 +255,22 @@ fn pass3(
                 if n == 1 {
                     continue;
                 }
-                if let Some(c) = checker_pixel(f.prims, f.rays, ids, u, v, f.w, f.h, f.ambient) {
+                let cached = |k: usize, uu: u32, vv: u32, face: u8| {
+                    if k >= 1 << 13 {
+                        // Outside the key's 13 primitive bits: no caching.
+                        return face_hit(&f.prims[k], f.rays, uu, vv, face);
+                    }
+                    let key = ((vv as u64 * wu as u64 + uu as u64) << 16)
+                        | (k as u64) << 3
+                        | u64::from(face);
+                    let slot = &mut hits[(key >> 16) as usize % HIT_CACHE];
+                    if slot.0 != key {
+                        *slot = (key, face_hit(&f.prims[k], f.rays, uu, vv, face));
+                    }
+                    slot.1
+                };
+                if let Some(c) = checker_pixel_with(f.prims, ids, u, v, f.w, f.h, f.ambient, cached)
+                {
                     pixels[3 * li..3 * li + 3].copy_from_slice(&c.map(to_u8));
                     continue;
                 }
