@@ -8,6 +8,16 @@
 //! threads. The pre-align scene is timed with the reference algorithm (`render_reference`) next to
 //! the fast path on one and two threads, the ratios printed at the end of the group.
 //! Run: `cargo bench -p vservo-datasets --bench render`.
+//!
+//! Where the time of the pre-align VGA frame goes (reference, dev profile, phase timers and
+//! `perf`, 2026-12): setup (primitives, rays, tile lists) ~0.5 ms; pass 1 (centre rays) ~11 ms;
+//! edge marks ~3 ms; pass 3 ~18 ms: ~19 400 edge pixels, of which ~14 500 get the analytic
+//! checker footprint (5 centre intersections and a polygon clip each) and ~4 900 are
+//! supersampled (16 chord-iterated distorted rays each, traced against the tile's list: `trace`,
+//! `intersect`, `intersect_box` and `Distortion::distort` are the top symbols); the noise
+//! (921 600 samples, ChaCha8 and the rounding loop) ~5 ms; marker truths ~0.3 ms. The fast path
+//! on one thread: pass 1 ~6 ms, pass 3 ~16 ms (checker footprints ~7, supersampling ~9), area
+//! replay ~1 ms, noise ~3 ms; its second thread halves the passes and the noise.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Isometry3, Point3, Vector3};
