@@ -25,6 +25,7 @@
 // `!(x > y)` is used on purpose: it is also true when x is NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+mod capsule;
 pub mod error;
 pub mod image_sequence;
 pub mod intersect;
@@ -35,6 +36,7 @@ pub mod mcap;
 mod noise;
 pub mod objects;
 pub mod peg_in_hole;
+mod post;
 mod ray_table;
 pub mod render;
 mod render_fast;

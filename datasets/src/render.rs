@@ -24,7 +24,7 @@
 //! overlaps its own. A tile whose list is a single plane that provably covers the whole tile
 //! rectangle with one square (checker) and one colour is filled without tracing its pixels
 //! (margin 1e-9 against rounding, so the result equals per-pixel tracing). A bounded primitive
-//! is also kept off the tiles that its bounding capsule cannot reach (see [`Capsule`]): a long
+//! is also kept off the tiles that its bounding capsule cannot reach (see `Capsule`): a long
 //! thin rod crossing the image diagonally covers most of its bounding rectangle's tiles
 //! otherwise. Both culls are conservative, so they change which rays are traced but not one
 //! pixel of the image.
@@ -38,16 +38,15 @@
 //! in raster order (R, G, B; four samples per generator word from a 2¹⁶-quantile table, tails
 //! cut at ±4.17 σ, see `noise`), then rounding and clamping to 8 bits.
 
+use crate::capsule::Capsule;
 use crate::error::{DatasetsError, Result};
 use crate::intersect::intersect;
 use crate::marker_truth::{marker_geometry, MarkerTruth};
-use crate::noise::GaussianNoise;
+use crate::post::post_process;
 use crate::ray_table::{tile_counts, NormRect, Rays, TILE_PX};
 use crate::scene::{isometry_is_finite, FramePoses, Material, Scene, Shape};
 use image::RgbImage;
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use vservo_calib::{Camera, MIN_DEPTH_M};
 
@@ -133,79 +132,6 @@ pub(crate) struct Prepared {
     pub(crate) capsule: Option<Capsule>,
     /// `1 / square_m` of a checker material (0 otherwise).
     inv_square: f64,
-}
-
-/// A capsule (the points within `radius` of the segment `a`-`b`, camera frame) that contains a
-/// bounded primitive: the segment runs along the longest local half-extent `h_k` of its box
-/// (`±h_k`), the radius is the norm of the other two half-extents, so the capsule contains the
-/// box and the shape.
-///
-/// Tile test. Every sphere of the capsule has its centre `C` on the segment and, when both ends
-/// are more than `radius` in front of the camera, `C_z ≥ z_min = min(a_z, b_z) > radius`. A ray
-/// `p = (x, y, 1)` meets the sphere only if `|p × C| ≤ radius |p|`; with `p = C / C_z + δ` (`δ`
-/// in the normalised plane, so `|δ × C| ≥ |δ| C_z`) that gives `|δ| ≤ radius |p| / C_z`. The
-/// projected centres `C / C_z` lie on the projected segment, so a ray of the tile rectangle hits
-/// the primitive only if its normalised point is within `radius · max|p| / z_min` of the projected
-/// segment. A tile whose centre is farther than that plus its half-diagonal is skipped.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Capsule {
-    /// Projected segment ends on the normalised plane.
-    a: [f64; 2],
-    b: [f64; 2],
-    /// `radius / z_min`.
-    radius_over_z: f64,
-}
-
-impl Capsule {
-    fn new(shape: &Shape, cam_from_prim: &Isometry3<f64>) -> Option<Capsule> {
-        let h = shape.local_half_extents_m()?;
-        let k = (0..3).max_by(|&i, &j| h[i].total_cmp(&h[j]))?;
-        let radius = (0..3)
-            .filter(|&i| i != k)
-            .map(|i| h[i] * h[i])
-            .sum::<f64>()
-            .sqrt();
-        let mut end = Vector3::zeros();
-        end[k] = h[k];
-        let pa = cam_from_prim * Point3::from(end);
-        let pb = cam_from_prim * Point3::from(-end);
-        let z_min = pa.z.min(pb.z);
-        // The camera centre well outside every sphere of the capsule.
-        if !(z_min > radius * (1.0 + 1e-6) + MIN_DEPTH_M) || !radius.is_finite() {
-            return None;
-        }
-        Some(Capsule {
-            a: [pa.x / pa.z, pa.y / pa.z],
-            b: [pb.x / pb.z, pb.y / pb.z],
-            radius_over_z: radius / z_min,
-        })
-    }
-
-    /// False only when no ray of the normalised rectangle `r` can meet the capsule.
-    pub(crate) fn may_hit(&self, r: &NormRect) -> bool {
-        if !r.iter().all(|c| c.is_finite()) {
-            return true;
-        }
-        let c = [0.5 * (r[0] + r[1]), 0.5 * (r[2] + r[3])];
-        let half_diag = 0.5 * (r[1] - r[0]).hypot(r[3] - r[2]);
-        let max_x = r[0].abs().max(r[1].abs());
-        let max_y = r[2].abs().max(r[3].abs());
-        let p_max = (1.0 + max_x * max_x + max_y * max_y).sqrt();
-        let (ab, ac) = (
-            [self.b[0] - self.a[0], self.b[1] - self.a[1]],
-            [c[0] - self.a[0], c[1] - self.a[1]],
-        );
-        let len2 = ab[0] * ab[0] + ab[1] * ab[1];
-        let s = if len2 > 0.0 {
-            ((ab[0] * ac[0] + ab[1] * ac[1]) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let dist = (ac[0] - s * ab[0]).hypot(ac[1] - s * ab[1]);
-        let reach = self.radius_over_z * p_max + half_diag;
-        // Relative margin against rounding.
-        dist <= reach * (1.0 + 1e-6) + 1e-9
-    }
 }
 
 /// Rectangle that contains every normalised point.
@@ -932,33 +858,6 @@ pub(crate) fn marker_truths(
     Ok(markers)
 }
 
-/// Blur, noise and rounding of the 8-bit anti-aliased image (see the module docs).
-pub(crate) fn post_process(
-    mut pixels: Vec<u8>,
-    wu: usize,
-    hu: usize,
-    opts: &RenderOptions,
-) -> Vec<u8> {
-    let noise = |sigma: f64| GaussianNoise::new(ChaCha8Rng::seed_from_u64(opts.seed), sigma);
-    if opts.blur_sigma_px > 0.0 {
-        let mut f: Vec<f32> = pixels.iter().map(|&p| p as f32).collect();
-        blur(&mut f, wu, hu, opts.blur_sigma_px);
-        if opts.noise_sigma_grey > 0.0 {
-            let mut g = noise(opts.noise_sigma_grey);
-            for x in f.iter_mut() {
-                *x += g.sample();
-            }
-        }
-        pixels = f.into_iter().map(to_u8).collect();
-    } else if opts.noise_sigma_grey > 0.0 {
-        let mut g = noise(opts.noise_sigma_grey);
-        for x in pixels.iter_mut() {
-            *x = to_u8(*x as f32 + g.sample());
-        }
-    }
-    pixels
-}
-
 /// Analytic anti-aliasing of an edge pixel whose 3×3 neighbourhood sees one planar checker face
 /// of one primitive (only the checker squares differ): the hit points of the centre rays of the
 /// pixel and its 4-neighbours give the affine map of the pixel square onto the face (central
@@ -1066,251 +965,6 @@ fn unoccluded_centres(rays: &Rays, camera: &Camera, prims: &[Prepared], k: usize
     count
 }
 
-/// In-place separable Gaussian blur of an interleaved RGB f32 image, borders replicated.
-pub(crate) fn blur(img: &mut [f32], w: usize, h: usize, sigma: f64) {
-    let radius = (3.0 * sigma).ceil() as isize;
-    let mut k: Vec<f32> = (-radius..=radius)
-        .map(|x| (-(x * x) as f64 / (2.0 * sigma * sigma)).exp() as f32)
-        .collect();
-    let sum: f32 = k.iter().sum();
-    k.iter_mut().for_each(|x| *x /= sum);
-    let mut tmp = vec![0.0f32; img.len()];
-    let clampi = |x: isize, n: usize| x.clamp(0, n as isize - 1) as usize;
-    for v in 0..h {
-        for u in 0..w {
-            let mut acc = [0.0f32; 3];
-            for (t, &kt) in k.iter().enumerate() {
-                let uu = clampi(u as isize + t as isize - radius, w);
-                let j = 3 * (v * w + uu);
-                for c in 0..3 {
-                    acc[c] += kt * img[j + c];
-                }
-            }
-            tmp[3 * (v * w + u)..3 * (v * w + u) + 3].copy_from_slice(&acc);
-        }
-    }
-    for v in 0..h {
-        for u in 0..w {
-            let mut acc = [0.0f32; 3];
-            for (t, &kt) in k.iter().enumerate() {
-                let vv = clampi(v as isize + t as isize - radius, h);
-                let j = 3 * (vv * w + u);
-                for c in 0..3 {
-                    acc[c] += kt * tmp[j + c];
-                }
-            }
-            img[3 * (v * w + u)..3 * (v * w + u) + 3].copy_from_slice(&acc);
-        }
-    }
-}
-
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::rod::{cam_from_rod_edge_on, rod_cam_from_world, rod_camera, rod_scene};
-    use crate::scene::Primitive;
-    use crate::ROD_FRAME;
-    use nalgebra::{Translation3, UnitQuaternion};
-    use rand::Rng;
-    use vservo_calib::Distortion;
-
-    fn both(
-        scene: &Scene,
-        poses: &FramePoses,
-        camera: &Camera,
-        cam_from_world: &Isometry3<f64>,
-        opts: &RenderOptions,
-    ) -> (Rendered, Rendered) {
-        (
-            render_culled(scene, poses, camera, cam_from_world, opts, true).unwrap(),
-            render_culled(scene, poses, camera, cam_from_world, opts, false).unwrap(),
-        )
-    }
-
-    /// The capsule cull and the skipped empty tiles change no pixel and no marker truth: the
-    /// rod of the peg-in-hole scene at random poses (full 2592 × 2048 camera, with and without
-    /// anti-aliasing, noise and blur), and random scenes of every bounded shape (markers,
-    /// checkers, a distorted camera, primitives partly behind the camera).
-    #[test]
-    fn fast_render_equals_the_plain_algorithm_bit_for_bit() {
-        let mut rng = ChaCha8Rng::seed_from_u64(71);
-        let cam = rod_camera().unwrap();
-        let cam_from_world = rod_cam_from_world();
-        let world_from_cam = cam_from_world.inverse();
-        for k in 0..4 {
-            let tip = Vector3::new(
-                rng.gen_range(-0.3..0.4),
-                rng.gen_range(-0.3..0.3),
-                rng.gen_range(0.8..1.4),
-            );
-            let axis = Vector3::new(
-                rng.gen_range(-0.5..0.5),
-                rng.gen_range(-0.5..0.5),
-                rng.gen_range(-0.2..0.4),
-            );
-            let mut poses = FramePoses::new();
-            poses.insert(
-                ROD_FRAME.into(),
-                world_from_cam * cam_from_rod_edge_on(tip, axis),
-            );
-            let opts = RenderOptions {
-                supersample: 1 + k % 2,
-                noise_sigma_grey: if k >= 2 { 1.5 } else { 0.0 },
-                blur_sigma_px: if k == 3 { 0.8 } else { 0.0 },
-                seed: k as u64,
-            };
-            let (fast, plain) = both(&rod_scene(), &poses, &cam, &cam_from_world, &opts);
-            assert!(fast == plain, "rod pose {k}");
-            // the rod is in view
-            let lit = fast.image.pixels().filter(|p| p.0[0] > 100).count();
-            assert!(lit > 10_000, "rod pose {k}: {lit} lit pixels");
-        }
-        let mut small = Camera::from_hfov(70.0, 160, 120).unwrap();
-        for k in 0..12 {
-            if k % 3 == 2 {
-                small.distortion = Distortion {
-                    k1: -0.2,
-                    k2: 0.05,
-                    ..Distortion::default()
-                };
-            } else {
-                small.distortion = Distortion::default();
-            }
-            let n = rng.gen_range(1..6);
-            let primitives = (0..n)
-                .map(|i| {
-                    let shape = match rng.gen_range(0..5) {
-                        0 => Shape::Sphere {
-                            radius_m: rng.gen_range(0.02..0.3),
-                        },
-                        1 => Shape::Box {
-                            half_extents_m: [
-                                rng.gen_range(0.01..0.3),
-                                rng.gen_range(0.01..0.3),
-                                rng.gen_range(0.01..0.6),
-                            ],
-                        },
-                        2 => Shape::Cylinder {
-                            radius_m: rng.gen_range(0.005..0.1),
-                            half_length_m: rng.gen_range(0.05..1.0),
-                        },
-                        3 => Shape::Disc {
-                            radius_m: rng.gen_range(0.02..0.3),
-                        },
-                        _ => Shape::Plane {
-                            half_width_m: Some(rng.gen_range(0.05..0.5)),
-                            half_height_m: Some(rng.gen_range(0.05..0.5)),
-                        },
-                    };
-                    let material = if rng.gen_bool(0.3) {
-                        Material::Checker {
-                            rgb_a: [200, 40, 40],
-                            rgb_b: [20, 200, 90],
-                            square_m: 0.05,
-                        }
-                    } else {
-                        Material::Lambert {
-                            rgb: [rng.gen(), rng.gen(), rng.gen()],
-                        }
-                    };
-                    // some poses close to or partly behind the camera
-                    let pose = Isometry3::from_parts(
-                        Translation3::new(
-                            rng.gen_range(-0.6..0.6),
-                            rng.gen_range(-0.5..0.5),
-                            rng.gen_range(-0.2..2.5),
-                        ),
-                        UnitQuaternion::from_scaled_axis(Vector3::new(
-                            rng.gen_range(-3.0..3.0),
-                            rng.gen_range(-3.0..3.0),
-                            rng.gen_range(-3.0..3.0),
-                        )),
-                    );
-                    Primitive {
-                        name: format!("p{i}"),
-                        frame: "world".into(),
-                        frame_from_primitive: pose,
-                        shape,
-                        material,
-                        is_marker: i == 0,
-                    }
-                })
-                .collect();
-            let scene = Scene {
-                primitives,
-                ..Scene::default()
-            };
-            let opts = RenderOptions {
-                supersample: 1 + k as u32 % 3,
-                noise_sigma_grey: if k % 2 == 0 { 1.0 } else { 0.0 },
-                ..RenderOptions::default()
-            };
-            let (fast, plain) = both(
-                &scene,
-                &FramePoses::new(),
-                &small,
-                &Isometry3::identity(),
-                &opts,
-            );
-            assert!(fast == plain, "random scene {k}: {scene:?}");
-        }
-    }
-
-    /// The capsule test itself: no tile that a primitive's ray hits is ever culled, checked
-    /// ray by ray on a dense grid against the exact intersection.
-    #[test]
-    fn capsule_never_culls_a_hit() {
-        let mut rng = ChaCha8Rng::seed_from_u64(72);
-        let mut culled = 0usize;
-        for _ in 0..200 {
-            let shape = Shape::Cylinder {
-                radius_m: rng.gen_range(0.005..0.2),
-                half_length_m: rng.gen_range(0.05..1.0),
-            };
-            let cam_from_prim = Isometry3::from_parts(
-                Translation3::new(
-                    rng.gen_range(-0.5..0.5),
-                    rng.gen_range(-0.5..0.5),
-                    rng.gen_range(0.3..2.0),
-                ),
-                UnitQuaternion::from_scaled_axis(Vector3::new(
-                    rng.gen_range(-3.0..3.0),
-                    rng.gen_range(-3.0..3.0),
-                    rng.gen_range(-3.0..3.0),
-                )),
-            );
-            let Some(c) = Capsule::new(&shape, &cam_from_prim) else {
-                continue;
-            };
-            let prim_from_cam = cam_from_prim.inverse();
-            let o = Point3::from(prim_from_cam.translation.vector);
-            let step = 0.02;
-            for i in 0..60 {
-                for j in 0..60 {
-                    let r = [
-                        -0.6 + i as f64 * step,
-                        -0.6 + (i + 1) as f64 * step,
-                        -0.6 + j as f64 * step,
-                        -0.6 + (j + 1) as f64 * step,
-                    ];
-                    if c.may_hit(&r) {
-                        continue;
-                    }
-                    culled += 1;
-                    for a in 0..5 {
-                        for b in 0..5 {
-                            let x = r[0] + (r[1] - r[0]) * a as f64 / 4.0;
-                            let y = r[2] + (r[3] - r[2]) * b as f64 / 4.0;
-                            let d = prim_from_cam.rotation * Vector3::new(x, y, 1.0);
-                            assert!(
-                                intersect(&shape, &o, &d, MIN_DEPTH_M).is_none(),
-                                "culled tile {r:?} is hit at ({x}, {y})"
-                            );
-                        }
-                    }
-                }
-            }
-        }
-        assert!(culled > 100_000, "{culled}");
-    }
-}
+#[path = "render_tests.rs"]
+mod tests;

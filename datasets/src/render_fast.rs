@@ -26,10 +26,11 @@
 
 use crate::error::Result;
 use crate::noise::GaussianNoise;
+use crate::post::{blur, post_process};
 use crate::ray_table::{tile_counts, Rays, TILE_PX};
 use crate::render::{
-    blur, check_inputs, marker_truths, post_process, prepare, prim_of_id, rgb_f, to_u8, trace,
-    uniform_tile, Prepared, RenderOptions, Rendered, TileLists, BACKGROUND_ID,
+    check_inputs, marker_truths, prepare, prim_of_id, rgb_f, to_u8, trace, uniform_tile, Prepared,
+    RenderOptions, Rendered, TileLists, BACKGROUND_ID,
 };
 use crate::render::{checker_pixel_with, face_hit, rect_overlaps, FaceHit};
 use crate::scene::{FramePoses, Scene};
