@@ -102,8 +102,15 @@ def test_run_returns_the_summary_the_cli_writes(cli, tmp_path):
     f.write_text(json.dumps(s))
     cli("demo", "pre-align", "--scenario", f, "--seed", "2", "--no-record", "--out", tmp_path / "cli")
     want = json.loads((tmp_path / "cli/summary.json").read_text())
-    assert vservo.run(s, seed=2) == want
-    assert vservo.run(f, seed=2, out=tmp_path / "py") == want
+
+    def deterministic(summary):
+        # All but `realtime_factor`: simulated over wall time, different in every run.
+        assert summary.pop("realtime_factor") > 0
+        return summary
+
+    want = deterministic(want)
+    assert deterministic(vservo.run(s, seed=2)) == want
+    assert deterministic(vservo.run(f, seed=2, out=tmp_path / "py")) == want
     assert (tmp_path / "py/steps.csv").is_file()
     bad = dict(s, arms=[])
     (tmp_path / "bad.json").write_text(json.dumps(bad))
