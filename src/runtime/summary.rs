@@ -525,10 +525,21 @@ mod tests {
             joint_limit_margin_min_rad: 0.2,
             phases: Vec::new(),
             status: RunStatus::Ok,
+            realtime_factor: None,
             details: Details { arms: 2 },
             batch: None,
         };
         let text = serde_json::to_string(&s).unwrap();
+        // No wall-clock key unless it is set; then after `status`, in the line too.
+        assert!(!text.contains("realtime_factor") && !s.to_string().contains("realtime"));
+        s.realtime_factor = Some(12.5);
+        let with = serde_json::to_string(&s).unwrap();
+        assert!(with.find("\"status\":") < with.find("\"realtime_factor\":12.5"));
+        assert!(
+            s.to_string().ends_with("status=ok realtime_factor=12.5x"),
+            "{s}"
+        );
+        s.realtime_factor = None;
         let at = |k: &str| text.find(&format!("\"{k}\":")).unwrap_or(usize::MAX);
         let order = [
             "scenario",
