@@ -24,26 +24,29 @@
 //! overlaps its own. A tile whose list is a single plane that provably covers the whole tile
 //! rectangle with one square (checker) and one colour is filled without tracing its pixels
 //! (margin 1e-9 against rounding, so the result equals per-pixel tracing). A bounded primitive
-//! is also kept off the tiles that its bounding capsule cannot reach (see [`Capsule`]): a long
+//! is also kept off the tiles that its bounding capsule cannot reach (see `Capsule`): a long
 //! thin rod crossing the image diagonally covers most of its bounding rectangle's tiles
 //! otherwise. Both culls are conservative, so they change which rays are traced but not one
 //! pixel of the image.
+//!
+//! [`render`] runs the fast path (`render_fast`: the same per-pixel arithmetic on bands of tile
+//! rows over several threads, with a few more proven skips; bit for bit this module's reference
+//! loops, [`render_reference`], for every thread count, tested on random scenes).
 //!
 //! Post-processing, in this order on the 8-bit anti-aliased image: separable Gaussian blur
 //! (borders replicated), then Gaussian noise per channel from `ChaCha8Rng::seed_from_u64(seed)`
 //! in raster order (R, G, B; four samples per generator word from a 2¹⁶-quantile table, tails
 //! cut at ±4.17 σ, see `noise`), then rounding and clamping to 8 bits.
 
+use crate::capsule::Capsule;
 use crate::error::{DatasetsError, Result};
 use crate::intersect::intersect;
 use crate::marker_truth::{marker_geometry, MarkerTruth};
-use crate::noise::GaussianNoise;
+use crate::post::post_process;
 use crate::ray_table::{tile_counts, NormRect, Rays, TILE_PX};
 use crate::scene::{isometry_is_finite, FramePoses, Material, Scene, Shape};
 use image::RgbImage;
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use vservo_calib::{Camera, MIN_DEPTH_M};
 
@@ -115,7 +118,7 @@ pub struct Rendered {
 }
 
 /// A primitive in camera-ready form.
-struct Prepared {
+pub(crate) struct Prepared {
     shape: Shape,
     /// `prim_from_cam` rotation (applied to camera-frame ray directions).
     prim_from_cam_rot: Matrix3<f64>,
@@ -124,84 +127,11 @@ struct Prepared {
     /// Unit direction to the light in the primitive frame.
     light_local: Vector3<f64>,
     material: Material,
-    rect: NormRect,
+    pub(crate) rect: NormRect,
     /// Bounding capsule in the camera frame (`None`: no capsule cull).
-    capsule: Option<Capsule>,
+    pub(crate) capsule: Option<Capsule>,
     /// `1 / square_m` of a checker material (0 otherwise).
     inv_square: f64,
-}
-
-/// A capsule (the points within `radius` of the segment `a`-`b`, camera frame) that contains a
-/// bounded primitive: the segment runs along the longest local half-extent `h_k` of its box
-/// (`±h_k`), the radius is the norm of the other two half-extents, so the capsule contains the
-/// box and the shape.
-///
-/// Tile test. Every sphere of the capsule has its centre `C` on the segment and, when both ends
-/// are more than `radius` in front of the camera, `C_z ≥ z_min = min(a_z, b_z) > radius`. A ray
-/// `p = (x, y, 1)` meets the sphere only if `|p × C| ≤ radius |p|`; with `p = C / C_z + δ` (`δ`
-/// in the normalised plane, so `|δ × C| ≥ |δ| C_z`) that gives `|δ| ≤ radius |p| / C_z`. The
-/// projected centres `C / C_z` lie on the projected segment, so a ray of the tile rectangle hits
-/// the primitive only if its normalised point is within `radius · max|p| / z_min` of the projected
-/// segment. A tile whose centre is farther than that plus its half-diagonal is skipped.
-#[derive(Debug, Clone, Copy)]
-struct Capsule {
-    /// Projected segment ends on the normalised plane.
-    a: [f64; 2],
-    b: [f64; 2],
-    /// `radius / z_min`.
-    radius_over_z: f64,
-}
-
-impl Capsule {
-    fn new(shape: &Shape, cam_from_prim: &Isometry3<f64>) -> Option<Capsule> {
-        let h = shape.local_half_extents_m()?;
-        let k = (0..3).max_by(|&i, &j| h[i].total_cmp(&h[j]))?;
-        let radius = (0..3)
-            .filter(|&i| i != k)
-            .map(|i| h[i] * h[i])
-            .sum::<f64>()
-            .sqrt();
-        let mut end = Vector3::zeros();
-        end[k] = h[k];
-        let pa = cam_from_prim * Point3::from(end);
-        let pb = cam_from_prim * Point3::from(-end);
-        let z_min = pa.z.min(pb.z);
-        // The camera centre well outside every sphere of the capsule.
-        if !(z_min > radius * (1.0 + 1e-6) + MIN_DEPTH_M) || !radius.is_finite() {
-            return None;
-        }
-        Some(Capsule {
-            a: [pa.x / pa.z, pa.y / pa.z],
-            b: [pb.x / pb.z, pb.y / pb.z],
-            radius_over_z: radius / z_min,
-        })
-    }
-
-    /// False only when no ray of the normalised rectangle `r` can meet the capsule.
-    fn may_hit(&self, r: &NormRect) -> bool {
-        if !r.iter().all(|c| c.is_finite()) {
-            return true;
-        }
-        let c = [0.5 * (r[0] + r[1]), 0.5 * (r[2] + r[3])];
-        let half_diag = 0.5 * (r[1] - r[0]).hypot(r[3] - r[2]);
-        let max_x = r[0].abs().max(r[1].abs());
-        let max_y = r[2].abs().max(r[3].abs());
-        let p_max = (1.0 + max_x * max_x + max_y * max_y).sqrt();
-        let (ab, ac) = (
-            [self.b[0] - self.a[0], self.b[1] - self.a[1]],
-            [c[0] - self.a[0], c[1] - self.a[1]],
-        );
-        let len2 = ab[0] * ab[0] + ab[1] * ab[1];
-        let s = if len2 > 0.0 {
-            ((ab[0] * ac[0] + ab[1] * ac[1]) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let dist = (ac[0] - s * ab[0]).hypot(ac[1] - s * ab[1]);
-        let reach = self.radius_over_z * p_max + half_diag;
-        // Relative margin against rounding.
-        dist <= reach * (1.0 + 1e-6) + 1e-9
-    }
 }
 
 /// Rectangle that contains every normalised point.
@@ -213,17 +143,17 @@ const FULL_RECT: NormRect = [
 ];
 
 /// Hit id of the background.
-const BACKGROUND_ID: u32 = 0;
+pub(crate) const BACKGROUND_ID: u32 = 0;
 
 fn hit_id(prim: usize, face: u8, parity: u8) -> u32 {
     ((prim as u32 + 1) << 4) | (u32::from(face) << 1) | u32::from(parity)
 }
 
-fn prim_of_id(id: u32) -> Option<usize> {
+pub(crate) fn prim_of_id(id: u32) -> Option<usize> {
     (id != BACKGROUND_ID).then(|| (id >> 4) as usize - 1)
 }
 
-fn rect_overlaps(a: &NormRect, b: &NormRect) -> bool {
+pub(crate) fn rect_overlaps(a: &NormRect, b: &NormRect) -> bool {
     a[0] <= b[1] && b[0] <= a[1] && a[2] <= b[3] && b[2] <= a[3]
 }
 
@@ -252,7 +182,7 @@ fn bounding_rect(shape: &Shape, cam_from_prim: &Isometry3<f64>) -> NormRect {
     [r[0] - m, r[1] + m, r[2] - m, r[3] + m]
 }
 
-fn prepare(
+pub(crate) fn prepare(
     scene: &Scene,
     poses: &FramePoses,
     cam_from_world: &Isometry3<f64>,
@@ -287,13 +217,13 @@ fn prepare(
         .collect()
 }
 
-fn rgb_f(c: [u8; 3]) -> [f32; 3] {
+pub(crate) fn rgb_f(c: [u8; 3]) -> [f32; 3] {
     [c[0] as f32, c[1] as f32, c[2] as f32]
 }
 
 /// Trace the ray `(x, y, 1)` (camera frame) against the listed primitives: hit id and colour.
 #[inline]
-fn trace(
+pub(crate) fn trace(
     prims: &[Prepared],
     list: &[u32],
     xy: [f64; 2],
@@ -486,7 +416,7 @@ fn checker_coverage(c: [f64; 2], ga: [f64; 2], gb: [f64; 2]) -> Option<(f64, i64
 /// quadrilateral of the corner hits, at depths at least the smallest corner depth; one convex cell
 /// (bounds ∩ square) holding the 4 corners holds them all. The colour is constant there (planar
 /// face, constant normal and light side).
-fn uniform_tile(
+pub(crate) fn uniform_tile(
     prims: &[Prepared],
     list: &[u32],
     rect: &NormRect,
@@ -555,14 +485,14 @@ fn uniform_tile(
 }
 
 /// Primitive lists per tile, flattened.
-struct TileLists {
+pub(crate) struct TileLists {
     tiles_x: u32,
     offsets: Vec<usize>,
     items: Vec<u32>,
 }
 
 impl TileLists {
-    fn build(rays: &Rays, camera: &Camera, prims: &[Prepared]) -> TileLists {
+    pub(crate) fn build(rays: &Rays, camera: &Camera, prims: &[Prepared]) -> TileLists {
         let (tiles_x, tiles_y) = tile_counts(camera);
         let mut offsets = Vec::with_capacity((tiles_x * tiles_y) as usize + 1);
         let mut items = Vec::new();
@@ -590,7 +520,7 @@ impl TileLists {
         }
     }
 
-    fn list(&self, u: u32, v: u32) -> &[u32] {
+    pub(crate) fn list(&self, u: u32, v: u32) -> &[u32] {
         let t = ((v / TILE_PX) * self.tiles_x + u / TILE_PX) as usize;
         &self.items[self.offsets[t]..self.offsets[t + 1]]
     }
@@ -598,7 +528,7 @@ impl TileLists {
 
 /// Round to nearest (halves up) and clamp to 8 bits, without a libm call.
 #[inline]
-fn to_u8(c: f32) -> u8 {
+pub(crate) fn to_u8(c: f32) -> u8 {
     (c.clamp(0.0, 255.0) + 0.5) as u8
 }
 
@@ -616,7 +546,47 @@ fn floor_i64(x: f64) -> i64 {
 /// sampling, culling, shading (`rgb × (ambient + (1 - ambient) max(0, n·l))`, normals flipped
 /// towards the viewer so discs and planes are double-sided; `Flat` ignores the light) and
 /// post-processing.
+///
+/// Runs on [`default_render_threads`] threads (bands of tile rows, noise drawn beside the
+/// tracing); the result does not depend on the thread count and is, bit for bit, the image and
+/// the marker truths of [`render_reference`].
 pub fn render(
+    scene: &Scene,
+    poses: &FramePoses,
+    camera: &Camera,
+    cam_from_world: &Isometry3<f64>,
+    opts: &RenderOptions,
+) -> Result<Rendered> {
+    render_with_threads(
+        scene,
+        poses,
+        camera,
+        cam_from_world,
+        opts,
+        default_render_threads(),
+    )
+}
+
+/// [`render`] on `threads` threads (clamped to `1..=64`; 1 = no thread is spawned).
+pub fn render_with_threads(
+    scene: &Scene,
+    poses: &FramePoses,
+    camera: &Camera,
+    cam_from_world: &Isometry3<f64>,
+    opts: &RenderOptions,
+    threads: usize,
+) -> Result<Rendered> {
+    crate::render_fast::render_fast(scene, poses, camera, cam_from_world, opts, threads)
+}
+
+/// The thread count of [`render`]: the available parallelism, at most 4.
+pub fn default_render_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get().min(4))
+}
+
+/// The reference algorithm of [`render`]: one thread, the passes over the whole image in raster
+/// order, the noise drawn after the tracing. The baseline of the fast path's tests and bench.
+pub fn render_reference(
     scene: &Scene,
     poses: &FramePoses,
     camera: &Camera,
@@ -636,21 +606,7 @@ fn render_culled(
     opts: &RenderOptions,
     fast: bool,
 ) -> Result<Rendered> {
-    camera
-        .validate()
-        .map_err(|e| DatasetsError::InvalidCamera {
-            problem: e.to_string(),
-        })?;
-    opts.validate()?;
-    scene.validate()?;
-    if !isometry_is_finite(cam_from_world) {
-        return Err(DatasetsError::InvalidPose {
-            name: "cam_from_world".into(),
-        });
-    }
-    if let Some((name, _)) = poses.iter().find(|(_, p)| !isometry_is_finite(p)) {
-        return Err(DatasetsError::InvalidPose { name: name.clone() });
-    }
+    check_inputs(scene, poses, camera, cam_from_world, opts)?;
     let prims = prepare(scene, poses, cam_from_world, fast)?;
     let rays = Rays::for_camera(camera);
     let tiles = TileLists::build(&rays, camera, &prims);
@@ -816,7 +772,61 @@ fn render_culled(
         }
     }
 
-    // Marker truths.
+    let markers = marker_truths(
+        scene,
+        poses,
+        camera,
+        cam_from_world,
+        &rays,
+        &prims,
+        &visible_area,
+        &front_centres,
+    )?;
+    let pixels = post_process(pixels, wu, hu, opts);
+    let image = RgbImage::from_raw(w, h, pixels).ok_or_else(|| DatasetsError::InvalidCamera {
+        problem: format!("image size {w}x{h} overflows"),
+    })?;
+    Ok(Rendered { image, markers })
+}
+
+/// Check the camera, options, scene and poses (the errors of [`render`]).
+pub(crate) fn check_inputs(
+    scene: &Scene,
+    poses: &FramePoses,
+    camera: &Camera,
+    cam_from_world: &Isometry3<f64>,
+    opts: &RenderOptions,
+) -> Result<()> {
+    camera
+        .validate()
+        .map_err(|e| DatasetsError::InvalidCamera {
+            problem: e.to_string(),
+        })?;
+    opts.validate()?;
+    scene.validate()?;
+    if !isometry_is_finite(cam_from_world) {
+        return Err(DatasetsError::InvalidPose {
+            name: "cam_from_world".into(),
+        });
+    }
+    if let Some((name, _)) = poses.iter().find(|(_, p)| !isometry_is_finite(p)) {
+        return Err(DatasetsError::InvalidPose { name: name.clone() });
+    }
+    Ok(())
+}
+
+/// The marker truths from the accumulated visible areas (pixels²) and front centre counts.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn marker_truths(
+    scene: &Scene,
+    poses: &FramePoses,
+    camera: &Camera,
+    cam_from_world: &Isometry3<f64>,
+    rays: &Rays,
+    prims: &[Prepared],
+    visible_area: &[f64],
+    front_centres: &[usize],
+) -> Result<Vec<MarkerTruth>> {
     let mut markers = Vec::new();
     for (k, prim) in scene.primitives.iter().enumerate() {
         if !prim.is_marker {
@@ -834,7 +844,7 @@ fn render_culled(
             Some(area) if area > 0.0 => (visible_area[k] / area).clamp(0.0, 1.0),
             Some(_) => 0.0,
             None => {
-                let alone = unoccluded_centres(&rays, camera, &prims, k);
+                let alone = unoccluded_centres(rays, camera, prims, k);
                 if alone == 0 {
                     0.0
                 } else {
@@ -845,28 +855,7 @@ fn render_culled(
         markers.push(truth);
     }
 
-    // Post-processing.
-    let noise = |sigma: f64| GaussianNoise::new(ChaCha8Rng::seed_from_u64(opts.seed), sigma);
-    if opts.blur_sigma_px > 0.0 {
-        let mut f: Vec<f32> = pixels.iter().map(|&p| p as f32).collect();
-        blur(&mut f, wu, hu, opts.blur_sigma_px);
-        if opts.noise_sigma_grey > 0.0 {
-            let mut g = noise(opts.noise_sigma_grey);
-            for x in f.iter_mut() {
-                *x += g.sample();
-            }
-        }
-        pixels = f.into_iter().map(to_u8).collect();
-    } else if opts.noise_sigma_grey > 0.0 {
-        let mut g = noise(opts.noise_sigma_grey);
-        for x in pixels.iter_mut() {
-            *x = to_u8(*x as f32 + g.sample());
-        }
-    }
-    let image = RgbImage::from_raw(w, h, pixels).ok_or_else(|| DatasetsError::InvalidCamera {
-        problem: format!("image size {w}x{h} overflows"),
-    })?;
-    Ok(Rendered { image, markers })
+    Ok(markers)
 }
 
 /// Analytic anti-aliasing of an edge pixel whose 3×3 neighbourhood sees one planar checker face
@@ -876,7 +865,7 @@ fn render_culled(
 /// the two square colours inside that parallelogram. `None` when the pixel does not qualify, or
 /// its footprint crosses more than one square boundary along an axis (then it is supersampled).
 #[allow(clippy::too_many_arguments)]
-fn checker_pixel(
+pub(crate) fn checker_pixel(
     prims: &[Prepared],
     rays: &Rays,
     ids: &[u32],
@@ -886,9 +875,40 @@ fn checker_pixel(
     h: u32,
     ambient: f64,
 ) -> Option<[f32; 3]> {
+    checker_pixel_with(prims, ids, u, v, w, h, ambient, |k, uu, vv, face| {
+        face_hit(&prims[k], rays, uu, vv, face)
+    })
+}
+
+/// Local hit point, normal and local ray direction of a face hit.
+pub(crate) type FaceHit = (Vector3<f64>, Vector3<f64>, Vector3<f64>);
+
+/// The hit of the centre ray of pixel (uu, vv) on primitive `p`, if it is on face `face`.
+#[inline]
+pub(crate) fn face_hit(p: &Prepared, rays: &Rays, uu: u32, vv: u32, face: u8) -> Option<FaceHit> {
+    let xy = rays.centre(uu, vv)?;
+    let d = p.prim_from_cam_rot * Vector3::new(xy[0], xy[1], 1.0);
+    let hit = intersect(&p.shape, &p.origin_local, &d, MIN_DEPTH_M)?;
+    (hit.face == face).then_some((hit.point_local.coords, hit.normal_local, d))
+}
+
+/// [`checker_pixel`] with the centre hits given by `local(primitive, uu, vv, face)`, which must
+/// return [`face_hit`]'s value (the fast path looks them up in a cache).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn checker_pixel_with(
+    prims: &[Prepared],
+    ids: &[u32],
+    u: u32,
+    v: u32,
+    w: u32,
+    h: u32,
+    ambient: f64,
+    mut local_of: impl FnMut(usize, u32, u32, u8) -> Option<FaceHit>,
+) -> Option<[f32; 3]> {
     let wu = w as usize;
     let id = ids[v as usize * wu + u as usize];
-    let p = &prims[prim_of_id(id)?];
+    let k = prim_of_id(id)?;
+    let p = &prims[k];
     if p.inv_square == 0.0 {
         return None;
     }
@@ -901,14 +921,9 @@ fn checker_pixel(
             }
         }
     }
-    let local = |uu: u32, vv: u32| {
-        let xy = rays.centre(uu, vv)?;
-        let d = p.prim_from_cam_rot * Vector3::new(xy[0], xy[1], 1.0);
-        let hit = intersect(&p.shape, &p.origin_local, &d, MIN_DEPTH_M)?;
-        (hit.face == face).then_some((hit.point_local.coords, hit.normal_local, d))
-    };
+    let mut local = |uu: u32, vv: u32| local_of(k, uu, vv, face);
     let (p0, normal, d0) = local(u, v)?;
-    let grad = |minus: Option<(u32, u32)>, plus: Option<(u32, u32)>| match (minus, plus) {
+    let mut grad = |minus: Option<(u32, u32)>, plus: Option<(u32, u32)>| match (minus, plus) {
         (Some(a), Some(b)) => Some((local(b.0, b.1)?.0 - local(a.0, a.1)?.0) * 0.5),
         (Some(a), None) => Some(p0 - local(a.0, a.1)?.0),
         (None, Some(b)) => Some(local(b.0, b.1)?.0 - p0),
@@ -950,251 +965,6 @@ fn unoccluded_centres(rays: &Rays, camera: &Camera, prims: &[Prepared], k: usize
     count
 }
 
-/// In-place separable Gaussian blur of an interleaved RGB f32 image, borders replicated.
-fn blur(img: &mut [f32], w: usize, h: usize, sigma: f64) {
-    let radius = (3.0 * sigma).ceil() as isize;
-    let mut k: Vec<f32> = (-radius..=radius)
-        .map(|x| (-(x * x) as f64 / (2.0 * sigma * sigma)).exp() as f32)
-        .collect();
-    let sum: f32 = k.iter().sum();
-    k.iter_mut().for_each(|x| *x /= sum);
-    let mut tmp = vec![0.0f32; img.len()];
-    let clampi = |x: isize, n: usize| x.clamp(0, n as isize - 1) as usize;
-    for v in 0..h {
-        for u in 0..w {
-            let mut acc = [0.0f32; 3];
-            for (t, &kt) in k.iter().enumerate() {
-                let uu = clampi(u as isize + t as isize - radius, w);
-                let j = 3 * (v * w + uu);
-                for c in 0..3 {
-                    acc[c] += kt * img[j + c];
-                }
-            }
-            tmp[3 * (v * w + u)..3 * (v * w + u) + 3].copy_from_slice(&acc);
-        }
-    }
-    for v in 0..h {
-        for u in 0..w {
-            let mut acc = [0.0f32; 3];
-            for (t, &kt) in k.iter().enumerate() {
-                let vv = clampi(v as isize + t as isize - radius, h);
-                let j = 3 * (vv * w + u);
-                for c in 0..3 {
-                    acc[c] += kt * tmp[j + c];
-                }
-            }
-            img[3 * (v * w + u)..3 * (v * w + u) + 3].copy_from_slice(&acc);
-        }
-    }
-}
-
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::rod::{cam_from_rod_edge_on, rod_cam_from_world, rod_camera, rod_scene};
-    use crate::scene::Primitive;
-    use crate::ROD_FRAME;
-    use nalgebra::{Translation3, UnitQuaternion};
-    use rand::Rng;
-    use vservo_calib::Distortion;
-
-    fn both(
-        scene: &Scene,
-        poses: &FramePoses,
-        camera: &Camera,
-        cam_from_world: &Isometry3<f64>,
-        opts: &RenderOptions,
-    ) -> (Rendered, Rendered) {
-        (
-            render_culled(scene, poses, camera, cam_from_world, opts, true).unwrap(),
-            render_culled(scene, poses, camera, cam_from_world, opts, false).unwrap(),
-        )
-    }
-
-    /// The capsule cull and the skipped empty tiles change no pixel and no marker truth: the
-    /// rod of the peg-in-hole scene at random poses (full 2592 × 2048 camera, with and without
-    /// anti-aliasing, noise and blur), and random scenes of every bounded shape (markers,
-    /// checkers, a distorted camera, primitives partly behind the camera).
-    #[test]
-    fn fast_render_equals_the_plain_algorithm_bit_for_bit() {
-        let mut rng = ChaCha8Rng::seed_from_u64(71);
-        let cam = rod_camera().unwrap();
-        let cam_from_world = rod_cam_from_world();
-        let world_from_cam = cam_from_world.inverse();
-        for k in 0..4 {
-            let tip = Vector3::new(
-                rng.gen_range(-0.3..0.4),
-                rng.gen_range(-0.3..0.3),
-                rng.gen_range(0.8..1.4),
-            );
-            let axis = Vector3::new(
-                rng.gen_range(-0.5..0.5),
-                rng.gen_range(-0.5..0.5),
-                rng.gen_range(-0.2..0.4),
-            );
-            let mut poses = FramePoses::new();
-            poses.insert(
-                ROD_FRAME.into(),
-                world_from_cam * cam_from_rod_edge_on(tip, axis),
-            );
-            let opts = RenderOptions {
-                supersample: 1 + k % 2,
-                noise_sigma_grey: if k >= 2 { 1.5 } else { 0.0 },
-                blur_sigma_px: if k == 3 { 0.8 } else { 0.0 },
-                seed: k as u64,
-            };
-            let (fast, plain) = both(&rod_scene(), &poses, &cam, &cam_from_world, &opts);
-            assert!(fast == plain, "rod pose {k}");
-            // the rod is in view
-            let lit = fast.image.pixels().filter(|p| p.0[0] > 100).count();
-            assert!(lit > 10_000, "rod pose {k}: {lit} lit pixels");
-        }
-        let mut small = Camera::from_hfov(70.0, 160, 120).unwrap();
-        for k in 0..12 {
-            if k % 3 == 2 {
-                small.distortion = Distortion {
-                    k1: -0.2,
-                    k2: 0.05,
-                    ..Distortion::default()
-                };
-            } else {
-                small.distortion = Distortion::default();
-            }
-            let n = rng.gen_range(1..6);
-            let primitives = (0..n)
-                .map(|i| {
-                    let shape = match rng.gen_range(0..5) {
-                        0 => Shape::Sphere {
-                            radius_m: rng.gen_range(0.02..0.3),
-                        },
-                        1 => Shape::Box {
-                            half_extents_m: [
-                                rng.gen_range(0.01..0.3),
-                                rng.gen_range(0.01..0.3),
-                                rng.gen_range(0.01..0.6),
-                            ],
-                        },
-                        2 => Shape::Cylinder {
-                            radius_m: rng.gen_range(0.005..0.1),
-                            half_length_m: rng.gen_range(0.05..1.0),
-                        },
-                        3 => Shape::Disc {
-                            radius_m: rng.gen_range(0.02..0.3),
-                        },
-                        _ => Shape::Plane {
-                            half_width_m: Some(rng.gen_range(0.05..0.5)),
-                            half_height_m: Some(rng.gen_range(0.05..0.5)),
-                        },
-                    };
-                    let material = if rng.gen_bool(0.3) {
-                        Material::Checker {
-                            rgb_a: [200, 40, 40],
-                            rgb_b: [20, 200, 90],
-                            square_m: 0.05,
-                        }
-                    } else {
-                        Material::Lambert {
-                            rgb: [rng.gen(), rng.gen(), rng.gen()],
-                        }
-                    };
-                    // some poses close to or partly behind the camera
-                    let pose = Isometry3::from_parts(
-                        Translation3::new(
-                            rng.gen_range(-0.6..0.6),
-                            rng.gen_range(-0.5..0.5),
-                            rng.gen_range(-0.2..2.5),
-                        ),
-                        UnitQuaternion::from_scaled_axis(Vector3::new(
-                            rng.gen_range(-3.0..3.0),
-                            rng.gen_range(-3.0..3.0),
-                            rng.gen_range(-3.0..3.0),
-                        )),
-                    );
-                    Primitive {
-                        name: format!("p{i}"),
-                        frame: "world".into(),
-                        frame_from_primitive: pose,
-                        shape,
-                        material,
-                        is_marker: i == 0,
-                    }
-                })
-                .collect();
-            let scene = Scene {
-                primitives,
-                ..Scene::default()
-            };
-            let opts = RenderOptions {
-                supersample: 1 + k as u32 % 3,
-                noise_sigma_grey: if k % 2 == 0 { 1.0 } else { 0.0 },
-                ..RenderOptions::default()
-            };
-            let (fast, plain) = both(
-                &scene,
-                &FramePoses::new(),
-                &small,
-                &Isometry3::identity(),
-                &opts,
-            );
-            assert!(fast == plain, "random scene {k}: {scene:?}");
-        }
-    }
-
-    /// The capsule test itself: no tile that a primitive's ray hits is ever culled, checked
-    /// ray by ray on a dense grid against the exact intersection.
-    #[test]
-    fn capsule_never_culls_a_hit() {
-        let mut rng = ChaCha8Rng::seed_from_u64(72);
-        let mut culled = 0usize;
-        for _ in 0..200 {
-            let shape = Shape::Cylinder {
-                radius_m: rng.gen_range(0.005..0.2),
-                half_length_m: rng.gen_range(0.05..1.0),
-            };
-            let cam_from_prim = Isometry3::from_parts(
-                Translation3::new(
-                    rng.gen_range(-0.5..0.5),
-                    rng.gen_range(-0.5..0.5),
-                    rng.gen_range(0.3..2.0),
-                ),
-                UnitQuaternion::from_scaled_axis(Vector3::new(
-                    rng.gen_range(-3.0..3.0),
-                    rng.gen_range(-3.0..3.0),
-                    rng.gen_range(-3.0..3.0),
-                )),
-            );
-            let Some(c) = Capsule::new(&shape, &cam_from_prim) else {
-                continue;
-            };
-            let prim_from_cam = cam_from_prim.inverse();
-            let o = Point3::from(prim_from_cam.translation.vector);
-            let step = 0.02;
-            for i in 0..60 {
-                for j in 0..60 {
-                    let r = [
-                        -0.6 + i as f64 * step,
-                        -0.6 + (i + 1) as f64 * step,
-                        -0.6 + j as f64 * step,
-                        -0.6 + (j + 1) as f64 * step,
-                    ];
-                    if c.may_hit(&r) {
-                        continue;
-                    }
-                    culled += 1;
-                    for a in 0..5 {
-                        for b in 0..5 {
-                            let x = r[0] + (r[1] - r[0]) * a as f64 / 4.0;
-                            let y = r[2] + (r[3] - r[2]) * b as f64 / 4.0;
-                            let d = prim_from_cam.rotation * Vector3::new(x, y, 1.0);
-                            assert!(
-                                intersect(&shape, &o, &d, MIN_DEPTH_M).is_none(),
-                                "culled tile {r:?} is hit at ({x}, {y})"
-                            );
-                        }
-                    }
-                }
-            }
-        }
-        assert!(culled > 100_000, "{culled}");
-    }
-}
+#[path = "render_tests.rs"]
+mod tests;
