@@ -275,8 +275,8 @@ fn bench(c: &mut Criterion) {
 /// The virtual cell's AprilTag frame (VGA, f = 600 px, a 0.1 m tag 0.35 m away and tilted,
 /// supersample 2, blur 1 px, noise 1): the reference (every pixel sampled) on one thread is the
 /// baseline; the fast path (regions proven to see one shade filled without sampling, the same
-/// image bit for bit) on one and two threads; and both at the cell's own settings (no blur, two
-/// threads). Prints the ratios reference / fast.
+/// image bit for bit) on one and two threads; and both without the blur (a cell file's default),
+/// on two threads. Prints the ratios reference / fast.
 fn bench_cell_tag(c: &mut Criterion) {
     use vservo_calib::{Pattern, TagFamily};
     use vservo_datasets::{TargetRenderOptions, TargetRenderer};
@@ -339,7 +339,7 @@ fn bench_cell_tag(c: &mut Criterion) {
     let cell_base = time(&reference, &opts(2, 0.0));
     let cell = time(&fast, &opts(2, 0.0));
     println!(
-        "cell tag 640x480, blur 1: reference {base:.2} ms, fast {one:.2} ms (ratio {:.1}x), fast on 2 threads {two:.2} ms ({:.1}x); the cell's settings (no blur, 2 threads): reference {cell_base:.2} ms, fast {cell:.2} ms (ratio {:.1}x)",
+        "cell tag 640x480, blur 1: reference {base:.2} ms, fast {one:.2} ms (ratio {:.1}x), fast on 2 threads {two:.2} ms ({:.1}x); no blur (a cell file's default), 2 threads: reference {cell_base:.2} ms, fast {cell:.2} ms (ratio {:.1}x)",
         base / one,
         base / two,
         cell_base / cell
