@@ -102,6 +102,22 @@ impl RayTable {
     }
 }
 
+/// The sample offsets (px) of the sheared `n × n` lattice, in sample order: sample `(i, j)` at
+/// `((i n + j + ½)/n² − ½, (j n + i + ½)/n² − ½)`, one per `1/n × 1/n` cell, each in a row and a
+/// column of its own.
+pub(crate) fn lattice_offsets(n: u32) -> Vec<(f64, f64)> {
+    let nn = (n * n) as f64;
+    (0..n)
+        .flat_map(|i| (0..n).map(move |j| (i, j)))
+        .map(|(i, j)| {
+            (
+                ((i * n + j) as f64 + 0.5) / nn - 0.5,
+                ((j * n + i) as f64 + 0.5) / nn - 0.5,
+            )
+        })
+        .collect()
+}
+
 /// Number of tiles along u and v.
 pub(crate) fn tile_counts(camera: &Camera) -> (u32, u32) {
     (

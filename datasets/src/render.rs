@@ -50,6 +50,23 @@ use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 use vservo_calib::{Camera, MIN_DEPTH_M};
 
+/// The touched tiles (`txu × tyu`, row-major) and their 8 neighbours.
+pub(crate) fn active_tiles(touched: &[bool], txu: usize, tyu: usize) -> Vec<bool> {
+    let mut active = vec![false; txu * tyu];
+    for ty in 0..tyu {
+        for tx in 0..txu {
+            if touched[ty * txu + tx] {
+                for a in ty.saturating_sub(1)..(ty + 2).min(tyu) {
+                    for b in tx.saturating_sub(1)..(tx + 2).min(txu) {
+                        active[a * txu + b] = true;
+                    }
+                }
+            }
+        }
+    }
+    active
+}
+
 /// Largest accepted `supersample`.
 pub const MAX_SUPERSAMPLE: u32 = 32;
 
@@ -689,32 +706,12 @@ fn render_culled(
     }
     // Tiles that may hold a non-background or edge pixel: the touched ones and their
     // neighbours (an edge pixel outside a touched tile is next to one).
-    let mut active = vec![false; txu * tyu];
-    for ty in 0..tyu {
-        for tx in 0..txu {
-            if touched[ty * txu + tx] {
-                for a in ty.saturating_sub(1)..(ty + 2).min(tyu) {
-                    for b in tx.saturating_sub(1)..(tx + 2).min(txu) {
-                        active[a * txu + b] = true;
-                    }
-                }
-            }
-        }
-    }
+    let active = active_tiles(&touched, txu, tyu);
 
     // Pass 3: supersample the marked pixels; accumulate marker coverage (pixels²).
     let n = opts.supersample;
     let inv_n2 = 1.0 / (n * n) as f64;
-    let offsets: Vec<(f64, f64)> = (0..n)
-        .flat_map(|i| (0..n).map(move |j| (i, j)))
-        .map(|(i, j)| {
-            let nn = (n * n) as f64;
-            (
-                ((i * n + j) as f64 + 0.5) / nn - 0.5,
-                ((j * n + i) as f64 + 0.5) / nn - 0.5,
-            )
-        })
-        .collect();
+    let offsets = crate::ray_table::lattice_offsets(n);
     let mut visible_area = vec![0.0f64; prims.len()];
     let mut front_centres = vec![0usize; prims.len()];
     let mut counts = vec![0u32; prims.len()];

@@ -387,32 +387,12 @@ pub(crate) fn render_fast(
         }
 
         // Tiles that may hold a non-background or edge pixel (as the reference).
-        let mut active = vec![false; txu * tyu];
-        for ty in 0..tyu {
-            for tx in 0..txu {
-                if touched[ty * txu + tx] {
-                    for a in ty.saturating_sub(1)..(ty + 2).min(tyu) {
-                        for b in tx.saturating_sub(1)..(tx + 2).min(txu) {
-                            active[a * txu + b] = true;
-                        }
-                    }
-                }
-            }
-        }
+        let active = crate::render::active_tiles(&touched, txu, tyu);
 
         // Edge marks and pass 3, band by band.
         let n = opts.supersample;
         let inv_n2 = 1.0 / (n * n) as f64;
-        let offsets: Vec<(f64, f64)> = (0..n)
-            .flat_map(|i| (0..n).map(move |j| (i, j)))
-            .map(|(i, j)| {
-                let nn = (n * n) as f64;
-                (
-                    ((i * n + j) as f64 + 0.5) / nn - 0.5,
-                    ((j * n + i) as f64 + 0.5) / nn - 0.5,
-                )
-            })
-            .collect();
+        let offsets = crate::ray_table::lattice_offsets(n);
         let mut state = vec![PLAIN; wu * hu];
         let bands = hu.div_ceil(band_rows);
         let events: Vec<Mutex<Vec<(usize, u32, u32)>>> =

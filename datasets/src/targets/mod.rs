@@ -296,17 +296,7 @@ impl TargetRenderer {
             return Err(invalid(format!("supersample {n} is not in 1..=16")));
         }
         let (w, hgt) = (camera.width_px, camera.height_px);
-        let nn = (n * n) as f64;
-        let offsets: Vec<(f64, f64)> = (0..n)
-            .flat_map(|i| {
-                (0..n).map(move |j| {
-                    (
-                        ((i * n + j) as f64 + 0.5) / nn - 0.5,
-                        ((j * n + i) as f64 + 0.5) / nn - 0.5,
-                    )
-                })
-            })
-            .collect();
+        let offsets = crate::ray_table::lattice_offsets(n);
         let d = &camera.distortion;
         let mut rays = Vec::with_capacity((w * hgt * n * n) as usize);
         for v in 0..hgt {
