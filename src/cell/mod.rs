@@ -313,6 +313,13 @@ impl FrameFiller for CellFiller {
         // Wait for a frame newer than the last one served: up to 3 periods (and at least 0.3 s,
         // the device thread must get back to its control packets).
         let deadline = Instant::now() + (3 * period).max(Duration::from_millis(300));
+        // A camera sends the frame it is reading out, not one a period older: while the frame of
+        // the current period boundary is being rendered (for at most one period), an older
+        // unserved one is not sent. Without this, a device timer that fires just after a render
+        // starts sends every frame one period late.
+        let period_ns = period.as_nanos() as u64;
+        let boundary_ns = now_ns() / period_ns * period_ns;
+        let older_until = Instant::now() + period;
         let mut frame = None;
         {
             let mut s = self.shared.slot.lock().unwrap_or_else(|p| p.into_inner());
@@ -321,7 +328,8 @@ impl FrameFiller for CellFiller {
                     // (a frame rendered before an idle spell is not served: too old)
                     let fresh = now_ns().saturating_sub(n.stamp_ns)
                         < 4 * period.as_nanos() as u64 + 200_000_000;
-                    if n.seq > s.served_seq && fresh {
+                    let current = n.stamp_ns >= boundary_ns || Instant::now() >= older_until;
+                    if n.seq > s.served_seq && fresh && current {
                         s.served_seq = n.seq;
                         frame = Some(n);
                         break;
@@ -331,10 +339,16 @@ impl FrameFiller for CellFiller {
                 if now >= deadline || self.shared.quit.load(Ordering::SeqCst) {
                     break;
                 }
+                // (woken by the next render, or when an older frame may be sent)
+                let until = if now < older_until {
+                    older_until
+                } else {
+                    deadline
+                };
                 s = self
                     .shared
                     .ready
-                    .wait_timeout(s, deadline - now)
+                    .wait_timeout(s, until - now)
                     .unwrap_or_else(|p| p.into_inner())
                     .0;
             }
