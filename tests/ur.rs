@@ -147,18 +147,6 @@ fn ur_rtde_receive_interface_reads_the_fake_controllers_state() {
 // ---------------------------------------------------------------------------------------------
 // The virtual cell's UR and `vservo servo` over `ur://`.
 
-/// One cell at a time on this machine (the lock tests/virtual_cell.rs takes too).
-fn one_cell_at_a_time() -> std::fs::File {
-    let f = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(std::env::temp_dir().join("vservo-virtual-cell-tests.lock"))
-        .unwrap();
-    f.lock().unwrap();
-    f
-}
-
 /// Runs a command, returns (exit ok, stdout, stderr).
 fn run(cmd: &mut Command) -> (bool, String, String) {
     let out = cmd.output().unwrap();
@@ -295,7 +283,7 @@ fn servo_converges_on_the_ur5e_over_rtde() {
     if !live_common::isolated("servo_converges_on_the_ur5e_over_rtde") {
         return;
     }
-    let _lock = one_cell_at_a_time();
+    let _lock = live_common::cell::one_cell_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let (_, world_from_target) = ur_cell(dir.path(), &[0.0; 6]);
     let q0 = ur5e_start(&world_from_target, 1, 45.0, 15.0);
