@@ -210,7 +210,7 @@ fn an_independent_client_sees_what_run_mcap_records() {
     let out = tmp.path().join("run");
     let args = demo_args(&scenario, &out);
     // The loop waits for the client; the queues hold the whole (short) run: nothing is dropped.
-    let (child, url, err) = start_live_demo(
+    let started = start_live_demo(
         &args,
         &[
             "--live",
@@ -221,27 +221,7 @@ fn an_independent_client_sees_what_run_mcap_records() {
             "64",
         ],
     );
-    let received = tmp.path().join("received");
-    let client = node()
-        .args(["record", &url, &received.display().to_string()])
-        .output()
-        .unwrap();
-    let got = ok_json(&client, "client record");
-    let (_, stderr) = finish_demo(child, err);
-    assert!(stderr.contains("0 dropped (live thread busy)"), "{stderr}");
-    assert_eq!(got["status"]["state"], "finished", "{got}");
-
-    let expected = tmp.path().join("expected");
-    write_expected(&out.join("run.mcap"), &expected);
-    let cmp = node()
-        .args([
-            "compare",
-            &received.display().to_string(),
-            &expected.display().to_string(),
-        ])
-        .output()
-        .unwrap();
-    let r = ok_json(&cmp, "client compare");
+    let (r, _, _) = watch_and_compare(tmp.path(), started, &out.join("run.mcap"));
     // A frame per step (25) and the taught frame, each compared pixel for pixel.
     assert!(r["frames"].as_u64().unwrap() >= 26, "{r}");
     assert!(r["points"].as_u64().unwrap() >= 25 * 8, "{r}");
@@ -424,7 +404,7 @@ fn track_mcap_live_streams_what_annotate_writes() {
     ]
     .map(String::from)
     .to_vec();
-    let (child, url, err) = start_live_demo(
+    let started = start_live_demo(
         &args,
         &[
             "--live",
@@ -435,26 +415,7 @@ fn track_mcap_live_streams_what_annotate_writes() {
             "64",
         ],
     );
-    let received = tmp.path().join("received");
-    let client = node()
-        .args(["record", &url, &received.display().to_string()])
-        .output()
-        .unwrap();
-    let got = ok_json(&client, "client record");
-    let (_, stderr) = finish_demo(child, err);
-    assert!(stderr.contains("0 dropped (live thread busy)"), "{stderr}");
-    assert_eq!(got["status"]["state"], "finished", "{got}");
-    let expected = tmp.path().join("expected");
-    write_expected(&ann, &expected);
-    let cmp = node()
-        .args([
-            "compare",
-            &received.display().to_string(),
-            &expected.display().to_string(),
-        ])
-        .output()
-        .unwrap();
-    let r = ok_json(&cmp, "client compare");
+    let (r, _, _) = watch_and_compare(tmp.path(), started, &ann);
     assert_eq!(r["frames"].as_u64(), Some(8), "{r}");
     assert!(r["points"].as_u64().unwrap() >= 8 * 2, "{r}");
 }
