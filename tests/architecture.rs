@@ -152,6 +152,34 @@ fn the_unit_graph_has_no_cycle() {
     }
 }
 
+/// The controllers of the dual-arm task (step 1's `PreAlignController`, step 2's
+/// `AlignController`) hold and take no world type: their files name none of the types that hold
+/// the truth (the world, its arms' truth, the true objects, the loops that hold a world, the
+/// simulated robot), so none of their code paths can read the true grasps, object geometry,
+/// kinematics or cameras (issue 18). They meet the world through frames and joint readings.
+#[test]
+fn the_dual_arm_controllers_name_no_world_type() {
+    for file in [
+        "tasks/pre_align/controller.rs",
+        "tasks/full_task/controller.rs",
+    ] {
+        let text = std::fs::read_to_string(src().join(file)).unwrap();
+        for world_type in [
+            "PreAlignWorld",
+            "ArmTruth",
+            "WorldObjects",
+            "PreAlignLoop",
+            "AlignLoop",
+            "SimRobot",
+            ".world",
+            "true_objects",
+            "set_up_world",
+        ] {
+            assert!(!text.contains(world_type), "{file} names `{world_type}`");
+        }
+    }
+}
+
 #[test]
 fn main_is_thin_and_no_file_is_over_1000_lines() {
     let main = std::fs::read_to_string(src().join("main.rs")).unwrap();

@@ -53,7 +53,7 @@ fn plug_socket_full_task_aligns_within_the_papers_tolerance() {
 /// pixels counted as magenta mark.)
 #[test]
 fn step2_errors_at_exact_alignment_are_small() {
-    let mut al = at_taught_poses(FullTaskScenario::plug_socket(), 1);
+    let mut al = at_taught_poses(drawings(FullTaskScenario::plug_socket()), 1);
     al.put_plug_at_alignment().unwrap();
     let (dp, dr) = al.relative_error().unwrap();
     assert!(
@@ -102,7 +102,7 @@ fn step2_errors_at_exact_alignment_are_small() {
 /// bound is 0.1 px (below the raw error, so a zero prediction fails) instead of 0.3 px.
 #[test]
 fn predicted_error_at_alignment_matches_the_measured_one() {
-    let mut al = at_taught_poses(FullTaskScenario::plug_socket(), 1);
+    let mut al = at_taught_poses(drawings(FullTaskScenario::plug_socket()), 1);
     let predicted = al.predicted_error_at_alignment().unwrap();
     al.put_plug_at_alignment_at_rest().unwrap();
     let n = 9;
@@ -141,7 +141,7 @@ fn offset_in_the_measured_image_resists_camera_model_errors() {
     // The co-point rows (k, n in both cameras) at exact alignment, seed `seed`, with or without
     // the camera-model errors, the offset laid in the measured image or not.
     let rows = |seed: u64, calibration_error: bool, on: bool| {
-        let mut scenario = FullTaskScenario::plug_socket();
+        let mut scenario = drawings(FullTaskScenario::plug_socket());
         scenario.offset_in_measured_image = on;
         if calibration_error {
             scenario.step1.calibration_error = Some(Default::default());
@@ -170,9 +170,13 @@ fn offset_in_the_measured_image_resists_camera_model_errors() {
 /// camera comes from a short region, its handle hidden by the gripper). Before the predicted
 /// error at alignment and the coverage-weighted moments it ended at (-0.54, 1.15, 0.26) mm,
 /// (0.92, 0.15, 1.81) deg.
+///
+/// On the drawings (no grasp, geometry or kinematic error in the world): with the built-in's
+/// real-cell errors seed 1 is lost in step 2 (see `cup_lid_monte_carlo_trials_succeed` and
+/// docs/papers.md for the cup-lid numbers under those errors).
 #[test]
 fn cup_lid_full_task_aligns_within_the_issues_tolerance() {
-    let scenario = FullTaskScenario::cup_lid();
+    let scenario = drawings(FullTaskScenario::cup_lid());
     let out = run_full_task(&scenario, 1, None).unwrap();
     eprintln!(
         "cup-lid: status {} | switches {:?} | initial {:.1?} mm {:.1?} deg | final {:.3?} mm {:.3?} deg",
@@ -209,10 +213,124 @@ fn assert_aligned(out: &FullTaskOutcome, position_mm: f64, orientation_deg: f64)
     }
 }
 
+/// `s` with a world that is its drawings (no grasp, geometry or kinematic error): the tests of
+/// what the measurements show at exact alignment are about the images, not about model errors.
+fn drawings(mut s: FullTaskScenario) -> FullTaskScenario {
+    s.step1.world_error = Default::default();
+    s
+}
+
+/// The controller's models are the nominal ones and the world's are not (issue 18, item 1):
+/// with grasp errors only (±2 mm, ±1 deg per axis), the right arm's joints where the controller
+/// believes the plug aligned put the true plug exactly where the two drawn grasp errors take it
+/// (the relative pose computed from them alone), several millimetres off; the measured error
+/// there differs from the controller's prediction of it by pixels, while at the true alignment
+/// the two agree to within what the forearm camera's other viewpoint makes (the prediction
+/// models the images, not the grasp). With
+/// every error on, the controller's chains and objects are still the nominal ones.
+#[test]
+fn the_controller_keeps_the_nominal_models_while_the_world_has_errors() {
+    use nalgebra::Isometry3;
+    use vservo::tasks::full_task::{alignment_tool_pose, facing, tool_from_object};
+    use vservo::tasks::pre_align::WorldErrorSpec;
+    let mut s = FullTaskScenario::plug_socket();
+    s.step1.world_error = WorldErrorSpec {
+        grasp_mm: 2.0,
+        grasp_deg: 1.0,
+        ..WorldErrorSpec::default()
+    };
+    let (np, ns) = s.pair.objects(s.plug_spin_rad, s.socket_spin_rad);
+    let mut al = at_taught_poses(s, 3);
+    assert_eq!(al.ctl.plug.primitives, np.primitives);
+    assert_eq!(al.ctl.socket.primitives, ns.primitives);
+    // The drawn grasp errors: tool_from_true = G * tool_from_nominal.
+    let g_plug = tool_from_object(&al.objects.plug) * tool_from_object(&np).inverse();
+    let g_socket = tool_from_object(&al.objects.socket) * tool_from_object(&ns).inverse();
+    for g in [&g_plug, &g_socket] {
+        assert!(g.translation.vector.amax() <= 2e-3 + 1e-9, "{g}");
+        assert!(g.translation.vector.norm() > 1e-4 || g.rotation.angle() > 1e-3);
+    }
+    // The controller's alignment: where the nominal plug meets the nominal socket.
+    let qs = al.pre.world.joint_positions().unwrap();
+    let q_ctl = al.ctl.model_alignment_joints(&al.pre.ctl, &qs).unwrap();
+    let predicted = al.predicted_error_at_alignment().unwrap();
+    let right = 1;
+    let chain = al.pre.world.robots[right].chain().clone();
+    al.pre.world.robots[right] = vservo_control::SimRobot::new(chain, q_ctl).unwrap();
+    let (dp, dr) = al.relative_error().unwrap();
+    // The same relative pose from the grasp errors alone (no kinematic error here): the true
+    // plug at T_r G_p P with T_r = T_l S F P⁻¹, the true socket at T_l G_s S.
+    let t_l = al.pre.world.base_from_tool(0).unwrap();
+    let (p, sk) = (tool_from_object(&np), tool_from_object(&ns));
+    let plug_true: Isometry3<f64> = alignment_tool_pose(&(t_l * sk), &np) * g_plug * p;
+    let socket_true = t_l * g_socket * sk;
+    let expected_dp = (plug_true.translation.vector - socket_true.translation.vector) * 1000.0;
+    let expected_dr = (plug_true.rotation * (socket_true * facing()).rotation.inverse())
+        .scaled_axis()
+        .map(f64::to_degrees);
+    eprintln!("at the controller's alignment: {dp:.3?} mm {dr:.3?} deg (from the grasp errors: {expected_dp:.3?} mm {expected_dr:.3?} deg)");
+    for k in 0..3 {
+        // The IK's tolerance.
+        assert!(
+            (dp[k] - expected_dp[k]).abs() < 1e-3,
+            "{dp:?} vs {expected_dp}"
+        );
+        assert!(
+            (dr[k] - expected_dr[k]).abs() < 1e-3,
+            "{dr:?} vs {expected_dr}"
+        );
+    }
+    assert!(
+        dp.iter().map(|v| v * v).sum::<f64>().sqrt() > 1.0,
+        "the grasp errors should move the plug by millimetres: {dp:?}"
+    );
+    // What the cameras show there is not the prediction: the misalignment is in the images.
+    let there = al.measure_now(500).unwrap().error() - &predicted;
+    // ... while at the true alignment it is, as in the drawings.
+    al.put_plug_at_alignment_at_rest().unwrap();
+    let aligned = al.measure_now(501).unwrap().error() - &predicted;
+    let px = |e: &nalgebra::DVector<f64>| {
+        [0, 2, 4, 5, 6, 7, 8, 9]
+            .map(|i| e[i].abs())
+            .into_iter()
+            .fold(0.0, f64::max)
+    };
+    eprintln!(
+        "measured - predicted: at the controller's alignment {:.3} px, at the true one {:.3} px",
+        px(&there),
+        px(&aligned)
+    );
+    eprintln!("rows at the true alignment: {:.3?}", aligned.as_slice());
+    // Measured (seed 3): 20.8 px at the controller's alignment; 0.73 px at the true one, on the
+    // mobile camera's rows (ρ_M -0.47 px, k_M -0.73 px; the fixed camera's within 0.06 px): the
+    // true alignment needs other right-arm joints than the nominal one, and the forearm camera
+    // moves with them.
+    assert!(px(&there) > 5.0, "{there:.3}");
+    assert!(px(&aligned) < 1.5, "{aligned:.3}");
+    // Every error on: the controller's chains are the nominal ones, the world's are not.
+    let al = at_taught_poses(FullTaskScenario::plug_socket(), 3);
+    let qs = al.pre.world.joint_positions().unwrap();
+    for (i, q) in qs.iter().enumerate() {
+        let nominal = vservo::tasks::pre_align::setup::arm_chain_of(&al.pre.ctl.scenario, i);
+        let ctl = al.pre.ctl.arms[i].chain.forward(q).unwrap();
+        assert_eq!(ctl, nominal.forward(q).unwrap());
+        let world = al.pre.world.robots[i].chain().forward(q).unwrap();
+        let d = (world.translation.vector - ctl.translation.vector).norm();
+        eprintln!(
+            "arm {i}: the world's tool is {:.3} mm from the model's",
+            d * 1000.0
+        );
+        assert!(d > 1e-5 && d < 5e-3, "{d}");
+    }
+    assert_eq!(al.ctl.plug.primitives, np.primitives);
+    assert!((al.objects.plug.terminal_m - np.terminal_m).norm() > 1e-4);
+    assert!(al.objects.plug.radius_m != np.radius_m);
+}
+
 /// Step 2's loop of `scenario` (world of seed `seed`) with both arms at their taught poses.
 fn at_taught_poses(scenario: FullTaskScenario, seed: u64) -> vservo::tasks::full_task::AlignLoop {
-    let lp = vservo::tasks::pre_align::PreAlignLoop::new(scenario.step1.clone(), seed).unwrap();
-    let mut al = vservo::tasks::full_task::AlignLoop::new(lp, scenario).unwrap();
+    let (lp, objects) = vservo::tasks::full_task::set_up_world(&scenario, seed).unwrap();
+    let mut al = vservo::tasks::full_task::AlignLoop::new(lp, scenario, objects).unwrap();
     let taught: Vec<_> = al
         .pre
         .world
@@ -224,4 +342,45 @@ fn at_taught_poses(scenario: FullTaskScenario, seed: u64) -> vservo::tasks::full
         *robot = vservo_control::SimRobot::new(robot.chain().clone(), q).unwrap();
     }
     al
+}
+
+/// The headline numbers under test (issue 18, item 6): Monte-Carlo trials of each dual-arm task
+/// through the trials runner (`vservo demo plug-socket --trials N`): random directions of the
+/// paper's initial error, 0.5 px measurement noise, camera-model errors and the world's grasp,
+/// geometry and kinematic errors. Two trials of each on two workers, from the evaluation seeds
+/// (1001 on, never used for tuning; see docs/papers.md): each must succeed (both steps
+/// converge within the paper's 5 mm / 2 deg per axis) and the batch's worst errors stay within
+/// a regression bound well inside it. The 100-trial numbers are in docs/papers.md.
+fn trials_of(base: FullTaskScenario, seed: u64, position_mm: f64, orientation_deg: f64) {
+    use vservo::tasks::full_task::trials::{run_trials, RobustnessSpec};
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let s = run_trials(&base, &RobustnessSpec::default(), &out, seed, 2, 2).unwrap();
+    let b = s.batch.expect("batch statistics");
+    eprintln!(
+        "{}: {}/{} | median {:.3} mm {:.3} deg | worst {:.3} mm {:.3} deg | failures {:?}",
+        base.name,
+        b.successes,
+        b.trials,
+        b.median_position_error_mm,
+        b.median_orientation_error_deg,
+        b.worst_position_error_mm,
+        b.worst_orientation_error_deg,
+        b.failures
+    );
+    assert_eq!((b.successes, b.trials), (2, 2), "{:?}", b.failures);
+    assert!(b.worst_position_error_mm < position_mm, "{b:?}");
+    assert!(b.worst_orientation_error_deg < orientation_deg, "{b:?}");
+    let csv = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+}
+
+#[test]
+fn plug_socket_monte_carlo_trials_succeed() {
+    trials_of(FullTaskScenario::plug_socket(), 1001, 2.0, 1.0);
+}
+
+#[test]
+fn cup_lid_monte_carlo_trials_succeed() {
+    trials_of(FullTaskScenario::cup_lid(), 1001, 2.0, 1.0);
 }

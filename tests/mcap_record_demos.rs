@@ -12,7 +12,7 @@ use vservo::runtime::recorder::{
     command_topic, joint_state_topic, RecordOptions, FEATURES_TOPIC, RUN_METADATA,
     TASK_ERROR_TOPIC, TAUGHT_TOPIC,
 };
-use vservo::tasks::full_task::{run_full_task_recorded, AlignLoop, FullTaskScenario};
+use vservo::tasks::full_task::{run_full_task_recorded, set_up_world, AlignLoop, FullTaskScenario};
 use vservo::tasks::pre_align::drivers::{run_with_robot, RobotUrl, RunOptions};
 use vservo::tasks::pre_align::record::read_run_metadata;
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
@@ -166,11 +166,8 @@ fn plug_socket_records_both_steps_and_both_cameras() {
     let right_q = joint_states(&file, &joint_state_topic("right"));
     let right_cmd = joint_states(&file, &command_topic("right"));
     let left_cmd = joint_states(&file, &command_topic("left"));
-    let mut al = AlignLoop::new(
-        PreAlignLoop::new(sc.step1.clone(), seed).unwrap(),
-        sc.clone(),
-    )
-    .unwrap();
+    let (lp, objects) = set_up_world(&sc, seed).unwrap();
+    let mut al = AlignLoop::new(lp, sc.clone(), objects).unwrap();
     assert_eq!(mobile_frames.len() as u64, n2);
     for (k, mobile_frame) in mobile_frames.iter().enumerate() {
         let s = n1 as usize + k;

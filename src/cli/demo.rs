@@ -184,12 +184,18 @@ fn full_task(a: DemoArgs, live: Option<&LiveLink>) -> Result<()> {
         }
         let threads = trials::default_threads(a.trials)?;
         let s = run_trials(&scenario, &spec, &out, a.seed, a.trials, threads)?;
+        let w = &scenario.step1.world_error;
         println!(
-            "perturbations: noise {} px, intrinsics +-{:.0} %, camera poses +-{} mm / {} deg; success: converged within 5 mm / 2 deg",
+            "perturbations: noise {} px, intrinsics +-{:.0} %, camera poses +-{} mm / {} deg; world (controller keeps nominal): grasp +-{} mm / {} deg, geometry +-{} mm, joint zeros +-{} deg, link lengths +-{} mm; success: converged within 5 mm / 2 deg",
             spec.measurement_noise_px,
             100.0 * spec.calibration_error.intrinsics_fraction,
             spec.calibration_error.position_mm,
-            spec.calibration_error.orientation_deg
+            spec.calibration_error.orientation_deg,
+            w.grasp_mm,
+            w.grasp_deg,
+            w.geometry_mm,
+            w.joint_zero_deg,
+            w.link_length_mm
         );
         report(&s, None, &out);
         return Ok(());

@@ -92,7 +92,7 @@ pub fn run_full_task_recorded(
     progress: Option<&indicatif::ProgressBar>,
     record: Option<&crate::runtime::recorder::RecordOptions>,
 ) -> Result<FullTaskOutcome> {
-    let mut world = PreAlignLoop::new(scenario.step1.clone(), seed)?;
+    let (mut world, objects) = set_up_world(scenario, seed)?;
     let (step1, recorder) = run_episode(
         &mut world,
         demo_limits(&scenario.step1),
@@ -109,7 +109,7 @@ pub fn run_full_task_recorded(
     } else {
         0
     };
-    let mut al = AlignLoop::new(world, scenario.clone())?;
+    let mut al = AlignLoop::new(world, scenario.clone(), objects)?;
     let mut recorder = recorder
         .map(|r| crate::tasks::full_task::record::FullTaskRecorder::start(r, &al))
         .transpose()?;
@@ -167,6 +167,7 @@ pub fn run_full_task_recorded(
         }
     }
     let switches = al
+        .ctl
         .active
         .events()
         .iter()

@@ -21,33 +21,43 @@
 //!   along and across the socket's measured centerline (scaled by its measured end diameter),
 //!   so that errors of the camera models do not turn it.
 //!
-//! Not in the paper, each a scenario field (the built-in scenarios turn them on):
-//! * `correct_alignment_bias`: the error the measurements show at exact alignment is predicted
-//!   from the models (a render there, [`AlignLoop::predicted_error_at_alignment`]) and
-//!   subtracted.
-//! * `error_median_frames`: the error of a step is the per-row median of the last n errors.
+//! Not in the paper, each a scenario field:
+//! * `correct_alignment_bias` (on unless a scenario sets it false, also in scenario files that
+//!   omit it): the error the measurements show at exact alignment is predicted from the
+//!   controller's nominal models (a render of its model of the cell there,
+//!   [`AlignController::predicted_error_at_alignment`]) and subtracted.
+//! * `error_median_frames` (the built-ins: 7; 1 when omitted): the error of a step is the per-row
+//!   median of the last n errors.
 //! * A tip mark out of sight while its co-point sub-task is inactive is a value, not a stop.
+//!
+//! The world and the controller: [`AlignLoop`] holds the world step 1 left (robots on the true
+//! kinematics, the true cameras and scene, the true held objects [`WorldObjects`] with their
+//! grasp and geometry errors) and renders, executes and evaluates; [`AlignController`] holds what
+//! a real controller has (nominal objects, nominal chains, the camera models it was given, its
+//! own model of the cell for the prediction) and sees frames and joint readings only.
 
 use crate::tasks::pre_align::PreAlignLoop;
-use nalgebra::DVector;
 use serde::Serialize;
 use vservo_calib::Camera;
-use vservo_control::multitask::{ActiveMatrix, MobileCameraMount};
-use vservo_datasets::HeldObject;
+use vservo_control::multitask::MobileCameraMount;
 use vservo_vision::Frame;
 
 pub mod align;
+pub mod controller;
 pub mod episode;
 pub mod objects;
 pub mod record;
 pub mod report;
 pub mod scenario;
 pub mod trials;
+pub mod truth;
 
+pub use controller::*;
 pub use episode::*;
 pub use objects::*;
 pub use report::*;
 pub use scenario::*;
+pub use truth::*;
 
 /// One step-2 record.
 #[derive(Debug, Clone, Serialize)]
@@ -73,26 +83,23 @@ pub struct AlignRecord {
     pub limit_margin_rad: f64,
 }
 
-/// Step 2 state.
+/// Step 2: the world step 1 left (its robots, cameras and scene), the true mobile camera and
+/// held objects, and the controller ([`AlignController`]) beside it. The world half renders,
+/// executes and evaluates; the controller sees frames and joint readings only.
 pub struct AlignLoop {
     /// The pre-alignment loop step 1 left: its world (scene, fixed camera, robots) and its
-    /// controller (models, taught joints). Step 2 is not yet split into a world and a
-    /// controller of its own: it reads the world's truth only to render, to evaluate, and for
-    /// the prediction of the error at alignment ([`AlignLoop::predicted_error_at_alignment`]).
+    /// controller (models, taught joints), which step 2's controller reads.
     pub pre: PreAlignLoop,
     /// The scenario.
     pub scenario: FullTaskScenario,
-    /// The mobile camera model.
+    /// The mobile camera as it is (world).
     pub mobile_camera: Camera,
-    /// Its mount on the right arm.
+    /// Its mount on the right arm as it is (world).
     pub mount: MobileCameraMount,
-    /// The controller's model of the mobile camera (= `mobile_camera` unless the scenario has a
-    /// `calibration_error`).
-    pub model_mobile_camera: Camera,
-    /// The controller's model of the mount.
-    pub model_mount: MobileCameraMount,
-    /// The active matrix (Eq. 30-31).
-    pub active: ActiveMatrix,
+    /// The held objects as they are (world: grasp and geometry errors).
+    pub objects: WorldObjects,
+    /// The controller of step 2.
+    pub ctl: AlignController,
     /// Steps done in step 2.
     pub steps: usize,
     /// Time at which step 2 started, seconds.
@@ -101,18 +108,6 @@ pub struct AlignLoop {
     pub stopped: Option<String>,
     /// The fixed and mobile frames of the last step (what [`record`](crate::tasks::full_task::record) records).
     pub last_frames: Option<(Frame, Frame)>,
-    /// `converged_steps` once the mean error of the last frames is within the done tolerance.
-    done_count: usize,
-    /// Errors and commands of the last `converged_steps` frames with every sub-task active.
-    recent_errors: std::collections::VecDeque<(DVector<f64>, DVector<f64>)>,
-    /// The step-2 error predicted at exact alignment (subtracted from the measured error when
-    /// `correct_alignment_bias` is on), computed at the first step.
-    pub error_at_alignment: Option<DVector<f64>>,
-    /// The last `error_median_frames` errors (bias corrected), oldest first.
-    error_history: std::collections::VecDeque<DVector<f64>>,
-    /// Plug and socket models in their tool frames.
-    plug: HeldObject,
-    socket: HeldObject,
     right: usize,
     left: usize,
 }

@@ -164,6 +164,11 @@ impl FullTaskScenario {
         s1.ambient = Some(0.55);
         // The head camera looks a little further out, over both objects.
         s1.camera.target_base_m = [0.52, 0.02, 1.0];
+        // The world is a real cell's, not its drawings: each trial draws grasp errors (±2 mm,
+        // ±1 deg per axis), object geometry errors (±0.5 mm), joint zero offsets (±0.05 deg)
+        // and link-length errors (±0.3 mm), applied to the world only; the controller keeps the
+        // nominal models (`world_error`; zero bounds turn each off).
+        s1.world_error = crate::tasks::pre_align::WorldErrorSpec::real_cell();
         Self {
             name: "plug-socket".into(),
             step1: s1,

@@ -33,10 +33,12 @@ pub mod replay;
 pub mod scenario;
 pub mod setup;
 pub mod world;
+pub mod world_error;
 
 pub use controller::*;
 pub use setup::*;
 pub use world::*;
+pub use world_error::WorldErrorSpec;
 
 /// What the controller knows and tracks of one arm: its kinematic model, taught joints and
 /// nominal marker plate, the desired features measured at the taught pose, its tracker.

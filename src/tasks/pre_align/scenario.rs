@@ -393,6 +393,11 @@ pub struct PreAlignScenario {
     /// Height of the table top in the base frame, metres.
     #[serde(default = "default_table_height")]
     pub table_height_m: f64,
+    /// How the world differs from the nominal models the controller is given (grasp, object
+    /// geometry, joint zeros, link lengths), drawn per trial and applied to the world only
+    /// ([`super::world_error`]); the default is none.
+    #[serde(default)]
+    pub world_error: super::world_error::WorldErrorSpec,
 }
 
 fn default_table_height() -> f64 {
@@ -540,6 +545,7 @@ impl PreAlignScenario {
             calibration_error: None,
             measurement_noise_px: 0.0,
             table_height_m: default_table_height(),
+            world_error: Default::default(),
         }
     }
 
@@ -596,6 +602,7 @@ impl PreAlignScenario {
         if self.arms.is_empty() {
             bail!("`arms` is empty");
         }
+        self.world_error.validate()?;
         for a in &self.arms {
             if a.ik_seed_rad.len() != 7 {
                 bail!(

@@ -37,6 +37,11 @@ pub(super) fn plate_mount(
     Ok(taught.inverse() * base_from_plate)
 }
 
+/// The nominal chain of arm `i` of `scenario` (the model the controller is given).
+pub fn arm_chain_of(scenario: &PreAlignScenario, i: usize) -> SerialChain {
+    arm_chain(scenario.arms[i].side, scenario.torso_rad)
+}
+
 pub(super) fn arm_chain(side: Side, torso_rad: f64) -> SerialChain {
     match side {
         Side::Left => sda5f::left_arm(torso_rad),
@@ -159,6 +164,8 @@ pub fn start_configuration(
 
 /// Seed offset of the calibration-error draw (its own stream: the start draws do not change).
 pub(super) const CALIBRATION_ERROR_STREAM: u64 = 0xCA1B_0000_0000_0001;
+/// Seed offset of the kinematic-error draw of the world's chains (its own stream).
+pub(super) const KINEMATIC_ERROR_STREAM: u64 = 0x4B1E_0000_0000_0001;
 
 /// The generator of the measurement noise of frame `index` of trial `seed` (step 1 and step 2
 /// use distinct indices).
@@ -184,37 +191,94 @@ pub fn random_offset(
     (t, r)
 }
 
+/// The scene of a pre-alignment cell: background and light, the table, each arm's marker plate
+/// and links (cylinders between its joint origins, lengths from each arm's chain at its taught
+/// joints), and the held objects `held`. The world builds it from its own chains
+/// and the true held objects; a controller's model of the cell from the nominal ones.
+pub fn cell_scene(
+    scenario: &PreAlignScenario,
+    arms: &[(Side, &SerialChain, &DVector<f64>)],
+    held: Vec<Primitive>,
+) -> Result<Scene> {
+    let mut scene = Scene {
+        background_rgb: [90, 90, 95],
+        ..Scene::default()
+    };
+    if let Some(a) = scenario.ambient {
+        scene.ambient = a;
+    }
+    // A table below the workspace.
+    scene.primitives.push(Primitive {
+        name: "table".into(),
+        frame: "world".into(),
+        frame_from_primitive: Isometry3::translation(0.6, 0.0, scenario.table_height_m),
+        shape: Shape::Plane {
+            half_width_m: Some(0.5),
+            half_height_m: Some(0.8),
+        },
+        material: Material::Checker {
+            rgb_a: [150, 140, 120],
+            rgb_b: [120, 110, 95],
+            square_m: 0.1,
+        },
+        is_marker: false,
+    });
+    for (side, chain, taught_q) in arms {
+        let name = side.name();
+        scene.primitives.extend(marker_plate(
+            &format!("{name}_plate"),
+            &format!("{name}/"),
+            scenario.markers.half_side_m,
+            scenario.markers.radius_m,
+            scenario.markers.rgb,
+        ));
+        // The links, drawn as grey cylinders between successive joint origins (link lengths
+        // are constant: taken at the taught joints).
+        let links = chain.link_poses(taught_q)?;
+        for (k, pair) in links.windows(2).enumerate() {
+            let len = (pair[1].translation.vector - pair[0].translation.vector).norm();
+            scene.primitives.push(Primitive {
+                name: format!("{name}_link{k}"),
+                frame: format!("{name}_link{k}"),
+                frame_from_primitive: Isometry3::identity(),
+                shape: Shape::Cylinder {
+                    radius_m: 0.035,
+                    half_length_m: 0.5 * len.max(1e-3),
+                },
+                material: Material::Lambert {
+                    rgb: [200, 200, 205],
+                },
+                is_marker: false,
+            });
+        }
+    }
+    scene.primitives.extend(held);
+    scene.primitives.retain(
+        |p| !matches!(p.shape, Shape::Cylinder { half_length_m, .. } if half_length_m <= 0.0),
+    );
+    Ok(scene)
+}
+
 impl PreAlignLoop<SimRobot> {
     /// Set up a trial: taught poses by IK, plate mounts, the scene, desired features from a
     /// frame rendered at the taught poses, random start poses (seeded) and tracker seeds.
     pub fn new(scenario: PreAlignScenario, seed: u64) -> Result<Self> {
+        Self::new_with_held(scenario, seed, None)
+    }
+
+    /// [`PreAlignLoop::new`], the world's scene holding `world_held` (the held objects as they
+    /// truly are: grasp and geometry errors, [`super::world_error`]) instead of the scenario's
+    /// nominal `held_objects`, which the controller keeps.
+    pub fn new_with_held(
+        scenario: PreAlignScenario,
+        seed: u64,
+        world_held: Option<Vec<Primitive>>,
+    ) -> Result<Self> {
         scenario.validate()?;
+        let mut kin_rng = ChaCha8Rng::seed_from_u64(seed ^ KINEMATIC_ERROR_STREAM);
         let camera = scenario.camera.camera()?;
         let cam_from_base = scenario.camera.cam_from_base()?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut scene = Scene {
-            background_rgb: [90, 90, 95],
-            ..Scene::default()
-        };
-        if let Some(a) = scenario.ambient {
-            scene.ambient = a;
-        }
-        // A table below the workspace.
-        scene.primitives.push(Primitive {
-            name: "table".into(),
-            frame: "world".into(),
-            frame_from_primitive: Isometry3::translation(0.6, 0.0, scenario.table_height_m),
-            shape: Shape::Plane {
-                half_width_m: Some(0.5),
-                half_height_m: Some(0.8),
-            },
-            material: Material::Checker {
-                rgb_a: [150, 140, 120],
-                rgb_b: [120, 110, 95],
-                square_m: 0.1,
-            },
-            is_marker: false,
-        });
         let mut arms = Vec::new();
         let mut ctl_arms = Vec::new();
         let mut robots = Vec::new();
@@ -224,34 +288,15 @@ impl PreAlignLoop<SimRobot> {
             let taught_q = solve_ik(&chain, &taught, &spec.seed(), &IkOptions::default())
                 .with_context(|| format!("taught pose of the {} arm", spec.side.name()))?;
             let tool_from_plate = plate_mount(spec, &taught, &cam_from_base)?;
-            let name = spec.side.name();
-            scene.primitives.extend(marker_plate(
-                &format!("{name}_plate"),
-                &format!("{name}/"),
-                scenario.markers.half_side_m,
-                scenario.markers.radius_m,
-                scenario.markers.rgb,
-            ));
-            for k in 0..chain.dof() {
-                scene.primitives.push(Primitive {
-                    name: format!("{name}_link{k}"),
-                    frame: format!("{name}_link{k}"),
-                    frame_from_primitive: Isometry3::identity(),
-                    shape: Shape::Cylinder {
-                        radius_m: 0.035,
-                        half_length_m: 0.0,
-                    },
-                    material: Material::Lambert {
-                        rgb: [200, 200, 205],
-                    },
-                    is_marker: false,
-                });
-            }
             // The start configuration is set below, once every arm is known.
             let tracker = BlobTracker::new(scenario.blobs.clone())?;
             let markers_plate_m = marker_layout_m(scenario.markers.half_side_m);
-            // The controller's models are the nominal ones; the world's the true ones (equal
-            // in this scenario: no kinematic or mounting error is simulated).
+            // The controller's models are the nominal ones; the world's chain has the drawn
+            // joint zero offsets and link-length errors (`scenario.world_error`). The taught
+            // joints are the encoder readings at the taught pose: the true taught tool pose is
+            // where the world's chain puts them. No plate-mounting error is simulated.
+            let world_chain = scenario.world_error.perturb_chain(&chain, &mut kin_rng);
+            let true_taught = world_chain.forward(&taught_q)?;
             ctl_arms.push(ArmController {
                 side: spec.side,
                 chain: chain.clone(),
@@ -266,35 +311,22 @@ impl PreAlignLoop<SimRobot> {
                 stop_cause: None,
                 last_qdot: DVector::zeros(7),
             });
-            robots.push(SimRobot::new(chain, taught_q.clone())?);
+            robots.push(SimRobot::new(world_chain, taught_q.clone())?);
             arms.push(ArmTruth {
                 side: spec.side,
                 taught_q,
-                taught_base_from_tool: taught,
+                taught_base_from_tool: true_taught,
                 tool_from_plate,
                 markers_plate_m,
             });
         }
-        // The link cylinders need lengths: set them from the zero pose (link lengths are constant).
-        for (arm, robot) in arms.iter().zip(&robots) {
-            let links = robot.chain().link_poses(&arm.taught_q)?;
-            for (k, pair) in links.windows(2).enumerate() {
-                let len = (pair[1].translation.vector - pair[0].translation.vector).norm();
-                let name = format!("{}_link{k}", arm.side.name());
-                if let Some(p) = scene.primitives.iter_mut().find(|p| p.name == name) {
-                    p.shape = Shape::Cylinder {
-                        radius_m: 0.035,
-                        half_length_m: 0.5 * len.max(1e-3),
-                    };
-                }
-            }
-        }
-        scene
-            .primitives
-            .extend(scenario.held_objects.iter().cloned());
-        scene.primitives.retain(
-            |p| !matches!(p.shape, Shape::Cylinder { half_length_m, .. } if half_length_m <= 0.0),
-        );
+        let held = world_held.unwrap_or_else(|| scenario.held_objects.clone());
+        let parts: Vec<_> = arms
+            .iter()
+            .zip(&robots)
+            .map(|(a, r)| (a.side, r.chain(), &a.taught_q))
+            .collect();
+        let scene = cell_scene(&scenario, &parts, held)?;
         let (model_camera, model_cam_from_base) = match &scenario.calibration_error {
             Some(c) => {
                 let mut rng = ChaCha8Rng::seed_from_u64(seed ^ CALIBRATION_ERROR_STREAM);

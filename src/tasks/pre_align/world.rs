@@ -8,7 +8,7 @@ use crate::runtime::seam::{Observation, World};
 use anyhow::{anyhow, Result};
 use nalgebra::{DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use vservo_calib::{Camera, ImagePoint};
-use vservo_control::{SimRobot, SteppedRobot};
+use vservo_control::{SerialChain, SimRobot, SteppedRobot};
 use vservo_datasets::{render, FramePoses, RenderOptions, Rendered, Scene};
 use vservo_vision::{Frame, FrameImage};
 
@@ -62,18 +62,36 @@ fn frame_poses<R: SteppedRobot>(
     robots: &[R],
     qs: &[DVector<f64>],
 ) -> Result<FramePoses> {
+    let parts: Vec<_> = arms
+        .iter()
+        .zip(robots)
+        .map(|(a, r)| (a.side, r.chain(), a.tool_from_plate))
+        .collect();
+    cell_frame_poses(&parts, qs)
+}
+
+/// Frame poses of a cell's scene ([`super::cell_scene`]) at joint positions `qs`: for each arm
+/// (its side, a kinematic chain, where its marker plate sits on the tool) the plate, the tool
+/// (`<side>_tool`, where held objects attach) and the links. The world passes its own chains;
+/// a controller's model of the cell the nominal ones.
+pub fn cell_frame_poses(
+    arms: &[(Side, &SerialChain, Isometry3<f64>)],
+    qs: &[DVector<f64>],
+) -> Result<FramePoses> {
     let mut poses = FramePoses::new();
-    for ((arm, robot), q) in arms.iter().zip(robots).zip(qs) {
-        let chain = robot.chain();
+    for ((side, chain, tool_from_plate), q) in arms.iter().zip(qs) {
         let base_from_tool = chain.forward(q)?;
-        poses.insert(arm.plate_frame(), base_from_tool * arm.tool_from_plate);
+        poses.insert(
+            format!("{}_plate", side.name()),
+            base_from_tool * tool_from_plate,
+        );
         // Held objects (scenario `held_objects`) attach to `<side>_tool`.
-        poses.insert(format!("{}_tool", arm.side.name()), base_from_tool);
+        poses.insert(format!("{}_tool", side.name()), base_from_tool);
         // The arm's links, drawn as grey cylinders between successive joint origins.
         let links = chain.link_poses(q)?;
         for (k, pair) in links.windows(2).enumerate() {
             poses.insert(
-                format!("{}_link{k}", arm.side.name()),
+                format!("{}_link{k}", side.name()),
                 segment_pose(&pair[0].translation.vector, &pair[1].translation.vector),
             );
         }
