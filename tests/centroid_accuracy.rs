@@ -4,8 +4,9 @@
 //!   with Gaussian noise sigma = 2 grey levels, for markers of 10 to 40 px diameter at random
 //!   sub-pixel positions and tilts.
 //! - On frames the renderer did not make (issue 18, item 7; generator in `centroid_scenes`):
-//!   bright discs of radius 6-14 px on flat, textured and graded dark backgrounds, blur sigma
-//!   0.8 px, noise sigma 2 grey levels, truth = the disc centre: median < 0.05 px, worst < 0.2 px.
+//!   bright discs of radius 6-14 px on flat, textured (sinusoids), graded and value-noise dark
+//!   backgrounds, blur sigma 0.8 px, noise sigma 2 grey levels, truth = the disc centre:
+//!   median < 0.05 px, worst < 0.2 px, on seeds that were not used for tuning.
 
 mod centroid_scenes;
 
@@ -17,7 +18,9 @@ use rand_chacha::ChaCha8Rng;
 use vservo_calib::Camera;
 use vservo_control::look_at;
 use vservo_datasets::{render, FramePoses, Material, Primitive, RenderOptions, Scene, Shape};
-use vservo_vision::{detect_blobs, BlobKind, BlobParams, Frame, FrameImage, Polarity};
+use vservo_vision::{
+    detect_blobs, BackgroundFit, BlobKind, BlobParams, Frame, FrameImage, Polarity,
+};
 
 /// RMS error (px) over `frames` frames of 6 discs whose image diameters lie in `diameter_px`.
 fn rms_for(diameter_px: (f64, f64), seed: u64, frames: usize) -> (f64, f64, usize) {
@@ -106,12 +109,18 @@ fn rms_below_a_tenth_of_a_pixel_for_10_to_40_px_markers() {
 
 /// Errors (px) of the grey-blob centroid, with `track-blobs`' parameters, on `frames` frames of
 /// 12 discs each from the independent generator.
-fn independent_errors(background: Background, seed: u64, frames: u64) -> Vec<f64> {
+fn independent_errors(
+    background: Background,
+    fit: BackgroundFit,
+    seed: u64,
+    frames: u64,
+) -> Vec<f64> {
     let params = BlobParams {
         kind: BlobKind::Gray {
             threshold: 150,
             polarity: Polarity::Bright,
         },
+        background_fit: fit,
         ..BlobParams::white_dots()
     };
     let mut errors = Vec::new();
@@ -156,18 +165,31 @@ fn median_worst(errors: &[f64]) -> (f64, f64) {
     (median, e[n - 1])
 }
 
+/// The seeds of this test were not used to tune the centroid. Its background model (8cc9a95:
+/// robust plane + rim-local residual, 2 px band) was developed on seeds 11 (flat), 12
+/// (textured) and 13 (graded); the assertions run on seeds 101-104, first run once the
+/// algorithm was fixed, and on the value-noise background, added afterwards (the centroid was
+/// not changed for it). 5 frames x 12 discs per background, radii 6-14 px.
+///
+/// Measured (median / worst, px, 2026-12-22): flat 0.0095 / 0.029, textured 0.026 / 0.067,
+/// graded 0.0093 / 0.028, value noise 0.013 / 0.032 with the default
+/// [`BackgroundFit::PlaneAndLocal`]. With [`BackgroundFit::Median`] (one background level from
+/// the annulus) textured gives 0.064 / 0.199 and fails; the centroid before 8cc9a95 (one level
+/// from the bounding box's outer ring) gave flat 0.0076 / 0.017, textured 0.148 / 0.496, graded
+/// 0.022 / 0.088, value noise 0.068 / 0.340, and fails on textured and value noise.
 #[test]
-fn independent_discs_on_flat_textured_and_graded_backgrounds() {
+fn independent_discs_on_flat_textured_graded_and_value_noise_backgrounds() {
     let mut failures = Vec::new();
     for (background, seed) in [
-        (Background::Flat, 11),
-        (Background::Textured, 12),
-        (Background::Graded, 13),
+        (Background::Flat, 101),
+        (Background::Textured, 102),
+        (Background::Graded, 103),
+        (Background::ValueNoise, 104),
     ] {
-        let errors = independent_errors(background, seed, 5);
+        let errors = independent_errors(background, BackgroundFit::PlaneAndLocal, seed, 5);
         let (median, worst) = median_worst(&errors);
         eprintln!(
-            "{background:?}: median {median:.4} px, worst {worst:.4} px over {} discs",
+            "{background:?} (seed {seed}): median {median:.4} px, worst {worst:.4} px over {} discs",
             errors.len()
         );
         if !(median < 0.05 && worst < 0.2) {

@@ -31,6 +31,11 @@ pub enum Background {
     /// Smooth, strongly graded: a linear ramp plus a quadratic bowl, 20-80 grey levels over
     /// the frame, no texture.
     Graded,
+    /// Dark texture of another kind: seeded value noise (random levels on square lattices of
+    /// 24 px and 9 px, smoothstep-interpolated, amplitudes ±14 and ±6 grey levels) over a
+    /// linear gradient of 30 grey levels across the frame in a random direction: about 15-85.
+    /// Added after the centroid was tuned, and never used to tune it.
+    ValueNoise,
 }
 
 /// One disc: centre (px, vservo's convention), radius (px), grey level.
@@ -150,6 +155,50 @@ fn background_fn(
                 50.0 + gx * dx + gy * dy - 10.0 + s * (dx * dx + dy * dy)
             })
         }
+        Background::ValueNoise => {
+            let coarse = Lattice::new(rng, w, h, 24.0, 14.0);
+            let fine = Lattice::new(rng, w, h, 9.0, 6.0);
+            let g = rng.gen_range(0.0..2.0 * PI);
+            let (gx, gy) = (30.0 * g.cos() / w, 30.0 * g.sin() / w);
+            let (cx, cy) = (0.5 * w, 0.5 * h);
+            Box::new(move |x, y| {
+                50.0 + gx * (x - cx) + gy * (y - cy) + coarse.at(x, y) + fine.at(x, y)
+            })
+        }
+    }
+}
+
+/// One octave of value noise: uniform random levels in `[-amplitude, amplitude]` at the nodes of
+/// a square lattice of `cell_px`, interpolated with a smoothstep in each axis (C¹, no texture
+/// finer than the cell).
+struct Lattice {
+    cell_px: f64,
+    cols: usize,
+    levels: Vec<f64>,
+}
+
+impl Lattice {
+    fn new(rng: &mut ChaCha8Rng, w: f64, h: f64, cell_px: f64, amplitude: f64) -> Self {
+        let cols = (w / cell_px).ceil() as usize + 2;
+        let rows = (h / cell_px).ceil() as usize + 2;
+        let levels = (0..cols * rows)
+            .map(|_| rng.gen_range(-amplitude..amplitude))
+            .collect();
+        Lattice {
+            cell_px,
+            cols,
+            levels,
+        }
+    }
+
+    /// The noise at `(x, y)`, inside the frame it was made for.
+    fn at(&self, x: f64, y: f64) -> f64 {
+        let (gx, gy) = (x.max(0.0) / self.cell_px, y.max(0.0) / self.cell_px);
+        let (i, j) = (gx.floor() as usize, gy.floor() as usize);
+        let smooth = |t: f64| t * t * (3.0 - 2.0 * t);
+        let (a, b) = (smooth(gx - i as f64), smooth(gy - j as f64));
+        let l = |di: usize, dj: usize| self.levels[(j + dj) * self.cols + i + di];
+        (1.0 - b) * ((1.0 - a) * l(0, 0) + a * l(1, 0)) + b * ((1.0 - a) * l(0, 1) + a * l(1, 1))
     }
 }
 
