@@ -319,6 +319,13 @@ fn rendered_apriltag_grid_calibrates() {
     assert_eq!(cal.used_views(), 12);
     assert!((c.fx_px / t.fx_px - 1.0).abs() < 0.003);
     assert!((c.fy_px / t.fy_px - 1.0).abs() < 0.003);
-    assert!((c.cx_px - t.cx_px).abs() < 1.0 && (c.cy_px - t.cy_px).abs() < 1.0);
+    // Measured (+0.007, -0.199) px; without TagDetector's half-pixel shift the tag corners
+    // move by (½, ½) and the principal point with them: (+0.507, +0.301) px.
+    assert!(
+        (c.cx_px - t.cx_px).abs() < 0.35 && (c.cy_px - t.cy_px).abs() < 0.35,
+        "principal point off by ({}, {}) px",
+        c.cx_px - t.cx_px,
+        c.cy_px - t.cy_px
+    );
     assert!(cal.rms_px < 0.2, "RMS {}", cal.rms_px);
 }

@@ -31,13 +31,25 @@ fn pose(t: [f64; 3], r_deg: [f64; 3], centre: nalgebra::Point3<f64>) -> Isometry
         * Translation3::from(-centre.coords)
 }
 
-/// Detection errors against the truth: (rms, max) pixels, matching points by id.
+/// Detection errors against the truth: (rms, max) pixels and the count, matching points by id.
 fn errors(
     layout: &Pattern,
     pattern: Pattern,
     cam: &Camera,
     p: &Isometry3<f64>,
 ) -> (f64, f64, usize) {
+    let (rms, max, n, _) = errors_and_mean_offset(layout, pattern, cam, p);
+    (rms, max, n)
+}
+
+/// As [`errors`], plus the mean of (detected − truth) per axis, px: a pixel-convention error
+/// shows as a constant offset there, while lens curvature and noise average out.
+fn errors_and_mean_offset(
+    layout: &Pattern,
+    pattern: Pattern,
+    cam: &Camera,
+    p: &Isometry3<f64>,
+) -> (f64, f64, usize, [f64; 2]) {
     let opts = TargetRenderOptions {
         noise_sigma_grey: 1.0,
         seed: 3,
@@ -48,15 +60,18 @@ fn errors(
     let mut det = TargetDetector::new(pattern, DetectOptions::default()).unwrap();
     let d = det.detect(&view).unwrap().expect("pattern found");
     let truth = project_features(layout, cam, p);
-    let (mut s, mut m) = (0.0f64, 0.0f64);
+    let (mut s, mut m, mut off) = (0.0f64, 0.0f64, [0.0f64; 2]);
     for (x, id) in d.image_points.iter().zip(&d.point_ids) {
         let t: ImagePoint = truth[*id].unwrap();
         let e = x.distance_px(&t);
         s += e * e;
         m = m.max(e);
+        off[0] += x.u_px - t.u_px;
+        off[1] += x.v_px - t.v_px;
     }
     let n = d.image_points.len();
-    ((s / n as f64).sqrt(), m, n)
+    let off = off.map(|o| o / n as f64);
+    ((s / n as f64).sqrt(), m, n, off)
 }
 
 #[test]
@@ -120,18 +135,27 @@ fn tag_layout(family: TagFamily, cols: u32, rows: u32, start: u32) -> Pattern {
 }
 
 /// The corner order (LIBRARY_CORNER_TO_PRINTED) and the half-pixel shift of the library are
-/// right: rendered tag corners come back within a fraction of a pixel, for a rolled grid too (so
-/// a wrong corner order cannot hide behind symmetry).
+/// right: rendered tag corners (the renderer's pixel centres are at integer coordinates, as
+/// calib's) come back within a fraction of a pixel, for a rolled grid too (so a wrong corner
+/// order cannot hide behind symmetry), with no mean offset.
 #[test]
 fn apriltag_grid_corners_match_truth() {
     let layout = tag_layout(TagFamily::Tag36h11, 4, 3, 7);
     let pattern: Pattern = "apriltag-grid:4x3:0.04:0.012:tag36h11:7".parse().unwrap();
     for roll in [0.0, 70.0, 160.0] {
         let p = pose([0.0, 0.0, 0.5], [15.0, -10.0, roll], layout.centre_m());
-        let (rms, max, n) = errors(&layout, pattern, &camera(), &p);
+        let (rms, max, n, off) = errors_and_mean_offset(&layout, pattern, &camera(), &p);
         assert_eq!(n, 48, "roll {roll}");
-        println!("tags roll {roll}: rms {rms:.4} px, max {max:.4} px");
+        println!(
+            "tags roll {roll}: rms {rms:.4} px, max {max:.4} px, mean offset ({:.4}, {:.4}) px",
+            off[0], off[1]
+        );
         assert!(rms < 0.15 && max < 0.4, "roll {roll}: rms {rms} max {max}");
+        // Measured within 0.021 px; half a pixel of convention would be 0.5.
+        assert!(
+            off.iter().all(|o| o.abs() < 0.06),
+            "roll {roll}: mean offset {off:?} px"
+        );
     }
 }
 
