@@ -685,6 +685,57 @@ mod tests {
             .is_tracked());
     }
 
+    /// The prediction alone (no second search): an edge moving 9 px along u per frame (8.6 px
+    /// along its normal, within the 10 px range) that speeds up to 18 px (17.2 px) is followed,
+    /// because each search starts from the line extrapolated at the last speed; without the
+    /// prediction the line is lost at the first fast frame.
+    #[test]
+    fn the_prediction_alone_follows_an_edge_that_speeds_up() {
+        let x0s = [40.0, 49.0, 58.0, 76.0, 94.0, 112.0, 130.0];
+        let run = |predict_motion: bool| -> Vec<bool> {
+            let mut t = MeLineTracker::new(MeParams {
+                predict_motion,
+                retry_range_px: 0,
+                ..MeParams::default()
+            })
+            .unwrap();
+            let (p, q) = (
+                ImagePoint::new(x0s[0] + 0.3 * 40.0, 40.0),
+                ImagePoint::new(x0s[0] + 0.3 * 100.0, 100.0),
+            );
+            assert!(t
+                .init_gray(&oblique(280, 150, x0s[0], 0.3), p, q)
+                .unwrap()
+                .is_tracked());
+            x0s.iter()
+                .skip(1)
+                .map(|&x0| {
+                    let r = t.track_gray(&oblique(280, 150, x0, 0.3)).unwrap();
+                    let Some(m) = r.tracked() else {
+                        return false;
+                    };
+                    let truth = PixelLine::through_points(
+                        &ImagePoint::new(x0, 0.0),
+                        &ImagePoint::new(x0 + 30.0, 100.0),
+                    )
+                    .unwrap();
+                    let mid = m.line.point_at(
+                        0.5 * (m.line.abscissa_px(&m.extremities[0])
+                            + m.line.abscissa_px(&m.extremities[1])),
+                    );
+                    m.line.angle_to_rad(&truth).to_degrees() < 0.1
+                        && truth.signed_distance_px(&mid).abs() < 0.1
+                })
+                .collect()
+        };
+        assert_eq!(run(true), vec![true; x0s.len() - 1]);
+        assert_eq!(
+            run(false),
+            vec![true, true, false, false, false, false],
+            "without the prediction"
+        );
+    }
+
     /// The prediction moves sites by whole pixels only: on a static edge the line settles and
     /// stays (a fractional shift would change the sampling phase and, through the sub-pixel
     /// estimate, feed an oscillation).
