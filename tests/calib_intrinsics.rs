@@ -233,7 +233,7 @@ fn visp_grid36_calibrates_and_is_stable() {
     // DESIGN: a test whose data is missing fails, it does not skip.
     assert!(
         dir.is_dir(),
-        "{} is missing: install visp-images-data (scripts/deps.sh does)",
+        "{} is missing: install the Debian package visp-images-data (scripts/deps.sh does)",
         dir.display()
     );
     let pattern: Pattern = "circles:6x6:0.03".parse().unwrap();

@@ -183,7 +183,7 @@ fn visp_apriltag_benchmark_images() {
     // DESIGN: a test whose data is missing fails, it does not skip.
     assert!(
         dir.is_dir(),
-        "{} is missing: install visp-images-data (scripts/deps.sh does)",
+        "{} is missing: install the Debian package visp-images-data (scripts/deps.sh does)",
         dir.display()
     );
     for (file, family) in [
@@ -225,7 +225,7 @@ fn visp_apriltag_ground_truth_corners() {
     // DESIGN: a test whose data is missing fails, it does not skip.
     assert!(
         dir.is_dir(),
-        "{} is missing: install visp-images-data (scripts/deps.sh does)",
+        "{} is missing: install the Debian package visp-images-data (scripts/deps.sh does)",
         dir.display()
     );
     let text = std::fs::read_to_string(dir.join("ground_truth_detection.txt")).unwrap();
