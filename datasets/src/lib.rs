@@ -53,7 +53,8 @@ pub use markers::{marker_layout_m, marker_plate, MARKER_LIFT_M, PLATE_RGB, PLATE
 pub use objects::{centerline_truth, CenterlineTruth, HeldObject};
 pub use ray_table::RAY_TABLE_CACHE_SIZE;
 pub use render::{
-    render, render_reference, render_with_threads, RenderOptions, Rendered, MAX_SUPERSAMPLE,
+    render, render_reference, render_with_threads, set_render_threads_of_this_thread,
+    RenderOptions, Rendered, MAX_SUPERSAMPLE,
 };
 pub use rod::{
     cam_from_rod_edge_on, rod_cam_from_world, rod_camera, rod_scene, rod_sequence_pose, rod_truth,

@@ -596,9 +596,24 @@ pub fn render_with_threads(
     crate::render_fast::render_fast(scene, poses, camera, cam_from_world, opts, threads)
 }
 
-/// The thread count of [`render`]: the available parallelism, at most 4.
+/// The thread count of [`render`]: what [`set_render_threads_of_this_thread`] set on the calling
+/// thread, else the available parallelism, at most 4.
 pub fn default_render_threads() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get().min(4))
+    RENDER_THREADS
+        .with(|c| c.get())
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get().min(4)))
+}
+
+thread_local! {
+    static RENDER_THREADS: std::cell::Cell<Option<usize>> = const { std::cell::Cell::new(None) };
+}
+
+/// Sets the thread count [`render`] uses when called from this thread (`None`: the default).
+/// For callers that already run renders on several threads, e.g. Monte-Carlo workers: each
+/// render spawning as many threads as there are cores oversubscribes them (the images do not
+/// depend on the count).
+pub fn set_render_threads_of_this_thread(threads: Option<usize>) {
+    RENDER_THREADS.with(|c| c.set(threads.map(|n| n.clamp(1, 64))));
 }
 
 /// The reference algorithm of [`render`]: one thread, the passes over the whole image in raster

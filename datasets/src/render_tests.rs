@@ -208,3 +208,20 @@ fn capsule_never_culls_a_hit() {
     }
     assert!(culled > 100_000, "{culled}");
 }
+
+#[test]
+fn the_render_thread_count_can_be_set_per_thread() {
+    let default = default_render_threads();
+    assert!((1..=4).contains(&default));
+    set_render_threads_of_this_thread(Some(3));
+    assert_eq!(default_render_threads(), 3);
+    // Another thread keeps the default.
+    assert_eq!(
+        std::thread::spawn(default_render_threads).join().unwrap(),
+        default
+    );
+    set_render_threads_of_this_thread(Some(0));
+    assert_eq!(default_render_threads(), 1);
+    set_render_threads_of_this_thread(None);
+    assert_eq!(default_render_threads(), default);
+}

@@ -44,9 +44,15 @@ pub fn run_seeded<T: Send>(
     let next = AtomicUsize::new(0);
     let slots: Mutex<Vec<Option<T>>> = Mutex::new((0..trials).map(|_| None).collect());
     let workers = threads.clamp(1, trials.max(1));
+    // The cores are shared among the workers: each worker's renders get their share instead of
+    // every render spawning a thread per core (with 2 workers on 2 cores that doubled the
+    // threads and spent half the CPU time in the kernel). The images do not depend on it.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let render_threads = (cores / workers).max(1);
     std::thread::scope(|sc| {
         for _ in 0..workers {
             sc.spawn(|| loop {
+                vservo_datasets::set_render_threads_of_this_thread(Some(render_threads));
                 let k = next.fetch_add(1, Ordering::Relaxed);
                 if k >= trials {
                     break;

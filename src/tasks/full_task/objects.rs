@@ -31,7 +31,7 @@ pub fn tool_from_object(o: &HeldObject) -> Isometry3<f64> {
 
 /// The object turned about its own axis by `spin_rad`: primitives and model points (for an
 /// object whose axis is the tool's z axis, a turn about tool z).
-pub fn spun(mut o: HeldObject, spin_rad: f64) -> HeldObject {
+pub fn spun(o: HeldObject, spin_rad: f64) -> HeldObject {
     let axis = nalgebra::Unit::new_normalize(o.axis_dir());
     let t = o.terminal_m.coords;
     let r = Isometry3::from_parts(t.into(), UnitQuaternion::identity())
@@ -40,13 +40,19 @@ pub fn spun(mut o: HeldObject, spin_rad: f64) -> HeldObject {
             UnitQuaternion::from_axis_angle(&axis, spin_rad),
         )
         * Isometry3::from_parts((-t).into(), UnitQuaternion::identity());
+    moved(o, &r)
+}
+
+/// `o` moved rigidly in its frame by `m` (`frame_from_moved = m * frame_from_nominal`):
+/// primitives and model points.
+pub fn moved(mut o: HeldObject, m: &Isometry3<f64>) -> HeldObject {
     for p in &mut o.primitives {
-        p.frame_from_primitive = r * p.frame_from_primitive;
+        p.frame_from_primitive = m * p.frame_from_primitive;
     }
-    o.axis_start_m = r * o.axis_start_m;
-    o.terminal_m = r * o.terminal_m;
-    o.tip_mark_m = r * o.tip_mark_m;
-    o.frame_from_tip_mark = r * o.frame_from_tip_mark;
+    o.axis_start_m = m * o.axis_start_m;
+    o.terminal_m = m * o.terminal_m;
+    o.tip_mark_m = m * o.tip_mark_m;
+    o.frame_from_tip_mark = m * o.frame_from_tip_mark;
     o
 }
 

@@ -67,18 +67,11 @@ pub fn true_objects(
 
 /// `o` held off its nominal pose: `tool_from_true = error * tool_from_nominal` for every
 /// primitive and model point.
-pub fn grasped(mut o: HeldObject, error: &Isometry3<f64>) -> HeldObject {
+pub fn grasped(o: HeldObject, error: &Isometry3<f64>) -> HeldObject {
     if *error == Isometry3::identity() {
         return o;
     }
-    for p in &mut o.primitives {
-        p.frame_from_primitive = error * p.frame_from_primitive;
-    }
-    o.axis_start_m = error * o.axis_start_m;
-    o.terminal_m = error * o.terminal_m;
-    o.tip_mark_m = error * o.tip_mark_m;
-    o.frame_from_tip_mark = error * o.frame_from_tip_mark;
-    o
+    moved(o, error)
 }
 
 /// `o` with its geometry off by up to `bound_mm`: the body (the primitive named `*body`) gets a
