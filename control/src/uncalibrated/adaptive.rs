@@ -4,10 +4,13 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix3x4, Vector2, Vector6};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix2x6, Matrix3x4, Vector2, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
-use super::model::{a_matrix, a_vector, depth, BodyFeature, Parameterisation};
+use super::model::{a_matrix, a_vector, depth, BodyFeature, FeatureKind, Parameterisation};
+use super::tool::{
+    camera_block, lifted_a_matrix, lifted_a_vector, lifted_depth, tool_point, ToolParameterisation,
+};
 use crate::error::{ControlError, Result};
 
 /// The gains of one feature in one phase: `K₁ = k1 I₂`, `K₂ = k2 I`, `K₃ = k3 I₂` (Eq. 12, 15).
@@ -44,12 +47,21 @@ struct Sample {
 }
 
 /// The estimate `θ̂` of one feature's parameters and its window of past samples.
+///
+/// Two models: camera parameters unknown ([`Self::new`]: `θ` from the entries of `M`, the
+/// feature's end-effector coordinates `ᵉx` taken as known), or camera and tool parameters
+/// unknown ([`Self::with_tool`], points only: `θ` from the lifted matrix `N(M, ᵉx)` of
+/// [`super::tool`], `feature.x_ee` then only the initial (nominal) tool).
 #[derive(Debug, Clone, PartialEq)]
 pub struct FeatureEstimator {
-    /// The end-effector feature.
+    /// The end-effector feature (with the tool unknown: its nominal coordinates, the initial
+    /// estimate).
     pub feature: BodyFeature,
-    /// Which entries of `M` are estimated.
+    /// Which entries of `M` are estimated (with the tool unknown: only the scale and fixed
+    /// entry are shared with `tool`; `θ` is then `tool`'s).
     pub par: Parameterisation,
+    /// With the tool unknown: the parameterisation of `N` that `θ` belongs to.
+    tool: Option<ToolParameterisation>,
     theta: DVector<f64>,
     window: VecDeque<Sample>,
     capacity: usize,
@@ -70,10 +82,53 @@ impl FeatureEstimator {
         Ok(Self {
             feature,
             par,
+            tool: None,
             theta,
             window: VecDeque::with_capacity(k),
             capacity: k,
         })
+    }
+
+    /// An estimator of a point's camera *and* tool parameters (section VI), starting at the
+    /// coarse camera `m0` and the nominal tool point `feature.x_ee`, fixing entry `fixed`
+    /// (row-major in `M`) of the camera block of `N`. Fails for a direction (the vanishing
+    /// point's feature vector is the end-effector z axis by definition, see [`super::tool`]).
+    pub fn with_tool(
+        feature: BodyFeature,
+        m0: &Matrix3x4<f64>,
+        fixed: usize,
+        k: usize,
+    ) -> Result<Self> {
+        if feature.kind != FeatureKind::Point {
+            return Err(ControlError::InvalidInput {
+                what: "tool parameters".into(),
+                problem: "only a point feature has tool parameters to estimate".into(),
+            });
+        }
+        let mut est = Self::new(feature, m0, fixed, k)?;
+        let tool = ToolParameterisation::new(m0, fixed)?;
+        est.theta = tool.theta_of_camera_and_tool(m0, &feature.x_ee)?;
+        est.tool = Some(tool);
+        Ok(est)
+    }
+
+    /// True when the tool parameters are estimated too.
+    pub fn estimates_tool(&self) -> bool {
+        self.tool.is_some()
+    }
+
+    /// With the tool estimated: the lifted estimate `N̂ = N(θ̂)` (3 × 13).
+    pub fn lifted_hat(&self) -> Option<DMatrix<f64>> {
+        self.tool.as_ref().and_then(|t| t.matrix(&self.theta).ok())
+    }
+
+    /// The tool point the estimate implies ([`super::tool::tool_point`] of `N̂`); the nominal
+    /// point when the tool is not estimated.
+    pub fn tool_hat(&self) -> Option<Vector3<f64>> {
+        match self.lifted_hat() {
+            Some(n) => tool_point(&n),
+            None => Some(self.feature.x_ee),
+        }
     }
 
     /// The current estimate `θ̂`.
@@ -83,10 +138,10 @@ impl FeatureEstimator {
 
     /// Overwrites `θ̂` (tests of bad estimates, restarts). Fails on a wrong length.
     pub fn set_theta(&mut self, theta: DVector<f64>) -> Result<()> {
-        if theta.len() != self.par.len() {
+        if theta.len() != self.theta.len() {
             return Err(ControlError::DimensionMismatch {
                 what: "parameter vector theta".into(),
-                expected: self.par.len(),
+                expected: self.theta.len(),
                 found: theta.len(),
             });
         }
@@ -94,17 +149,43 @@ impl FeatureEstimator {
         Ok(())
     }
 
-    /// `M̂ = M(θ̂)`.
+    /// `M̂ = M(θ̂)`; with the tool estimated, the camera block `[P̂ | m̂₄]` of `N̂`.
     pub fn m_hat(&self) -> Matrix3x4<f64> {
         // The length always matches: `theta` is only set through checked paths.
-        self.par
-            .matrix(&self.theta)
-            .unwrap_or_else(|_| Matrix3x4::zeros())
+        match &self.tool {
+            Some(_) => self
+                .lifted_hat()
+                .map_or_else(Matrix3x4::zeros, |n| camera_block(&n)),
+            None => self
+                .par
+                .matrix(&self.theta)
+                .unwrap_or_else(|_| Matrix3x4::zeros()),
+        }
     }
 
-    /// Estimated depth `ĉ_z` (Eq. 4 with `M̂`).
+    /// Estimated depth `ĉ_z` (Eq. 4 with `M̂`, or with `N̂`).
     pub fn depth_hat(&self, base_from_ee: &Isometry3<f64>) -> f64 {
-        depth(&self.m_hat(), &self.feature.homogeneous(base_from_ee))
+        match self.lifted_hat() {
+            Some(n) => lifted_depth(&n, base_from_ee),
+            None => depth(&self.m_hat(), &self.feature.homogeneous(base_from_ee)),
+        }
+    }
+
+    /// The estimated depth-independent interaction matrix `Â` (Eq. 6 with `M̂`, or `N̂`) at the
+    /// measured image `y`.
+    pub fn a_hat(&self, base_from_ee: &Isometry3<f64>, y: &Vector2<f64>) -> Matrix2x6<f64> {
+        match self.lifted_hat() {
+            Some(n) => lifted_a_matrix(&n, base_from_ee, y),
+            None => a_matrix(&self.m_hat(), &self.feature, base_from_ee, y),
+        }
+    }
+
+    /// The estimated `â` (Eq. 5 with `M̂`, or `N̂`).
+    pub fn a_vector_hat(&self, base_from_ee: &Isometry3<f64>) -> Vector6<f64> {
+        match self.lifted_hat() {
+            Some(n) => lifted_a_vector(&n, base_from_ee),
+            None => a_vector(&self.m_hat(), &self.feature, base_from_ee),
+        }
     }
 
     /// The feature's term of Eq. 12: `−(Âᵀ + ½ â Δyᵀ) K₁ Δy`, `y` the measured image and `Δy`
@@ -116,15 +197,17 @@ impl FeatureEstimator {
         dy: &Vector2<f64>,
         k1: f64,
     ) -> Vector6<f64> {
-        let m = self.m_hat();
-        let a = a_matrix(&m, &self.feature, base_from_ee, y);
-        let av = a_vector(&m, &self.feature, base_from_ee);
+        let a = self.a_hat(base_from_ee, y);
+        let av = self.a_vector_hat(base_from_ee);
         -(a.transpose() + av * dy.transpose() * 0.5) * (dy * k1)
     }
 
     /// Stores the sample `(r(t), y(t))` in the window (the oldest one leaves when full).
     pub fn record(&mut self, base_from_ee: &Isometry3<f64>, y: &Vector2<f64>) {
-        let (w, w0) = self.par.w_regressor(&self.feature, base_from_ee, y);
+        let (w, w0) = match &self.tool {
+            Some(t) => t.w_regressor(base_from_ee, y),
+            None => self.par.w_regressor(&self.feature, base_from_ee, y),
+        };
         if self.window.len() == self.capacity {
             self.window.pop_front();
         }
@@ -187,10 +270,13 @@ impl FeatureEstimator {
                 what: "adaptive update inputs (twist, y, dy)".into(),
             });
         }
-        let n = self.par.len();
-        let yr = self
-            .par
-            .y_regressor(&self.feature, base_from_ee, y, dy, gains.k1);
+        let n = self.theta.len();
+        let yr = match &self.tool {
+            Some(t) => t.y_regressor(base_from_ee, y, dy, gains.k1),
+            None => self
+                .par
+                .y_regressor(&self.feature, base_from_ee, y, dy, gains.k1),
+        };
         let tw = DVector::from_column_slice(twist.as_slice());
         let mut h = DMatrix::<f64>::zeros(n, n);
         let mut b = yr.transpose() * tw;
@@ -214,9 +300,20 @@ impl FeatureEstimator {
         Ok(())
     }
 
+    /// `θ` of the true camera `m_true` and the true tool point `x_true` (the true feature's
+    /// end-effector coordinates), in the scale of `θ̂`; without tool estimation `x_true` plays
+    /// no part. For evaluation only.
+    pub fn theta_true(&self, m_true: &Matrix3x4<f64>, x_true: &Vector3<f64>) -> Result<DVector<f64>> {
+        match &self.tool {
+            Some(t) => t.theta_of_camera_and_tool(m_true, x_true),
+            None => self.par.theta_of(m_true),
+        }
+    }
+
     /// This feature's term of the Lyapunov function Eq. 16,
     /// `½ (c_z Δyᵀ K₁ Δy + Δθᵀ K₂ Δθ)`, with the true `M` (scaled like `θ̂`, so `c_z` is the
-    /// true depth in that scale). Fails when `m_true`'s fixed entry is zero.
+    /// true depth in that scale) and the nominal feature taken as the true one. Fails when
+    /// `m_true`'s fixed entry is zero.
     pub fn lyapunov(
         &self,
         m_true: &Matrix3x4<f64>,
@@ -224,16 +321,45 @@ impl FeatureEstimator {
         dy: &Vector2<f64>,
         gains: &FeatureGains,
     ) -> Result<f64> {
-        let theta_true = self.par.theta_of(m_true)?;
-        let m = self.par.matrix(&theta_true)?;
-        let cz = depth(&m, &self.feature.homogeneous(base_from_ee));
+        self.lyapunov_true(m_true, &self.feature.x_ee, base_from_ee, dy, gains)
+    }
+
+    /// [`Self::lyapunov`] with the true feature coordinates `x_true` (the true tool): the
+    /// true depth is that of the true feature, and with the tool estimated `Δθ` is taken over
+    /// the lifted parameters of the true camera and tool. For evaluation only.
+    pub fn lyapunov_true(
+        &self,
+        m_true: &Matrix3x4<f64>,
+        x_true: &Vector3<f64>,
+        base_from_ee: &Isometry3<f64>,
+        dy: &Vector2<f64>,
+        gains: &FeatureGains,
+    ) -> Result<f64> {
+        let theta_true = self.theta_true(m_true, x_true)?;
+        // the true M in the scale of θ̂
+        let m = self.par.normalise(m_true)?;
+        let truth = BodyFeature {
+            kind: self.feature.kind,
+            x_ee: *x_true,
+        };
+        let cz = depth(&m, &truth.homogeneous(base_from_ee));
         let d = &self.theta - theta_true;
         Ok(0.5 * (cz * gains.k1 * dy.norm_squared() + gains.k2 * d.norm_squared()))
     }
 
-    /// `|θ̂ − θ|` against a true `M` (scaled like `θ̂`), relative to `|θ|`.
+    /// `|θ̂ − θ|` against a true `M` (scaled like `θ̂`), relative to `|θ|`, the nominal
+    /// feature taken as the true one.
     pub fn relative_parameter_error(&self, m_true: &Matrix3x4<f64>) -> Result<f64> {
-        let theta_true = self.par.theta_of(m_true)?;
+        self.relative_parameter_error_true(m_true, &self.feature.x_ee)
+    }
+
+    /// [`Self::relative_parameter_error`] against the true camera and tool. For evaluation only.
+    pub fn relative_parameter_error_true(
+        &self,
+        m_true: &Matrix3x4<f64>,
+        x_true: &Vector3<f64>,
+    ) -> Result<f64> {
+        let theta_true = self.theta_true(m_true, x_true)?;
         Ok((&self.theta - &theta_true).norm() / theta_true.norm())
     }
 }

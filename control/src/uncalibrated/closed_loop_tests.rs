@@ -172,7 +172,23 @@ fn run_cfg(
     dt: f64,
     max_steps: usize,
 ) -> Run {
-    let mut servo = UncalibratedServo::new(cfg, m0, &s.rod, targets(s)).unwrap();
+    run_given(cfg, s, &s.rod, m0, adapt, pose0, dt, max_steps)
+}
+
+/// [`run_cfg`] with the servo given the rod model `rod_given` (the images are of `s.rod`, the
+/// true one; V of Eq. 16 is evaluated with the true camera and rod).
+#[allow(clippy::too_many_arguments)]
+fn run_given(
+    cfg: UncalibratedConfig,
+    s: &Setup,
+    rod_given: &RodModel,
+    m0: &Matrix3x4<f64>,
+    adapt: bool,
+    pose0: Isometry3<f64>,
+    dt: f64,
+    max_steps: usize,
+) -> Run {
+    let mut servo = UncalibratedServo::new(cfg, m0, rod_given, targets(s)).unwrap();
     let mut pose = pose0;
     let mut switches = Vec::new();
     let mut worst = 0.0f64;
@@ -203,7 +219,9 @@ fn run_cfg(
         if status != ServoStatus::Running {
             break;
         }
-        let v = servo.lyapunov(step.phase, &s.m_true, &pose, &img).unwrap();
+        let v = servo
+            .lyapunov_true(step.phase, &s.m_true, &s.rod, &pose, &img)
+            .unwrap();
         if let Some((ph, vp)) = v_prev {
             if ph == step.phase {
                 worst = worst.max((v - vp) / vp.max(1e-300));
@@ -599,4 +617,88 @@ fn attitude_switch_on_the_mean_of_a_jittering_vanishing_point() {
         ..mean
     };
     assert!(zero.validate().is_err());
+}
+
+/// Section VI: camera *and* tool parameters estimated. The true rod's end face is 8 mm farther
+/// along the axis and 2.5 mm / −1.5 mm off it sideways than the nominal rod the servo is given
+/// (the tool error), the camera is coarse. With the tool estimated the servo aligns through the
+/// three phases, V of Eq. 16 (true camera, true tool, lifted parameters) non-increasing within
+/// each phase, and the estimation errors (Eq. 14) over the run's samples decrease. Measured: the
+/// tool itself is barely identified in these 5 s at the paper's `K₂ = 10³` (8.51 mm -> 8.51 mm;
+/// rms e 175 -> 160 m·px), as the paper's proof promises only bounded parameter errors; the
+/// identification with excitation is `tool::tests::the_window_term_identifies_camera_and_tool`.
+/// The tip ends 3.23 mm off (the along-ray mode: this config has no width term), 3.30 mm with
+/// the camera-only model and the wrong tool.
+#[test]
+fn camera_and_tool_estimated_converge_from_a_coarse_tool() {
+    let mut s = setup();
+    let delta = Vector3::new(0.0025, -0.0015, 0.008);
+    let nominal = s.rod;
+    s.rod.points_ee = [s.rod.points_ee[0] + delta, s.rod.points_ee[1] + delta];
+    let mut rng = ChaCha8Rng::seed_from_u64(707);
+    let m0 = coarse_m(&mut rng);
+    let pose0 = start(
+        &s,
+        Vector3::new(0.02, -0.03, 0.01),
+        Vector3::new(-1.0, 0.5, 2.0),
+        1.2,
+    );
+    let dt = 0.005;
+    let cfg = |tool: bool| UncalibratedConfig {
+        estimate_tool: tool,
+        ..test_config()
+    };
+    let r = run_given(cfg(true), &s, &nominal, &m0, true, pose0, dt, 8000);
+    eprintln!(
+        "camera + tool: {:?} after {:.2} s, switches {:?}, worst V increase {:.2e}, V {:?}, tip error {:.3} mm",
+        r.status, r.t_s, r.switches, r.worst_v_increase, r.v_first_last, tip_error_mm(&s, &r.final_pose)
+    );
+    assert_eq!(r.status, ServoStatus::Aligned);
+    assert!(r.servo.estimators()[1].estimates_tool() && !r.servo.estimators()[0].estimates_tool());
+    assert_eq!(r.servo.estimators()[1].theta().len(), 38);
+    assert!(r.worst_v_increase < 1e-3, "{:.2e}", r.worst_v_increase);
+    for (ph, first, last) in &r.v_first_last {
+        assert!(last <= first, "V of phase {ph:?}: {first} -> {last}");
+    }
+    // The stored samples' estimation errors: the lifted model with its estimate against the
+    // camera-only model at its best fit (least squares of M over the same samples, nominal tool).
+    for k in 1..3 {
+        let est = &r.servo.estimators()[k];
+        let tool = super::tool::ToolParameterisation::new(&m0, 10).unwrap();
+        let lifted_rms = {
+            let mut acc = 0.0;
+            for (pose, pts) in &r.samples {
+                let (w, w0) = tool.w_regressor(pose, &pts[k - 1]);
+                acc += (&w * est.theta() + &w0).norm_squared();
+            }
+            (acc / r.samples.len() as f64).sqrt()
+        };
+        let start_rms = {
+            let th0 = tool
+                .theta_of_camera_and_tool(&m0, &nominal.points_ee[k - 1])
+                .unwrap();
+            let mut acc = 0.0;
+            for (pose, pts) in &r.samples {
+                let (w, w0) = tool.w_regressor(pose, &pts[k - 1]);
+                acc += (&w * &th0 + &w0).norm_squared();
+            }
+            (acc / r.samples.len() as f64).sqrt()
+        };
+        let x_true = s.rod.points_ee[k - 1];
+        let tool_err = (est.tool_hat().unwrap() - x_true).norm() * 1e3;
+        let nominal_err = (nominal.points_ee[k - 1] - x_true).norm() * 1e3;
+        eprintln!(
+            "  point {k}: rms e {start_rms:.4} -> {lifted_rms:.4}, tool error {nominal_err:.2} -> {tool_err:.2} mm, parameter error {:.4} -> {:.4}",
+            tool.theta_of_camera_and_tool(&m0, &nominal.points_ee[k - 1]).map(|t| (&t - tool.theta_of_camera_and_tool(&s.m_true, &x_true).unwrap()).norm() / t.norm()).unwrap(),
+            est.relative_parameter_error_true(&s.m_true, &x_true).unwrap()
+        );
+        assert!(lifted_rms < 0.95 * start_rms, "point {k}: {start_rms} -> {lifted_rms}");
+    }
+    let c = run_given(cfg(false), &s, &nominal, &m0, true, pose0, dt, 8000);
+    eprintln!(
+        "camera only, nominal tool: {:?} after {:.2} s, worst V increase {:.2e}, tip error {:.3} mm",
+        c.status, c.t_s, c.worst_v_increase, tip_error_mm(&s, &c.final_pose)
+    );
+    assert_eq!(c.status, ServoStatus::Aligned);
+    assert!(tip_error_mm(&s, &r.final_pose) < 3.5);
 }

@@ -6,14 +6,19 @@
 //!   the regressors `Y` (Eq. 13) and `W` (Eq. 14).
 //! * [`adaptive`]: one feature's estimate `θ̂`, its controller term (Eq. 12), its update law
 //!   with a window of `k` stored samples (Eq. 15) and its Lyapunov term (Eq. 16).
+//! * [`tool`]: the tool parameters estimated with the camera's (section VI): the lifted
+//!   parameter matrix `N(M, ᵉx)` in which the projection of a point is linear, its regressors.
 //! * [`servo`]: the phases attitude (Eq. 8), collinearity and longitudinal (Eq. 9), the checks
 //!   that stop the arm, and the twist → joint-velocity map.
 //! * [`ibvs_baseline`]: the classical IBVS the paper compares with, on the same features with
 //!   the interaction matrix of a fixed (coarse) `M`.
 //!
 //! Choices where the paper is silent or inconsistent:
-//! * The unknowns are the entries of `M` (intrinsics × extrinsics); the end-effector coordinates
-//!   of the features (rod axis, end-face points) are the rod's nominal geometry, not estimated.
+//! * The unknowns are the entries of `M` (intrinsics × extrinsics) and, with
+//!   [`UncalibratedConfig::estimate_tool`], the end-effector coordinates of the contour points
+//!   (the tool: products `M_rc ᵉx_b` estimated as parameters of their own, [`tool`]); without
+//!   it the rod's nominal geometry is taken as exact. The rod axis is the end-effector z axis
+//!   by definition (the paper's `r₃`), so the vanishing point has camera parameters only.
 //!   Each feature has its own copy of the parameters and its own update, as in Eq. 15.
 //! * The paper's Eq. 15 multiplies `Yᵀ` by `q̇`; its proof needs the twist `ṙ`, which is used.
 //! * `Y` is defined by `û − u = Y Δθ` for the term `u = −(Aᵀ + ½ a Δyᵀ) K₁ Δy` of Eq. 12/13.
@@ -43,6 +48,7 @@ pub mod adaptive;
 pub mod ibvs_baseline;
 pub mod model;
 pub mod servo;
+pub mod tool;
 
 #[cfg(test)]
 mod closed_loop_tests;

@@ -95,6 +95,13 @@ pub struct UncalibratedConfig {
     /// ... as the mean over this many frames of the longitudinal phase (`Δw` jitters by about
     /// 0.01 px with 1 grey level of image noise).
     pub width_switch_frames: usize,
+    /// Estimate the tool parameters too (section VI): the contour points' end-effector
+    /// coordinates are unknown, and each point's estimator works on the lifted parameters
+    /// `N(M, ᵉx)` of [`super::tool`] (38 per point) instead of the entries of `M` (11); the
+    /// [`RodModel`] given is then only the initial (nominal) tool. `false`: the tool is taken
+    /// as known (the rod model is exact). The vanishing point has no tool parameter (the paper
+    /// defines it as the image of the end-effector z axis).
+    pub estimate_tool: bool,
 }
 
 impl Default for UncalibratedConfig {
@@ -129,6 +136,7 @@ impl Default for UncalibratedConfig {
             width_gain_per_s: 0.0,
             threshold_width_px: 0.01,
             width_switch_frames: 1,
+            estimate_tool: false,
         }
     }
 }
@@ -433,10 +441,17 @@ impl UncalibratedServo {
         config.validate()?;
         let k = config.window;
         let f = config.fixed_entry;
+        let point = |x: Vector3<f64>| {
+            if config.estimate_tool {
+                FeatureEstimator::with_tool(BodyFeature::point(x), m0, f, k)
+            } else {
+                FeatureEstimator::new(BodyFeature::point(x), m0, f, k)
+            }
+        };
         let estimators = [
             FeatureEstimator::new(BodyFeature::direction(rod.axis_ee), m0, f, k)?,
-            FeatureEstimator::new(BodyFeature::point(rod.points_ee[0]), m0, f, k)?,
-            FeatureEstimator::new(BodyFeature::point(rod.points_ee[1]), m0, f, k)?,
+            point(rod.points_ee[0])?,
+            point(rod.points_ee[1])?,
         ];
         Ok(Self {
             config,
@@ -722,11 +737,32 @@ impl UncalibratedServo {
     }
 
     /// The Lyapunov function Eq. 16 over the features active in `phase`, with the true `M`, the
-    /// pose and the measurement (the same `Δy` as the controller).
+    /// pose and the measurement (the same `Δy` as the controller), the rod model the servo was
+    /// given taken as the true one.
     pub fn lyapunov(
         &self,
         phase: AlignmentPhase,
         m_true: &Matrix3x4<f64>,
+        base_from_ee: &Isometry3<f64>,
+        img: &RodImage,
+    ) -> Result<f64> {
+        let rod = RodModel {
+            axis_ee: self.estimators[0].feature.x_ee,
+            points_ee: [
+                self.estimators[1].feature.x_ee,
+                self.estimators[2].feature.x_ee,
+            ],
+        };
+        self.lyapunov_true(phase, m_true, &rod, base_from_ee, img)
+    }
+
+    /// [`Self::lyapunov`] against the true camera `m_true` and the true rod `rod_true` (the
+    /// true tool). For evaluation only: a controller has neither.
+    pub fn lyapunov_true(
+        &self,
+        phase: AlignmentPhase,
+        m_true: &Matrix3x4<f64>,
+        rod_true: &RodModel,
         base_from_ee: &Isometry3<f64>,
         img: &RodImage,
     ) -> Result<f64> {
@@ -755,7 +791,11 @@ impl UncalibratedServo {
         };
         let mut v = 0.0;
         for (k, dy) in terms {
-            v += self.estimators[k].lyapunov(m_true, base_from_ee, &dy, &gains)?;
+            let x_true = match k {
+                0 => rod_true.axis_ee,
+                _ => rod_true.points_ee[k - 1],
+            };
+            v += self.estimators[k].lyapunov_true(m_true, &x_true, base_from_ee, &dy, &gains)?;
         }
         Ok(v)
     }
@@ -790,12 +830,7 @@ impl UncalibratedServo {
         for i in 0..2 {
             let n = desired_line_normal(i, &self.targets)?;
             let est = &self.estimators[i + 1];
-            let a = super::model::a_matrix(
-                &est.m_hat(),
-                &est.feature,
-                base_from_ee,
-                &img.contour_px[i],
-            );
+            let a = est.a_hat(base_from_ee, &img.contour_px[i]);
             let z = est.depth_hat(base_from_ee);
             let row = n.transpose() * a.fixed_columns::<3>(0) / z;
             let sign = if i == 0 { 1.0 } else { -1.0 };
