@@ -303,7 +303,11 @@ impl FeatureEstimator {
     /// `θ` of the true camera `m_true` and the true tool point `x_true` (the true feature's
     /// end-effector coordinates), in the scale of `θ̂`; without tool estimation `x_true` plays
     /// no part. For evaluation only.
-    pub fn theta_true(&self, m_true: &Matrix3x4<f64>, x_true: &Vector3<f64>) -> Result<DVector<f64>> {
+    pub fn theta_true(
+        &self,
+        m_true: &Matrix3x4<f64>,
+        x_true: &Vector3<f64>,
+    ) -> Result<DVector<f64>> {
         match &self.tool {
             Some(t) => t.theta_of_camera_and_tool(m_true, x_true),
             None => self.par.theta_of(m_true),

@@ -692,7 +692,10 @@ fn camera_and_tool_estimated_converge_from_a_coarse_tool() {
             tool.theta_of_camera_and_tool(&m0, &nominal.points_ee[k - 1]).map(|t| (&t - tool.theta_of_camera_and_tool(&s.m_true, &x_true).unwrap()).norm() / t.norm()).unwrap(),
             est.relative_parameter_error_true(&s.m_true, &x_true).unwrap()
         );
-        assert!(lifted_rms < 0.95 * start_rms, "point {k}: {start_rms} -> {lifted_rms}");
+        assert!(
+            lifted_rms < 0.95 * start_rms,
+            "point {k}: {start_rms} -> {lifted_rms}"
+        );
     }
     let c = run_given(cfg(false), &s, &nominal, &m0, true, pose0, dt, 8000);
     eprintln!(

@@ -210,3 +210,95 @@ fn the_window_term_reduces_the_stored_errors_and_the_parameter_error() {
     // some directions of θ poorly, which is why the paper asks for excitation.
     assert!(last_par < first_par, "{last_par} vs {first_par}");
 }
+
+/// A hand-computable scene: a camera `f = 1000 px`, `c = (640, 512)` at the base origin looking
+/// along +z (`M = K [I | 0]`), the rod tip at (0, 0, 1) m, its axis `d = (0, 1, 1)/√2` (away and
+/// down the image), the end-face points at `±8 mm` along x. The rod pose (end-effector frame: z
+/// along the axis, x along the end-face chord) turned by `tilt_rad` about x through the tip and
+/// moved by `shift_m`, and its image `(y_v, [y_p1, y_p2])` by [`super::project`].
+fn hand_scene(tilt_rad: f64, shift_m: nalgebra::Vector3<f64>) -> (Vector2<f64>, [Vector2<f64>; 2]) {
+    use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+    let k = Matrix3::new(1000.0, 0.0, 640.0, 0.0, 1000.0, 512.0, 0.0, 0.0, 1.0);
+    let m = super::projection_matrix(&k, &Isometry3::identity());
+    let a = std::f64::consts::FRAC_PI_4 + tilt_rad;
+    let z = Vector3::new(0.0, a.cos(), a.sin());
+    let x = Vector3::x();
+    let rot = Rotation3::from_basis_unchecked(&[x, z.cross(&x), z]);
+    let pose = Isometry3::from_parts(
+        Translation3::from(Vector3::new(0.0, 0.0, 1.0) + shift_m),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    );
+    let img = |f: super::BodyFeature| super::project(&m, &f.homogeneous(&pose)).unwrap();
+    let vp = img(super::BodyFeature::direction(Vector3::z()));
+    let p = |s: f64| img(super::BodyFeature::point(Vector3::new(s * 0.008, 0.0, 0.0)));
+    (vp, [p(-1.0), p(1.0)])
+}
+
+/// Eq. 8, the collinearity error and Eq. 9 on the projected rod of [`hand_scene`], against
+/// values computed by hand: zero at the aligned configuration; a 5 mm shift along the camera x
+/// axis (depth 1 m) moves both contour points by +5 px in u and not the vanishing point; the
+/// collinearity error is that shift's component across the desired edge lines, whose direction
+/// from `y_vdes = (640, 1512)` to `y_pd = (640 ∓ 8, 512)` is `(∓8, −1000)`; a slide along the
+/// rod axis leaves the collinearity error zero; a tilt of the axis towards the optical axis
+/// moves the vanishing point up the image (`v = 512 + 1000 cot(45° + α)`).
+#[test]
+fn errors_of_the_projected_rod_match_hand_computed_values() {
+    use nalgebra::Vector3;
+    let (vp, pts) = hand_scene(0.0, Vector3::zeros());
+    // the desired features, by hand
+    assert!((vp - Vector2::new(640.0, 1512.0)).norm() < 1e-9, "{vp}");
+    assert!((pts[0] - Vector2::new(632.0, 512.0)).norm() < 1e-9);
+    assert!((pts[1] - Vector2::new(648.0, 512.0)).norm() < 1e-9);
+    let t = AlignmentTargets {
+        vanishing_px: vp,
+        contour_px: pts,
+    };
+    // aligned: every error is zero
+    for i in 0..2 {
+        assert!(collinearity_error(&pts[i], i, &t).norm() < 1e-12);
+        assert!(longitudinal_error(&pts[i], i, &t).norm() < 1e-12);
+    }
+    assert!(vanishing_error(&vp, &t).norm() < 1e-12);
+    // 5 mm along the camera's x axis at 1 m depth: +5 px in u for both points
+    let (vp2, moved) = hand_scene(0.0, Vector3::new(0.005, 0.0, 0.0));
+    assert!(vanishing_error(&vp2, &t).norm() < 1e-9);
+    for (i, s) in [(0, -1.0), (1, 1.0)] {
+        let l = longitudinal_error(&moved[i], i, &t);
+        assert!(
+            (l - Vector2::new(5.0, 0.0)).norm() < 1e-9,
+            "Eq. 9, point {i}: {l}"
+        );
+        // across the line of direction (∓8, −1000) (normalised; its sign does not matter), by hand
+        let d = Vector2::new(-s * 8.0, 1000.0) / (64.0f64 + 1e6).sqrt();
+        let expected = Vector2::new(5.0, 0.0) - d * (5.0 * d.x);
+        let e = collinearity_error(&moved[i], i, &t);
+        assert!((e - expected).norm() < 1e-9, "point {i}: {e} vs {expected}");
+        assert!(e.x > 4.99 && e.x < 5.0, "sign and size: {e}");
+    }
+    // sliding 20 mm along the axis: on the desired lines (no collinearity error), but a
+    // longitudinal error that points along them, away from the vanishing point for a slide
+    // towards the camera side of the tip
+    let d = Vector3::new(0.0, 1.0, 1.0).normalize();
+    let (_, slid) = hand_scene(0.0, -d * 0.02);
+    for i in 0..2 {
+        assert!(collinearity_error(&slid[i], i, &t).norm() < 1e-9);
+        let l = longitudinal_error(&slid[i], i, &t);
+        assert!(
+            l.norm() > 1.0 && l.dot(&(t.vanishing_px - t.contour_px[i])) < 0.0,
+            "{l}"
+        );
+    }
+    // a tilt α about x through the tip: the vanishing point moves to v = 512 + 1000 cot(45° + α)
+    let alpha = 0.01;
+    let (vp3, _) = hand_scene(alpha, Vector3::zeros());
+    let v_expected = 512.0 + 1000.0 / (std::f64::consts::FRAC_PI_4 + alpha).tan();
+    let e = vanishing_error(&vp3, &t);
+    assert!(
+        e.x.abs() < 1e-9 && (e.y - (v_expected - 1512.0)).abs() < 1e-9,
+        "{e}"
+    );
+    assert!(
+        e.y < -15.0,
+        "tilted towards the optical axis: the vanishing point goes up: {e}"
+    );
+}

@@ -399,7 +399,11 @@ mod tests {
     fn lifted_projection_and_interaction_equal_the_camera_models() {
         let mut rng = ChaCha8Rng::seed_from_u64(71);
         for _ in 0..200 {
-            let (m, x, t) = (random_m(&mut rng), random_x(&mut rng), random_pose(&mut rng));
+            let (m, x, t) = (
+                random_m(&mut rng),
+                random_x(&mut rng),
+                random_pose(&mut rng),
+            );
             let n = lifted_matrix(&m, &x);
             let xh = homogeneous_point(&t, &x);
             let lhs = &n * lifted_pose(&t);
@@ -424,7 +428,11 @@ mod tests {
     fn lifted_rates_match_finite_differences() {
         let mut rng = ChaCha8Rng::seed_from_u64(72);
         for _ in 0..200 {
-            let (m, x, t) = (random_m(&mut rng), random_x(&mut rng), random_pose(&mut rng));
+            let (m, x, t) = (
+                random_m(&mut rng),
+                random_x(&mut rng),
+                random_pose(&mut rng),
+            );
             let rho = Vector6::from_fn(|_, _| rng.gen_range(-1.0..1.0));
             let h = 1e-6;
             let (tp, tm) = (moved(&t, &rho, h), moved(&t, &rho, -h));
@@ -526,11 +534,22 @@ mod tests {
         };
         let rest = Isometry3::identity();
         for _ in 0..20 {
-            est.update(&rest, &Vector2::zeros(), &Vector2::zeros(), &Vector6::zeros(), &gains, 1e6)
-                .unwrap();
+            est.update(
+                &rest,
+                &Vector2::zeros(),
+                &Vector2::zeros(),
+                &Vector6::zeros(),
+                &gains,
+                1e6,
+            )
+            .unwrap();
         }
         let after = (est.tool_hat().unwrap() - x_true).norm();
-        eprintln!("tool error {:.3} mm -> {:.2e} mm", before * 1e3, after * 1e3);
+        eprintln!(
+            "tool error {:.3} mm -> {:.2e} mm",
+            before * 1e3,
+            after * 1e3
+        );
         assert!(before > 0.008 && after < 1e-6, "{before} -> {after}");
         assert!(est.relative_parameter_error_true(&m, &x_true).unwrap() < 1e-6);
         let m_scaled = m * (m0[(2, 2)] / m[(2, 2)]);

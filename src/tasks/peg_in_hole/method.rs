@@ -103,22 +103,43 @@ pub(super) fn rod_image(f: &RodFeatures) -> RodImage {
     }
 }
 
-/// The rod model in the TCP (= rod) frame: the axis +z and the two end-face points on the
-/// chord perpendicular to the axis and to the viewing ray at `O_m` (by the coarse camera), in
-/// the order of [`rod_image`].
-pub(super) fn rod_model(world: &PegInHoleWorld, m0: &Matrix3x4<f64>) -> Result<RodModel> {
-    let om = world.world_from_om;
-    let cam_centre = world.cam_from_world.inverse().translation.vector;
-    let ray_rod = om.inverse().rotation * (om.translation.vector - cam_centre);
-    let e2 = Vector3::z().cross(&ray_rod).normalize() * (0.5 * ROD_DIAMETER_M);
+/// The camera centre of a projection matrix `M = K [R | t]` in the frame `M` maps from: the
+/// point with `M [c; 1] = 0`, `c = −P⁻¹ m₄`. `None` when `P` is singular.
+pub(super) fn camera_centre(m: &Matrix3x4<f64>) -> Option<Vector3<f64>> {
+    let p: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let c = p.try_inverse()? * -m.column(3);
+    c.iter().all(|v| v.is_finite()).then_some(c)
+}
+
+/// The chord of the end face whose ends are the contour points: perpendicular to the rod axis
+/// (+z) and to the viewing ray from `cam_centre` to the tip at `base_from_om`, both in the base
+/// frame; the end points `±e₂` in the rod frame, `|e₂|` the rod radius. The contour points
+/// are the silhouette's, which turns with the ray as the rod moves: taking the chord at `O_m`
+/// is a simplification (a fraction of a degree over phase 2).
+pub(super) fn end_face_chord(
+    base_from_om: &Isometry3<f64>,
+    cam_centre: &Vector3<f64>,
+    diameter_m: f64,
+) -> Vector3<f64> {
+    let ray_rod = base_from_om.inverse().rotation * (base_from_om.translation.vector - cam_centre);
+    Vector3::z().cross(&ray_rod).normalize() * (0.5 * diameter_m)
+}
+
+/// The rod model in the TCP (= nominal rod) frame, from what the controller knows only: the
+/// axis +z and the two end-face points on the chord ([`end_face_chord`]) seen from the coarse
+/// camera's centre (of `m0`) at the taught `O_m`, with the nominal diameter, in the order of
+/// [`rod_image`] (by the coarse projection at `O_m`).
+pub(super) fn rod_model(known: &PegControllerModel) -> Result<RodModel> {
+    let om = known.base_from_om_taught;
+    let centre = camera_centre(&known.m0)
+        .ok_or_else(|| anyhow!("coarse calibration: singular projection matrix"))?;
+    let e2 = end_face_chord(&om, &centre, known.rod_diameter_m);
     let mut model = RodModel {
         axis_ee: Vector3::z(),
         points_ee: [e2, -e2],
     };
-    // Order as rod_image does, with the coarse projection at O_m in the nominal base.
-    let base_from_om = world.world_from_base(0.0).inverse() * om;
     let proj = |b: BodyFeature| {
-        vservo_control::uncalibrated::project(m0, &b.homogeneous(&base_from_om))
+        vservo_control::uncalibrated::project(&known.m0, &b.homogeneous(&om))
             .ok_or_else(|| anyhow!("coarse calibration: O_m is behind the camera"))
     };
     let v = proj(BodyFeature::direction(model.axis_ee))?;
@@ -131,6 +152,31 @@ pub(super) fn rod_model(world: &PegInHoleWorld, m0: &Matrix3x4<f64>) -> Result<R
         model.points_ee.swap(0, 1);
     }
     Ok(model)
+}
+
+/// The true rod in the TCP frame, for the evaluation only (the Lyapunov function and the
+/// parameter errors against the truth): the chord seen from the true camera centre at the true
+/// `O_m`, shifted by the trial's tool error, in the order of the controller's `model` (the
+/// point nearer to each model point).
+pub(super) fn true_rod(
+    world: &PegInHoleWorld,
+    model: &RodModel,
+    tcp_from_rod: &Isometry3<f64>,
+) -> RodModel {
+    let base_from_om = world.world_from_base(0.0).inverse() * world.world_from_om;
+    let centre_world = world.cam_from_world.inverse().translation.vector;
+    let centre = world.world_from_base(0.0).inverse() * nalgebra::Point3::from(centre_world);
+    let e2 = end_face_chord(&base_from_om, &centre.coords, ROD_DIAMETER_M);
+    let e2 = if e2.dot(&model.points_ee[0]) < 0.0 {
+        -e2
+    } else {
+        e2
+    };
+    let d = tcp_from_rod.translation.vector;
+    RodModel {
+        axis_ee: tcp_from_rod.rotation * Vector3::z(),
+        points_ee: [e2 + d, -e2 + d],
+    }
 }
 
 pub(super) fn margin(chain: &SerialChain, q: &DVector<f64>) -> f64 {
@@ -166,17 +212,64 @@ pub(super) fn pose_error(
     ([p.x, p.y, p.z], [r.x, r.y, r.z])
 }
 
-/// The controller of phase 2: what a real cell's controller would have (the robot's kinematic
-/// model, the coarse projection `m0` it was given, the rod model, the alignment targets, the
-/// servo settings) and its own state (the uncalibrated servo with its estimators, the rod
-/// tracker). It sees only the frame and the joint positions of each period; the world (the
-/// rendered cell, the true projection, the robot) stays in [`run_method`].
-pub(super) struct PegController<'a> {
+/// Everything the phase-2 controller is given, and all it is given: what a controller in a real
+/// cell has. It holds no field of the world (no true camera, plate angle or tool), so the
+/// controller cannot read them: the robot's kinematic model with the *nominal* tool (TCP at the
+/// nominal rod tip), the coarse projection `m0` (in the nominal base), the taught transition
+/// pose, the nominal rod diameter, the servo and IBVS settings, and the desired features
+/// sampled at `O_m`.
+#[derive(Debug, Clone)]
+pub struct PegControllerModel {
+    /// The KR210 with the nominal tool.
+    pub chain: SerialChain,
+    /// The coarse projection matrix (nominal base).
+    pub m0: Matrix3x4<f64>,
+    /// `O_m` as taught: the TCP pose at the transition frame with the plate at its nominal
+    /// angle (nominal base).
+    pub base_from_om_taught: Isometry3<f64>,
+    /// The nominal rod diameter, metres.
+    pub rod_diameter_m: f64,
+    /// The uncalibrated servo's settings.
+    pub servo: vservo_control::uncalibrated::UncalibratedConfig,
+    /// The IBVS baseline's settings.
+    pub ibvs: RodIbvsOptions,
+    /// The desired features `y_vdes`, `y_pd1`, `y_pd2`.
+    pub targets: AlignmentTargets,
+}
+
+impl PegControllerModel {
+    /// The cell program's knowledge at set-up: the nominal robot model of the world (no
+    /// kinematic error is simulated), the calibration it was given (`coarse`), `O_m` taught at
+    /// the nominal plate angle, and the targets sampled at `O_m`.
+    pub(super) fn given(
+        world: &PegInHoleWorld,
+        coarse: &Coarse,
+        targets: &AlignmentTargets,
+    ) -> Self {
+        let s = &world.scenario;
+        Self {
+            chain: world.chain.clone(),
+            m0: coarse.m0,
+            base_from_om_taught: world.world_from_base(0.0).inverse() * world.world_from_om,
+            rod_diameter_m: ROD_DIAMETER_M,
+            servo: s.servo.clone(),
+            ibvs: RodIbvsOptions {
+                gain_per_s: s.ibvs_gain,
+                max_linear_m_s: s.servo.max_linear_m_s,
+                max_angular_rad_s: s.servo.max_angular_rad_s,
+            },
+            targets: *targets,
+        }
+    }
+}
+
+/// The controller of phase 2: its [`PegControllerModel`] and its own state (the uncalibrated
+/// servo with its estimators, the rod tracker). It sees only the frame and the joint positions
+/// of each period; the world (the rendered cell, the true projection and tool, the robot) stays
+/// in [`run_method`].
+pub(super) struct PegController {
     method: Method,
-    scenario: &'a PegInHoleScenario,
-    chain: &'a SerialChain,
-    m0: Matrix3x4<f64>,
-    targets: AlignmentTargets,
+    known: PegControllerModel,
     features: [BodyFeature; 3],
     /// The uncalibrated servo (its estimates are read by the evaluation beside the loop).
     pub(super) servo: UncalibratedServo,
@@ -204,37 +297,36 @@ pub(super) struct PegCommand {
     pub(super) measured: std::result::Result<RodImage, String>,
 }
 
-impl<'a> PegController<'a> {
-    /// A controller for `method` with the coarse projection `m0` and the rod `model`.
-    pub(super) fn new(
-        scenario: &'a PegInHoleScenario,
-        chain: &'a SerialChain,
-        method: Method,
-        m0: &Matrix3x4<f64>,
-        model: &RodModel,
-        targets: &AlignmentTargets,
-    ) -> Result<Self> {
+impl PegController {
+    /// A controller for `method` with what it was given; its rod model from that alone
+    /// ([`rod_model`]).
+    pub(super) fn new(known: PegControllerModel, method: Method) -> Result<Self> {
+        let model = rod_model(&known)?;
         Ok(Self {
             method,
-            scenario,
-            chain,
-            m0: *m0,
-            targets: *targets,
             features: [
                 BodyFeature::direction(model.axis_ee),
                 BodyFeature::point(model.points_ee[0]),
                 BodyFeature::point(model.points_ee[1]),
             ],
-            servo: UncalibratedServo::new(scenario.servo.clone(), m0, model, *targets)?,
+            servo: UncalibratedServo::new(known.servo.clone(), &known.m0, &model, known.targets)?,
             tracker: RodTracker::new(RodParams::default())?,
+            known,
         })
+    }
+
+    /// The rod model the controller built (the nominal tool).
+    pub(super) fn rod_model(&self) -> RodModel {
+        RodModel {
+            axis_ee: self.features[0].x_ee,
+            points_ee: [self.features[1].x_ee, self.features[2].x_ee],
+        }
     }
 
     /// Frame `k` at joints `q`: track the rod, then the method's command.
     pub(super) fn step(&mut self, k: usize, frame: &Frame, q: &DVector<f64>) -> Result<PegCommand> {
-        let s = self.scenario;
-        let targets = &self.targets;
-        let base_from_tcp = self.chain.forward(q)?;
+        let targets = &self.known.targets;
+        let base_from_tcp = self.known.chain.forward(q)?;
         let tracked = if k == 0 {
             self.tracker.init_auto(frame)?
         } else {
@@ -319,21 +411,16 @@ impl<'a> PegController<'a> {
                     let vp_err = vp
                         .map(|v| vanishing_error(&v, targets).norm())
                         .unwrap_or(f64::NAN);
-                    if long < s.servo.threshold_longitudinal_px {
+                    if long < self.known.servo.threshold_longitudinal_px {
                         ibvs(Some(Ok(())), vp_err, coll, long, Vector6::zeros())
                     } else if vp.is_some() {
-                        let opts = RodIbvsOptions {
-                            gain_per_s: s.ibvs_gain,
-                            max_linear_m_s: s.servo.max_linear_m_s,
-                            max_angular_rad_s: s.servo.max_angular_rad_s,
-                        };
                         match rod_ibvs_twist(
-                            &self.m0,
+                            &self.known.m0,
                             &self.features,
                             &base_from_tcp,
                             img,
                             targets,
-                            &opts,
+                            &self.known.ibvs,
                         ) {
                             Ok(tw) => ibvs(None, vp_err, coll, long, tw),
                             Err(e) => ibvs(
@@ -368,7 +455,12 @@ impl<'a> PegController<'a> {
         q: &DVector<f64>,
         twist: &Vector6<f64>,
     ) -> Result<DVector<f64>> {
-        Ok(twist_to_joint_velocities(self.chain, q, twist, 1e-3)?)
+        Ok(twist_to_joint_velocities(
+            &self.known.chain,
+            q,
+            twist,
+            1e-3,
+        )?)
     }
 
     /// After the period: the adaptive estimators learn from the executed twist.
@@ -381,32 +473,35 @@ impl<'a> PegController<'a> {
 }
 
 /// Phase 2 with one method, then phase 3. `q0`: joints after phase 1. The world (the rendered
-/// cell at plate angle `phi`, the true projection, the simulated robot) renders each frame and
-/// executes each command; the [`PegController`] sees frames and joint positions only; the
-/// evaluation beside the loop (tip errors, the Lyapunov function and parameter errors against
-/// the true projection) reads both.
+/// cell at plate angle `phi` with the true rod `tcp_from_rod` off the nominal tool, the true
+/// projection, the simulated robot) renders each frame and executes each command; the
+/// [`PegController`], built from `known` only, sees frames and joint positions; the evaluation
+/// beside the loop (tip errors, the Lyapunov function and parameter errors against the true
+/// projection and tool) reads both.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn run_method(
     world: &PegInHoleWorld,
     method: Method,
     phi: f64,
-    coarse: &Coarse,
-    targets: &AlignmentTargets,
-    model: &RodModel,
+    tcp_from_rod: &Isometry3<f64>,
+    known: &PegControllerModel,
     q0: &DVector<f64>,
     seed: u64,
     progress: Option<&indicatif::ProgressBar>,
     mut recorder: Option<&mut crate::tasks::peg_in_hole::record::PegRecorder>,
 ) -> Result<MethodOutcome> {
     let s = &world.scenario;
-    // The world: the true kinematics, the plate at `phi`, the true projection (evaluation).
+    let targets = &known.targets;
+    // The world: the robot (its kinematics are the nominal ones: no kinematic error is
+    // simulated), the true rod on it, the plate at `phi`, the true projection (evaluation).
     let chain = &world.chain;
     let m_true = world.m_true(phi);
     let world_from_base = world.world_from_base(phi);
     let mut robot = SimRobot::new(chain.clone(), q0.clone())?;
-    // The controller: the robot's nominal model (the KR210 chain, as in the world: no
-    // kinematic error is simulated), the coarse calibration, the rod model.
-    let mut ctl = PegController::new(s, &world.chain, method, &coarse.m0, model, targets)?;
+    // The controller: only what it was given.
+    let mut ctl = PegController::new(known.clone(), method)?;
+    // Evaluation only: the true rod in the TCP frame.
+    let rod_true = true_rod(world, &ctl.rod_model(), tcp_from_rod);
     let mut records = Vec::new();
     let mut switches = Vec::new();
     let mut status = RunStatus::BudgetExhausted { steps: None };
@@ -423,7 +518,7 @@ pub(super) fn run_method(
         let q = robot.joint_positions()?;
         min_margin = min_margin.min(margin(chain, &q));
         let base_from_tcp = chain.forward(&q)?;
-        let world_from_rod = world_from_base * base_from_tcp;
+        let world_from_rod = world_from_base * base_from_tcp * tcp_from_rod;
         let frame = world.render_frame(&world_from_rod, k as u64, method_seed)?;
         // Controller: the command of this frame.
         let cmd = ctl.step(k, &frame, &q)?;
@@ -438,14 +533,18 @@ pub(super) fn run_method(
         let v = match (&cmd.measured, cmd.phase) {
             (Ok(img), Some(phase)) if cmd.stop.is_none() => ctl
                 .servo
-                .lyapunov(phase, &m_true, &base_from_tcp, img)
+                .lyapunov_true(phase, &m_true, &rod_true, &base_from_tcp, img)
                 .unwrap_or(f64::NAN),
             _ => f64::NAN,
         };
         last_long = cmd.longitudinal_error_px;
         let param_err = std::array::from_fn(|i| {
+            let x_true = match i {
+                0 => rod_true.axis_ee,
+                _ => rod_true.points_ee[i - 1],
+            };
             ctl.servo.estimators()[i]
-                .relative_parameter_error(&m_true)
+                .relative_parameter_error_true(&m_true, &x_true)
                 .unwrap_or(f64::NAN)
         });
         let twist = cmd.twist;
@@ -513,7 +612,7 @@ pub(super) fn run_method(
     }
     robot.stop()?;
     let q_end = robot.joint_positions()?;
-    let world_from_rod_end = world_from_base * chain.forward(&q_end)?;
+    let world_from_rod_end = world_from_base * chain.forward(&q_end)? * tcp_from_rod;
     let (om_p, om_r) = pose_error(&world.world_from_om, &world_from_rod_end);
     let tip_err_world =
         world_from_rod_end.translation.vector - world.world_from_om.translation.vector;
@@ -525,7 +624,8 @@ pub(super) fn run_method(
     let world_from_probe = world.scenario.layout.world_from_probe();
     let (mut fp, mut fr, mut insertion) = ([f64::NAN; 3], [f64::NAN; 3], None);
     if converged {
-        // Phase 3: the known O_m → probe transform applied to where the robot is now.
+        // Phase 3: the known O_m → probe transform applied to where the robot is now (the
+        // cell program's PTP moves, on the nominal tool: the true rod follows `tcp_from_rod` off it).
         let layout = &world.scenario.layout;
         let base_from_tcp = chain.forward(&q_end)?;
         let front = base_from_tcp
@@ -539,7 +639,7 @@ pub(super) fn run_method(
         min_margin = min_margin
             .min(margin(chain, &q_front))
             .min(margin(chain, &q_ins));
-        let world_from_rod_ins = world_from_base * chain.forward(&q_ins)?;
+        let world_from_rod_ins = world_from_base * chain.forward(&q_ins)? * tcp_from_rod;
         let target = world_from_probe * Isometry3::translation(0.0, 0.0, -layout.insertion_depth_m);
         let (p, r) = pose_error(&target, &world_from_rod_ins);
         fp = p;

@@ -6,7 +6,10 @@
 //! camera. Phase 2: uncalibrated adaptive servoing to `O_m` (attitude, collinearity,
 //! longitudinal; [`vservo_control::uncalibrated`]) on features of the moving-edge rod tracker on
 //! rendered 2592 × 2048 frames, starting from a coarse `M` (intrinsics off by up to 10 %, camera
-//! pose by up to 20 mm / 3°). Phase 3: a PTP move by the known `O_m → probe` transform and the
+//! pose by up to 20 mm / 3°: our bounds, the paper gives none) and the nominal tool while the
+//! true rod's end face is off it by up to 2 mm across and 10 mm along the axis (our bounds, see
+//! [`PegInHoleScenario::tool_offset_axial_max_m`]); the camera and tool parameters are
+//! estimated (section VI). Phase 3: a PTP move by the known `O_m → probe` transform and the
 //! insertion into the 18 mm opening, checked against the clearance. The same start is also run
 //! with classical IBVS whose interaction matrix comes from the same coarse calibration.
 //!
@@ -40,6 +43,7 @@ pub mod world;
 #[allow(unused_imports)] // its items are pub(super): shared by the sibling modules
 use method::*;
 
+pub use method::PegControllerModel;
 pub use report::*;
 pub use scenario::*;
 pub use trial::*;
@@ -137,6 +141,9 @@ pub struct TrialOutcome {
     pub camera_position_error_mm: f64,
     /// Coarse calibration: camera rotation error, degrees.
     pub camera_rotation_error_deg: f64,
+    /// Tool error: the true rod's end face in the nominal TCP frame (x, y across the axis, z
+    /// along it), mm.
+    pub tool_offset_mm: [f64; 3],
     /// Phase 1 (PTP) duration, s.
     pub ptp_time_s: f64,
     /// The paper's method.

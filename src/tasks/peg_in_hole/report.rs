@@ -296,6 +296,18 @@ fn trial_row(k: usize, o: &TrialOutcome) -> TrialRow {
                 "camera_rotation_error_deg".into(),
                 format!("{:.3}", o.camera_rotation_error_deg),
             ),
+            (
+                "tool_offset_x_mm".into(),
+                format!("{:.3}", o.tool_offset_mm[0]),
+            ),
+            (
+                "tool_offset_y_mm".into(),
+                format!("{:.3}", o.tool_offset_mm[1]),
+            ),
+            (
+                "tool_offset_z_mm".into(),
+                format!("{:.3}", o.tool_offset_mm[2]),
+            ),
         ],
     };
     for (name, m) in [("adaptive", &o.adaptive), ("ibvs", &o.ibvs)] {

@@ -26,12 +26,28 @@ pub struct PegInHoleScenario {
     pub approach_retract_m: f64,
     /// ... and turned about the tip by this rotation vector (world frame), degrees.
     pub approach_rotation_deg: [f64; 3],
-    /// Largest relative error of each intrinsic of the coarse calibration (paper: 10 %).
+    /// Largest relative error of each intrinsic of the coarse calibration (our choice: 10 %;
+    /// the paper says only "coarse camera calibration" and gives no bound).
     pub intrinsics_error_max: f64,
-    /// Largest camera position error of the coarse calibration, metres (paper: 20 mm).
+    /// Largest camera position error of the coarse calibration, metres (our choice: 20 mm;
+    /// no bound in the paper).
     pub camera_position_error_max_m: f64,
-    /// Largest camera rotation error of the coarse calibration, degrees (paper: 3°).
+    /// Largest camera rotation error of the coarse calibration, degrees (our choice: 3°; no
+    /// bound in the paper).
     pub camera_rotation_error_max_deg: f64,
+    /// Largest tool error across the rod axis, per axis (x, y of the rod frame), metres: the
+    /// true rod's end face is off the nominal tool (the TCP the controller's kinematics use) by
+    /// a per-trial offset drawn uniformly within these bounds; the world renders and inserts
+    /// the true rod, the controller keeps the nominal tool. Our choice, 2 mm: the seat of a
+    /// 16 mm rod in its clamp (the paper gives no number; it says the rod deforms over time and
+    /// rods with different parameters are used).
+    pub tool_offset_lateral_max_m: f64,
+    /// Largest tool error along the rod axis, metres. Our choice, 10 mm: how far the rod sits
+    /// in its clamp, wear of the tip, and the thermal growth of a 1.5 m steel rod (about 9 mm
+    /// at 500 K above the temperature it was measured at). The tool's rotation is not
+    /// perturbed: the paper's vanishing point is the image of the end-effector z axis, so the
+    /// rod axis is the tool's z axis by its definition.
+    pub tool_offset_axial_max_m: f64,
     /// Anti-aliasing of the renderer (n × n samples at edges).
     pub supersample: u32,
     /// Image noise, grey levels.
@@ -59,6 +75,7 @@ impl Default for PegInHoleScenario {
                 width_switch_frames: 20,
                 threshold_v_px: 20.0,
                 vanishing_switch_frames: 20,
+                estimate_tool: true,
                 ..UncalibratedConfig::default()
             },
             dt_s: 0.05,
@@ -68,6 +85,8 @@ impl Default for PegInHoleScenario {
             intrinsics_error_max: 0.10,
             camera_position_error_max_m: 0.02,
             camera_rotation_error_max_deg: 3.0,
+            tool_offset_lateral_max_m: 0.002,
+            tool_offset_axial_max_m: 0.010,
             supersample: 2,
             noise_sigma_grey: 1.0,
             ibvs_gain: 1.5,

@@ -3,6 +3,7 @@
 #[allow(unused_imports)]
 use super::*;
 use anyhow::Result;
+use nalgebra::{Isometry3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vservo_control::uncalibrated::AlignmentTargets;
@@ -32,20 +33,27 @@ pub fn run_trial_recorded(
     let e_tip = rng.gen_range(-s.layout.plate_tip_error_max_m..s.layout.plate_tip_error_max_m);
     let phi = e_tip / world.tip_radius_m;
     let c = coarse(world, &mut rng);
-    let model = rod_model(world, &c.m0)?;
+    // The true rod off the nominal tool (drawn after the plate and the camera, so those stay
+    // what they were for each seed before the tool error existed).
+    let lat = s.tool_offset_lateral_max_m;
+    let ax = s.tool_offset_axial_max_m;
+    let mut draw = |m: f64| if m > 0.0 { rng.gen_range(-m..=m) } else { 0.0 };
+    let tool = Vector3::new(draw(lat), draw(lat), draw(ax));
+    let tcp_from_rod = Isometry3::translation(tool.x, tool.y, tool.z);
+    // What the controller is given (no field of the world).
+    let known = PegControllerModel::given(world, &c, targets);
     // Phase 1: PTP from a home pose (A1 turned away) to the taught approach pose.
     let mut home = world.q_approach.clone();
     home[0] += 0.6;
     let ptp = ptp_time(&world.chain, &home, &world.q_approach, s.ptp_speed_fraction);
-    // Both methods from the same start, coarse calibration and rod model.
+    // Both methods from the same start, coarse calibration and nominal tool.
     let run = |method, recorder| {
         run_method(
             world,
             method,
             phi,
-            &c,
-            targets,
-            &model,
+            &tcp_from_rod,
+            &known,
             &world.q_approach,
             seed,
             progress,
@@ -81,6 +89,7 @@ pub fn run_trial_recorded(
         intrinsics_error: c.intrinsics_error,
         camera_position_error_mm: c.position_error_mm,
         camera_rotation_error_deg: c.rotation_error_deg,
+        tool_offset_mm: [tool.x * 1e3, tool.y * 1e3, tool.z * 1e3],
         ptp_time_s: ptp,
         adaptive,
         ibvs,

@@ -24,7 +24,9 @@ pub struct PegInHoleWorld {
     pub camera: Camera,
     /// `cam_from_world`.
     pub cam_from_world: Isometry3<f64>,
-    /// The KR210 with its tool at the rod tip (the rod frame: +z into the rod).
+    /// The KR210 with its nominal tool at the rod tip (the rod frame: +z into the rod): the
+    /// robot's kinematic model, which the simulated robot also moves by (no kinematic error is
+    /// simulated). The true rod of a trial is off this tool by the trial's tool error.
     pub chain: SerialChain,
     /// The robot base in the world with an exact plate.
     pub world_from_base_nominal: Isometry3<f64>,
