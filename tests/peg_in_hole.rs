@@ -3,7 +3,9 @@
 //! (with the width term, see `UncalibratedConfig::width_gain_per_s`) and classical IBVS with the
 //! same coarse calibration, phase 3 and the insertion check. The frames are rendered as in the
 //! CLI (2592 × 2048, 2 × 2 anti-aliasing, 1 grey level of noise). The 50-trial numbers are in
-//! the issue note (`vservo demo peg-in-hole --trials 50`). Frame budget 400 per method (20 s).
+//! docs/papers.md (`vservo demo peg-in-hole --trials 50`). Frame budget 400 per method (20 s).
+//! Every trial draws a tool error (the world's rod off the controller's nominal tool); the
+//! controller estimates the camera and tool parameters.
 
 use nalgebra::Vector3;
 use vservo::tasks::peg_in_hole::{demo_peg_in_hole, run_trial, PegInHoleScenario, PegInHoleWorld};
