@@ -143,9 +143,9 @@ fn fast_grey_conversion_equals_to_luma8() {
 /// (`demo_peg_in_hole`, the runtime's seeded trials runner, `trials.csv`), with the default
 /// scenario (coarse camera, tool off the nominal by up to 2 mm across and 10 mm along the rod,
 /// camera and tool parameters estimated, full 2592 × 2048 frames) and the IBVS comparison off.
-/// Seeds 7001-7004 were never looked at while tuning (tuning seeds: 500-520; evaluation seeds of
-/// docs/papers.md: 1-50 and 1001-1050). Each trial must insert the rod with a margin. Measured
-/// on seeds 500-510: clearance 0.59-0.85 mm, the tip -0.13 to -0.33 mm off `O_m` along the
+/// The tolerances were chosen on seeds 500-511 and not changed after this test first ran on
+/// 7001-7004 (the evaluation seeds of docs/papers.md are 1-50 and 1001-1050). Each trial must insert the rod with a margin. Measured
+/// on seeds 500-511: clearance 0.59-0.85 mm, the tip -0.13 to -0.33 mm off `O_m` along the
 /// viewing ray and within 0.09 mm across it, final errors up to 0.97 px (the aligned test is
 /// 1 px); on 7001-7004: clearance 0.54-0.73 mm, along the ray -0.18 to -0.32 mm, across
 /// within 0.12 mm, tilt below 0.08 deg. About 40 s on 2 free cores (4 trials on 2 threads).
