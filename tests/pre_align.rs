@@ -10,8 +10,14 @@ use vservo::tasks::pre_align::scenario::PreAlignScenario;
 use vservo::tasks::pre_align::{ik_by_continuation, PreAlignLoop};
 use vservo_control::sda5f;
 
+/// Step 1 of the plug-socket Monte-Carlo trials, on a world that is its drawings (no joint-zero
+/// or link-length error, `world_error` off): the tests below are about what seeds 29 and 95 do
+/// there (a plate seen at 74 deg, a marker hidden by the socket) and about predictions from the
+/// exact models; with the built-in's kinematic errors seed 95 no longer hides the marker.
 fn trial_step1() -> PreAlignScenario {
-    trial_scenario(&FullTaskScenario::plug_socket(), &RobustnessSpec::default()).step1
+    let mut s = trial_scenario(&FullTaskScenario::plug_socket(), &RobustnessSpec::default()).step1;
+    s.world_error = Default::default();
+    s
 }
 
 #[test]
