@@ -383,13 +383,13 @@ pub fn conditioning(m: &Matrix3x4<f64>) -> f64 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    fn random_pose(rng: &mut ChaCha8Rng) -> Isometry3<f64> {
+    pub(in crate::uncalibrated) fn random_pose(rng: &mut ChaCha8Rng) -> Isometry3<f64> {
         Isometry3::from_parts(
             Translation3::new(
                 rng.gen_range(-0.3..0.3),
@@ -405,7 +405,7 @@ mod tests {
     }
 
     /// A camera 2 m in front of the base origin, looking at it.
-    fn random_m(rng: &mut ChaCha8Rng) -> Matrix3x4<f64> {
+    pub(in crate::uncalibrated) fn random_m(rng: &mut ChaCha8Rng) -> Matrix3x4<f64> {
         let f = rng.gen_range(500.0..3000.0);
         let k = Matrix3::new(
             f,
@@ -447,7 +447,11 @@ mod tests {
     }
 
     /// Pose after moving with twist `rho` (base frame, about the end-effector origin) for `s`.
-    fn moved(t: &Isometry3<f64>, rho: &Vector6<f64>, s: f64) -> Isometry3<f64> {
+    pub(in crate::uncalibrated) fn moved(
+        t: &Isometry3<f64>,
+        rho: &Vector6<f64>,
+        s: f64,
+    ) -> Isometry3<f64> {
         let v = Vector3::new(rho[0], rho[1], rho[2]);
         let w = Vector3::new(rho[3], rho[4], rho[5]);
         Isometry3::from_parts(

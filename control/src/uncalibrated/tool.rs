@@ -341,55 +341,15 @@ pub fn homogeneous_point(base_from_ee: &Isometry3<f64>, x_ee: &Vector3<f64>) -> 
 
 #[cfg(test)]
 mod tests {
-    use super::super::model::{a_matrix, a_vector, depth, p_vector, projection_matrix};
+    use super::super::model::tests::{moved, random_m, random_pose};
+    use super::super::model::{a_matrix, a_vector, depth, p_vector};
     use super::super::BodyFeature;
     use super::*;
-    use nalgebra::{Translation3, UnitQuaternion};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    fn random_pose(rng: &mut ChaCha8Rng) -> Isometry3<f64> {
-        Isometry3::from_parts(
-            Translation3::new(
-                rng.gen_range(-0.3..0.3),
-                rng.gen_range(-0.3..0.3),
-                rng.gen_range(-0.3..0.3),
-            ),
-            UnitQuaternion::from_scaled_axis(Vector3::from_fn(|_, _| rng.gen_range(-1.0..1.0))),
-        )
-    }
-
-    fn random_m(rng: &mut ChaCha8Rng) -> Matrix3x4<f64> {
-        let f = rng.gen_range(500.0..3000.0);
-        let k = Matrix3::new(
-            f,
-            0.0,
-            rng.gen_range(300.0..1000.0),
-            0.0,
-            f * rng.gen_range(0.9..1.1),
-            rng.gen_range(200.0..800.0),
-            0.0,
-            0.0,
-            1.0,
-        );
-        let cam_from_base = Isometry3::from_parts(
-            Translation3::new(rng.gen_range(-0.1..0.1), rng.gen_range(-0.1..0.1), 2.0),
-            UnitQuaternion::from_scaled_axis(Vector3::from_fn(|_, _| rng.gen_range(-0.3..0.3))),
-        );
-        projection_matrix(&k, &cam_from_base)
-    }
-
     fn random_x(rng: &mut ChaCha8Rng) -> Vector3<f64> {
         Vector3::from_fn(|_, _| rng.gen_range(-0.2..0.2))
-    }
-
-    fn moved(t: &Isometry3<f64>, rho: &Vector6<f64>, s: f64) -> Isometry3<f64> {
-        let v = Vector3::new(rho[0], rho[1], rho[2]);
-        let w = Vector3::new(rho[3], rho[4], rho[5]);
-        Isometry3::from_parts(
-            Translation3::from(t.translation.vector + v * s),
-            UnitQuaternion::from_scaled_axis(w * s) * t.rotation,
-        )
     }
 
     /// The regressor times the true parameter vector is the depth-scaled projection:
