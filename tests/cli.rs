@@ -269,6 +269,98 @@ fn printed_scenario_runs_back() {
     );
 }
 
+/// `--paper` turns off every deviation of docs/papers.md that has a setting, in each demo's
+/// scenario, and nothing else: the printed scenario equals the built-in with exactly those
+/// fields changed (checked here field by field against the table's "turned off by" column).
+#[test]
+fn paper_flag_selects_the_printed_forms_of_every_demo() {
+    use serde_json::{json, Value};
+    let printed = |demo: &str, paper: bool| -> Value {
+        let mut args = vec!["demo", demo, "--print-scenario"];
+        if paper {
+            args.push("--paper");
+        }
+        let out = vservo().args(&args).output().unwrap();
+        assert!(out.status.success(), "{demo}: {out:?}");
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    // JSON pointer -> the paper's value.
+    let step1 = |prefix: &str| -> Vec<(String, Value)> {
+        [
+            ("/law/posture_gain", json!(0.0)),
+            ("/control/saturate_joint_limits", json!(false)),
+            ("/control/marker_acceptance", Value::Null),
+            ("/control/min_tracked_markers", json!(4)),
+            ("/control/stall_s", Value::Null),
+        ]
+        .into_iter()
+        .map(|(p, v)| (format!("{prefix}{p}"), v))
+        .collect()
+    };
+    let mut full = step1("/step1");
+    for (p, v) in [
+        ("/correct_alignment_bias", json!(false)),
+        ("/error_median_frames", json!(1)),
+        ("/multitask/mobile_desired", json!("constant")),
+        ("/multitask/projector", json!("paper")),
+        ("/self_motion_posture_gain", json!(0.0)),
+        ("/multitask/thresholds/co_planar_rho_px", json!(1.0)),
+        ("/multitask/thresholds/co_linear_rho_px", json!(1.0)),
+        ("/multitask/thresholds/co_point_mobile_k_px", json!(1.0)),
+        ("/multitask/thresholds/co_point_mobile_n_px", json!(1.0)),
+        ("/multitask/thresholds/co_point_fixed_k_px", json!(1.0)),
+        ("/multitask/thresholds/co_point_fixed_n_px", json!(1.0)),
+        ("/offset_in_measured_image", json!(false)),
+    ] {
+        full.push((p.into(), v));
+    }
+    let peg: Vec<(String, Value)> = [
+        ("/servo/width_gain_per_s", json!(0.0)),
+        ("/servo/width_switch_frames", json!(1)),
+        ("/servo/threshold_v_px", json!(1.0)),
+        ("/servo/vanishing_switch_frames", json!(1)),
+        ("/servo/threshold_transl_px", json!(0.1)),
+        ("/servo/threshold_longitudinal_px", json!(1.0)),
+        ("/servo/estimate_tool", json!(false)),
+    ]
+    .into_iter()
+    .map(|(p, v)| (p.to_string(), v))
+    .collect();
+    let mut names = vec!["/name".to_string()];
+    for (demo, fields, extra_names) in [
+        ("pre-align", step1(""), vec![]),
+        ("plug-socket", full.clone(), vec!["/step1/name"]),
+        ("cup-lid", full, vec!["/step1/name"]),
+        ("peg-in-hole", peg, vec![]),
+    ] {
+        let (ours, paper) = (printed(demo, false), printed(demo, true));
+        let mut expected = ours.clone();
+        let mut changed = 0;
+        for (ptr, v) in &fields {
+            let slot = expected
+                .pointer_mut(ptr)
+                .unwrap_or_else(|| panic!("{demo}: no field {ptr}"));
+            changed += usize::from(*slot != *v);
+            *slot = v.clone();
+        }
+        names.truncate(1);
+        names.extend(extra_names.iter().map(|s| s.to_string()));
+        for ptr in &names {
+            let name = expected.pointer_mut(ptr).unwrap();
+            *name = json!(format!("{}-paper", name.as_str().unwrap()));
+        }
+        assert_eq!(
+            paper, expected,
+            "{demo}: --paper changes other fields or misses one"
+        );
+        // The built-ins do deviate: the flag changes something in each.
+        assert!(
+            changed >= 1,
+            "{demo}: no deviation field differs from the paper"
+        );
+    }
+}
+
 /// `vservo robot` on the KR210 URDF equals the hand-written `control::kr210` chain to 1e-9
 /// (forward kinematics and Jacobian), at seeded joint positions within the limits.
 #[test]

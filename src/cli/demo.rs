@@ -57,6 +57,11 @@ pub struct DemoArgs {
     /// Camera file (ROS camera_info YAML) with the head camera's intrinsics and distortion.
     #[arg(long)]
     pub camera: Option<PathBuf>,
+    /// The papers' printed forms: every deviation listed in docs/papers.md ("Deviations from
+    /// the papers") that has a setting is turned off in the scenario (built-in or file), which
+    /// gets the name suffix `-paper`; `--print-scenario` shows the result.
+    #[arg(long)]
+    pub paper: bool,
     /// Print the scenario as JSON and exit.
     #[arg(long)]
     pub print_scenario: bool,
@@ -132,6 +137,11 @@ fn peg_in_hole(a: DemoArgs, live: Option<&LiveLink>) -> Result<()> {
         Some(p) => PegInHoleScenario::load(Path::new(p))?,
         None => PegInHoleScenario::default(),
     };
+    let scenario = if a.paper {
+        scenario.paper_exact()
+    } else {
+        scenario
+    };
     if a.print_scenario {
         println!("{}", serde_json::to_string_pretty(&scenario)?);
         return Ok(());
@@ -163,6 +173,11 @@ fn full_task(a: DemoArgs, live: Option<&LiveLink>) -> Result<()> {
         "plug-socket"
     };
     let scenario = FullTaskScenario::by_name_or_file(a.scenario.as_deref().unwrap_or(demo_name))?;
+    let scenario = if a.paper {
+        scenario.paper_exact()
+    } else {
+        scenario
+    };
     if a.print_scenario {
         println!("{}", serde_json::to_string_pretty(&scenario)?);
         return Ok(());
@@ -228,6 +243,9 @@ fn pre_align(a: DemoArgs, live: Option<&LiveLink>) -> Result<()> {
     if let Some(path) = &a.camera {
         scenario.camera.intrinsics = Some(vservo_calib::CameraInfo::load(path)?.camera);
         scenario.validate()?;
+    }
+    if a.paper {
+        scenario = scenario.paper_exact();
     }
     if a.print_scenario {
         println!("{}", serde_json::to_string_pretty(&scenario)?);

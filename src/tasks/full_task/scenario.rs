@@ -206,6 +206,36 @@ impl FullTaskScenario {
 }
 
 impl FullTaskScenario {
+    /// This scenario with the paper's printed forms (`vservo demo plug-socket --paper`): step 1
+    /// as [`PreAlignScenario::paper_exact`], and every deviation of step 2 that has a setting
+    /// turned off: no error-at-alignment correction, no median (each step's own error), the
+    /// constant mobile desired features of Eq. 40, Eq. 41's projector `I − J⁺J`, no self-motion
+    /// posture term (and no row-space projection with it), the 1 px switch thresholds the paper
+    /// reports, the model's image of the tip marks' offset as it is. The done test has no
+    /// paper form (the paper gives no stop rule) and stays. The name gets `-paper`.
+    pub fn paper_exact(&self) -> Self {
+        use vservo_control::multitask::{MobileDesired, NullSpaceProjector};
+        let mut s = self.clone();
+        s.step1 = s.step1.paper_exact();
+        s.correct_alignment_bias = false;
+        s.error_median_frames = 1;
+        s.multitask.mobile_desired = MobileDesired::Constant;
+        s.multitask.projector = NullSpaceProjector::Paper;
+        s.self_motion_posture_gain = 0.0;
+        let t = &mut s.multitask.thresholds;
+        t.co_planar_rho_px = 1.0;
+        t.co_linear_rho_px = 1.0;
+        t.co_point_mobile_k_px = 1.0;
+        t.co_point_mobile_n_px = 1.0;
+        t.co_point_fixed_k_px = 1.0;
+        t.co_point_fixed_n_px = 1.0;
+        s.offset_in_measured_image = false;
+        if !s.name.ends_with("-paper") {
+            s.name.push_str("-paper");
+        }
+        s
+    }
+
     /// The cup-lid task of section 6.3: the left arm holds the cup "in vertical" (its axis,
     /// the left tool's x axis, up, tilted 5 deg towards the head camera), the right arm holds
     /// the lid "in parallel" (its axis along the right tool's z axis) above it, 50 mm from the

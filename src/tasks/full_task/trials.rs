@@ -66,7 +66,10 @@ pub fn trial_scenario(base: &FullTaskScenario, spec: &RobustnessSpec) -> FullTas
         .max(0.1 * spec.measurement_noise_px);
     // With noise and a wrong mobile-camera mount the self-motion drifts faster: a stiffer
     // posture term (2 /s; without noise it slows the final settling, so it is not the default).
-    s.self_motion_posture_gain = s.self_motion_posture_gain.max(2.0);
+    // Off (the paper's form) stays off.
+    if s.self_motion_posture_gain > 0.0 {
+        s.self_motion_posture_gain = s.self_motion_posture_gain.max(2.0);
+    }
     s
 }
 

@@ -98,6 +98,32 @@ impl Default for PegInHoleScenario {
 }
 
 impl PegInHoleScenario {
+    /// This scenario with the paper's printed forms (`vservo demo peg-in-hole --paper`): every
+    /// deviation of docs/papers.md that has a setting turned off: no width term (and no width
+    /// test), the instantaneous attitude switch `|Δy_v| < 1 px`, the camera parameters estimated
+    /// with the printed regressors only (the tool taken as nominal: the lifted tool parameters
+    /// are our extension). The paper's gains and the other thresholds are the defaults already
+    /// and are set back to them. The name gets `-paper`.
+    pub fn paper_exact(&self) -> Self {
+        let mut s = self.clone();
+        let paper = UncalibratedConfig::default();
+        let v = &mut s.servo;
+        v.attitude = paper.attitude;
+        v.collinearity = paper.collinearity;
+        v.longitudinal = paper.longitudinal;
+        v.threshold_v_px = paper.threshold_v_px;
+        v.vanishing_switch_frames = 1;
+        v.threshold_transl_px = paper.threshold_transl_px;
+        v.threshold_longitudinal_px = paper.threshold_longitudinal_px;
+        v.width_gain_per_s = 0.0;
+        v.width_switch_frames = 1;
+        v.estimate_tool = false;
+        if !s.name.ends_with("-paper") {
+            s.name.push_str("-paper");
+        }
+        s
+    }
+
     /// Reads a scenario JSON file (missing keys keep their defaults).
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)

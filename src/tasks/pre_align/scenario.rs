@@ -501,6 +501,25 @@ impl CalibrationErrorSpec {
 }
 
 impl PreAlignScenario {
+    /// This scenario with the paper's printed forms (`vservo demo pre-align --paper`): every
+    /// deviation of step 1 that has a setting (docs/papers.md, "Deviations from the papers") is
+    /// turned off: no posture term, no joint-limit saturation, the fixed marker acceptance, the
+    /// first lost marker stops the arm, no stall detection. The name gets `-paper`. The
+    /// deviations without a setting stay (the table says which); so do the world, the cameras
+    /// and the errors of the scenario.
+    pub fn paper_exact(&self) -> Self {
+        let mut s = self.clone();
+        s.law.posture_gain = 0.0;
+        s.control.saturate_joint_limits = false;
+        s.control.marker_acceptance = None;
+        s.control.min_tracked_markers = 4;
+        s.control.stall_s = None;
+        if !s.name.ends_with("-paper") {
+            s.name.push_str("-paper");
+        }
+        s
+    }
+
     /// The built-in scenario of `vservo demo pre-align`.
     pub fn builtin() -> Self {
         // Found by a scan of IK solutions: well inside the joint limits (margin 0.54 rad) and away
