@@ -130,6 +130,10 @@ impl fmt::Display for LostReason {
                 window.x, window.y, window.w, window.h
             ),
             LostReason::OutOfImage => write!(f, "blob touches the image border"),
+            // An unbounded maximum (`f64::MAX`, infinity) is not printed digit by digit.
+            LostReason::AreaOutOfRange { area_px, min, max } if *max >= f64::MAX => {
+                write!(f, "blob area {area_px} px below the smallest accepted {min} px")
+            }
             LostReason::AreaOutOfRange { area_px, min, max } => {
                 write!(f, "blob area {area_px} px outside [{min}, {max}] px")
             }
@@ -183,6 +187,16 @@ mod tests {
         };
         let s = r.to_string();
         assert!(s.contains('3') && s.contains("10") && !s.contains('\n'));
+        let unbounded = LostReason::AreaOutOfRange {
+            area_px: 132.0,
+            min: 150.0,
+            max: f64::MAX,
+        }
+        .to_string();
+        assert_eq!(
+            unbounded,
+            "blob area 132 px below the smallest accepted 150 px"
+        );
         let t: Tracked<u8> = Tracked::lost(LostReason::OutOfImage);
         assert!(!t.is_tracked());
         assert_eq!(t.lost_reason(), Some(&LostReason::OutOfImage));
