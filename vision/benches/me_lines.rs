@@ -1,10 +1,18 @@
 //! Moving-edge line tracking against the naive full-frame OpenCV pipeline (Canny + HoughLines
 //! at 1 px / 1°), in the same run:
 //! (a) ViSP's real `line/` sequence (365x256, visp-images-data): per-frame `MeLineTracker::track`
-//!     with the parameters of the `line/` test (sample step 5 px, range 15 px);
+//!     with two parameter sets: ours (sample step 5 px, range 15 px, mask 5, threshold 20 grey;
+//!     the set this bench always had) and the ViSP-equivalent set of ViSP 3.5's `line/` example
+//!     (`example/tracking/trackMeLine.cpp` with the `vpMe` defaults of 3.5, see [`visp_params`]);
 //! (b) the rendered rod of section V (2592x2048, noise sigma 2): `RodTracker::track` of the two
 //!     edges and the end face per frame.
-//! Prints the ratio naive / tracking for both.
+//! Prints the ratio naive / tracking for both, and the per-frame time of the ViSP-equivalent set
+//! against ViSP's own time on this sequence:
+//!
+//! ViSP 3.5 `vpMeLine::track` on `line/` with the parameters of [`visp_params`], measured on this
+//! machine (2 cores, the other one busy): **106 us/frame** (84-127 us over several runs). ViSP is
+//! not a dependency: that number is recorded here ([`VISP_US_PER_FRAME`]), the goal of issue 19 is
+//! at most half of it.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -33,10 +41,45 @@ fn line_frames() -> Vec<GrayImage> {
         .collect()
 }
 
+/// ViSP 3.5 `vpMeLine` on `line/`, us per frame (see the module docs).
+const VISP_US_PER_FRAME: f64 = 106.0;
+
 fn line_params() -> MeParams {
     MeParams {
         sample_step_px: 5.0,
         range_px: 15,
+        ..MeParams::default()
+    }
+}
+
+/// The parameters of ViSP 3.5's `line/` example (`trackMeLine.cpp`: `setRange(15)`,
+/// `setThreshold(15000)`, `setPointsToTrack(160)`, which only the NURBS tracker reads) on the
+/// `vpMe` defaults of 3.5 (sample step 10 px, mask size 5, 180 masks, mu1 = mu2 = 0.5), in our
+/// units:
+/// - threshold: ViSP's masks have integer weights ±100 (0 on the centre row of a 5 px mask), so
+///   a step of `h` grey levels gives a convolution of `1000 h`, and its likelihood (the sum of
+///   the current and previous convolutions, or twice the convolution without a previous one) is
+///   `2000 h`: 15000 is a step of 7.5 grey levels, our `threshold_grey`;
+/// - extremities: `vpMeLine::seekExtremities` tries 3 new sites beyond each end per frame
+///   (`max_extension_sites: 3`);
+/// - re-sampling: `vpMeLine::reSample` re-samples when fewer than 0.9 of `length / sample_step`
+///   sites remain (`resample_fraction: 0.9`);
+/// - lost: `vpMeLine::leastSquare` throws with 2 sites or fewer (`min_sites: 3`).
+///
+/// Not carried over (ours has no equivalent setting): ViSP's masks sit on the pixel grid at
+/// integer sites, ours on a rotated grid at sub-pixel sites; ViSP's extremity sites search
+/// ±1 px, ours the full range.
+fn visp_params() -> MeParams {
+    MeParams {
+        sample_step_px: 10.0,
+        range_px: 15,
+        mask_size: 5,
+        threshold_grey: 7.5,
+        mu1: 0.5,
+        mu2: 0.5,
+        max_extension_sites: 3,
+        resample_fraction: 0.9,
+        min_sites: 3,
         ..MeParams::default()
     }
 }
@@ -60,16 +103,31 @@ fn rod_frames(n: usize) -> Vec<Frame> {
         .collect()
 }
 
-/// Track the whole `line/` sequence once (init on frame 1 not timed by the caller's division).
+/// Track the whole `line/` sequence once with our parameters (init on frame 1 not timed by the
+/// caller's division).
 fn track_line_sequence(frames: &[GrayImage]) -> usize {
-    let mut t = MeLineTracker::new(line_params()).unwrap();
-    let _ = t
-        .init_gray(
-            &frames[0],
-            ImagePoint::new(161.0, 60.0),
-            ImagePoint::new(275.0, 200.0),
-        )
-        .unwrap();
+    track_sequence(
+        frames,
+        line_params(),
+        ImagePoint::new(161.0, 60.0),
+        ImagePoint::new(275.0, 200.0),
+    )
+}
+
+/// Track the whole `line/` sequence once with [`visp_params`], initialised from the two points
+/// of ViSP's example (`(i, j)` = (96, 191) and (122, 211)).
+fn track_line_sequence_visp(frames: &[GrayImage]) -> usize {
+    track_sequence(
+        frames,
+        visp_params(),
+        ImagePoint::new(191.0, 96.0),
+        ImagePoint::new(211.0, 122.0),
+    )
+}
+
+fn track_sequence(frames: &[GrayImage], params: MeParams, p1: ImagePoint, p2: ImagePoint) -> usize {
+    let mut t = MeLineTracker::new(params).unwrap();
+    let _ = t.init_gray(&frames[0], p1, p2).unwrap();
     let mut n = 0;
     for f in &frames[1..] {
         n += usize::from(t.track_gray(f).unwrap().is_tracked());
@@ -107,6 +165,9 @@ fn bench(c: &mut Criterion) {
     g.bench_function("line_365x256/me_track_32_frames", |b| {
         b.iter(|| black_box(track_line_sequence(&lines)))
     });
+    g.bench_function("line_365x256/me_track_32_frames_visp_params", |b| {
+        b.iter(|| black_box(track_line_sequence_visp(&lines)))
+    });
     g.bench_function("line_365x256/naive_canny_hough_per_frame", |b| {
         b.iter(|| black_box(naive_full_frame_lines(&lines[16], 10).unwrap()))
     });
@@ -126,6 +187,12 @@ fn bench(c: &mut Criterion) {
     let me_line = median_s(
         || {
             black_box(track_line_sequence(&lines));
+        },
+        21,
+    ) / 32.0;
+    let me_line_visp = median_s(
+        || {
+            black_box(track_line_sequence_visp(&lines));
         },
         21,
     ) / 32.0;
@@ -154,6 +221,12 @@ fn bench(c: &mut Criterion) {
         me_line * 1e6,
         naive_line * 1e6,
         naive_line / me_line
+    );
+    println!(
+        "line/ 365x256, ViSP-equivalent parameters (range 15, sample step 10, mask 5): ME {:.1} us/frame, ViSP 3.5 vpMeLine {:.0} us/frame (recorded): ratio ours/ViSP {:.2} (goal <= 0.5)",
+        me_line_visp * 1e6,
+        VISP_US_PER_FRAME,
+        me_line_visp * 1e6 / VISP_US_PER_FRAME
     );
     println!(
         "rod 2592x2048: ME (2 edges + end face) {:.2} ms/frame, naive Canny+Hough {:.2} ms/frame: ratio {:.1}x (target 20x)",

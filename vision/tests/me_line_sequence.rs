@@ -19,6 +19,25 @@ fn line_params() -> MeParams {
     }
 }
 
+/// The ViSP-equivalent parameters of ViSP 3.5's `line/` example (range 15 px, sample step 10 px,
+/// mask 5, threshold 15000 = a 7.5 grey-level step, 3 extremity sites per frame, re-sampling
+/// below 0.9 of the expected sites, lost below 3 sites; derived in `vision/benches/me_lines.rs`),
+/// initialised from the example's two points.
+fn visp_params() -> MeParams {
+    MeParams {
+        sample_step_px: 10.0,
+        range_px: 15,
+        mask_size: 5,
+        threshold_grey: 7.5,
+        mu1: 0.5,
+        mu2: 0.5,
+        max_extension_sites: 3,
+        resample_fraction: 0.9,
+        min_sites: 3,
+        ..MeParams::default()
+    }
+}
+
 fn frames() -> Vec<GrayImage> {
     let dir = Path::new(LINE_DIR);
     assert!(
@@ -78,18 +97,36 @@ fn contrast_along(img: &GrayImage, line: &PixelLine, strong: f64) -> (f64, f64, 
 
 #[test]
 fn tracks_the_edge_through_every_frame_of_visp_line() {
+    track_and_check(
+        line_params(),
+        ImagePoint::new(161.0, 60.0),
+        ImagePoint::new(275.0, 200.0),
+        0,
+    );
+}
+
+/// The same with ViSP's parameters and ViSP's two initial points (a 33 px segment): the segment
+/// grows by at most 3 sites per end and frame, so from the sixth frame on it must cover most of
+/// the visible edge.
+#[test]
+fn tracks_the_edge_of_visp_line_with_the_visp_parameters() {
+    track_and_check(
+        visp_params(),
+        ImagePoint::new(191.0, 96.0),
+        ImagePoint::new(211.0, 122.0),
+        5,
+    );
+}
+
+/// Track all frames: every frame tracked, on a strong edge, and after the first `warmup` frames
+/// the tracked segment covers more than half of the visible length.
+fn track_and_check(params: MeParams, p1: ImagePoint, p2: ImagePoint, warmup: usize) {
     let frames = frames();
-    let mut tracker = MeLineTracker::new(line_params()).unwrap();
+    let mut tracker = MeLineTracker::new(params).unwrap();
     let mut worst_min = f64::INFINITY;
     for (k, img) in frames.iter().enumerate() {
         let m = if k == 0 {
-            tracker
-                .init_gray(
-                    img,
-                    ImagePoint::new(161.0, 60.0),
-                    ImagePoint::new(275.0, 200.0),
-                )
-                .unwrap()
+            tracker.init_gray(img, p1, p2).unwrap()
         } else {
             tracker.track_gray(img).unwrap()
         };
@@ -117,7 +154,7 @@ fn tracks_the_edge_through_every_frame_of_visp_line() {
         );
         // The tracked segment covers most of the visible length.
         assert!(
-            m.length_px() > 0.5 * len,
+            k < warmup || m.length_px() > 0.5 * len,
             "frame {}: tracked {:.1} of {len:.1} px",
             k + 1,
             m.length_px()
