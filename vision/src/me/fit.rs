@@ -85,12 +85,18 @@ pub(crate) fn robust_line_fit(
     };
     let mut weights = vec![1.0; points.len()];
     let mut scale = min_scale_px;
+    // Buffers reused by every iteration.
+    let (mut res, mut tmp) = (vec![0.0; points.len()], vec![0.0; points.len()]);
     for _ in 0..iterations {
-        let res: Vec<f64> = points.iter().map(|p| line.signed_distance_px(p)).collect();
-        let mut tmp = res.clone();
+        for (r, p) in res.iter_mut().zip(points) {
+            *r = line.signed_distance_px(p);
+        }
+        tmp.copy_from_slice(&res);
         let med = median(&mut tmp);
-        let mut dev: Vec<f64> = res.iter().map(|r| (r - med).abs()).collect();
-        scale = (1.4826 * median(&mut dev)).max(min_scale_px);
+        for (d, r) in tmp.iter_mut().zip(&res) {
+            *d = (r - med).abs();
+        }
+        scale = (1.4826 * median(&mut tmp)).max(min_scale_px);
         let cut = tukey_c * scale;
         for (w, r) in weights.iter_mut().zip(&res) {
             let x = r / cut;

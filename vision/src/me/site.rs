@@ -93,20 +93,24 @@ impl EdgeMasks {
         // (interpolation error below 0.1 grey level on the steepest 8-bit edge).
         const BITS: u32 = 10;
         const ONE: i64 = 1 << BITS;
-        let fix = |x: f64| (x * ONE as f64).round() as i64;
+        let fix = |x: f64| round_half_away(x * ONE as f64);
         let (step_u, step_v) = (fix(-s), fix(c));
-        let sample = |pu: i64, pv: i64| -> u64 {
+        // One sample is at most 255 · 2^20 < 2^28 and a row sums at most 15 of them (< 2^32):
+        // u32 holds the exact integer sum. The bilinear weights in the lerp form
+        // `(a << 10) + (b - a) f` (the same integer as `a (1024 - f) + b f`, fewer products).
+        let sample = |pu: i64, pv: i64| -> u32 {
             let (u0, v0) = ((pu >> BITS) as usize, (pv >> BITS) as usize);
-            let (fu, fv) = ((pu & (ONE - 1)) as u64, (pv & (ONE - 1)) as u64);
+            let (fu, fv) = ((pu & (ONE - 1)) as i32, (pv & (ONE - 1)) as i32);
             let i0 = v0 * stride + u0;
-            let (p00, p10) = (u64::from(data[i0]), u64::from(data[i0 + 1]));
-            let (p01, p11) = (
-                u64::from(data[i0 + stride]),
-                u64::from(data[i0 + stride + 1]),
-            );
-            let top = p00 * (ONE as u64 - fu) + p10 * fu;
-            let bottom = p01 * (ONE as u64 - fu) + p11 * fu;
-            top * (ONE as u64 - fv) + bottom * fv
+            // One bounds check for the four pixels.
+            let Some(q) = data.get(i0..i0 + stride + 2) else {
+                return 0;
+            };
+            let (p00, p10) = (i32::from(q[0]), i32::from(q[1]));
+            let (p01, p11) = (i32::from(q[stride]), i32::from(q[stride + 1]));
+            let top = (p00 << BITS) + (p10 - p00) * fu;
+            let bottom = (p01 << BITS) + (p11 - p01) * fu;
+            ((top << BITS) + (bottom - top) * fv) as u32
         };
         let scale = 1.0 / (ONE * ONE) as f32;
         // The strip is a rotated rectangle: when its four corners are inside the image (with a
@@ -130,7 +134,7 @@ impl EdgeMasks {
                     let (qu, qv) = (pu - b * s, pv + b * c);
                     qu >= margin && qv >= margin && qu < wmax - margin && qv < hmax - margin
                 });
-            let mut acc = 0u64;
+            let mut acc = 0u32;
             if ok {
                 let (mut qu, mut qv) = (fix(pu), fix(pv));
                 for _ in 0..self.size {
@@ -180,6 +184,21 @@ impl EdgeMasks {
         let mut out = [f64::NAN];
         self.responses_along_normal(image, angle_rad, (u, v), 0, &mut out);
         out[0].is_finite().then_some(out[0])
+    }
+}
+
+/// `x.round() as i64` (half away from zero) without the libm call `f64::round` compiles to on
+/// baseline x86-64: the integer part by truncation, then the exact fractional part (`x - i`
+/// is exact for |x| < 2^52). Same result as `x.round() as i64` for every finite |x| < 2^52.
+fn round_half_away(x: f64) -> i64 {
+    let i = x as i64;
+    let f = x - i as f64;
+    if f >= 0.5 {
+        i + 1
+    } else if f <= -0.5 {
+        i - 1
+    } else {
+        i
     }
 }
 
@@ -314,6 +333,23 @@ mod tests {
             let cover = (x as f64 + 0.5 - edge_u).clamp(0.0, 1.0);
             Luma([(50.0 + 100.0 * cover).round() as u8])
         })
+    }
+
+    /// The rounding of the fixed-point positions is `f64::round` exactly: ties, values next to
+    /// ties, negatives, seeded random positions in 1/1024 px.
+    #[test]
+    fn round_half_away_is_f64_round() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut xs = vec![0.0, -0.0, 0.5, -0.5, 1.5, -2.5, 1e15 + 0.5];
+        for k in -2000..2000 {
+            let t = k as f64 + 0.5;
+            xs.extend([t, t.next_up(), t.next_down()]);
+        }
+        xs.extend((0..100_000).map(|_| rng.gen_range(-4.0e6..4.0e6)));
+        for x in xs {
+            assert_eq!(round_half_away(x), x.round() as i64, "{x:e}");
+        }
     }
 
     #[test]
