@@ -1,84 +1,28 @@
-//! Object-feature extraction per frame (`measure_object` for two objects: an orange and a blue
-//! band with magenta tip marks on a grey textured background) at 640x480 and 2592x2048, full
-//! frame and with a region of interest around each object (the tracking case). Prints the ratio
-//! full-frame / ROI.
+//! Object-feature extraction per frame for two objects (an orange and a blue band with magenta
+//! tip marks on a grey textured background) at 640x480 and 2592x2048, four ways in the same
+//! process:
+//! - `measure_object` on the full frame;
+//! - `measure_object` with a region of interest around each object;
+//! - `ObjectTracker` in tracking mode, on a sequence of 8 frames in which both bands move by
+//!   (0.6, 0.35) px and turn by 0.05° per frame, played forwards and backwards (every frame
+//!   tracked: a re-initialisation panics the bench);
+//! - the naive full-frame OpenCV pipeline (`naive_full_frame_object`: inRange + connected
+//!   components + Canny + HoughLines, per object).
+//!
+//! Prints the times and the ratios full / tracking, ROI / tracking and naive / tracking.
 
 use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use image::{Rgb, RgbImage};
 use vservo_calib::Camera;
-use vservo_vision::{measure_object, Frame, FrameImage, ObjectParams, PixelRect};
+use vservo_vision::{
+    measure_object, naive_full_frame_object, Frame, ObjectParams, ObjectTrackMode, ObjectTracker,
+    ObjectTrackerParams,
+};
 
-/// Band from `a` to `b` of half-width `hw` in `rgb`, 4x4 supersampled near its edges, with a
-/// magenta disc of radius `hw / 4` at 0.9 of its length.
-fn band(img: &mut RgbImage, a: [f64; 2], b: [f64; 2], hw: f64, rgb: [f64; 3]) {
-    let d = [b[0] - a[0], b[1] - a[1]];
-    let len = d[0].hypot(d[1]);
-    let dir = [d[0] / len, d[1] / len];
-    let tip = [a[0] + 0.9 * d[0], a[1] + 0.9 * d[1]];
-    let tr = hw / 4.0;
-    let (w, h) = img.dimensions();
-    let x0 = (a[0].min(b[0]) - hw - 2.0).max(0.0) as u32;
-    let x1 = ((a[0].max(b[0]) + hw + 2.0) as u32).min(w);
-    let y0 = (a[1].min(b[1]) - hw - 2.0).max(0.0) as u32;
-    let y1 = ((a[1].max(b[1]) + hw + 2.0) as u32).min(h);
-    for y in y0..y1 {
-        for x in x0..x1 {
-            let p = img.get_pixel_mut(x, y);
-            let bg = p.0.map(f64::from);
-            let mut acc = [0.0; 3];
-            for i in 0..4 {
-                for j in 0..4 {
-                    let u = x as f64 - 0.375 + 0.25 * i as f64;
-                    let v = y as f64 - 0.375 + 0.25 * j as f64;
-                    let (pu, pv) = (u - a[0], v - a[1]);
-                    let s = pu * dir[0] + pv * dir[1];
-                    let t = -pu * dir[1] + pv * dir[0];
-                    let c = if (u - tip[0]).hypot(v - tip[1]) <= tr {
-                        [230.0, 30.0, 200.0]
-                    } else if (0.0..=len).contains(&s) && t.abs() <= hw {
-                        rgb
-                    } else {
-                        bg
-                    };
-                    for k in 0..3 {
-                        acc[k] += c[k] / 16.0;
-                    }
-                }
-            }
-            *p = Rgb(acc.map(|c| c.round() as u8));
-        }
-    }
-}
-
-fn scene(w: u32, h: u32) -> (Frame, [PixelRect; 2]) {
-    let mut img = RgbImage::from_fn(w, h, |x, y| {
-        let t = 12.0 * ((x as f64 * 0.05).sin() * (y as f64 * 0.037).cos());
-        let g = (100.0 + t) as u8;
-        Rgb([g, g, g])
-    });
-    let s = w as f64 / 640.0;
-    let (a1, b1) = ([120.0 * s, 100.0 * s], [300.0 * s, 180.0 * s]);
-    let (a2, b2) = ([520.0 * s, 380.0 * s], [360.0 * s, 260.0 * s]);
-    band(&mut img, a1, b1, 20.0 * s, [230.0, 120.0, 20.0]);
-    band(&mut img, a2, b2, 22.0 * s, [30.0, 70.0, 220.0]);
-    let rect = |a: [f64; 2], b: [f64; 2], m: f64| {
-        let x0 = (a[0].min(b[0]) - m) as u32;
-        let y0 = (a[1].min(b[1]) - m) as u32;
-        PixelRect::new(
-            x0,
-            y0,
-            ((a[0] - b[0]).abs() + 2.0 * m) as u32,
-            ((a[1] - b[1]).abs() + 2.0 * m) as u32,
-        )
-        .grown_clipped(0, w, h)
-    };
-    (
-        Frame::new(0, "bench", FrameImage::Rgb(img)),
-        [rect(a1, b1, 40.0 * s), rect(a2, b2, 40.0 * s)],
-    )
-}
+#[path = "common/objects_scene.rs"]
+mod objects_scene;
+use objects_scene::{scene, scene_moved};
 
 fn bench(c: &mut Criterion) {
     let params = [ObjectParams::plug(), ObjectParams::socket()];
@@ -98,21 +42,60 @@ fn bench(c: &mut Criterion) {
         g.sample_size(if w > 1000 { 20 } else { 50 });
         g.bench_function("two_objects_full_frame", |b| b.iter(|| run(false)));
         g.bench_function("two_objects_roi", |b| b.iter(|| run(true)));
-        g.finish();
-        let time = |roi: bool| {
-            let n = 10;
-            let t0 = Instant::now();
-            for _ in 0..n {
-                run(roi);
-            }
-            t0.elapsed().as_secs_f64() / n as f64
+        // Medians of 11 batches (the other core may be busy).
+        let median_ms = |f: &mut dyn FnMut(), per_batch: usize| {
+            let mut v: Vec<f64> = (0..11)
+                .map(|_| {
+                    let t0 = Instant::now();
+                    for _ in 0..per_batch {
+                        f();
+                    }
+                    t0.elapsed().as_secs_f64() * 1e3 / per_batch as f64
+                })
+                .collect();
+            v.sort_by(f64::total_cmp);
+            v[5]
         };
-        let (full, roi) = (time(false), time(true));
+        let full = median_ms(&mut || run(false), 3);
+        let roi = median_ms(&mut || run(true), 3);
+
+        // Tracking mode on the moving sequence, forwards and backwards.
+        let seq: Vec<Frame> = (0..8).map(|k| scene_moved(w, h, k).0).collect();
+        let order: Vec<usize> = (0..8).chain((1..7).rev()).collect();
+        let mut trackers: Vec<ObjectTracker> = params
+            .iter()
+            .map(|p| ObjectTracker::new(p.clone(), ObjectTrackerParams::default()).unwrap())
+            .collect();
+        for t in trackers.iter_mut() {
+            let r = t.track(&seq[0], &camera).expect("track");
+            assert!(r.measurement.tracked().is_some_and(|m| m.partial.is_none()));
+        }
+        let mut step = 0usize;
+        let mut track_next = || {
+            step += 1;
+            let f = &seq[order[step % order.len()]];
+            for t in trackers.iter_mut() {
+                let r = t.track(f, &camera).expect("track");
+                assert_eq!(r.mode, ObjectTrackMode::Tracked, "{r:?}");
+            }
+        };
+        g.bench_function("two_objects_tracking", |b| b.iter(&mut track_next));
+        let naive = || {
+            for p in &params {
+                let o = naive_full_frame_object(&frame, p).expect("naive");
+                assert!(o.is_some_and(|o| o.lines.len() >= 2));
+            }
+        };
+        g.bench_function("two_objects_naive_opencv", |b| b.iter(naive));
+        g.finish();
+        let tracking = median_ms(&mut track_next, 20);
+        let naive_ms = median_ms(&mut || naive(), 3);
         println!(
-            "objects {w}x{h}: two objects full frame {:.2} ms, with ROI {:.2} ms, ratio full/ROI {:.1}",
-            full * 1e3,
-            roi * 1e3,
-            full / roi
+            "objects {w}x{h} (medians): two objects full frame {full:.2} ms, with ROI {roi:.2} ms, tracking {tracking:.3} ms, naive OpenCV {naive_ms:.2} ms; ratios full/ROI {:.1}, full/tracking {:.1}, ROI/tracking {:.1}, naive/tracking {:.1}",
+            full / roi,
+            full / tracking,
+            roi / tracking,
+            naive_ms / tracking
         );
     }
 }

@@ -2,8 +2,11 @@
 //!
 //! Feature extraction and tracking from images: colour markers and grey dots as sub-pixel
 //! [`Blob`]s ([`detect_blobs`]), tracked from frame to frame in small windows ([`BlobTracker`],
-//! like ViSP's vpDot2), ordered against a known marker layout ([`order_markers`]). Every
-//! per-feature result is a [`Tracked`] value: found, or `Lost { reason }` — never a guess.
+//! like ViSP's vpDot2), ordered against a known marker layout ([`order_markers`]); object
+//! features (centerline, tip, terminal point) measured per frame ([`measure_object`]) or tracked
+//! around the last measurement ([`ObjectTracker`], a full measurement only to (re)initialise);
+//! moving-edge lines ([`MeLineTracker`]). Every per-feature result is a [`Tracked`] value:
+//! found, or `Lost { reason }` — never a guess.
 //!
 //! Conventions: pixel centres at integer coordinates (OpenCV's); OpenCV hue in 0..=180; OpenCV
 //! is used only inside the crate (segmentation and connected components) and never appears in
@@ -45,6 +48,7 @@ pub mod frame;
 pub mod me;
 pub mod measurement;
 pub mod object;
+pub mod object_tracker;
 pub mod ordering;
 pub mod tracker;
 
@@ -58,7 +62,13 @@ pub use me::{
     RodParams, RodTracker, VanishingPoint,
 };
 pub use measurement::{LostReason, Measurement, Tracked};
-pub use object::{measure_object, ObjectMeasurement, ObjectParams, PartialReason};
+pub use object::{
+    measure_object, naive_full_frame_object, NaiveObject, ObjectMeasurement, ObjectParams,
+    PartialReason,
+};
+pub use object_tracker::{
+    ObjectTrack, ObjectTrackMode, ObjectTracker, ObjectTrackerParams, ReinitReason,
+};
 pub use ordering::{
     detect_markers_ordered, order_markers, order_markers_with_margin, MAX_ORDERED_MARKERS,
     ORDER_MIN_MARGIN_FRACTION,

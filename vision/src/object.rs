@@ -287,17 +287,17 @@ fn canonical_line(camera: &Camera, nu: f64, nv: f64, rho: f64) -> ImageLine {
 
 /// A line `n · p = rho` with unit normal `n`.
 #[derive(Debug, Clone, Copy)]
-struct Line {
-    n: [f64; 2],
-    rho: f64,
+pub(crate) struct Line {
+    pub n: [f64; 2],
+    pub rho: f64,
 }
 
 impl Line {
-    fn dist(&self, p: [f64; 2]) -> f64 {
+    pub(crate) fn dist(&self, p: [f64; 2]) -> f64 {
         self.n[0] * p[0] + self.n[1] * p[1] - self.rho
     }
     /// Same line with the normal turned to agree with `dir`.
-    fn oriented(self, dir: [f64; 2]) -> Line {
+    pub(crate) fn oriented(self, dir: [f64; 2]) -> Line {
         if self.n[0] * dir[0] + self.n[1] * dir[1] < 0.0 {
             Line {
                 n: [-self.n[0], -self.n[1]],
@@ -307,17 +307,17 @@ impl Line {
             self
         }
     }
-    fn foot(&self, p: [f64; 2]) -> [f64; 2] {
+    pub(crate) fn foot(&self, p: [f64; 2]) -> [f64; 2] {
         let d = self.dist(p);
         [p[0] - d * self.n[0], p[1] - d * self.n[1]]
     }
-    fn to_image(self, camera: &Camera) -> ImageLine {
+    pub(crate) fn to_image(self, camera: &Camera) -> ImageLine {
         canonical_line(camera, self.n[0], self.n[1], self.rho)
     }
 }
 
 /// Internal bisector of two lines whose normals agree (see `Line::oriented`).
-fn bisector(a: &Line, b: &Line) -> Option<Line> {
+pub(crate) fn bisector(a: &Line, b: &Line) -> Option<Line> {
     let (nu, nv) = (a.n[0] + b.n[0], a.n[1] + b.n[1]);
     let k = nu.hypot(nv);
     (k > 1e-9).then(|| Line {
@@ -331,6 +331,80 @@ struct Window {
     rect: PixelRect,
     mask: Vec<bool>,
     chroma: Vec<f32>,
+}
+
+/// Where the edge profiles read the body-colour chroma channel (bilinear, full-image
+/// coordinates): the window of a full measurement, or the RGB frame itself (tracking mode).
+pub(crate) trait ChromaSource {
+    /// Bilinear chroma at full-image point (u, v); `None` outside.
+    fn chroma_at(&self, u: f64, v: f64) -> Option<f64>;
+}
+
+impl ChromaSource for Window {
+    #[inline]
+    fn chroma_at(&self, u: f64, v: f64) -> Option<f64> {
+        self.sample(u, v)
+    }
+}
+
+/// The chroma channel read straight from an RGB frame: each of the four pixels around a point
+/// is projected on `dir` (rounded to `f32` as in [`chroma_channel`]), then interpolated.
+pub(crate) struct RgbChroma<'a> {
+    rgb: &'a RgbImage,
+    dir: [f64; 3],
+    /// The last 2x2 block read (index of its first byte) and its four chroma values: samples
+    /// 1/4 px apart along a profile mostly fall in the same block.
+    last: std::cell::Cell<(usize, [f64; 4])>,
+}
+
+impl<'a> RgbChroma<'a> {
+    /// The chroma channel of `rgb` along the unit RGB direction `dir`.
+    pub(crate) fn new(rgb: &'a RgbImage, dir: [f64; 3]) -> Self {
+        Self {
+            rgb,
+            dir,
+            last: std::cell::Cell::new((usize::MAX, [0.0; 4])),
+        }
+    }
+}
+
+impl ChromaSource for RgbChroma<'_> {
+    #[inline(always)]
+    fn chroma_at(&self, u: f64, v: f64) -> Option<f64> {
+        // Non-negative (NaN fails too): the truncation is the floor.
+        if !(u >= 0.0 && v >= 0.0) {
+            return None;
+        }
+        let (x0, y0) = (u as usize, v as usize);
+        let w = self.rgb.width() as usize;
+        if x0 + 1 >= w || y0 + 1 >= self.rgb.height() as usize {
+            return None;
+        }
+        let (fx, fy) = (u - x0 as f64, v - y0 as f64);
+        let stride = 3 * w;
+        let i = y0 * stride + 3 * x0;
+        let (key, block) = self.last.get();
+        let [a, b, c, e] = if key == i {
+            block
+        } else {
+            // The two 2-pixel rows, one bounds check each.
+            let raw = self.rgb.as_raw();
+            let (top, bottom) = (raw.get(i..i + 6)?, raw.get(i + stride..i + stride + 6)?);
+            let d = &self.dir;
+            let px = |p: &[u8]| {
+                (d[0] * p[0] as f64 + d[1] * p[1] as f64 + d[2] * p[2] as f64) as f32 as f64
+            };
+            let block = [
+                px(&top[..3]),
+                px(&top[3..]),
+                px(&bottom[..3]),
+                px(&bottom[3..]),
+            ];
+            self.last.set((i, block));
+            block
+        };
+        Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + e * fx) * fy)
+    }
 }
 
 impl Window {
@@ -513,7 +587,7 @@ fn band_moments_line(win: &Window, m: &Moments, ends: (f64, f64), trim_px: f64) 
 }
 
 /// Total-least-squares line through points; `None` for fewer than 2 distinct points.
-fn fit_line(pts: &[[f64; 2]]) -> Option<Line> {
+pub(crate) fn fit_line(pts: &[[f64; 2]]) -> Option<Line> {
     let n = pts.len() as f64;
     if pts.len() < 2 {
         return None;
@@ -537,8 +611,8 @@ fn fit_line(pts: &[[f64; 2]]) -> Option<Line> {
 /// Sub-pixel edge position along the profile through `p0` in direction `out` (inside → outside,
 /// chroma decreasing): centroid of the derivative within 1.25 px of its peak. `None` without a
 /// clear drop.
-fn edge_on_profile(
-    win: &Window,
+pub(crate) fn edge_on_profile(
+    win: &impl ChromaSource,
     p0: [f64; 2],
     out: [f64; 2],
     half: f64,
@@ -546,12 +620,24 @@ fn edge_on_profile(
 ) -> Option<f64> {
     const STEP: f64 = 0.25;
     let k = (half / STEP).ceil() as i64;
-    let mut vals = Vec::with_capacity(2 * k as usize + 1);
-    for i in -k..=k {
+    let n = 2 * k as usize + 1;
+    // The samples on the stack for the usual half lengths (up to 16 px).
+    let (mut stack, mut heap) = ([0.0f64; 129], Vec::new());
+    let vals: &mut [f64] = if n <= stack.len() {
+        &mut stack[..n]
+    } else {
+        heap.resize(n, 0.0);
+        &mut heap
+    };
+    for (slot, i) in vals.iter_mut().zip(-k..=k) {
         let t = i as f64 * STEP;
-        vals.push(win.sample(p0[0] + t * out[0], p0[1] + t * out[1])?);
+        *slot = win.chroma_at(p0[0] + t * out[0], p0[1] + t * out[1])?;
     }
-    let drops: Vec<f64> = vals.windows(2).map(|w| w[0] - w[1]).collect();
+    // Drops in place: vals[i] becomes vals[i] - vals[i + 1] (the last one is not a drop).
+    for i in 0..n - 1 {
+        vals[i] -= vals[i + 1];
+    }
+    let drops = &vals[..n - 1];
     let (imax, &gmax) = drops.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1))?;
     let span = (1.25 / STEP) as usize;
     let (a, b) = (
@@ -571,52 +657,75 @@ fn edge_on_profile(
 /// Largest number of edge profiles per silhouette edge and pass.
 const MAX_EDGE_SAMPLES: f64 = 160.0;
 
-/// Sub-pixel fit of one silhouette edge starting from `line` (normal pointing outward).
-fn refine_edge(
-    win: &Window,
+/// One pass of the sub-pixel edge fit: profiles across `line` (normal pointing outward) at
+/// abscissae `s_range` along `axis` from `origin` (at most ~`max_profiles` of them, at least
+/// one pixel apart), the edge on each by `find(p0, outward)` (offset along the normal), a
+/// total-least-squares line and two passes of MAD outlier rejection. Returns the line, the number
+/// of profiles that found an edge and the number of profiles; `None` when fewer than 5 points are
+/// kept.
+pub(crate) fn edge_pass(
     line: Line,
-    m: &Moments,
+    origin: [f64; 2],
+    axis: [f64; 2],
+    s_range: (f64, f64),
+    max_profiles: f64,
+    find: impl Fn([f64; 2], [f64; 2]) -> Option<f64>,
+) -> Option<(Line, usize, usize)> {
+    let mut pts = Vec::new();
+    let mut profiles = 0;
+    // At most ~`max_profiles` profiles per edge, at least one per pixel.
+    let step = ((s_range.1 - s_range.0) / max_profiles).max(1.0);
+    let mut s = s_range.0;
+    while s <= s_range.1 {
+        let p = [origin[0] + s * axis[0], origin[1] + s * axis[1]];
+        let p0 = line.foot(p);
+        if let Some(t) = find(p0, line.n) {
+            pts.push([p0[0] + t * line.n[0], p0[1] + t * line.n[1]]);
+        }
+        profiles += 1;
+        s += step;
+    }
+    let mut fit = fit_line(&pts)?.oriented(line.n);
+    // Two passes of MAD outlier rejection.
+    for _ in 0..2 {
+        let mut res: Vec<f64> = pts.iter().map(|p| fit.dist(*p).abs()).collect();
+        res.sort_by(f64::total_cmp);
+        let mad = res[res.len() / 2] * 1.4826;
+        let cut = (3.0 * mad).max(0.3);
+        let kept: Vec<[f64; 2]> = pts
+            .iter()
+            .copied()
+            .filter(|p| fit.dist(*p).abs() <= cut)
+            .collect();
+        if kept.len() < 5 {
+            return None;
+        }
+        fit = fit_line(&kept)?.oriented(line.n);
+    }
+    Some((fit, pts.len(), profiles))
+}
+
+/// Sub-pixel fit of one silhouette edge starting from `line` (normal pointing outward):
+/// `refine_iterations` passes of [`edge_pass`] with [`edge_on_profile`] over
+/// ±`edge_search_px`, each around the line of the pass before.
+pub(crate) fn refine_edge(
+    win: &impl ChromaSource,
+    line: Line,
+    origin: [f64; 2],
+    axis: [f64; 2],
     s_range: (f64, f64),
     params: &ObjectParams,
     min_drop: f64,
 ) -> Option<Line> {
     let mut line = line;
     for _ in 0..params.refine_iterations.max(1) {
-        let mut pts = Vec::new();
-        // At most ~`MAX_EDGE_SAMPLES` profiles per edge, at least one per pixel.
-        let step = ((s_range.1 - s_range.0) / MAX_EDGE_SAMPLES).max(1.0);
-        let mut s = s_range.0;
-        while s <= s_range.1 {
-            let p = [m.c[0] + s * m.axis[0], m.c[1] + s * m.axis[1]];
-            let p0 = line.foot(p);
-            if let Some(t) = edge_on_profile(win, p0, line.n, params.edge_search_px, min_drop) {
-                pts.push([p0[0] + t * line.n[0], p0[1] + t * line.n[1]]);
-            }
-            s += step;
-        }
-        let mut fit = fit_line(&pts)?.oriented(line.n);
-        // Two passes of MAD outlier rejection.
-        for _ in 0..2 {
-            let mut res: Vec<f64> = pts.iter().map(|p| fit.dist(*p).abs()).collect();
-            res.sort_by(f64::total_cmp);
-            let mad = res[res.len() / 2] * 1.4826;
-            let cut = (3.0 * mad).max(0.3);
-            let kept: Vec<[f64; 2]> = pts
-                .iter()
-                .copied()
-                .filter(|p| fit.dist(*p).abs() <= cut)
-                .collect();
-            if kept.len() < 5 {
-                return None;
-            }
-            fit = fit_line(&kept)?.oriented(line.n);
-        }
-        line = fit;
+        let find = |p0, n| edge_on_profile(win, p0, n, params.edge_search_px, min_drop);
+        line = edge_pass(line, origin, axis, s_range, MAX_EDGE_SAMPLES, find)?.0;
     }
     Some(line)
 }
 
-fn tracked_point(p: [f64; 2]) -> Tracked<ImagePoint> {
+pub(crate) fn tracked_point(p: [f64; 2]) -> Tracked<ImagePoint> {
     if p[0].is_finite() && p[1].is_finite() {
         Tracked::Tracked(ImagePoint::new(p[0], p[1]))
     } else {
@@ -637,6 +746,65 @@ pub fn measure_object(
     params: &ObjectParams,
     roi: Option<PixelRect>,
 ) -> Result<Tracked<ObjectMeasurement>> {
+    Ok(measure_full(frame, camera, params, roi)?.0)
+}
+
+/// What a full measurement leaves for the tracking mode ([`crate::ObjectTracker`]): only when
+/// the measurement is complete (not partial, both edges, tip and terminal found).
+#[derive(Debug, Clone)]
+pub(crate) struct TrackSeed {
+    /// The two sub-pixel silhouette edges (side of −normal first), normals along `centre`'s.
+    pub edges: [Line; 2],
+    /// Their bisector.
+    pub centre: Line,
+    /// The two ends of the body on the centerline: [far end, tip end].
+    pub ends: [[f64; 2]; 2],
+    /// The tip point and the bounding box of its mark's component.
+    pub tip: [f64; 2],
+    pub tip_bbox: PixelRect,
+    /// Body width between the edges at the middle of the body, pixels.
+    pub width_px: f64,
+    /// Unit direction of the body-colour chroma channel in RGB.
+    pub chroma_dir: [f64; 3],
+    /// Mean chroma of the body region.
+    pub body_chroma: f64,
+}
+
+/// Distance between two edge lines along the normal of `centre` through `p`.
+pub(crate) fn edge_distance(centre: &Line, edges: &[Line; 2], p: [f64; 2]) -> Option<f64> {
+    let n = centre.n;
+    let cut = |e: &Line| {
+        let den = n[0] * e.n[0] + n[1] * e.n[1];
+        (den.abs() > 1e-9).then(|| -e.dist(p) / den)
+    };
+    let d = (cut(&edges[0])? - cut(&edges[1])?).abs();
+    d.is_finite().then_some(d)
+}
+
+/// The tip-mark blob parameters of `params`.
+pub(crate) fn tip_blob_params(params: &ObjectParams) -> BlobParams {
+    BlobParams {
+        kind: BlobKind::Color {
+            hsv_low: params.tip_hsv_low,
+            hsv_high: params.tip_hsv_high,
+        },
+        min_area_px: params.min_tip_area_px,
+        max_area_px: f64::MAX,
+        max_blend_residual: Some(params.tip_max_blend_residual),
+        min_circularity: params.tip_min_circularity,
+        max_bbox_px: u32::MAX,
+        reject_border_blobs: true,
+        ..BlobParams::default()
+    }
+}
+
+/// [`measure_object`], and what the tracking mode starts from.
+pub(crate) fn measure_full(
+    frame: &Frame,
+    camera: &Camera,
+    params: &ObjectParams,
+    roi: Option<PixelRect>,
+) -> Result<(Tracked<ObjectMeasurement>, Option<TrackSeed>)> {
     params.validate()?;
     let body_kind = BlobKind::Color {
         hsv_low: params.body_hsv_low,
@@ -655,18 +823,21 @@ pub fn measure_object(
     };
     let roi = roi.unwrap_or(PixelRect::full(w, h)).grown_clipped(0, w, h);
     if roi.is_empty() {
-        return Ok(Tracked::lost(LostReason::NotFound { window: roi }));
+        return Ok((Tracked::lost(LostReason::NotFound { window: roi }), None));
     }
     let comps = segment_components(&frame.image, &body_kind, roi)?;
     let Some(stat) = comps.stats.iter().max_by_key(|s| s.area_px) else {
-        return Ok(Tracked::lost(LostReason::NotFound { window: roi }));
+        return Ok((Tracked::lost(LostReason::NotFound { window: roi }), None));
     };
     if (stat.area_px as f64) < params.min_area_px {
-        return Ok(Tracked::lost(LostReason::AreaOutOfRange {
-            area_px: stat.area_px as f64,
-            min: params.min_area_px,
-            max: f64::MAX,
-        }));
+        return Ok((
+            Tracked::lost(LostReason::AreaOutOfRange {
+                area_px: stat.area_px as f64,
+                min: params.min_area_px,
+                max: f64::MAX,
+            }),
+            None,
+        ));
     }
     let bbox = stat.bbox;
     let margin = (params.edge_search_px.ceil() as u32) + 4;
@@ -681,10 +852,10 @@ pub fn measure_object(
         }
     }
     fill_holes(&mut mask, ww, wh);
-    let chroma = chroma_channel(rgb, &rect, &mask);
+    let (chroma, chroma_dir) = chroma_channel(rgb, &rect, &mask);
     let win = Window { rect, mask, chroma };
     let Some(m) = moments(&win) else {
-        return Ok(Tracked::lost(LostReason::NotFound { window: roi }));
+        return Ok((Tracked::lost(LostReason::NotFound { window: roi }), None));
     };
     let width = (12.0 * m.lambda_min).sqrt();
     // Extent along the axis (pixel centres, ±0.5 px to the region's edge).
@@ -766,21 +937,9 @@ pub fn measure_object(
     };
 
     // Tip mark: the tip-colour blob nearest one end of the body.
-    let tip_params = BlobParams {
-        kind: BlobKind::Color {
-            hsv_low: params.tip_hsv_low,
-            hsv_high: params.tip_hsv_high,
-        },
-        min_area_px: params.min_tip_area_px,
-        max_area_px: f64::MAX,
-        max_blend_residual: Some(params.tip_max_blend_residual),
-        min_circularity: params.tip_min_circularity,
-        max_bbox_px: u32::MAX,
-        reject_border_blobs: true,
-        ..BlobParams::default()
-    };
+    let tip_params = tip_blob_params(params);
     let search = bbox.grown_clipped(width.ceil() as u32 + 4, w, h);
-    let mut best: Option<(f64, [f64; 2], bool)> = None;
+    let mut best: Option<(f64, [f64; 2], bool, PixelRect)> = None;
     for cand in candidates(frame, &tip_params, search)? {
         let Ok(blob) = cand.verdict else { continue };
         let p = [blob.centroid.u_px, blob.centroid.v_px];
@@ -795,7 +954,7 @@ pub fn measure_object(
             (s - s_min, false)
         };
         if best.is_none_or(|b| gap < b.0) {
-            best = Some((gap, p, plus));
+            best = Some((gap, p, plus, blob.bbox));
         }
     }
     let (tip, terminal, terminal_from_tip, end_diameter_px) = match best {
@@ -803,7 +962,7 @@ pub fn measure_object(
             let lost = || Tracked::lost(LostReason::NotFound { window: search });
             (lost(), lost(), lost(), None)
         }
-        Some((_, p, plus)) => {
+        Some((_, p, plus, _)) => {
             let s_end = if plus { s_max } else { s_min };
             let end = centre_line.foot([m.c[0] + s_end * m.axis[0], m.c[1] + s_end * m.axis[1]]);
             let cut_at_border = touches && {
@@ -815,25 +974,46 @@ pub fn measure_object(
             } else {
                 tracked_point(end)
             };
-            let l = edges.as_ref().and_then(|[a, b]| {
-                // Distance between the edges along the centerline's normal through `end`.
-                let n = centre_line.n;
-                let cut = |e: &Line| {
-                    let den = n[0] * e.n[0] + n[1] * e.n[1];
-                    (den.abs() > 1e-9).then(|| -e.dist(end) / den)
-                };
-                Some((cut(a)? - cut(b)?).abs())
-            });
+            // Distance between the edges along the centerline's normal through `end`.
+            let l = edges
+                .as_ref()
+                .and_then(|e| edge_distance(&centre_line, e, end));
             let _ = axis;
             (
                 tracked_point(p),
                 terminal,
                 tracked_point(centre_line.foot(p)),
-                l.filter(|x| x.is_finite()),
+                l,
             )
         }
     };
-    Ok(Tracked::Tracked(ObjectMeasurement {
+    let seed = match (&partial, &edges, &best, &terminal) {
+        (None, Some(e), Some((_, p, plus, tip_bbox)), Tracked::Tracked(t)) => {
+            let s_far = if *plus { s_min } else { s_max };
+            let far = centre_line.foot([m.c[0] + s_far * m.axis[0], m.c[1] + s_far * m.axis[1]]);
+            let tip_end = [t.u_px, t.v_px];
+            let mid = [0.5 * (far[0] + tip_end[0]), 0.5 * (far[1] + tip_end[1])];
+            let (mut sum, mut n) = (0.0f64, 0.0f64);
+            for (c, &b) in win.chroma.iter().zip(&win.mask) {
+                if b {
+                    sum += *c as f64;
+                    n += 1.0;
+                }
+            }
+            edge_distance(&centre_line, e, mid).map(|width_px| TrackSeed {
+                edges: [e[0].oriented(centre_line.n), e[1].oriented(centre_line.n)],
+                centre: centre_line,
+                ends: [far, tip_end],
+                tip: *p,
+                tip_bbox: *tip_bbox,
+                width_px,
+                chroma_dir,
+                body_chroma: sum / n.max(1.0),
+            })
+        }
+        _ => None,
+    };
+    let out = Tracked::Tracked(ObjectMeasurement {
         centerline: centre_line.to_image(camera),
         centerline_moments: moments_line.to_image(camera),
         centerline_hough: hough_centre.map(|l: Line| l.to_image(camera)),
@@ -848,6 +1028,68 @@ pub fn measure_object(
         width_px: width,
         bbox,
         partial,
+    });
+    Ok((out, seed))
+}
+
+/// What the naive full-frame pipeline finds for one object ([`naive_full_frame_object`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NaiveObject {
+    /// Binary centroid of the largest body-colour component (OpenCV statistics).
+    pub centroid: ImagePoint,
+    /// Its bounding box.
+    pub bbox: PixelRect,
+    /// The strongest Hough lines of the whole frame, `(ρ px, θ rad)`, at most 10.
+    pub lines: Vec<(f64, f64)>,
+}
+
+/// The naive full-frame OpenCV pipeline for object features, the baseline of the benches:
+/// `cvtColor` RGB→HSV + `inRange` + `connectedComponentsWithStats` of the whole frame (the
+/// largest body-colour component, its binary centroid), then Canny (50, 150) on the whole grey
+/// frame and `HoughLines` at 1 px / 1° (as [`crate::naive_full_frame_lines`]), with a threshold of a quarter of the component's
+/// larger bounding-box side. No hole filling, no band moments, no sub-pixel stage, no tip.
+/// `None` when there is no body-colour component.
+///
+/// Errors: invalid `params`, empty or grey frame, OpenCV failure.
+pub fn naive_full_frame_object(
+    frame: &Frame,
+    params: &ObjectParams,
+) -> Result<Option<NaiveObject>> {
+    params.validate()?;
+    let kind = BlobKind::Color {
+        hsv_low: params.body_hsv_low,
+        hsv_high: params.body_hsv_high,
+    };
+    let check = BlobParams {
+        kind: kind.clone(),
+        ..BlobParams::default()
+    };
+    let (w, h) = crate::detect::check_frame(frame, &check)?;
+    let comps = segment_components(&frame.image, &kind, PixelRect::full(w, h))?;
+    let Some(stat) = comps.stats.iter().max_by_key(|s| s.area_px) else {
+        return Ok(None);
+    };
+    let gray = frame.image.to_gray();
+    let edges = canny(gray.as_raw(), w, h, 50.0, 150.0)?;
+    let threshold = (stat.bbox.max_side_px() / 4).max(10) as i32;
+    let lines = hough_lines(
+        &edges,
+        w,
+        h,
+        1.0,
+        1f64.to_radians(),
+        threshold,
+        0.0,
+        std::f64::consts::PI,
+    )?;
+    Ok(Some(NaiveObject {
+        centroid: stat.centroid,
+        bbox: stat.bbox,
+        lines: lines
+            .iter()
+            .take(10)
+            .map(|l| (l.rho_px, l.theta_rad))
+            .collect(),
     }))
 }
 
@@ -950,7 +1192,8 @@ fn soft_moments(rgb: &RgbImage, win: &Window) -> Option<Moments> {
 /// The body-colour chroma channel over `rect`: RGB projected on the unit vector of the body's
 /// mean colour minus its grey level (grey maps to 0; a linear mix of body and grey background
 /// maps linearly).
-fn chroma_channel(rgb: &RgbImage, rect: &PixelRect, mask: &[bool]) -> Vec<f32> {
+/// Returns the channel and the unit direction.
+fn chroma_channel(rgb: &RgbImage, rect: &PixelRect, mask: &[bool]) -> (Vec<f32>, [f64; 3]) {
     let (ww, wh) = (rect.w as usize, rect.h as usize);
     let raw = rgb.as_raw();
     let stride = rgb.width() as usize * 3;
@@ -986,7 +1229,7 @@ fn chroma_channel(rgb: &RgbImage, rect: &PixelRect, mask: &[bool]) -> Vec<f32> {
             out[y * ww + x] = (dir[0] * p[0] + dir[1] * p[1] + dir[2] * p[2]) as f32;
         }
     }
-    out
+    (out, dir)
 }
 
 /// Hough silhouette edges and their sub-pixel fits. `None`: no pair of edges found; `Some((hough
@@ -1091,8 +1334,8 @@ fn silhouette_edges(
         rho: -l.rho,
     };
     // Outward normals: +normal for `pos`, −normal for `neg`.
-    let e_pos = refine_edge(win, pos, m, s_fit, params, min_drop);
-    let e_neg = refine_edge(win, flip(neg), m, s_fit, params, min_drop).map(flip);
+    let e_pos = refine_edge(win, pos, m.c, m.axis, s_fit, params, min_drop);
+    let e_neg = refine_edge(win, flip(neg), m.c, m.axis, s_fit, params, min_drop).map(flip);
     Ok(Some((
         hough_centre,
         match (e_neg, e_pos) {
