@@ -13,6 +13,14 @@
 //! machine (2 cores, the other one busy): **106 us/frame** (84-127 us over several runs). ViSP is
 //! not a dependency: that number is recorded here ([`VISP_US_PER_FRAME`]), the goal of issue 19 is
 //! at most half of it.
+//!
+//! Profile (callgrind on `examples/me_line_profile.rs visp 10`, 2026-12-25): 72% of the
+//! instructions in `EdgeMasks::responses_along_normal` (the bilinear row sums of each site's
+//! strip: 35 rows x 5 cells for range 15 and mask 5), 9% of them in libm's `round` (two calls per
+//! row for the fixed-point positions), 15% in the two robust refits per frame, the rest in the
+//! candidate search. After removing the `round` calls and the per-cell bounds checks: 440k → 399k
+//! instructions per frame, the same lines bit for bit, ~25% less time (44 → 33 us/frame, best of
+//! 7 runs of 1000 sequences, the other core busy).
 
 use std::hint::black_box;
 use std::time::Instant;

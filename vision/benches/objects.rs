@@ -10,6 +10,13 @@
 //!   components + Canny + HoughLines, per object).
 //!
 //! Prints the times and the ratios full / tracking, ROI / tracking and naive / tracking.
+//!
+//! Profile of the tracking mode (callgrind on `examples/object_track_profile.rs 640 480 100`,
+//! 2026-12-25): ~2.7 M instructions per object and frame, ~60% in the edge profiles (the
+//! sub-pixel pass and the wide first pass, the chroma of each 2x2 block computed once) and ~38% in
+//! the tip mark's blob measurement (OpenCV segmentation of a small window and the soft centroid
+//! with its background fit, `centroid::measure`, unchanged from the full measurement). The first
+//! version spent 13 M per object, most of it in a per-pixel chroma read with libm `floor`.
 
 use std::time::Instant;
 

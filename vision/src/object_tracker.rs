@@ -618,7 +618,8 @@ impl ObjectTracker {
             y0.floor() as u32,
             (x1.ceil() - x0.floor()) as u32 + 1,
             (y1.ceil() - y0.floor()) as u32 + 1,
-        );
+        )
+        .grown_clipped(0, wi, hi);
         let centerline = centre.to_image(camera);
         let m = ObjectMeasurement {
             centerline,
@@ -652,5 +653,118 @@ impl ObjectTracker {
             length_px: length_new,
         };
         Ok((m, next))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::Rgb;
+
+    /// An orange band from `a` to `b` of half-width `hw` on grey (4x4 supersampled), with a
+    /// magenta disc of radius `hw / 3` at 0.85 of its length when `mark`.
+    fn band(a: [f64; 2], b: [f64; 2], hw: f64, mark: bool) -> Frame {
+        let (w, h) = (240u32, 160u32);
+        let d = [b[0] - a[0], b[1] - a[1]];
+        let len = d[0].hypot(d[1]);
+        let dir = [d[0] / len, d[1] / len];
+        let tip = [a[0] + 0.85 * d[0], a[1] + 0.85 * d[1]];
+        let img = RgbImage::from_fn(w, h, |x, y| {
+            let mut acc = [0.0f64; 3];
+            for i in 0..4 {
+                for j in 0..4 {
+                    let u = x as f64 - 0.375 + 0.25 * i as f64;
+                    let v = y as f64 - 0.375 + 0.25 * j as f64;
+                    let (pu, pv) = (u - a[0], v - a[1]);
+                    let s = pu * dir[0] + pv * dir[1];
+                    let t = -pu * dir[1] + pv * dir[0];
+                    let c = if mark && (u - tip[0]).hypot(v - tip[1]) <= hw / 3.0 {
+                        [230.0, 30.0, 200.0]
+                    } else if (0.0..=len).contains(&s) && t.abs() <= hw {
+                        [230.0, 120.0, 20.0]
+                    } else {
+                        [100.0, 100.0, 100.0]
+                    };
+                    for k in 0..3 {
+                        acc[k] += c[k] / 16.0;
+                    }
+                }
+            }
+            Rgb(acc.map(|c| c.round() as u8))
+        });
+        Frame::new(0, "cam", FrameImage::Rgb(img))
+    }
+
+    fn reason(r: &ObjectTrack) -> Option<&ReinitReason> {
+        match &r.mode {
+            ObjectTrackMode::Tracked => None,
+            ObjectTrackMode::FullFrame { reason } => Some(reason),
+        }
+    }
+
+    #[test]
+    fn failed_checks_reinitialise_and_say_why() {
+        let camera = Camera::from_hfov(60.0, 240, 160).unwrap();
+        let (a, b) = ([40.0, 50.0], [190.0, 100.0]);
+        let mut t =
+            ObjectTracker::new(ObjectParams::plug(), ObjectTrackerParams::default()).unwrap();
+        let first = t.track(&band(a, b, 12.0, true), &camera).unwrap();
+        assert_eq!(reason(&first), Some(&ReinitReason::NotTracking));
+        assert!(t.is_tracking(), "{first:?}");
+        // Moved by (1.2, 0.7) px: tracked, on the moved band.
+        let moved = t
+            .track(&band([41.2, 50.7], [191.2, 100.7], 12.0, true), &camera)
+            .unwrap();
+        assert_eq!(moved.mode, ObjectTrackMode::Tracked, "{moved:?}");
+        let m = moved.measurement.tracked().unwrap();
+        // The centerline passes through the moved band's middle, within 0.1 px.
+        let mid = [0.5 * (41.2 + 191.2), 0.5 * (50.7 + 100.7)];
+        assert!(
+            m.centerline
+                .signed_distance_px(&ImagePoint::new(mid[0], mid[1]))
+                .abs()
+                < 0.1,
+            "{m:?}"
+        );
+        // The tip mark gone: re-initialised for that reason; the full measurement has no tip.
+        let no_mark = t
+            .track(&band([41.2, 50.7], [191.2, 100.7], 12.0, false), &camera)
+            .unwrap();
+        assert_eq!(
+            reason(&no_mark),
+            Some(&ReinitReason::TipNotFound),
+            "{no_mark:?}"
+        );
+        assert!(!no_mark.measurement.tracked().unwrap().tip.is_tracked());
+        assert!(!t.is_tracking());
+        // Back with its mark: full measurement (nothing to track), then a band 40% wider.
+        t.track(&band(a, b, 12.0, true), &camera).unwrap();
+        assert!(t.is_tracking());
+        let wider = t.track(&band(a, b, 16.8, true), &camera).unwrap();
+        assert!(
+            matches!(reason(&wider), Some(ReinitReason::WidthChanged { .. })),
+            "{wider:?}"
+        );
+        assert!(wider.measurement.is_tracked());
+        // Another frame size: re-initialised, not an error.
+        let big = Frame::new(0, "cam", FrameImage::Rgb(RgbImage::new(320, 200)));
+        let r = t.track(&big, &camera).unwrap();
+        assert!(
+            matches!(reason(&r), Some(ReinitReason::FrameSizeChanged { .. })),
+            "{r:?}"
+        );
+        assert!(!r.measurement.is_tracked());
+    }
+
+    #[test]
+    fn bad_params_are_named() {
+        let bad = ObjectTrackerParams {
+            search_px: 0.5,
+            ..ObjectTrackerParams::default()
+        };
+        let e = ObjectTracker::new(ObjectParams::plug(), bad)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("search_px") && !e.contains('\n'), "{e}");
     }
 }
