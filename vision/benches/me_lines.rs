@@ -11,8 +11,15 @@
 //!
 //! ViSP 3.5 `vpMeLine::track` on `line/` with the parameters of [`visp_params`], measured on this
 //! machine (2 cores, the other one busy): **106 us/frame** (84-127 us over several runs). ViSP is
-//! not a dependency: that number is recorded here ([`VISP_US_PER_FRAME`]), the goal of issue 19 is
-//! at most half of it.
+//! not a dependency: those numbers are recorded here ([`VISP_US_PER_FRAME`],
+//! [`VISP_BEST_US_PER_FRAME`]), the goal of issue 19 is at most half of them. The ratio is printed
+//! median against median and fastest against fastest run.
+//!
+//! Same-load comparison (2026-12-25, a Monte-Carlo run on the other core): `benches/visp/
+//! me_line_visp.cpp` (ViSP 3.5.0 from Debian) and `examples/me_line_profile.rs visp 201`
+//! alternated three times: vpMeLine median 112-118 us/frame (fastest 87-107), MeLineTracker
+//! median 50.5-55.5 us/frame (fastest 38-47): **0.45x**. Instructions (callgrind, init and
+//! tracking only): vpMeLine 672k per frame, MeLineTracker 411k (0.61x).
 //!
 //! Profile (callgrind on `examples/me_line_profile.rs visp 10`, 2026-12-25): 72% of the
 //! instructions in `EdgeMasks::responses_along_normal` (the bilinear row sums of each site's
@@ -51,6 +58,9 @@ fn line_frames() -> Vec<GrayImage> {
 
 /// ViSP 3.5 `vpMeLine` on `line/`, us per frame (see the module docs).
 const VISP_US_PER_FRAME: f64 = 106.0;
+
+/// The fastest of the several ViSP runs recorded with [`VISP_US_PER_FRAME`], us per frame.
+const VISP_BEST_US_PER_FRAME: f64 = 84.0;
 
 fn line_params() -> MeParams {
     MeParams {
@@ -198,12 +208,17 @@ fn bench(c: &mut Criterion) {
         },
         21,
     ) / 32.0;
-    let me_line_visp = median_s(
-        || {
+    // Median and fastest of 41 runs: the other core is often busy, the fastest run is the
+    // least disturbed one (compared with ViSP's fastest recorded run).
+    let mut visp_runs: Vec<f64> = (0..41)
+        .map(|_| {
+            let t = Instant::now();
             black_box(track_line_sequence_visp(&lines));
-        },
-        21,
-    ) / 32.0;
+            t.elapsed().as_secs_f64() / 32.0
+        })
+        .collect();
+    visp_runs.sort_by(f64::total_cmp);
+    let (me_line_visp, me_line_visp_best) = (visp_runs[20], visp_runs[0]);
     let naive_line = median_s(
         || {
             black_box(naive_full_frame_lines(&lines[16], 10).unwrap());
@@ -231,10 +246,13 @@ fn bench(c: &mut Criterion) {
         naive_line / me_line
     );
     println!(
-        "line/ 365x256, ViSP-equivalent parameters (range 15, sample step 10, mask 5): ME {:.1} us/frame, ViSP 3.5 vpMeLine {:.0} us/frame (recorded): ratio ours/ViSP {:.2} (goal <= 0.5)",
+        "line/ 365x256, ViSP-equivalent parameters (range 15, sample step 10, mask 5): ME median {:.1} us/frame (fastest {:.1}), ViSP 3.5 vpMeLine {:.0} us/frame (fastest {:.0}, recorded): ratio ours/ViSP {:.2} median/median, {:.2} fastest/fastest (goal <= 0.5)",
         me_line_visp * 1e6,
+        me_line_visp_best * 1e6,
         VISP_US_PER_FRAME,
-        me_line_visp * 1e6 / VISP_US_PER_FRAME
+        VISP_BEST_US_PER_FRAME,
+        me_line_visp * 1e6 / VISP_US_PER_FRAME,
+        me_line_visp_best * 1e6 / VISP_BEST_US_PER_FRAME
     );
     println!(
         "rod 2592x2048: ME (2 edges + end face) {:.2} ms/frame, naive Canny+Hough {:.2} ms/frame: ratio {:.1}x (target 20x)",

@@ -1,7 +1,9 @@
 //! Tracks ViSP's `line/` sequence (visp-images-data) `reps` times with the ViSP-equivalent
 //! parameters of `benches/me_lines.rs` (or ours with `ours`), for profilers (`valgrind
 //! --tool=callgrind` counts instructions repeatably on a busy machine) and prints the fitted line
-//! of the last frame, so that two builds can be compared bit for bit.
+//! of every frame of the last run, so that two builds can be compared bit for bit, then (on
+//! stderr) the median and fastest time per frame (init + 32 tracked frames, divided by 32, as in
+//! `benches/me_lines.rs`).
 //!
 //! `cargo run --release -p vservo-vision --example me_line_profile -- [visp|ours] [reps]`
 
@@ -50,7 +52,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         other => return Err(format!("parameter set {other:?}: expected visp or ours").into()),
     };
     let mut checksum = Vec::new();
+    let mut times = Vec::with_capacity(reps);
     for _ in 0..reps {
+        let t0 = std::time::Instant::now();
         let mut t = MeLineTracker::new(params.clone())?;
         t.init_gray(&frames[0], p1, p2)?;
         checksum.clear();
@@ -59,9 +63,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let m = m.tracked().ok_or("lost")?;
             checksum.push((m.line.a, m.line.b, m.line.c, m.sites));
         }
+        times.push(t0.elapsed().as_secs_f64() / 32.0);
     }
+    times.sort_by(f64::total_cmp);
     for (k, (a, b, c, n)) in checksum.iter().enumerate() {
         println!("{k:2} {a:.17e} {b:.17e} {c:.17e} {n}");
+    }
+    if let (Some(best), Some(median)) = (times.first(), times.get(times.len() / 2)) {
+        eprintln!(
+            "MeLineTracker line/ ({which}): median {:.1} us/frame, fastest {:.1} us/frame over {reps} runs",
+            median * 1e6,
+            best * 1e6
+        );
     }
     Ok(())
 }
