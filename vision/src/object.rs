@@ -371,15 +371,13 @@ impl<'a> RgbChroma<'a> {
 impl ChromaSource for RgbChroma<'_> {
     #[inline(always)]
     fn chroma_at(&self, u: f64, v: f64) -> Option<f64> {
-        // Non-negative (NaN fails too): the truncation is the floor.
-        if !(u >= 0.0 && v >= 0.0) {
+        // The 2x2 block must be inside: 0 <= u < w - 1 (NaN fails too), and for a
+        // non-negative coordinate the truncation is the floor.
+        let (w, h) = (self.rgb.width() as usize, self.rgb.height() as usize);
+        if !(u >= 0.0 && v >= 0.0 && u < w as f64 - 1.0 && v < h as f64 - 1.0) {
             return None;
         }
         let (x0, y0) = (u as usize, v as usize);
-        let w = self.rgb.width() as usize;
-        if x0 + 1 >= w || y0 + 1 >= self.rgb.height() as usize {
-            return None;
-        }
         let (fx, fy) = (u - x0 as f64, v - y0 as f64);
         let stride = 3 * w;
         let i = y0 * stride + 3 * x0;
@@ -1429,6 +1427,45 @@ mod tests {
             worst.0,
             worst.1
         );
+    }
+
+    /// The frame-read chroma equals the window's chroma channel inside and is `None` outside,
+    /// for non-finite and huge coordinates too.
+    #[test]
+    fn rgb_chroma_matches_the_window_channel_and_rejects_outside_points() {
+        let rgb = RgbImage::from_fn(9, 7, |x, y| {
+            image::Rgb([
+                (20 * x + 3 * y) as u8,
+                (7 * y + x) as u8,
+                (200 - 11 * x) as u8,
+            ])
+        });
+        let rect = PixelRect::full(9, 7);
+        let mask = vec![true; 63];
+        let (chroma, dir) = chroma_channel(&rgb, &rect, &mask);
+        let win = Window { rect, mask, chroma };
+        let src = RgbChroma::new(&rgb, dir);
+        for (u, v) in [
+            (0.0, 0.0),
+            (3.3, 2.7),
+            (7.99, 5.5),
+            (4.0, 4.0),
+            (3.31, 2.69),
+        ] {
+            assert_eq!(src.chroma_at(u, v), win.chroma_at(u, v), "({u}, {v})");
+            assert!(src.chroma_at(u, v).is_some());
+        }
+        for (u, v) in [
+            (8.0, 1.0),
+            (1.0, 6.0),
+            (-0.01, 1.0),
+            (f64::NAN, 1.0),
+            (f64::INFINITY, 1.0),
+            (1e300, 2.0),
+            (1.0, -1e300),
+        ] {
+            assert_eq!(src.chroma_at(u, v), None, "({u}, {v})");
+        }
     }
 
     #[test]
