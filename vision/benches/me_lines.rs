@@ -17,17 +17,19 @@
 //!
 //! Same-load comparison (2026-12-25, a Monte-Carlo run on the other core): `benches/visp/
 //! me_line_visp.cpp` (ViSP 3.5.0 from Debian) and `examples/me_line_profile.rs visp 201`
-//! alternated three times: vpMeLine median 112-118 us/frame (fastest 87-107), MeLineTracker
-//! median 50.5-55.5 us/frame (fastest 38-47): **0.45x**. Instructions (callgrind, init and
-//! tracking only): vpMeLine 672k per frame, MeLineTracker 411k (0.61x).
+//! alternated three times: vpMeLine median 111-114 us/frame (fastest 86-92), MeLineTracker
+//! median 44.6-46.8 us/frame (fastest 36.3-37.7): **0.40x** (0.41x fastest against fastest;
+//! before this work, 50.5-55.5 us against 112-118: 0.45x). Instructions (callgrind, init and
+//! tracking only): vpMeLine 672k per frame, MeLineTracker 344k (0.51x).
 //!
 //! Profile (callgrind on `examples/me_line_profile.rs visp 10`, 2026-12-25): 72% of the
 //! instructions in `EdgeMasks::responses_along_normal` (the bilinear row sums of each site's
 //! strip: 35 rows x 5 cells for range 15 and mask 5), 9% of them in libm's `round` (two calls per
 //! row for the fixed-point positions), 15% in the two robust refits per frame, the rest in the
-//! candidate search. After removing the `round` calls and the per-cell bounds checks: 440k → 399k
-//! instructions per frame, the same lines bit for bit, ~25% less time (44 → 33 us/frame, best of
-//! 7 runs of 1000 sequences, the other core busy).
+//! candidate search. After removing the `round` calls and the per-cell bounds checks, with the
+//! cell and correlation loops unrolled for the usual mask sizes and the IRLS buffers reused:
+//! 454k → 344k instructions per frame (init and tracking, divided by 32), the same lines bit for
+//! bit.
 
 use std::hint::black_box;
 use std::time::Instant;

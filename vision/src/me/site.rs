@@ -79,12 +79,31 @@ impl EdgeMasks {
     fn row_sums(
         &self,
         image: &GrayImage,
+        n: (f64, f64),
+        p: (f64, f64),
+        first: i64,
+        out: &mut [f32],
+    ) {
+        // The usual mask sizes with the cell count known at compile time (unrolled loops).
+        match self.size {
+            3 => self.row_sums_n::<3>(image, n, p, first, out),
+            5 => self.row_sums_n::<5>(image, n, p, first, out),
+            7 => self.row_sums_n::<7>(image, n, p, first, out),
+            _ => self.row_sums_n::<0>(image, n, p, first, out),
+        }
+    }
+
+    /// [`EdgeMasks::row_sums`] with `N` cells per row (`N = 0`: `self.size`, at run time).
+    fn row_sums_n<const N: usize>(
+        &self,
+        image: &GrayImage,
         (c, s): (f64, f64),
         (u, v): (f64, f64),
         first: i64,
         out: &mut [f32],
     ) {
-        let h = (self.size / 2) as f64;
+        let cells = if N > 0 { N } else { self.size };
+        let h = (cells / 2) as f64;
         let (w, ht) = image.dimensions();
         let (wmax, hmax) = (f64::from(w) - 1.0, f64::from(ht) - 1.0);
         let stride = w as usize;
@@ -129,7 +148,7 @@ impl EdgeMasks {
             // First cell of the row, then steps along the tangent t = (-sin α, cos α).
             let (pu, pv) = (u + a * c + h * s, v + a * s - h * c);
             let ok = all_inside
-                || (0..self.size).all(|j| {
+                || (0..cells).all(|j| {
                     let b = j as f64;
                     let (qu, qv) = (pu - b * s, pv + b * c);
                     qu >= margin && qv >= margin && qu < wmax - margin && qv < hmax - margin
@@ -137,7 +156,7 @@ impl EdgeMasks {
             let mut acc = 0u32;
             if ok {
                 let (mut qu, mut qv) = (fix(pu), fix(pv));
-                for _ in 0..self.size {
+                for _ in 0..cells {
                     acc += sample(qu, qv);
                     qu += step_u;
                     qv += step_v;
@@ -165,15 +184,9 @@ impl EdgeMasks {
         let (mut stack, mut heap) = ([f32::NAN; SCRATCH], Vec::new());
         let sums = scratch(&mut stack, &mut heap, rows, f32::NAN);
         self.row_sums(image, n, (u, v), -range - h, sums);
-        for (k, slot) in out.iter_mut().take(candidates).enumerate() {
-            // A NaN row (outside the image) makes the response NaN.
-            let acc: f32 = self
-                .row_weights
-                .iter()
-                .zip(&sums[k..k + self.size])
-                .map(|(w, p)| w * p)
-                .sum();
-            *slot = f64::from(acc);
+        match self.size {
+            5 => correlate::<5>(&self.row_weights, sums, &mut out[..candidates]),
+            _ => correlate::<0>(&self.row_weights, sums, &mut out[..candidates]),
         }
         n
     }
@@ -199,6 +212,21 @@ fn round_half_away(x: f64) -> i64 {
         i - 1
     } else {
         i
+    }
+}
+
+/// `out[k] = Σ_i weights[i] sums[k + i]` (in `f32`, summed in order; a NaN row makes the
+/// response NaN), `N` weights (`N = 0`: `weights.len()`, at run time).
+fn correlate<const N: usize>(weights: &[f32], sums: &[f32], out: &mut [f64]) {
+    let size = if N > 0 { N } else { weights.len() };
+    let weights = &weights[..size];
+    for (k, slot) in out.iter_mut().enumerate() {
+        let acc: f32 = weights
+            .iter()
+            .zip(&sums[k..k + size])
+            .map(|(w, p)| w * p)
+            .sum();
+        *slot = f64::from(acc);
     }
 }
 
@@ -422,6 +450,45 @@ mod tests {
                         (got - want).abs() < 0.05,
                         "size {size} angle {angle_deg} k {k}: {got} vs {want}"
                     );
+                }
+            }
+        }
+    }
+
+    /// The unrolled row sums and correlation (mask sizes 3, 5, 7) give the same bits as the
+    /// run-time loops every other size uses.
+    #[test]
+    fn unrolled_sizes_equal_the_generic_loops() {
+        let img = GrayImage::from_fn(90, 80, |x, y| {
+            let (x, y) = (x as f64, y as f64);
+            Luma([(100.0 + 60.0 * (0.21 * x + 0.13 * y).sin() + 0.4 * x) as u8])
+        });
+        for size in [3u32, 5, 7] {
+            let masks = EdgeMasks::new(size);
+            for angle_deg in [0.0f64, 17.0, 90.0, 143.0, 251.0] {
+                let n = masks.quantised_normal(angle_deg.to_radians());
+                // Near the border too (rows partly outside: NaN).
+                for p in [(45.3, 38.6), (3.2, 40.1), (80.7, 77.9)] {
+                    let (mut a, mut b) = ([0.0f32; 31], [0.0f32; 31]);
+                    match size {
+                        3 => masks.row_sums_n::<3>(&img, n, p, -15, &mut a),
+                        5 => masks.row_sums_n::<5>(&img, n, p, -15, &mut a),
+                        _ => masks.row_sums_n::<7>(&img, n, p, -15, &mut a),
+                    }
+                    masks.row_sums_n::<0>(&img, n, p, -15, &mut b);
+                    assert_eq!(
+                        a.map(f32::to_bits),
+                        b.map(f32::to_bits),
+                        "{size} {angle_deg}"
+                    );
+                    let k = 31 - size as usize + 1;
+                    let (mut ra, mut rb) = (vec![0.0; k], vec![0.0; k]);
+                    correlate::<0>(&masks.row_weights, &a, &mut rb);
+                    if size == 5 {
+                        correlate::<5>(&masks.row_weights, &a, &mut ra);
+                        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(bits(&ra), bits(&rb));
+                    }
                 }
             }
         }
