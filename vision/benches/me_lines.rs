@@ -11,16 +11,20 @@
 //!
 //! ViSP 3.5 `vpMeLine::track` on `line/` with the parameters of [`visp_params`], measured on this
 //! machine (2 cores, the other one busy): **106 us/frame** (84-127 us over several runs). ViSP is
-//! not a dependency: those numbers are recorded here ([`VISP_US_PER_FRAME`],
-//! [`VISP_BEST_US_PER_FRAME`]), the goal of issue 19 is at most half of them. The ratio is printed
-//! median against median and fastest against fastest run.
+//! not a dependency: those numbers are recorded here ([`VISP_US_PER_FRAME`], and the fastest run
+//! measured since, [`VISP_BEST_US_PER_FRAME`]: 55.1 us with the other core idle), the goal of
+//! issue 19 is at most half. The ratio is printed median against the recorded median (depends on
+//! the load of both runs) and fastest against fastest run (the fair one on a shared machine).
 //!
 //! Same-load comparison (2026-12-25, a Monte-Carlo run on the other core): `benches/visp/
 //! me_line_visp.cpp` (ViSP 3.5.0 from Debian) and `examples/me_line_profile.rs visp 201`
 //! alternated three times: vpMeLine median 111-114 us/frame (fastest 86-92), MeLineTracker
 //! median 44.6-46.8 us/frame (fastest 36.3-37.7): **0.40x** (0.41x fastest against fastest;
-//! before this work, 50.5-55.5 us against 112-118: 0.45x). Instructions (callgrind, init and
-//! tracking only): vpMeLine 672k per frame, MeLineTracker 344k (0.51x).
+//! after the first step only, 50.5-55.5 us against 112-118: 0.45x). Instructions (callgrind, init and
+//! tracking only): vpMeLine 672k per frame, MeLineTracker 344k (0.51x). With the other core
+//! idle (same protocol, a few minutes later): vpMeLine median 57.5-67.4 us (fastest 55.1-59.2),
+//! MeLineTracker median 26.3-29.3 us (fastest 24.6-27.0): **0.44-0.46x** (the code before this
+//! work: 35.9-39.1 us mean, 0.62x).
 //!
 //! Profile (callgrind on `examples/me_line_profile.rs visp 10`, 2026-12-25): 72% of the
 //! instructions in `EdgeMasks::responses_along_normal` (the bilinear row sums of each site's
@@ -61,8 +65,10 @@ fn line_frames() -> Vec<GrayImage> {
 /// ViSP 3.5 `vpMeLine` on `line/`, us per frame (see the module docs).
 const VISP_US_PER_FRAME: f64 = 106.0;
 
-/// The fastest of the several ViSP runs recorded with [`VISP_US_PER_FRAME`], us per frame.
-const VISP_BEST_US_PER_FRAME: f64 = 84.0;
+/// The fastest ViSP 3.5 run measured on this machine, us per frame: `benches/visp/
+/// me_line_visp.cpp 201` on 2026-12-25 in a quiet minute (medians 57.5-59.1 us then; the 106 us
+/// of [`VISP_US_PER_FRAME`] were measured with the other core busy).
+const VISP_BEST_US_PER_FRAME: f64 = 55.1;
 
 fn line_params() -> MeParams {
     MeParams {
