@@ -2,7 +2,8 @@
 //! measurement, each frame only searches around the predicted silhouette edges, the body's two
 //! ends and the tip mark.
 //!
-//! Per frame ([`ObjectTracker::track`]), from the last measurement:
+//! Per frame ([`ObjectTracker::track`]), from the last measurement extrapolated at constant
+//! velocity from the last two (edges' angles and ρ, ends, tip point):
 //!
 //! 1. **Edges**: 1-D profiles of the body-colour chroma channel (read straight from the RGB
 //!    frame, with the chroma direction of the last full measurement) across each of the last two
@@ -48,8 +49,10 @@ use crate::object::{
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct ObjectTrackerParams {
-    /// Half length of the first edge pass and of the end profiles, pixels: the largest motion of
-    /// an edge or an end between two frames. Default 8.
+    /// Half length of the first edge pass and of the end profiles, pixels: the largest
+    /// departure of an edge or an end from its constant-velocity prediction (from the last two
+    /// frames; the first frame after a full measurement has no velocity: the largest motion).
+    /// Default 8 (VGA-sized motions; scale it with the frame for the same physical motion).
     pub search_px: f64,
     /// An edge is lost when fewer than this fraction of its profiles find it in the first pass.
     /// Default 0.5.
