@@ -381,3 +381,44 @@ fn trials_of(base: FullTaskScenario, seed: u64, position_mm: f64, orientation_de
 fn plug_socket_monte_carlo_trials_succeed() {
     trials_of(FullTaskScenario::plug_socket(), 1001, 2.0, 1.0);
 }
+
+/// The paper's Eq. 40 as printed (the mobile camera's desired features taken as constant) on
+/// rendered frames fails, and the failure is reported, not absorbed (issue 18, item 5). From the
+/// taught poses of plug-socket seed 1 (a tuning seed), the exact derivative (ours) completes
+/// co-planar M within 100 periods; with the printed form co-planar M never completes, the arm runs
+/// away and the loop stops with a status naming the feature that left the mobile camera (after
+/// step 1 of the same seed: 110 mm / 45 deg away at 24.8 s, docs/papers.md). Every command on the
+/// way is finite.
+#[test]
+fn papers_constant_mobile_desired_fails_visibly_on_rendered_frames() {
+    use vservo_control::multitask::MobileDesired;
+    let run = |desired: MobileDesired, max_steps: usize| {
+        let mut s = FullTaskScenario::plug_socket();
+        s.multitask.mobile_desired = desired;
+        let mut al = at_taught_poses(s, 1);
+        let mut switched_at = None;
+        for k in 0..max_steps {
+            let r = al.step().unwrap();
+            assert!(r.qdot_rad_s.iter().all(|x| x.is_finite()), "{desired:?} step {k}");
+            if r.active.len() > 1 {
+                switched_at = Some(k);
+            }
+            if al.stopped.is_some() || switched_at.is_some() {
+                break;
+            }
+        }
+        let (dp, dr) = al.relative_error().unwrap();
+        eprintln!(
+            "{desired:?}: {} steps, co-planar M done at {switched_at:?}, stopped {:?}, {dp:.1?} mm {dr:.1?} deg",
+            al.steps, al.stopped
+        );
+        (switched_at, al.stopped.clone())
+    };
+    let (ours, stopped) = run(MobileDesired::Moving, 100);
+    assert!(ours.is_some(), "the exact derivative should complete co-planar M");
+    assert!(stopped.is_none(), "{stopped:?}");
+    let (paper, stopped) = run(MobileDesired::Constant, 800);
+    assert!(paper.is_none(), "the printed Eq. 40 completed co-planar M at {paper:?}");
+    let why = stopped.expect("the printed Eq. 40 should end in a stop with a status");
+    assert!(why.contains("in the mobile camera"), "{why}");
+}
