@@ -399,7 +399,10 @@ fn papers_constant_mobile_desired_fails_visibly_on_rendered_frames() {
         let mut switched_at = None;
         for k in 0..max_steps {
             let r = al.step().unwrap();
-            assert!(r.qdot_rad_s.iter().all(|x| x.is_finite()), "{desired:?} step {k}");
+            assert!(
+                r.qdot_rad_s.iter().all(|x| x.is_finite()),
+                "{desired:?} step {k}"
+            );
             if r.active.len() > 1 {
                 switched_at = Some(k);
             }
@@ -415,10 +418,16 @@ fn papers_constant_mobile_desired_fails_visibly_on_rendered_frames() {
         (switched_at, al.stopped.clone())
     };
     let (ours, stopped) = run(MobileDesired::Moving, 100);
-    assert!(ours.is_some(), "the exact derivative should complete co-planar M");
+    assert!(
+        ours.is_some(),
+        "the exact derivative should complete co-planar M"
+    );
     assert!(stopped.is_none(), "{stopped:?}");
     let (paper, stopped) = run(MobileDesired::Constant, 800);
-    assert!(paper.is_none(), "the printed Eq. 40 completed co-planar M at {paper:?}");
+    assert!(
+        paper.is_none(),
+        "the printed Eq. 40 completed co-planar M at {paper:?}"
+    );
     let why = stopped.expect("the printed Eq. 40 should end in a stop with a status");
     assert!(why.contains("in the mobile camera"), "{why}");
 }

@@ -132,7 +132,10 @@ impl fmt::Display for LostReason {
             LostReason::OutOfImage => write!(f, "blob touches the image border"),
             // An unbounded maximum (`f64::MAX`, infinity) is not printed digit by digit.
             LostReason::AreaOutOfRange { area_px, min, max } if *max >= f64::MAX => {
-                write!(f, "blob area {area_px} px below the smallest accepted {min} px")
+                write!(
+                    f,
+                    "blob area {area_px} px below the smallest accepted {min} px"
+                )
             }
             LostReason::AreaOutOfRange { area_px, min, max } => {
                 write!(f, "blob area {area_px} px outside [{min}, {max}] px")

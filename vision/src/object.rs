@@ -617,10 +617,40 @@ pub(crate) fn edge_on_profile(
     min_drop: f64,
 ) -> Option<f64> {
     const STEP: f64 = 0.25;
-    let k = (half / STEP).ceil() as i64;
-    let n = 2 * k as usize + 1;
     // The samples on the stack for the usual half lengths (up to 16 px).
-    let (mut stack, mut heap) = ([0.0f64; 129], Vec::new());
+    with_profile_drops::<129, _>(win, p0, out, half, STEP, |drops, k| {
+        let (imax, &gmax) = drops.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1))?;
+        let span = (1.25 / STEP) as usize;
+        let (a, b) = (
+            imax.saturating_sub(span),
+            (imax + span).min(drops.len() - 1),
+        );
+        let total: f64 = drops[a..=b].iter().map(|g| g.max(0.0)).sum();
+        if !(gmax > 0.0 && total > min_drop) {
+            return None;
+        }
+        let moment: f64 = (a..=b)
+            .map(|i| drops[i].max(0.0) * ((i as f64 + 0.5) * STEP - k as f64 * STEP))
+            .sum();
+        Some(moment / total)
+    })
+}
+
+/// The profile through `p0` along `out`, ±`half` px sampled every `step` px (`2k + 1` samples,
+/// `k = ⌈half / step⌉`), as its `2k` drops `v[i] − v[i + 1]` handed to `f` with `k` (drop `i`
+/// sits at `(i + ½ − k) · step` along `out`). The samples live on the stack up to `N` of them.
+/// `None` when a sample is outside the source.
+pub(crate) fn with_profile_drops<const N: usize, R>(
+    src: &impl ChromaSource,
+    p0: [f64; 2],
+    out: [f64; 2],
+    half: f64,
+    step: f64,
+    f: impl FnOnce(&[f64], i64) -> Option<R>,
+) -> Option<R> {
+    let k = (half / step).ceil() as i64;
+    let n = 2 * k as usize + 1;
+    let (mut stack, mut heap) = ([0.0f64; N], Vec::new());
     let vals: &mut [f64] = if n <= stack.len() {
         &mut stack[..n]
     } else {
@@ -628,28 +658,14 @@ pub(crate) fn edge_on_profile(
         &mut heap
     };
     for (slot, i) in vals.iter_mut().zip(-k..=k) {
-        let t = i as f64 * STEP;
-        *slot = win.chroma_at(p0[0] + t * out[0], p0[1] + t * out[1])?;
+        let t = i as f64 * step;
+        *slot = src.chroma_at(p0[0] + t * out[0], p0[1] + t * out[1])?;
     }
     // Drops in place: vals[i] becomes vals[i] - vals[i + 1] (the last one is not a drop).
     for i in 0..n - 1 {
         vals[i] -= vals[i + 1];
     }
-    let drops = &vals[..n - 1];
-    let (imax, &gmax) = drops.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1))?;
-    let span = (1.25 / STEP) as usize;
-    let (a, b) = (
-        imax.saturating_sub(span),
-        (imax + span).min(drops.len() - 1),
-    );
-    let total: f64 = drops[a..=b].iter().map(|g| g.max(0.0)).sum();
-    if !(gmax > 0.0 && total > min_drop) {
-        return None;
-    }
-    let moment: f64 = (a..=b)
-        .map(|i| drops[i].max(0.0) * ((i as f64 + 0.5) * STEP - k as f64 * STEP))
-        .sum();
-    Some(moment / total)
+    f(&vals[..n - 1], k)
 }
 
 /// Largest number of edge profiles per silhouette edge and pass.

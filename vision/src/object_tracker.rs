@@ -270,63 +270,48 @@ fn nearest_edge(
     min_drop: f64,
 ) -> Option<f64> {
     const STEP: f64 = WIDE_STEP_PX;
-    let k = (half / STEP).ceil() as i64;
-    let n = 2 * k as usize + 1;
-    // Samples, then drops in place (on the stack up to a 64 px half length).
-    let (mut stack, mut heap) = ([0.0f64; 257], Vec::new());
-    let vals: &mut [f64] = if n <= stack.len() {
-        &mut stack[..n]
-    } else {
-        heap.resize(n, 0.0);
-        &mut heap
-    };
-    for (slot, i) in vals.iter_mut().zip(-k..=k) {
-        let t = i as f64 * STEP;
-        *slot = src.chroma_at(p0[0] + t * out[0], p0[1] + t * out[1])?;
-    }
-    for i in 0..n - 1 {
-        vals[i] -= vals[i + 1];
-    }
-    let drops = &vals[..n - 1];
-    let span = (1.25 / STEP) as usize;
-    let pos = |i: usize| (i as f64 + 0.5) * STEP - k as f64 * STEP;
-    let window = |i: usize| (i.saturating_sub(span), (i + span).min(drops.len() - 1));
-    let positive_sum = |(a, b): (usize, usize)| drops[a..=b].iter().map(|g| g.max(0.0)).sum();
-    // Local maxima, nearest to the centre first: scan outwards from the middle.
-    let centre = drops.len() / 2;
-    let mut best: Option<(f64, usize, f64)> = None;
-    for d in 0..=centre {
-        for i in [centre.wrapping_sub(d), centre + d] {
-            if i >= drops.len() || (d == 0 && i != centre) {
-                continue;
+    // On the stack up to a 64 px half length.
+    crate::object::with_profile_drops::<257, _>(src, p0, out, half, STEP, |drops, k| {
+        let span = (1.25 / STEP) as usize;
+        let pos = |i: usize| (i as f64 + 0.5) * STEP - k as f64 * STEP;
+        let window = |i: usize| (i.saturating_sub(span), (i + span).min(drops.len() - 1));
+        let positive_sum = |(a, b): (usize, usize)| drops[a..=b].iter().map(|g| g.max(0.0)).sum();
+        // Local maxima, nearest to the centre first: scan outwards from the middle.
+        let centre = drops.len() / 2;
+        let mut best: Option<(f64, usize, f64)> = None;
+        for d in 0..=centre {
+            for i in [centre.wrapping_sub(d), centre + d] {
+                if i >= drops.len() || (d == 0 && i != centre) {
+                    continue;
+                }
+                let g = drops[i];
+                let left = if i > 0 {
+                    drops[i - 1]
+                } else {
+                    f64::NEG_INFINITY
+                };
+                let right = drops.get(i + 1).copied().unwrap_or(f64::NEG_INFINITY);
+                if !(g > 0.0 && g >= left && g > right) {
+                    continue;
+                }
+                let total: f64 = positive_sum(window(i));
+                if !(total > min_drop) {
+                    continue;
+                }
+                let dist = pos(i).abs();
+                if best.is_none_or(|(bd, _, _)| dist < bd) {
+                    best = Some((dist, i, total));
+                }
             }
-            let g = drops[i];
-            let left = if i > 0 {
-                drops[i - 1]
-            } else {
-                f64::NEG_INFINITY
-            };
-            let right = drops.get(i + 1).copied().unwrap_or(f64::NEG_INFINITY);
-            if !(g > 0.0 && g >= left && g > right) {
-                continue;
-            }
-            let total: f64 = positive_sum(window(i));
-            if !(total > min_drop) {
-                continue;
-            }
-            let dist = pos(i).abs();
-            if best.is_none_or(|(bd, _, _)| dist < bd) {
-                best = Some((dist, i, total));
+            if best.is_some_and(|(bd, _, _)| bd < (d as f64) * STEP) {
+                break;
             }
         }
-        if best.is_some_and(|(bd, _, _)| bd < (d as f64) * STEP) {
-            break;
-        }
-    }
-    let (_, i, total) = best?;
-    let (a, b) = window(i);
-    let moment: f64 = (a..=b).map(|j| drops[j].max(0.0) * pos(j)).sum();
-    Some(moment / total)
+        let (_, i, total) = best?;
+        let (a, b) = window(i);
+        let moment: f64 = (a..=b).map(|j| drops[j].max(0.0) * pos(j)).sum();
+        Some(moment / total)
+    })
 }
 
 /// The end of the body on the profile through `p0` along `out` (inside → outside), ±`half` px:
