@@ -78,36 +78,9 @@ fn line_params() -> MeParams {
     }
 }
 
-/// The parameters of ViSP 3.5's `line/` example (`trackMeLine.cpp`: `setRange(15)`,
-/// `setThreshold(15000)`, `setPointsToTrack(160)`, which only the NURBS tracker reads) on the
-/// `vpMe` defaults of 3.5 (sample step 10 px, mask size 5, 180 masks, mu1 = mu2 = 0.5), in our
-/// units:
-/// - threshold: ViSP's masks have integer weights ±100 (0 on the centre row of a 5 px mask), so
-///   a step of `h` grey levels gives a convolution of `1000 h`, and its likelihood (the sum of
-///   the current and previous convolutions, or twice the convolution without a previous one) is
-///   `2000 h`: 15000 is a step of 7.5 grey levels, our `threshold_grey`;
-/// - extremities: `vpMeLine::seekExtremities` tries 3 new sites beyond each end per frame
-///   (`max_extension_sites: 3`);
-/// - re-sampling: `vpMeLine::reSample` re-samples when fewer than 0.9 of `length / sample_step`
-///   sites remain (`resample_fraction: 0.9`);
-/// - lost: `vpMeLine::leastSquare` throws with 2 sites or fewer (`min_sites: 3`).
-///
-/// Not carried over (ours has no equivalent setting): ViSP's masks sit on the pixel grid at
-/// integer sites, ours on a rotated grid at sub-pixel sites; ViSP's extremity sites search
-/// ±1 px, ours the full range.
+/// ViSP 3.5's `line/` example in our units ([`MeParams::visp_line_example`]).
 fn visp_params() -> MeParams {
-    MeParams {
-        sample_step_px: 10.0,
-        range_px: 15,
-        mask_size: 5,
-        threshold_grey: 7.5,
-        mu1: 0.5,
-        mu2: 0.5,
-        max_extension_sites: 3,
-        resample_fraction: 0.9,
-        min_sites: 3,
-        ..MeParams::default()
-    }
+    MeParams::visp_line_example()
 }
 
 fn rod_frames(n: usize) -> Vec<Frame> {

@@ -25,18 +25,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect::<Result<Vec<_>, _>>()?;
     let (params, p1, p2) = match which {
         "visp" => (
-            MeParams {
-                sample_step_px: 10.0,
-                range_px: 15,
-                mask_size: 5,
-                threshold_grey: 7.5,
-                mu1: 0.5,
-                mu2: 0.5,
-                max_extension_sites: 3,
-                resample_fraction: 0.9,
-                min_sites: 3,
-                ..MeParams::default()
-            },
+            MeParams::visp_line_example(),
             ImagePoint::new(191.0, 96.0),
             ImagePoint::new(211.0, 122.0),
         ),

@@ -21,21 +21,10 @@ fn line_params() -> MeParams {
 
 /// The ViSP-equivalent parameters of ViSP 3.5's `line/` example (range 15 px, sample step 10 px,
 /// mask 5, threshold 15000 = a 7.5 grey-level step, 3 extremity sites per frame, re-sampling
-/// below 0.9 of the expected sites, lost below 3 sites; derived in `vision/benches/me_lines.rs`),
+/// below 0.9 of the expected sites, lost below 3 sites; derived in `MeParams::visp_line_example`),
 /// initialised from the example's two points.
 fn visp_params() -> MeParams {
-    MeParams {
-        sample_step_px: 10.0,
-        range_px: 15,
-        mask_size: 5,
-        threshold_grey: 7.5,
-        mu1: 0.5,
-        mu2: 0.5,
-        max_extension_sites: 3,
-        resample_fraction: 0.9,
-        min_sites: 3,
-        ..MeParams::default()
-    }
+    MeParams::visp_line_example()
 }
 
 fn frames() -> Vec<GrayImage> {
