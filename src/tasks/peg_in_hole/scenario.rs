@@ -118,9 +118,7 @@ impl PegInHoleScenario {
         v.width_gain_per_s = 0.0;
         v.width_switch_frames = 1;
         v.estimate_tool = false;
-        if !s.name.ends_with("-paper") {
-            s.name.push_str("-paper");
-        }
+        crate::tasks::paper_name(&mut s.name);
         s
     }
 

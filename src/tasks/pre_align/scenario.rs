@@ -514,9 +514,7 @@ impl PreAlignScenario {
         s.control.marker_acceptance = None;
         s.control.min_tracked_markers = 4;
         s.control.stall_s = None;
-        if !s.name.ends_with("-paper") {
-            s.name.push_str("-paper");
-        }
+        crate::tasks::paper_name(&mut s.name);
         s
     }
 
