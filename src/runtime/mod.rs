@@ -13,3 +13,11 @@ pub mod seam;
 pub mod stats;
 pub mod summary;
 pub mod trials;
+
+/// The name of a scenario in the papers' printed forms (`paper_exact` of each task): `name`
+/// with the suffix `-paper`, added once.
+pub fn paper_name(name: &mut String) {
+    if !name.ends_with("-paper") {
+        name.push_str("-paper");
+    }
+}

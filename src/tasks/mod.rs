@@ -5,11 +5,3 @@
 pub mod full_task;
 pub mod peg_in_hole;
 pub mod pre_align;
-
-/// The name of a scenario in the papers' printed forms (`paper_exact` of each task): `name`
-/// with the suffix `-paper`, added once.
-pub(crate) fn paper_name(name: &mut String) {
-    if !name.ends_with("-paper") {
-        name.push_str("-paper");
-    }
-}

@@ -230,7 +230,7 @@ impl FullTaskScenario {
         t.co_point_fixed_k_px = 1.0;
         t.co_point_fixed_n_px = 1.0;
         s.offset_in_measured_image = false;
-        crate::tasks::paper_name(&mut s.name);
+        crate::runtime::paper_name(&mut s.name);
         s
     }
 

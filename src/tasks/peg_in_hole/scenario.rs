@@ -118,7 +118,7 @@ impl PegInHoleScenario {
         v.width_gain_per_s = 0.0;
         v.width_switch_frames = 1;
         v.estimate_tool = false;
-        crate::tasks::paper_name(&mut s.name);
+        crate::runtime::paper_name(&mut s.name);
         s
     }
 

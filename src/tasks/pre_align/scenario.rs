@@ -514,7 +514,7 @@ impl PreAlignScenario {
         s.control.marker_acceptance = None;
         s.control.min_tracked_markers = 4;
         s.control.stall_s = None;
-        crate::tasks::paper_name(&mut s.name);
+        crate::runtime::paper_name(&mut s.name);
         s
     }
 
