@@ -48,8 +48,24 @@ fn assert_design_keys(dir: &Path, batch: bool) {
         s["final_position_error_mm"].as_array().map(Vec::len),
         Some(3)
     );
-    for k in ["trials", "success_rate"] {
+    for k in [
+        "trials",
+        "success_rate",
+        "workers",
+        "wall_time_s",
+        "trials_per_minute",
+    ] {
         assert_eq!(s.contains_key(k), batch, "{}: `{k}`", dir.display());
+    }
+    if batch {
+        let tpm = s["trials_per_minute"].as_f64().unwrap_or(f64::NAN);
+        let wall = s["wall_time_s"].as_f64().unwrap_or(f64::NAN);
+        let trials = s["trials"].as_f64().unwrap_or(f64::NAN);
+        assert!(
+            tpm > 0.0 && (tpm * wall / 60.0 - trials).abs() < 1e-6 * trials,
+            "{}: {tpm} trials/min over {wall} s for {trials} trials",
+            dir.display()
+        );
     }
     assert!(
         dir.join("steps.csv").is_file(),
@@ -118,6 +134,12 @@ fn a_batch_writes_the_design_keys_and_the_same_trials_csv_on_one_and_two_threads
         run_folder::create(&out).unwrap();
         let s = demo_batch(&scenario, &out, 5, 4, None, threads).unwrap();
         assert_eq!(s.batch.as_ref().map(|b| b.trials), Some(4));
+        let workers = s
+            .batch
+            .as_ref()
+            .and_then(|b| b.throughput)
+            .map(|t| t.workers);
+        assert_eq!(workers, Some(threads));
         assert_design_keys(&out, true);
         csv.push(std::fs::read(out.join("trials.csv")).unwrap());
     }

@@ -184,6 +184,10 @@ pub struct BatchStats {
     pub failures: Vec<(String, usize)>,
     /// What the per-run keys describe in a batch.
     pub note: String,
+    /// How fast the batch ran (wall clock; set by the task's batch runner, `None` for stats
+    /// computed from rows alone). Differs from run to run, unlike every other key.
+    #[serde(flatten)]
+    pub throughput: Option<super::trials::Throughput>,
 }
 
 /// One trial of a batch: the keys every task reports (a row of `trials.csv`), then the
@@ -326,6 +330,7 @@ impl BatchStats {
             median_time_to_converge_s: median(converged.iter().map(|r| r.sim_time_s).collect()),
             failures,
             note: "per-run keys describe the first trial; trials.csv has every trial".into(),
+            throughput: None,
         }
     }
 }
@@ -416,6 +421,13 @@ impl<D> fmt::Display for RunSummary<D> {
                     b.worst_position_error_mm, b.worst_orientation_error_deg,
                     b.median_time_to_converge_s
                 )?;
+                if let Some(tp) = &b.throughput {
+                    write!(
+                        f,
+                        " | {:.1} trials/min on {} workers ({:.1} s)",
+                        tp.trials_per_minute, tp.workers, tp.wall_time_s
+                    )?;
+                }
                 for (class, n) in &b.failures {
                     write!(f, "\n  failed {n}x: {class}")?;
                 }

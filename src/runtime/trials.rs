@@ -33,6 +33,50 @@ pub fn trial_seed(seed: u64, k: usize) -> u64 {
     seed.wrapping_add(k as u64)
 }
 
+/// The worker threads [`run_seeded`] starts for `trials` trials on `threads`: at least 1, at
+/// most one per trial.
+pub fn workers(threads: usize, trials: usize) -> usize {
+    threads.clamp(1, trials.max(1))
+}
+
+/// How fast a batch ran, measured on the wall clock around the trials runner. With
+/// `realtime_factor` the only numbers of a `summary.json` that differ from run to run (the
+/// trials themselves depend only on their seeds).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Throughput {
+    /// Worker threads the trials ran on.
+    pub workers: usize,
+    /// Wall time of the whole batch, s.
+    pub wall_time_s: f64,
+    /// Trials over the wall time, per minute.
+    pub trials_per_minute: f64,
+}
+
+impl Throughput {
+    /// `trials` trials on `workers` workers in `wall`.
+    pub fn of(trials: usize, workers: usize, wall: std::time::Duration) -> Self {
+        let wall_time_s = wall.as_secs_f64();
+        Self {
+            workers,
+            wall_time_s,
+            trials_per_minute: trials as f64 * 60.0 / wall_time_s.max(1e-9),
+        }
+    }
+}
+
+/// [`run_seeded`], timed: the results and the batch's [`Throughput`].
+pub fn run_seeded_timed<T: Send>(
+    seed: u64,
+    trials: usize,
+    threads: usize,
+    trial: impl Fn(usize, u64) -> T + Sync,
+) -> (Vec<T>, Throughput) {
+    let t0 = std::time::Instant::now();
+    let out = run_seeded(seed, trials, threads, trial);
+    let tp = Throughput::of(trials, workers(threads, trials), t0.elapsed());
+    (out, tp)
+}
+
 /// Run `trial(k, seed + k)` for `k` in `0..trials` on `threads` workers; the results in trial
 /// order. `trial` must depend only on its arguments for the batch to be reproducible.
 pub fn run_seeded<T: Send>(
@@ -43,7 +87,7 @@ pub fn run_seeded<T: Send>(
 ) -> Vec<T> {
     let next = AtomicUsize::new(0);
     let slots: Mutex<Vec<Option<T>>> = Mutex::new((0..trials).map(|_| None).collect());
-    let workers = threads.clamp(1, trials.max(1));
+    let workers = workers(threads, trials);
     // The cores are shared among the workers: each worker's renders get their share instead of
     // every render spawning a thread per core (with 2 workers on 2 cores that doubled the
     // threads and spent half the CPU time in the kernel). The images do not depend on it.
@@ -153,6 +197,20 @@ mod tests {
         );
         assert_eq!(one[3].1, 103);
         assert!(run_seeded(1, 0, 2, f).is_empty());
+        let (timed, tp) = run_seeded_timed(100, 9, 4, f);
+        assert_eq!(timed, one);
+        assert_eq!(tp.workers, 4);
+        assert!(tp.wall_time_s > 0.0 && tp.trials_per_minute.is_finite());
+        assert_eq!(workers(8, 3), 3);
+        assert_eq!(workers(0, 3), 1);
+        assert_eq!(workers(2, 0), 1);
+    }
+
+    #[test]
+    fn throughput_is_trials_over_wall_minutes() {
+        let tp = Throughput::of(30, 2, std::time::Duration::from_secs(90));
+        assert_eq!((tp.workers, tp.wall_time_s), (2, 90.0));
+        assert!((tp.trials_per_minute - 20.0).abs() < 1e-12);
     }
 
     #[test]

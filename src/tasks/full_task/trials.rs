@@ -136,7 +136,7 @@ pub fn run_trials(
     run_folder::create(out)?;
     let scenario = trial_scenario(base, spec);
     let bar = indicatif::ProgressBar::new(trials as u64).with_prefix("trials");
-    let results = trials::run_seeded(seed, trials, threads, |k, s| {
+    let (results, throughput) = trials::run_seeded_timed(seed, trials, threads, |k, s| {
         let r = run_trial(&scenario, k, s, k == 0);
         bar.inc(1);
         r
@@ -156,7 +156,10 @@ pub fn run_trials(
         None => anyhow::bail!("trial 0 (seed {seed}): {}", rows[0].status),
     };
     summary.details.robustness = Some(*spec);
-    summary.batch = Some(BatchStats::of(&rows));
+    summary.batch = Some(BatchStats {
+        throughput: Some(throughput),
+        ..BatchStats::of(&rows)
+    });
     run_folder::write_json(&out.join("summary.json"), &summary)?;
     Ok(summary)
 }

@@ -160,32 +160,33 @@ pub fn demo_peg_in_hole_recorded(
             .map(|r| super::record::PegRecorder::create(r, scenario, seed, &world.camera))
             .transpose()?,
     );
-    let results = crate::runtime::trials::run_seeded(seed, trials, scenario.threads, |i, s| {
-        let mut rec = match i {
-            0 => recorder.lock().ok().and_then(|mut g| g.take()),
-            _ => None,
-        };
-        let r = run_trial_recorded(
-            &world,
-            &targets,
-            s,
-            i < scenario.ibvs_trials,
-            Some(&bar),
-            rec.as_mut(),
-        );
-        if let (Some(rec), Ok(mut g)) = (rec, recorder.lock()) {
-            *g = Some(rec);
-        }
-        if let Ok(o) = &r {
-            let text = trial_line(o);
-            if bar.is_hidden() {
-                eprintln!("{text}");
-            } else {
-                bar.println(text);
+    let (results, throughput) =
+        crate::runtime::trials::run_seeded_timed(seed, trials, scenario.threads, |i, s| {
+            let mut rec = match i {
+                0 => recorder.lock().ok().and_then(|mut g| g.take()),
+                _ => None,
+            };
+            let r = run_trial_recorded(
+                &world,
+                &targets,
+                s,
+                i < scenario.ibvs_trials,
+                Some(&bar),
+                rec.as_mut(),
+            );
+            if let (Some(rec), Ok(mut g)) = (rec, recorder.lock()) {
+                *g = Some(rec);
             }
-        }
-        r.with_context(|| format!("trial {s}"))
-    });
+            if let Ok(o) = &r {
+                let text = trial_line(o);
+                if bar.is_hidden() {
+                    eprintln!("{text}");
+                } else {
+                    bar.println(text);
+                }
+            }
+            r.with_context(|| format!("trial {s}"))
+        });
     if let Some(r) = recorder
         .into_inner()
         .map_err(|_| anyhow!("a trial thread panicked"))?
@@ -262,7 +263,10 @@ pub fn demo_peg_in_hole_recorded(
             ibvs,
             first_trial: first.clone(),
         },
-        batch: Some(BatchStats::of(&rows)),
+        batch: Some(BatchStats {
+            throughput: Some(throughput),
+            ..BatchStats::of(&rows)
+        }),
     };
     run_folder::write_json(&out.join("summary.json"), &summary)?;
     Ok(summary)

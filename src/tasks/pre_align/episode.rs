@@ -645,7 +645,7 @@ pub fn demo_batch_shard(
     let (first_trial, trials) = (range.start, range.len());
     let seed = trials::trial_seed(seed, first_trial);
     let bar = ProgressBar::new(trials as u64).with_prefix("trials");
-    let outcomes = trials::run_seeded(seed, trials, threads, |t, s| {
+    let (outcomes, throughput) = trials::run_seeded_timed(seed, trials, threads, |t, s| {
         let o = run_with_comparison(&scenario, s, None, None, record.filter(|_| t == 0))
             .with_context(|| format!("trial {} (seed {s})", first_trial + t));
         bar.inc(1);
@@ -677,7 +677,10 @@ pub fn demo_batch_shard(
             .count();
         summary.details.success_rate_unplanned = Some(ok_plain as f64 / trials as f64);
     }
-    summary.batch = Some(BatchStats::of(&rows));
+    summary.batch = Some(BatchStats {
+        throughput: Some(throughput),
+        ..BatchStats::of(&rows)
+    });
     run_folder::write_json(&out.join("summary.json"), &summary)?;
     Ok(summary)
 }
