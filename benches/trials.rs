@@ -57,13 +57,18 @@ fn group(c: &mut Criterion, task: &str, batch: &Batch) {
                 })
             },
         );
-        per_minute.push((workers, trials as f64 * 60.0 / spent.as_secs_f64()));
+        if trials > 0 {
+            per_minute.push((workers, trials as f64 * 60.0 / spent.as_secs_f64()));
+        }
         if cores == 1 {
             break;
         }
     }
     g.finish();
-    let base = per_minute[0].1;
+    // Nothing ran when the group was filtered out on the command line.
+    let Some(&(_, base)) = per_minute.first() else {
+        return;
+    };
     for (w, tpm) in &per_minute {
         println!(
             "{task}: {tpm:.2} trials/min on {w} worker(s), {:.2}x the one-worker baseline",
@@ -95,16 +100,26 @@ fn bench_plug_socket(c: &mut Criterion) {
 }
 
 fn bench_peg_in_hole(c: &mut Criterion) {
-    let world = PegInHoleWorld::new(PegInHoleScenario::default()).expect("peg-in-hole world");
-    let targets = sample_targets(&world).expect("peg-in-hole targets");
+    let set_up = std::sync::OnceLock::new();
     group(c, "peg_in_hole", &|seed, trials, workers| {
+        let (world, targets) = set_up.get_or_init(|| {
+            let world =
+                PegInHoleWorld::new(PegInHoleScenario::default()).expect("peg-in-hole world");
+            let targets = sample_targets(&world).expect("peg-in-hole targets");
+            (world, targets)
+        });
         let (out, tp) = run_seeded_timed(seed, trials, workers, |_, s| {
-            peg_trial(&world, &targets, s, false, None).expect("peg-in-hole trial")
+            peg_trial(world, targets, s, false, None).expect("peg-in-hole trial")
         });
         assert_eq!(out.len(), trials);
         Duration::from_secs_f64(tp.wall_time_s)
     });
 }
 
-criterion_group!(benches, bench_pre_align, bench_plug_socket, bench_peg_in_hole);
+criterion_group!(
+    benches,
+    bench_pre_align,
+    bench_plug_socket,
+    bench_peg_in_hole
+);
 criterion_main!(benches);
