@@ -346,5 +346,54 @@ fn bench_cell_tag(c: &mut Criterion) {
     );
 }
 
-criterion_group!(benches, bench_pre_align, bench, bench_cell_tag);
+/// The peg-in-hole rod at 2592×2048 at the demo's settings (`demo peg-in-hole`: supersample 2,
+/// noise 1 grey level; no distortion), frame 0 of the rod sequence: the reference algorithm
+/// against the fast path on one and two threads, the ratios printed (the goal: 12 ms).
+fn bench_rod(c: &mut Criterion) {
+    use vservo_datasets::{
+        rod_cam_from_world, rod_camera, rod_scene, rod_sequence_pose, ROD_FRAME,
+    };
+    let cam = rod_camera().unwrap();
+    let scene = rod_scene();
+    let mut poses = FramePoses::new();
+    poses.insert(ROD_FRAME.into(), rod_sequence_pose(0));
+    let cam_from_world = rod_cam_from_world();
+    let opts = RenderOptions {
+        supersample: 2,
+        noise_sigma_grey: 1.0,
+        ..RenderOptions::default()
+    };
+    let reference = || render_reference(&scene, &poses, &cam, &cam_from_world, &opts).unwrap();
+    let fast = |threads: usize| {
+        render_with_threads(&scene, &poses, &cam, &cam_from_world, &opts, threads).unwrap()
+    };
+    assert!(reference() == fast(2), "fast path = reference");
+    let mut group = c.benchmark_group("render_rod_2592x2048");
+    group.sample_size(10);
+    group.bench_function("reference", |b| b.iter(|| black_box(reference())));
+    for threads in [1usize, 2] {
+        group.bench_function(format!("fast_{threads}_threads"), |b| {
+            b.iter(|| black_box(fast(threads)))
+        });
+    }
+    group.finish();
+    let time = |g: &dyn Fn() -> vservo_datasets::Rendered| {
+        let n = 5;
+        let t0 = std::time::Instant::now();
+        for _ in 0..n {
+            black_box(g());
+        }
+        t0.elapsed().as_secs_f64() / n as f64 * 1e3
+    };
+    let base = time(&reference);
+    let one = time(&|| fast(1));
+    let two = time(&|| fast(2));
+    println!(
+        "rod 2592x2048 (supersample 2, noise 1): reference {base:.2} ms, fast on 1 thread {one:.2} ms (ratio {:.2}x), on 2 threads {two:.2} ms (ratio {:.2}x)",
+        base / one,
+        base / two
+    );
+}
+
+criterion_group!(benches, bench_pre_align, bench, bench_cell_tag, bench_rod);
 criterion_main!(benches);
