@@ -45,6 +45,7 @@ impl Distortion {
     }
 
     /// Apply the distortion to an undistorted normalised point.
+    #[inline]
     pub fn distort(&self, p: NormalizedPoint) -> NormalizedPoint {
         let (x, y) = (p.x_norm, p.y_norm);
         let r2 = x * x + y * y;
@@ -89,6 +90,7 @@ impl Distortion {
     }
 
     /// Row-major 2×2 Jacobian of the distorted point with respect to the undistorted one.
+    #[inline]
     pub fn jacobian(&self, x: f64, y: f64) -> [f64; 4] {
         let r2 = x * x + y * y;
         let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));

@@ -330,6 +330,73 @@ impl PixelRays<'_> {
     }
 }
 
+/// Rays per lockstep batch of [`PixelRays::sub_all`].
+const BATCH: usize = 16;
+
+impl PixelRays<'_> {
+    /// `out` (cleared first) gets [`PixelRays::sub`] of every offset `(du, dv)`, in order, bit for
+    /// bit: the chord iterations of up to [`BATCH`] rays run in lockstep, iteration by iteration,
+    /// each ray doing exactly the operations of `sub` (the same first guess, the same model
+    /// evaluations, convergence test and updates, the same fallback when it does not converge
+    /// or leaves the finite numbers); only the interleaving differs, so the CPU overlaps the
+    /// independent dependency chains of the rays instead of waiting on one at a time.
+    pub(crate) fn sub_all(&self, offsets: &[(f64, f64)], out: &mut Vec<Option<[f64; 2]>>) {
+        out.clear();
+        let (Rays::Table(t), Some(ch)) = (self.rays, &self.chord) else {
+            out.extend(offsets.iter().map(|&(du, dv)| self.sub(du, dv)));
+            return;
+        };
+        let c = &t.camera;
+        let j = &ch.jinv;
+        for batch in offsets.chunks(BATCH) {
+            let m = batch.len();
+            let base = out.len();
+            out.resize(base + m, None);
+            let (mut x, mut y) = ([0.0f64; BATCH], [0.0f64; BATCH]);
+            let (mut tx, mut ty) = ([0.0f64; BATCH], [0.0f64; BATCH]);
+            // 0: iterating, 1: converged, 2: fallback.
+            let mut state = [0u8; BATCH];
+            for (k, &(du, dv)) in batch.iter().enumerate() {
+                tx[k] = (self.u as f64 + du - c.cx_px) / c.fx_px;
+                ty[k] = (self.v as f64 + dv - c.cy_px) / c.fy_px;
+                let (ex, ey) = (ch.distorted[0] - tx[k], ch.distorted[1] - ty[k]);
+                x[k] = ch.centre[0] - (j[0] * ex + j[1] * ey);
+                y[k] = ch.centre[1] - (j[2] * ex + j[3] * ey);
+            }
+            for _ in 0..12 {
+                let mut busy = false;
+                for k in 0..m {
+                    if state[k] != 0 {
+                        continue;
+                    }
+                    let p = c.distortion.distort(NormalizedPoint::new(x[k], y[k]));
+                    let (ex, ey) = (p.x_norm - tx[k], p.y_norm - ty[k]);
+                    if ex.abs() < 1e-13 && ey.abs() < 1e-13 {
+                        out[base + k] = Some([x[k], y[k]]);
+                        state[k] = 1;
+                        continue;
+                    }
+                    x[k] -= j[0] * ex + j[1] * ey;
+                    y[k] -= j[2] * ex + j[3] * ey;
+                    if !(x[k].is_finite() && y[k].is_finite()) {
+                        state[k] = 2;
+                        continue;
+                    }
+                    busy = true;
+                }
+                if !busy {
+                    break;
+                }
+            }
+            for (k, &(du, dv)) in batch.iter().enumerate() {
+                if state[k] != 1 {
+                    out[base + k] = self.rays.sub(self.u, self.v, du, dv);
+                }
+            }
+        }
+    }
+}
+
 /// Newton iterations solving `distort(n) = target` from `start`.
 fn refine(d: &Distortion, target: [f64; 2], start: [f64; 2]) -> Option<[f64; 2]> {
     let (mut x, mut y) = (start[0], start[1]);
@@ -384,6 +451,23 @@ mod tests {
                 let a = px.sub(du, dv).unwrap();
                 let b = rays.sub(u, v, du, dv).unwrap();
                 assert!((a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12);
+            }
+        }
+        // The lockstep batches are `sub` bit for bit (all lattices up to 7 × 7: one batch, full
+        // batches and a remainder).
+        let mut got = Vec::new();
+        for (u, v) in [(0u32, 0u32), (159, 119), (80, 10), (3, 100), (120, 7)] {
+            let px = rays.pixel(u, v);
+            for n in 1..=7 {
+                let offsets = lattice_offsets(n);
+                px.sub_all(&offsets, &mut got);
+                let want: Vec<_> = offsets.iter().map(|&(du, dv)| px.sub(du, dv)).collect();
+                let bits = |r: &[Option<[f64; 2]>]| {
+                    r.iter()
+                        .map(|p| p.map(|p| p.map(f64::to_bits)))
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(bits(&got), bits(&want), "pixel ({u}, {v}), n = {n}");
             }
         }
         // Tile rectangles contain the rays of their pixels' corners.

@@ -15,7 +15,9 @@
 //! proves its centre rays' bounding rectangle uniform; row segments whose 3×3 neighbourhoods
 //! hold one id have no edge pixel; a supersampled pixel traces its samples only against the
 //! primitives whose rectangle and capsule reach the bounding rectangle of its sample rays (in
-//! list order, so the nearest hit and its ties are the same).
+//! list order, so the nearest hit and its ties are the same). The sample rays of a distorted
+//! camera are generated 16 at a time with their chord iterations in lockstep
+//! (`PixelRays::sub_all`: per ray the same operations as `PixelRays::sub`, interleaved).
 //!
 //! The marker areas are floating-point sums whose rounding depends on their order (`c / n²` is
 //! not a dyadic number for odd `n`), so the bands record the sample counts of their supersampled
@@ -279,25 +281,20 @@ fn pass3(
                 // The sample rays first, then the tile's list cut to the primitives whose
                 // rectangle and capsule reach the samples' bounding rectangle (in list order:
                 // every primitive a sample can hit is kept, so each sample's trace is the same).
-                let px_rays = f.rays.pixel(u, v);
-                rays_buf.clear();
+                f.rays.pixel(u, v).sub_all(offsets, &mut rays_buf);
                 let mut bb = [
                     f64::INFINITY,
                     f64::NEG_INFINITY,
                     f64::INFINITY,
                     f64::NEG_INFINITY,
                 ];
-                for &(du, dv) in offsets {
-                    let r = px_rays.sub(du, dv);
-                    if let Some(p) = r {
-                        bb = [
-                            bb[0].min(p[0]),
-                            bb[1].max(p[0]),
-                            bb[2].min(p[1]),
-                            bb[3].max(p[1]),
-                        ];
-                    }
-                    rays_buf.push(r);
+                for p in rays_buf.iter().flatten() {
+                    bb = [
+                        bb[0].min(p[0]),
+                        bb[1].max(p[0]),
+                        bb[2].min(p[1]),
+                        bb[3].max(p[1]),
+                    ];
                 }
                 sub_list.clear();
                 sub_list.extend(f.tiles.list(u, v).iter().copied().filter(|&k| {
