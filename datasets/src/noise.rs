@@ -154,15 +154,21 @@ impl GaussianNoise<'_> {
             k += 1;
         }
         let n = src.len().min(out.len());
-        let (table, sigma) = (self.table, self.sigma);
-        while k + 4 <= n {
+        let sigma = self.sigma;
+        // A 16-bit index into the table of 2¹⁶ entries: no bounds check in the loop.
+        let table: &[f32; QUANTILES] = self.table.try_into().expect("the quantile table");
+        let whole = (n - k) / 4 * 4;
+        for (s, o) in src[k..k + whole]
+            .chunks_exact(4)
+            .zip(out[k..k + whole].chunks_exact_mut(4))
+        {
             let word = self.rng.next_u64();
             for j in 0..4 {
-                let q = ((word >> (16 * j)) & 0xffff) as usize;
-                out[k + j] = round(src[k + j].into() + sigma * table[q]);
+                let q = (word >> (16 * j)) as u16 as usize;
+                o[j] = round(s[j].into() + sigma * table[q]);
             }
-            k += 4;
         }
+        k += whole;
         while k < n {
             out[k] = round(src[k].into() + self.sample());
             k += 1;

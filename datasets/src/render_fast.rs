@@ -20,8 +20,11 @@
 //! (`PixelRays::sub_all`: per ray the same operations as `PixelRays::sub`, interleaved).
 //!
 //! The marker areas are floating-point sums whose rounding depends on their order (`c / n²` is
-//! not a dyadic number for odd `n`), so the bands record the sample counts of their supersampled
-//! pixels and the sums are replayed afterwards on one thread in the reference's raster order.
+//! not a dyadic number for odd `n`), so for such `n` the bands record the sample counts of their
+//! supersampled pixels and the sums are replayed afterwards on one thread in the reference's
+//! raster order. For `n` a power of two every term and partial sum is exact (multiples of
+//! `2⁻¹⁰` far below `2⁵³`), so the bands count in integers (pixel centres per primitive, samples
+//! per primitive) and the sums are those counts, with no serial pass over the image.
 //! The noise stream (one generator, raster order) is drawn and added in chunks on the threads
 //! (four samples per generator word at once, `GaussianNoise::add_rounded`),
 //! each chunk's generator started at the chunk's word of the stream (see [`add_noise`]).
@@ -209,8 +212,8 @@ fn quarter(
 }
 
 /// Edge marks and pass 3 on the rows `v0..v0 + state.len() / w` of one band: `state` and
-/// `pixels` are the band's rows, `ids` the whole image. Returns the sample counts of the
-/// supersampled pixels: (pixel, primitive, count) in raster and primitive order.
+/// `pixels` are the band's rows, `ids` the whole image. Returns what the band adds to the marker
+/// areas (see [`BandAreas`]; `events` only with `keep_events`).
 #[allow(clippy::too_many_arguments)]
 fn pass3(
     f: &Frame,
@@ -221,12 +224,13 @@ fn pass3(
     v0: u32,
     state: &mut [u8],
     pixels: &mut [u8],
-) -> Vec<(usize, u32, u32)> {
+    keep_events: bool,
+) -> BandAreas {
     let (wu, hu) = (f.w as usize, f.h as usize);
     let txu = f.tiles_x as usize;
     let rows = (state.len() / wu) as u32;
     let mut counts = vec![0u32; f.prims.len()];
-    let mut events = Vec::new();
+    let mut areas = BandAreas::new(f.prims.len());
     let mut rays_buf: Vec<Option<[f64; 2]>> = Vec::with_capacity(offsets.len());
     let mut sub_list: Vec<u32> = Vec::new();
     // Centre hits of checker pixels, direct-mapped by pixel (neighbouring pixels share them).
@@ -314,9 +318,13 @@ fn pass3(
                         counts[p] += 1;
                     }
                 }
+                areas.supersampled[(id >> 4) as usize] += 1;
                 for (p, c) in counts.iter_mut().enumerate() {
                     if *c > 0 {
-                        events.push((i, p as u32, *c));
+                        if keep_events {
+                            areas.events.push((i, p as u32, *c));
+                        }
+                        areas.samples[p] += u64::from(*c);
                         *c = 0;
                     }
                 }
@@ -325,7 +333,44 @@ fn pass3(
             }
         }
     }
-    events
+    // Front centres: the pixels of the band's active tiles (the others are background), by
+    // `id >> 4` (the primitive + 1; 0 for the background).
+    for v in v0..v0 + rows {
+        let row = (v / TILE_PX) as usize * txu;
+        for tx in (0..f.tiles_x).filter(|&tx| active[row + tx as usize]) {
+            let (u0, u1) = (
+                (tx * TILE_PX) as usize,
+                ((tx + 1) * TILE_PX).min(f.w) as usize,
+            );
+            for &id in &ids[v as usize * wu + u0..v as usize * wu + u1] {
+                areas.front[(id >> 4) as usize] += 1;
+            }
+        }
+    }
+    areas
+}
+
+/// What the band of [`pass3`] adds to the marker areas. Indexed by `id >> 4` (primitive + 1, 0
+/// the background): `front`, its pixel centres on each primitive; `supersampled`, those of its
+/// supersampled pixels. Indexed by primitive: `samples`, the samples of its supersampled pixels
+/// on each. `events`: (pixel, primitive, count) of its supersampled pixels, in raster and
+/// primitive order, for the replay.
+struct BandAreas {
+    front: Vec<u64>,
+    supersampled: Vec<u64>,
+    samples: Vec<u64>,
+    events: Vec<(usize, u32, u32)>,
+}
+
+impl BandAreas {
+    fn new(prims: usize) -> BandAreas {
+        BandAreas {
+            front: vec![0; prims + 1],
+            supersampled: vec![0; prims + 1],
+            samples: vec![0; prims],
+            events: Vec::new(),
+        }
+    }
 }
 
 /// [`crate::render::render`] on `threads` threads (see the module docs): the same result for
@@ -392,44 +437,62 @@ pub(crate) fn render_fast(
         let offsets = crate::ray_table::lattice_offsets(n);
         let mut state = vec![PLAIN; wu * hu];
         let bands = hu.div_ceil(band_rows);
-        let events: Vec<Mutex<Vec<(usize, u32, u32)>>> =
-            (0..bands).map(|_| Mutex::new(Vec::new())).collect();
+        // With `n` a power of two every term of the reference's area sums (1 per pixel, c / n²
+        // per supersampled pixel) is a multiple of 2^-10 or coarser (n <= 32) and every partial
+        // sum is at most the pixel count, far below 2^43, so each addition is exact: the sums do
+        // not depend on their order and equal `full + samples / n²` computed from integer
+        // counts. Otherwise the counts are replayed in the reference's order.
+        let exact_sums = n.is_power_of_two();
+        let areas: Vec<Mutex<Option<BandAreas>>> = (0..bands).map(|_| Mutex::new(None)).collect();
         {
             let jobs: Vec<_> = state
                 .chunks_mut(band_rows * wu)
                 .zip(pixels.chunks_mut(3 * band_rows * wu))
                 .enumerate()
                 .collect();
-            let (ids, active, offsets, events) = (&ids, &active, &offsets, &events);
+            let (ids, active, offsets, areas) = (&ids, &active, &offsets, &areas);
             run_pool(jobs, threads, |(b, (s, p))| {
                 let v0 = (b * band_rows) as u32;
-                let ev = pass3(&f, n, offsets, active, ids, v0, s, p);
-                *events[b].lock().unwrap_or_else(|e| e.into_inner()) = ev;
+                let a = pass3(&f, n, offsets, active, ids, v0, s, p, !exact_sums);
+                *areas[b].lock().unwrap_or_else(|e| e.into_inner()) = Some(a);
             });
         }
+        let areas: Vec<BandAreas> = areas
+            .into_iter()
+            .filter_map(|m| m.into_inner().unwrap_or_else(|e| e.into_inner()))
+            .collect();
 
-        // Marker areas, replayed in the reference's order.
+        // Marker areas: integer counts (exact sums) or replayed in the reference's order.
         let mut visible_area = vec![0.0f64; prims.len()];
         let mut front_centres = vec![0usize; prims.len()];
-        let mut all = events
-            .into_iter()
-            .flat_map(|m| m.into_inner().unwrap_or_else(|e| e.into_inner()))
-            .peekable();
-        for v in 0..h {
-            let row = (v / TILE_PX) as usize * txu;
-            for tx in (0..tiles_x).filter(|&tx| active[row + tx as usize]) {
-                for u in tx * TILE_PX..((tx + 1) * TILE_PX).min(w) {
-                    let i = v as usize * wu + u as usize;
-                    let prim = prim_of_id(ids[i]);
-                    if let Some(p) = prim {
-                        front_centres[p] += 1;
-                    }
-                    if state[i] == SUPERSAMPLED {
-                        while let Some((_, p, c)) = all.next_if(|e| e.0 == i) {
-                            visible_area[p as usize] += c as f64 * inv_n2;
+        for (p, front) in front_centres.iter_mut().enumerate() {
+            *front = areas.iter().map(|a| a.front[p + 1] as usize).sum();
+        }
+        if exact_sums {
+            for (p, area) in visible_area.iter_mut().enumerate() {
+                let (mut full, mut samples) = (0u64, 0u64);
+                for a in &areas {
+                    full += a.front[p + 1] - a.supersampled[p + 1];
+                    samples += a.samples[p];
+                }
+                *area = full as f64 + samples as f64 * inv_n2;
+            }
+        }
+        let mut all = areas.into_iter().flat_map(|a| a.events).peekable();
+        if !exact_sums {
+            for v in 0..h {
+                let row = (v / TILE_PX) as usize * txu;
+                for tx in (0..tiles_x).filter(|&tx| active[row + tx as usize]) {
+                    for u in tx * TILE_PX..((tx + 1) * TILE_PX).min(w) {
+                        let i = v as usize * wu + u as usize;
+                        let prim = prim_of_id(ids[i]);
+                        if state[i] == SUPERSAMPLED {
+                            while let Some((_, p, c)) = all.next_if(|e| e.0 == i) {
+                                visible_area[p as usize] += c as f64 * inv_n2;
+                            }
+                        } else if let Some(p) = prim {
+                            visible_area[p] += 1.0;
                         }
-                    } else if let Some(p) = prim {
-                        visible_area[p] += 1.0;
                     }
                 }
             }
