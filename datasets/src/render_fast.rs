@@ -27,7 +27,9 @@
 //! per primitive) and the sums are those counts, with no serial pass over the image.
 //! The noise stream (one generator, raster order) is drawn and added in chunks on the threads
 //! (four samples per generator word at once, `GaussianNoise::add_rounded`),
-//! each chunk's generator started at the chunk's word of the stream (see [`add_noise`]).
+//! each chunk's generator started at the chunk's word of the stream (see [`add_noise_at`]).
+//! Without blur the chunks are the bands: each band adds its noise right after its pass 3 (its
+//! pixels are final then), while they are still in the cache and with no pool of its own.
 
 use crate::error::Result;
 use crate::noise::GaussianNoise;
@@ -444,17 +446,29 @@ pub(crate) fn render_fast(
         // counts. Otherwise the counts are replayed in the reference's order.
         let exact_sums = n.is_power_of_two();
         let areas: Vec<Mutex<Option<BandAreas>>> = (0..bands).map(|_| Mutex::new(None)).collect();
+        // Without blur a band's pixels are final after its pass 3: it adds their noise at once.
+        let band_noise = opts.noise_sigma_grey > 0.0 && opts.blur_sigma_px == 0.0;
+        let mut noisy = vec![0u8; if band_noise { pixels.len() } else { 0 }];
         {
+            let noisy_bands = noisy
+                .chunks_mut(3 * band_rows * wu)
+                .map(Some)
+                .chain(std::iter::repeat_with(|| None));
             let jobs: Vec<_> = state
                 .chunks_mut(band_rows * wu)
                 .zip(pixels.chunks_mut(3 * band_rows * wu))
+                .zip(noisy_bands)
                 .enumerate()
                 .collect();
             let (ids, active, offsets, areas) = (&ids, &active, &offsets, &areas);
-            run_pool(jobs, threads, |(b, (s, p))| {
+            run_pool(jobs, threads, |(b, ((s, p), out))| {
                 let v0 = (b * band_rows) as u32;
                 let a = pass3(&f, n, offsets, active, ids, v0, s, p, !exact_sums);
                 *areas[b].lock().unwrap_or_else(|e| e.into_inner()) = Some(a);
+                if let Some(out) = out {
+                    // The band's first sample, 3 w · band_rows · b, is a multiple of 4.
+                    add_noise_at(p, out, opts, 3 * band_rows * wu * b);
+                }
             });
         }
         let areas: Vec<BandAreas> = areas
@@ -508,7 +522,9 @@ pub(crate) fn render_fast(
             &visible_area,
             &front_centres,
         )?;
-        let pixels = if opts.noise_sigma_grey > 0.0 {
+        let pixels = if band_noise {
+            noisy
+        } else if opts.noise_sigma_grey > 0.0 {
             let mut out = vec![0u8; pixels.len()];
             if opts.blur_sigma_px > 0.0 {
                 let mut f: Vec<f32> = pixels.iter().map(|&p| p as f32).collect();
@@ -549,10 +565,23 @@ fn add_noise<T: Copy + Into<f32> + Sync>(
         .enumerate()
         .collect();
     run_pool(jobs, threads, |(c, (s, o))| {
-        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-        rng.set_word_pos((c * NOISE_CHUNK / 4 * 2) as u128);
-        GaussianNoise::new(rng, opts.noise_sigma_grey).add_rounded(s, o, to_u8);
+        add_noise_at(s, o, opts, c * NOISE_CHUNK)
     });
+}
+
+/// `out[k] = to_u8(src[k] + noise[first + k])`: the samples `first..` of the reference's noise
+/// stream (`first` a multiple of 4: the generator starts at its word `first / 4`, two 32-bit
+/// words of `set_word_pos` each).
+fn add_noise_at<T: Copy + Into<f32>>(
+    src: &[T],
+    out: &mut [u8],
+    opts: &RenderOptions,
+    first: usize,
+) {
+    debug_assert!(first.is_multiple_of(4));
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    rng.set_word_pos((first / 4 * 2) as u128);
+    GaussianNoise::new(rng, opts.noise_sigma_grey).add_rounded(src, out, to_u8);
 }
 
 #[cfg(test)]
