@@ -176,10 +176,150 @@ impl GaussianNoise<'_> {
     }
 }
 
+/// Marks a quantile whose rounded sum is computed in floating point (see [`RoundedSteps`]).
+const NEAR_TIE: i16 = i16::MIN;
+
+/// For 8-bit sources and the renderer's rounding `to_u8(c) = (clamp(c, 0, 255) + ½) as u8`:
+/// per quantile `q`, with `n_q = σ · table[q]` (the f32 sample [`GaussianNoise::sample`] gives),
+/// the integer step `k_q = ⌊n_q + ½⌋` (clamped to ±256), so that
+/// `to_u8(s + n_q) = clamp(s + k_q, 0, 255)` for every grey level `s`; or [`NEAR_TIE`] when
+/// `n_q + ½` is within 2⁻¹⁰ of an integer, and the sum is then computed as the reference does.
+///
+/// Why: for `-1 < s + n_q < 256` the two f32 roundings (`s + n_q`, then `+ ½` after the clamp)
+/// move the value by at most 2⁻¹⁶ in all (half an ulp below 256, twice), far less than its
+/// distance (> 2⁻¹⁰) to the integers, so the truncation gives `⌊s + n_q + ½⌋ = s + k_q`, and the
+/// clamps agree at both ends (`s + n_q < 0` gives 0 and `s + k_q <= 0`; `s + n_q > 255` gives
+/// 255 and `s + k_q >= 255`); beyond that range both are 0 or 255 (f32 rounding is monotonic
+/// and -1, 256 are representable). Clamping `k_q` to ±256 changes no `clamp(s + k_q, 0, 255)`.
+pub(crate) struct RoundedSteps {
+    sigma: f32,
+    steps: Box<[i16; QUANTILES]>,
+}
+
+impl RoundedSteps {
+    fn build(sigma: f32) -> RoundedSteps {
+        let table = table();
+        let mut steps = Box::new([0i16; QUANTILES]);
+        for (k, &t) in steps.iter_mut().zip(table) {
+            // Exact in f64: an f32 plus ½.
+            let x = f64::from(sigma * t) + 0.5;
+            let f = x.floor();
+            *k = if x - f < 1.0 / 1024.0 || f + 1.0 - x < 1.0 / 1024.0 {
+                NEAR_TIE
+            } else {
+                f.clamp(-256.0, 256.0) as i16
+            };
+        }
+        RoundedSteps { sigma, steps }
+    }
+
+    /// The steps of `sigma` (as f32), cached for the last sigma asked.
+    pub(crate) fn of(sigma: f64) -> std::sync::Arc<RoundedSteps> {
+        static LAST: std::sync::Mutex<Option<std::sync::Arc<RoundedSteps>>> =
+            std::sync::Mutex::new(None);
+        let sigma = sigma as f32;
+        let mut last = LAST.lock().unwrap_or_else(|e| e.into_inner());
+        match &*last {
+            Some(r) if r.sigma.to_bits() == sigma.to_bits() => r.clone(),
+            _ => {
+                let r = std::sync::Arc::new(RoundedSteps::build(sigma));
+                *last = Some(r.clone());
+                r
+            }
+        }
+    }
+}
+
+impl GaussianNoise<'_> {
+    /// [`GaussianNoise::add_rounded`] of an 8-bit source with the renderer's `to_u8` rounding,
+    /// bit for bit, from the integer steps of `steps` (built for this stream's sigma).
+    pub(crate) fn add_rounded_u8(
+        &mut self,
+        src: &[u8],
+        out: &mut [u8],
+        steps: &RoundedSteps,
+        to_u8: impl Fn(f32) -> u8,
+    ) {
+        assert_eq!(steps.sigma.to_bits(), self.sigma.to_bits());
+        let n = src.len().min(out.len());
+        let mut k = 0;
+        while self.left > 0 && k < n {
+            out[k] = to_u8(src[k] as f32 + self.sample());
+            k += 1;
+        }
+        let (sigma, table, steps) = (self.sigma, table(), &*steps.steps);
+        let table: &[f32; QUANTILES] = table.try_into().expect("the quantile table");
+        let whole = (n - k) / 4 * 4;
+        for (s, o) in src[k..k + whole]
+            .chunks_exact(4)
+            .zip(out[k..k + whole].chunks_exact_mut(4))
+        {
+            let word = self.rng.next_u64();
+            for j in 0..4 {
+                let q = (word >> (16 * j)) as u16 as usize;
+                let step = steps[q];
+                o[j] = if step == NEAR_TIE {
+                    to_u8(s[j] as f32 + sigma * table[q])
+                } else {
+                    (i32::from(s[j]) + i32::from(step)).clamp(0, 255) as u8
+                };
+            }
+        }
+        k += whole;
+        while k < n {
+            out[k] = to_u8(src[k] as f32 + self.sample());
+            k += 1;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    /// The integer steps give the rounded float sum of every grey level and quantile, for
+    /// sigmas small, odd and large (some quantiles saturate), and `add_rounded_u8` equals
+    /// `add_rounded` sample by sample at every start offset within a word.
+    #[test]
+    fn rounded_steps_are_the_float_sums() {
+        let to_u8 = |c: f32| (c.clamp(0.0, 255.0) + 0.5) as u8;
+        let t = table();
+        let mut near_ties = 0;
+        for sigma in [1.0f64, 0.37, 2.5, 13.0, 150.0] {
+            let r = RoundedSteps::build(sigma as f32);
+            for (q, (&tq, &step)) in t.iter().zip(r.steps.iter()).enumerate() {
+                let n = sigma as f32 * tq;
+                near_ties += usize::from(step == NEAR_TIE);
+                if step == NEAR_TIE {
+                    continue;
+                }
+                for s in 0..=255u8 {
+                    let want = to_u8(s as f32 + n);
+                    let got = (i32::from(s) + i32::from(step)).clamp(0, 255) as u8;
+                    assert_eq!(got, want, "sigma {sigma} q {q} s {s}");
+                }
+            }
+        }
+        assert!(near_ties < 5 * QUANTILES / 100);
+        let src: Vec<u8> = (0..203).map(|k| (k * 37 % 256) as u8).collect();
+        let steps = RoundedSteps::of(3.0);
+        for skip in 0..6 {
+            for len in [0, 1, 5, 64, 203] {
+                let mut a = GaussianNoise::new(ChaCha8Rng::seed_from_u64(4), 3.0);
+                let mut b = GaussianNoise::new(ChaCha8Rng::seed_from_u64(4), 3.0);
+                for _ in 0..skip {
+                    a.sample();
+                    b.sample();
+                }
+                let (mut got, mut want) = (vec![0u8; len], vec![0u8; len]);
+                a.add_rounded_u8(&src[..len], &mut got, &steps, to_u8);
+                b.add_rounded(&src[..len], &mut want, to_u8);
+                assert_eq!(got, want, "skip {skip} len {len}");
+                assert_eq!(a.sample(), b.sample(), "skip {skip} len {len}: stream");
+            }
+        }
+    }
 
     #[test]
     fn quantiles_are_accurate_and_symmetric() {

@@ -27,12 +27,14 @@
 //! per primitive) and the sums are those counts, with no serial pass over the image.
 //! The noise stream (one generator, raster order) is drawn and added in chunks on the threads
 //! (four samples per generator word at once, `GaussianNoise::add_rounded`),
-//! each chunk's generator started at the chunk's word of the stream (see [`add_noise_at`]).
+//! each chunk's generator started at the chunk's word of the stream (see [`noise_at`]).
 //! Without blur the chunks are the bands: each band adds its noise right after its pass 3 (its
-//! pixels are final then), while they are still in the cache and with no pool of its own.
+//! pixels are final then), while they are still in the cache and with no pool of its own, and
+//! from integer steps per quantile (`RoundedSteps`: `to_u8(s + n) = clamp(s + k, 0, 255)` for
+//! 8-bit `s`, proven away from rounding ties and exhaustively tested; the float sum near them).
 
 use crate::error::Result;
-use crate::noise::GaussianNoise;
+use crate::noise::{GaussianNoise, RoundedSteps};
 use crate::post::{blur, post_process};
 use crate::ray_table::{tile_counts, Rays, TILE_PX};
 use crate::render::{
@@ -460,14 +462,16 @@ pub(crate) fn render_fast(
                 .zip(noisy_bands)
                 .enumerate()
                 .collect();
+            let steps = band_noise.then(|| RoundedSteps::of(opts.noise_sigma_grey));
             let (ids, active, offsets, areas) = (&ids, &active, &offsets, &areas);
             run_pool(jobs, threads, |(b, ((s, p), out))| {
                 let v0 = (b * band_rows) as u32;
                 let a = pass3(&f, n, offsets, active, ids, v0, s, p, !exact_sums);
                 *areas[b].lock().unwrap_or_else(|e| e.into_inner()) = Some(a);
-                if let Some(out) = out {
+                if let (Some(out), Some(steps)) = (out, &steps) {
                     // The band's first sample, 3 w · band_rows · b, is a multiple of 4.
-                    add_noise_at(p, out, opts, 3 * band_rows * wu * b);
+                    let mut g = noise_at(opts, 3 * band_rows * wu * b);
+                    g.add_rounded_u8(p, out, steps, to_u8);
                 }
             });
         }
@@ -525,14 +529,11 @@ pub(crate) fn render_fast(
         let pixels = if band_noise {
             noisy
         } else if opts.noise_sigma_grey > 0.0 {
+            // With blur (without, the bands added the noise).
             let mut out = vec![0u8; pixels.len()];
-            if opts.blur_sigma_px > 0.0 {
-                let mut f: Vec<f32> = pixels.iter().map(|&p| p as f32).collect();
-                blur(&mut f, wu, hu, opts.blur_sigma_px);
-                add_noise(&f, &mut out, opts, threads);
-            } else {
-                add_noise(&pixels, &mut out, opts, threads);
-            }
+            let mut f: Vec<f32> = pixels.iter().map(|&p| p as f32).collect();
+            blur(&mut f, wu, hu, opts.blur_sigma_px);
+            add_noise(&f, &mut out, opts, threads);
             out
         } else {
             post_process(pixels, wu, hu, opts)
@@ -544,6 +545,15 @@ pub(crate) fn render_fast(
         })?;
         Ok(Rendered { image, markers })
     }
+}
+
+/// The reference's noise stream from its sample `first` (a multiple of 4: the generator starts
+/// at its word `first / 4`, two 32-bit words of `set_word_pos` each).
+fn noise_at(opts: &RenderOptions, first: usize) -> GaussianNoise<'static> {
+    debug_assert!(first.is_multiple_of(4));
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    rng.set_word_pos((first / 4 * 2) as u128);
+    GaussianNoise::new(rng, opts.noise_sigma_grey)
 }
 
 /// Samples per noise chunk (a multiple of 4: chunks start on a generator word).
@@ -565,23 +575,8 @@ fn add_noise<T: Copy + Into<f32> + Sync>(
         .enumerate()
         .collect();
     run_pool(jobs, threads, |(c, (s, o))| {
-        add_noise_at(s, o, opts, c * NOISE_CHUNK)
+        noise_at(opts, c * NOISE_CHUNK).add_rounded(s, o, to_u8)
     });
-}
-
-/// `out[k] = to_u8(src[k] + noise[first + k])`: the samples `first..` of the reference's noise
-/// stream (`first` a multiple of 4: the generator starts at its word `first / 4`, two 32-bit
-/// words of `set_word_pos` each).
-fn add_noise_at<T: Copy + Into<f32>>(
-    src: &[T],
-    out: &mut [u8],
-    opts: &RenderOptions,
-    first: usize,
-) {
-    debug_assert!(first.is_multiple_of(4));
-    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-    rng.set_word_pos((first / 4 * 2) as u128);
-    GaussianNoise::new(rng, opts.noise_sigma_grey).add_rounded(src, out, to_u8);
 }
 
 #[cfg(test)]
