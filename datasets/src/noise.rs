@@ -231,43 +231,40 @@ impl RoundedSteps {
 }
 
 impl GaussianNoise<'_> {
-    /// [`GaussianNoise::add_rounded`] of an 8-bit source with the renderer's `to_u8` rounding,
-    /// bit for bit, from the integer steps of `steps` (built for this stream's sigma).
+    /// [`GaussianNoise::add_rounded`] of 8-bit pixels in place (`px` is the source and the
+    /// output) with the renderer's `to_u8` rounding, bit for bit, from the integer steps of
+    /// `steps` (built for this stream's sigma).
     pub(crate) fn add_rounded_u8(
         &mut self,
-        src: &[u8],
-        out: &mut [u8],
+        px: &mut [u8],
         steps: &RoundedSteps,
         to_u8: impl Fn(f32) -> u8,
     ) {
         assert_eq!(steps.sigma.to_bits(), self.sigma.to_bits());
-        let n = src.len().min(out.len());
+        let n = px.len();
         let mut k = 0;
         while self.left > 0 && k < n {
-            out[k] = to_u8(src[k] as f32 + self.sample());
+            px[k] = to_u8(px[k] as f32 + self.sample());
             k += 1;
         }
         let (sigma, table, steps) = (self.sigma, table(), &*steps.steps);
         let table: &[f32; QUANTILES] = table.try_into().expect("the quantile table");
         let whole = (n - k) / 4 * 4;
-        for (s, o) in src[k..k + whole]
-            .chunks_exact(4)
-            .zip(out[k..k + whole].chunks_exact_mut(4))
-        {
+        for p in px[k..k + whole].chunks_exact_mut(4) {
             let word = self.rng.next_u64();
-            for j in 0..4 {
+            for (j, p) in p.iter_mut().enumerate() {
                 let q = (word >> (16 * j)) as u16 as usize;
                 let step = steps[q];
-                o[j] = if step == NEAR_TIE {
-                    to_u8(s[j] as f32 + sigma * table[q])
+                *p = if step == NEAR_TIE {
+                    to_u8(*p as f32 + sigma * table[q])
                 } else {
-                    (i32::from(s[j]) + i32::from(step)).clamp(0, 255) as u8
+                    (i32::from(*p) + i32::from(step)).clamp(0, 255) as u8
                 };
             }
         }
         k += whole;
         while k < n {
-            out[k] = to_u8(src[k] as f32 + self.sample());
+            px[k] = to_u8(px[k] as f32 + self.sample());
             k += 1;
         }
     }
@@ -312,8 +309,8 @@ mod tests {
                     a.sample();
                     b.sample();
                 }
-                let (mut got, mut want) = (vec![0u8; len], vec![0u8; len]);
-                a.add_rounded_u8(&src[..len], &mut got, &steps, to_u8);
+                let (mut got, mut want) = (src[..len].to_vec(), vec![0u8; len]);
+                a.add_rounded_u8(&mut got, &steps, to_u8);
                 b.add_rounded(&src[..len], &mut want, to_u8);
                 assert_eq!(got, want, "skip {skip} len {len}");
                 assert_eq!(a.sample(), b.sample(), "skip {skip} len {len}: stream");

@@ -448,30 +448,24 @@ pub(crate) fn render_fast(
         // counts. Otherwise the counts are replayed in the reference's order.
         let exact_sums = n.is_power_of_two();
         let areas: Vec<Mutex<Option<BandAreas>>> = (0..bands).map(|_| Mutex::new(None)).collect();
-        // Without blur a band's pixels are final after its pass 3: it adds their noise at once.
+        // Without blur a band's pixels are final after its pass 3: it adds their noise at once,
+        // in place.
         let band_noise = opts.noise_sigma_grey > 0.0 && opts.blur_sigma_px == 0.0;
-        let mut noisy = vec![0u8; if band_noise { pixels.len() } else { 0 }];
         {
-            let noisy_bands = noisy
-                .chunks_mut(3 * band_rows * wu)
-                .map(Some)
-                .chain(std::iter::repeat_with(|| None));
             let jobs: Vec<_> = state
                 .chunks_mut(band_rows * wu)
                 .zip(pixels.chunks_mut(3 * band_rows * wu))
-                .zip(noisy_bands)
                 .enumerate()
                 .collect();
             let steps = band_noise.then(|| RoundedSteps::of(opts.noise_sigma_grey));
             let (ids, active, offsets, areas) = (&ids, &active, &offsets, &areas);
-            run_pool(jobs, threads, |(b, ((s, p), out))| {
+            run_pool(jobs, threads, |(b, (s, p))| {
                 let v0 = (b * band_rows) as u32;
                 let a = pass3(&f, n, offsets, active, ids, v0, s, p, !exact_sums);
                 *areas[b].lock().unwrap_or_else(|e| e.into_inner()) = Some(a);
-                if let (Some(out), Some(steps)) = (out, &steps) {
+                if let Some(steps) = &steps {
                     // The band's first sample, 3 w · band_rows · b, is a multiple of 4.
-                    let mut g = noise_at(opts, 3 * band_rows * wu * b);
-                    g.add_rounded_u8(p, out, steps, to_u8);
+                    noise_at(opts, 3 * band_rows * wu * b).add_rounded_u8(p, steps, to_u8);
                 }
             });
         }
@@ -527,7 +521,7 @@ pub(crate) fn render_fast(
             &front_centres,
         )?;
         let pixels = if band_noise {
-            noisy
+            pixels
         } else if opts.noise_sigma_grey > 0.0 {
             // With blur (without, the bands added the noise).
             let mut out = vec![0u8; pixels.len()];
