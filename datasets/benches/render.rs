@@ -15,9 +15,24 @@
 //! checker footprint (5 centre intersections and a polygon clip each) and ~4 900 are
 //! supersampled (16 chord-iterated distorted rays each, traced against the tile's list: `trace`,
 //! `intersect`, `intersect_box` and `Distortion::distort` are the top symbols); the noise
-//! (921 600 samples, ChaCha8 and the rounding loop) ~5 ms; marker truths ~0.3 ms. The fast path
-//! on one thread: pass 1 ~6 ms, pass 3 ~16 ms (checker footprints ~7, supersampling ~9), area
-//! replay ~1 ms, noise ~3 ms; its second thread halves the passes and the noise.
+//! (921 600 samples, ChaCha8 and the rounding loop) ~5 ms; marker truths ~0.3 ms.
+//!
+//! The fast path, measured with `examples/render_phases.rs` (dev profile: opt-level 2, debug
+//! assertions on; median of 30 frames; 2 cores shared with another job, load average ~2.8, so
+//! the second render thread mostly waited for a core), 2026-12-25. Before issue 19's round on
+//! the fast path (main 0687100): 15.2–15.9 ms on one thread, 15.8–16.6 ms on two, reference
+//! 18.0–18.2 ms; phases on one thread (temporary timers): setup 0.3 ms, pass 1 4.0, pass 3 10.5
+//! (checker footprints 3.4 for ~14 600 pixels; ~4 900 supersampled pixels: sample rays 3.5,
+//! their traces 3.1), area replay 0.7, marker truths 0.2, noise 2.0. After: 13.7 ms on one
+//! thread, 14.3–14.5 ms on two, the reference unchanged; callgrind, one thread: 219 → 209 M
+//! instructions per frame. What changed: the 16 sample rays of a distorted pixel in lockstep
+//! (`PixelRays::sub_all`, ~1 ms); marker areas from integer counts per band when the supersample
+//! is a power of two (no serial replay, 0.7 ms off the two-thread critical path); each band
+//! adds its noise right after its pass 3, in place, from integer steps per quantile
+//! (`RoundedSteps`). Remaining at one thread: pass 1 ~3.9 ms (~67 000 centre rays traced),
+//! pass 3 ~9 ms, noise ~1.9 ms, the rest ~0.5 ms; `trace` (with `intersect`) is ~35 % of the
+//! instructions, then the sample rays' chord iterations (~12 %) and the checker footprints
+//! (~11 %).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Isometry3, Point3, Vector3};
