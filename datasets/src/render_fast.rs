@@ -490,8 +490,8 @@ pub(crate) fn render_fast(
                 *area = full as f64 + samples as f64 * inv_n2;
             }
         }
-        let mut all = areas.into_iter().flat_map(|a| a.events).peekable();
         if !exact_sums {
+            let mut all = areas.into_iter().flat_map(|a| a.events).peekable();
             for v in 0..h {
                 let row = (v / TILE_PX) as usize * txu;
                 for tx in (0..tiles_x).filter(|&tx| active[row + tx as usize]) {
