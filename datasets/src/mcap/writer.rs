@@ -2,6 +2,13 @@
 //! `sensor_msgs/msg/Image` / `CompressedImage`, calibrations as `CameraInfo`, joint states and
 //! commands as `JointState`, annotations as `foxglove.ImageAnnotations`, anything else as JSON
 //! with a JSON schema; attachments and metadata records.
+//!
+//! The file is written on a thread of its own: the calling thread serialises each message and
+//! queues it (at most [`QUEUE_DEPTH`] at once; beyond that a write waits), the writer thread
+//! compresses the chunks and writes them, in the order the calls were made, so the file is the
+//! one a writer on the calling thread would make, byte for byte. Registering a schema or a
+//! channel waits for its id. A failure on the writer thread is returned by the next call (or by
+//! [`McapWriter::finish`]), and nothing after it is written.
 
 use super::foxglove::{self, ImageAnnotations};
 use super::pixels::{encode_compressed, encode_raw, FrameCompression};
@@ -11,7 +18,16 @@ use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, SyncSender};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
 use vservo_vision::Frame;
+
+/// Messages queued for the writer thread at most (raw VGA frames: about 30 MB).
+pub const QUEUE_DEPTH: usize = 32;
+
+type Inner = ::mcap::Writer<BufWriter<File>>;
+type Job = Box<dyn FnOnce(&mut Inner) -> std::result::Result<(), String> + Send>;
 
 /// Chunk compression of a written file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -97,7 +113,10 @@ impl SchemaSpec {
 /// An MCAP file being written.
 pub struct McapWriter {
     path: PathBuf,
-    inner: ::mcap::Writer<BufWriter<File>>,
+    jobs: Option<SyncSender<Job>>,
+    thread: Option<JoinHandle<()>>,
+    /// The first failure on the writer thread.
+    failed: Arc<Mutex<Option<String>>>,
     schemas: HashMap<String, u16>,
     channels: HashMap<String, u16>,
     sequences: HashMap<u16, u32>,
@@ -140,9 +159,30 @@ impl McapWriter {
             .emit_metadata_indexes(opts.summary)
             .create(BufWriter::new(file))
             .map_err(|e| err(format!("cannot start the file: {e}")))?;
+        let (jobs, queue) = sync_channel::<Job>(QUEUE_DEPTH);
+        let failed = Arc::new(Mutex::new(None));
+        let slot = failed.clone();
+        let thread = std::thread::Builder::new()
+            .name("mcap-writer".into())
+            .spawn(move || {
+                let mut inner = inner;
+                let lock = || slot.lock().unwrap_or_else(|e| e.into_inner());
+                for job in queue {
+                    // The lock is not held while the job runs: the caller checks it per call.
+                    if lock().is_some() {
+                        continue;
+                    }
+                    if let Err(e) = job(&mut inner) {
+                        *lock() = Some(e);
+                    }
+                }
+            })
+            .map_err(|e| err(format!("cannot start the writer thread: {e}")))?;
         Ok(Self {
             path,
-            inner,
+            jobs: Some(jobs),
+            thread: Some(thread),
+            failed,
             schemas: HashMap::new(),
             channels: HashMap::new(),
             sequences: HashMap::new(),
@@ -156,6 +196,55 @@ impl McapWriter {
         }
     }
 
+    /// The writer thread's first failure, if any.
+    fn check(&self) -> Result<()> {
+        match &*self.failed.lock().unwrap_or_else(|e| e.into_inner()) {
+            Some(p) => Err(DatasetsError::Mcap {
+                path: self.path.clone(),
+                problem: p.clone(),
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// Queue `job` for the writer thread (after checking for an earlier failure).
+    fn submit(
+        &self,
+        job: impl FnOnce(&mut Inner) -> std::result::Result<(), String> + Send + 'static,
+    ) -> Result<()> {
+        self.check()?;
+        let sent = self.jobs.as_ref().map(|j| j.send(Box::new(job)));
+        match sent {
+            Some(Ok(())) => Ok(()),
+            _ => Err(self.err("write", "the writer thread has stopped")),
+        }
+    }
+
+    /// Run `f` on the writer thread and wait for its result.
+    fn call<T: Send + 'static>(
+        &self,
+        f: impl FnOnce(&mut Inner) -> std::result::Result<T, String> + Send + 'static,
+    ) -> Result<T> {
+        let (tx, rx) = sync_channel(1);
+        self.submit(move |w| {
+            let r = f(w);
+            let failed = r.as_ref().err().cloned();
+            let _ = tx.send(r);
+            failed.map_or(Ok(()), Err)
+        })?;
+        match rx.recv() {
+            Ok(Ok(v)) => Ok(v),
+            Ok(Err(p)) => Err(DatasetsError::Mcap {
+                path: self.path.clone(),
+                problem: p,
+            }),
+            // The job was skipped after an earlier failure.
+            Err(_) => self
+                .check()
+                .and_then(|()| Err(self.err("write", "the writer thread has stopped"))),
+        }
+    }
+
     /// The channel of `topic`, registered with `schema` the first time.
     pub fn channel(&mut self, topic: &str, schema: &SchemaSpec) -> Result<u16> {
         if let Some(id) = self.channels.get(topic) {
@@ -164,18 +253,20 @@ impl McapWriter {
         let sid = match self.schemas.get(&schema.name) {
             Some(id) => *id,
             None => {
-                let id = self
-                    .inner
-                    .add_schema(&schema.name, &schema.encoding, &schema.data)
-                    .map_err(|e| self.err(&format!("schema {}", schema.name), e))?;
+                let s = schema.clone();
+                let id = self.call(move |w| {
+                    w.add_schema(&s.name, &s.encoding, &s.data)
+                        .map_err(|e| format!("schema {}: {e}", s.name))
+                })?;
                 self.schemas.insert(schema.name.clone(), id);
                 id
             }
         };
-        let id = self
-            .inner
-            .add_channel(sid, topic, &schema.message_encoding, &BTreeMap::new())
-            .map_err(|e| self.err(&format!("channel {topic}"), e))?;
+        let (t, enc) = (topic.to_string(), schema.message_encoding.clone());
+        let id = self.call(move |w| {
+            w.add_channel(sid, &t, &enc, &BTreeMap::new())
+                .map_err(|e| format!("channel {t}: {e}"))
+        })?;
         self.channels.insert(topic.to_string(), id);
         Ok(id)
     }
@@ -197,9 +288,11 @@ impl McapWriter {
             publish_time: log_time_ns,
         };
         *seq = seq.wrapping_add(1);
-        self.inner
-            .write_to_known_channel(&header, data)
-            .map_err(|e| self.err(&format!("message on {topic}"), e))
+        let (t, data) = (topic.to_string(), data.to_vec());
+        self.submit(move |w| {
+            w.write_to_known_channel(&header, &data)
+                .map_err(|e| format!("message on {t}: {e}"))
+        })
     }
 
     fn known(&self, name: &str) -> Result<SchemaSpec> {
@@ -310,11 +403,12 @@ impl McapWriter {
             create_time: log_time_ns,
             name: name.into(),
             media_type: media_type.into(),
-            data: std::borrow::Cow::Borrowed(data),
+            data: std::borrow::Cow::Owned(data.to_vec()),
         };
-        self.inner
-            .attach(&a)
-            .map_err(|e| self.err(&format!("attachment {name}"), e))
+        self.submit(move |w| {
+            w.attach(&a)
+                .map_err(|e| format!("attachment {}: {e}", a.name))
+        })
     }
 
     /// A metadata record.
@@ -323,14 +417,73 @@ impl McapWriter {
             name: name.into(),
             metadata: values,
         };
-        self.inner
-            .write_metadata(&m)
-            .map_err(|e| self.err(&format!("metadata {name}"), e))
+        self.submit(move |w| {
+            w.write_metadata(&m)
+                .map_err(|e| format!("metadata {}: {e}", m.name))
+        })
     }
 
-    /// Write the summary and the footer, and flush.
+    /// Write the summary and the footer, and flush; waits for the writer thread.
     pub fn finish(mut self) -> Result<()> {
-        self.inner.finish().map_err(|e| self.err("finish", e))?;
-        Ok(())
+        self.call(|w| w.finish().map_err(|e| format!("finish: {e}")))?;
+        self.stop();
+        self.check()
+    }
+
+    /// Close the queue and wait for the writer thread to write what it holds.
+    fn stop(&mut self) {
+        self.jobs = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for McapWriter {
+    /// Without [`McapWriter::finish`], the queued messages are still written (the mcap writer
+    /// then ends the file as on its own drop).
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A failure of a queued job on the writer thread is returned by the next call and by
+    /// `finish`, naming the file, and nothing queued after it is written.
+    #[test]
+    fn a_failure_on_the_writer_thread_is_returned_by_the_next_call() {
+        let path =
+            std::env::temp_dir().join(format!("vservo-writer-{}-x.mcap", std::process::id()));
+        let mut w = McapWriter::create(&path).unwrap();
+        let schema = SchemaSpec::json("test.Blob", &serde_json::json!({"type": "object"}));
+        w.write("/a", &schema, 0, b"{}").unwrap();
+        w.submit(|_| Err("injected failure".into())).unwrap();
+        // The queue is FIFO: a synchronous call after the failing job sees its failure.
+        let e = w.channel("/b", &schema).unwrap_err().to_string();
+        assert!(
+            e.contains("injected failure") && e.contains("x.mcap"),
+            "{e}"
+        );
+        let e = w.write("/a", &schema, 1, b"{}").unwrap_err().to_string();
+        assert!(e.contains("injected failure"), "{e}");
+        let e = w.finish().unwrap_err().to_string();
+        assert!(e.contains("injected failure"), "{e}");
+        let _ = std::fs::remove_file(&path);
+    }
+
+    /// A device that takes no data (`/dev/full`): the write error comes back as a value, from
+    /// the call that hit it or a later one, and `finish` fails too; nothing hangs.
+    #[test]
+    fn a_full_device_gives_an_error_not_a_hang() {
+        let mut w = McapWriter::create("/dev/full").expect("/dev/full opens for writing");
+        let schema = SchemaSpec::json("test.Blob", &serde_json::json!({"type": "object"}));
+        let data = vec![7u8; 1 << 20];
+        let failed = (0..200u64).find_map(|k| w.write("/blob", &schema, k, &data).err());
+        let e = failed.expect("a write fails").to_string();
+        assert!(e.contains("/dev/full"), "{e}");
+        assert!(w.finish().is_err());
     }
 }
