@@ -5,9 +5,16 @@
 //! 2592×2048 (same field of view and distortion); and of a demo-like scene (two end-effector plates with 4 discs each, two boxes, two
 //! cylinders, a plain or checkered table plane) at 640×480 and 2592×2048, distortion-free and distorted
 //! (ray table warmed up before timing); and the virtual cell's AprilTag frame on one and two
-//! threads. The pre-align scene is timed with the reference algorithm (`render_reference`) next to
-//! the fast path on one and two threads, the ratios printed at the end of the group.
+//! threads; and the peg-in-hole rod at 2592×2048 with the demo's settings (supersample 2, noise 1).
+//! The pre-align scene and the rod are timed with the reference algorithm (`render_reference`)
+//! next to the fast path on one and two threads, the ratios printed at the end of the group.
 //! Run: `cargo bench -p vservo-datasets --bench render`.
+//!
+//! Release numbers (`cargo bench`, 2026-12-25, 2 cores, the other core partly busy with a
+//! Monte Carlo; the in-process ratios printed by the bench): pre-align 640×480 reference
+//! 18.3 ms, fast 14.5 ms on one thread (1.26x), 11.6 ms on two (1.58x); 2592×2048 189 / 145 /
+//! 94 ms (1.30x, 2.01x); rod 2592×2048 70 / 64 / 44 ms (1.09x, 1.60x). The goals
+//! (3 ms VGA with anti-aliasing, 12 ms for the rod) are not met.
 //!
 //! Where the time of the pre-align VGA frame goes (reference, dev profile, phase timers and
 //! `perf`, 2026-12): setup (primitives, rays, tile lists) ~0.5 ms; pass 1 (centre rays) ~11 ms;
