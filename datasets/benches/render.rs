@@ -43,7 +43,6 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Isometry3, Point3, Vector3};
-use serde::Deserialize;
 use std::hint::black_box;
 use vservo_calib::{Camera, Distortion};
 use vservo_datasets::{
@@ -141,27 +140,17 @@ fn demo_scene(checker_table: bool) -> (Scene, FramePoses, Isometry3<f64>) {
     (scene, poses, world_from_cam.inverse())
 }
 
-/// The camera part of the fixture.
-#[derive(Deserialize)]
-struct FixtureCamera {
-    hfov_deg: f64,
-    width_px: u32,
-    height_px: u32,
-    distortion: Distortion,
-}
+#[path = "common/pre_align_fixture.rs"]
+mod fixture;
+use fixture::pre_align_fixture;
 
-/// `benches/pre_align_scene.json`.
-#[derive(Deserialize)]
-struct Fixture {
-    camera: FixtureCamera,
-    cam_from_world: Isometry3<f64>,
-    render: RenderOptions,
-    scene: Scene,
-    poses: FramePoses,
-}
-
-fn pre_align_fixture() -> Fixture {
-    serde_json::from_str(include_str!("pre_align_scene.json")).expect("valid fixture")
+/// Mean wall time of `n` renders by `g`, ms (the in-process timings of the printed ratios).
+fn ms_per_frame(n: u32, g: &dyn Fn() -> vservo_datasets::Rendered) -> f64 {
+    let t0 = std::time::Instant::now();
+    for _ in 0..n {
+        black_box(g());
+    }
+    t0.elapsed().as_secs_f64() / f64::from(n) * 1e3
 }
 
 fn bench_pre_align(c: &mut Criterion) {
@@ -212,12 +201,7 @@ fn bench_pre_align(c: &mut Criterion) {
         }
         // The same in-process timing as `bench_cell_tag`, for the printed ratios.
         let time = |g: &dyn Fn() -> vservo_datasets::Rendered| {
-            let n = if w > 1000 { 5 } else { 30 };
-            let t0 = std::time::Instant::now();
-            for _ in 0..n {
-                black_box(g());
-            }
-            t0.elapsed().as_secs_f64() / n as f64 * 1e3
+            ms_per_frame(if w > 1000 { 5 } else { 30 }, g)
         };
         let base = time(&reference);
         let one = time(&|| fast(1));
@@ -399,14 +383,7 @@ fn bench_rod(c: &mut Criterion) {
         });
     }
     group.finish();
-    let time = |g: &dyn Fn() -> vservo_datasets::Rendered| {
-        let n = 5;
-        let t0 = std::time::Instant::now();
-        for _ in 0..n {
-            black_box(g());
-        }
-        t0.elapsed().as_secs_f64() / n as f64 * 1e3
-    };
+    let time = |g: &dyn Fn() -> vservo_datasets::Rendered| ms_per_frame(5, g);
     let base = time(&reference);
     let one = time(&|| fast(1));
     let two = time(&|| fast(2));

@@ -3,29 +3,13 @@
 //! that they agree. Cheap to build in the dev profile (no release build of the dependencies):
 //! `cargo run -p vservo-datasets --example render_phases [frames]` (default 30).
 
-use nalgebra::Isometry3;
-use serde::Deserialize;
 use std::hint::black_box;
 use std::time::Instant;
-use vservo_calib::{Camera, Distortion};
-use vservo_datasets::{render_reference, render_with_threads, FramePoses, RenderOptions, Scene};
+use vservo_calib::Camera;
+use vservo_datasets::{render_reference, render_with_threads};
 
-#[derive(Deserialize)]
-struct FixtureCamera {
-    hfov_deg: f64,
-    width_px: u32,
-    height_px: u32,
-    distortion: Distortion,
-}
-
-#[derive(Deserialize)]
-struct Fixture {
-    camera: FixtureCamera,
-    cam_from_world: Isometry3<f64>,
-    render: RenderOptions,
-    scene: Scene,
-    poses: FramePoses,
-}
+#[path = "../benches/common/pre_align_fixture.rs"]
+mod fixture;
 
 /// CPU time of the calling thread, ns (Linux: `/proc/thread-self/schedstat`; 0 elsewhere):
 /// on a shared machine it leaves out the time the thread waited for a core.
@@ -57,8 +41,7 @@ fn main() {
         .nth(1)
         .map_or(30, |s| s.parse().expect("frame count"));
     let which = std::env::args().nth(2).unwrap_or_else(|| "all".into());
-    let f: Fixture =
-        serde_json::from_str(include_str!("../benches/pre_align_scene.json")).expect("fixture");
+    let f = fixture::pre_align_fixture();
     let cam = Camera::from_hfov(f.camera.hfov_deg, f.camera.width_px, f.camera.height_px)
         .unwrap()
         .with_distortion(f.camera.distortion);
