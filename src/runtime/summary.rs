@@ -424,8 +424,11 @@ impl<D> fmt::Display for RunSummary<D> {
                 if let Some(tp) = &b.throughput {
                     write!(
                         f,
-                        " | {:.1} trials/min on {} workers ({:.1} s)",
-                        tp.trials_per_minute, tp.workers, tp.wall_time_s
+                        " | {:.1} trials/min on {} worker{} ({:.1} s)",
+                        tp.trials_per_minute,
+                        tp.workers,
+                        if tp.workers == 1 { "" } else { "s" },
+                        tp.wall_time_s
                     )?;
                 }
                 for (class, n) in &b.failures {
@@ -440,6 +443,7 @@ impl<D> fmt::Display for RunSummary<D> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::Duration;
 
     fn row(trial: usize, converged: bool, success: bool, status: RunStatus, pos: f64) -> TrialRow {
         TrialRow {
@@ -576,6 +580,22 @@ mod tests {
         assert_eq!(v["trials"], 1);
         assert_eq!(v["success_rate"], 1.0);
         assert!(s.to_string().contains("success=1/1"));
+        assert!(v.get("trials_per_minute").is_none() && !s.to_string().contains("trials/min"));
+        for (workers, line) in [(1usize, "on 1 worker (4.0 s)"), (2, "on 2 workers (4.0 s)")] {
+            let tp = super::super::trials::Throughput::of(2, workers, Duration::from_secs(4));
+            s.batch.as_mut().unwrap().throughput = Some(tp);
+            let v = serde_json::to_value(&s).unwrap();
+            assert_eq!(v["trials_per_minute"], 30.0);
+            assert_eq!(
+                (v["workers"].as_u64(), v["wall_time_s"].as_f64()),
+                (Some(workers as u64), Some(4.0))
+            );
+            let text = s.to_string();
+            assert!(
+                text.contains(&format!("| 30.0 trials/min {line}")),
+                "{text}"
+            );
+        }
     }
 
     #[test]
