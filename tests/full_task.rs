@@ -165,15 +165,14 @@ fn offset_in_the_measured_image_resists_camera_model_errors() {
 
 /// The cup-lid task (section 6.3) from the paper's initial error, seed 1: both steps converge,
 /// the sub-tasks switch in the paper's order, no joint limit is crossed, and the result is
-/// within the issue's 1 mm / 0.5 deg per axis. Seed 1 ends at (0.08, -0.19, -0.22) mm,
-/// (-0.31, 0.17, -0.32) deg: the tilt about x is the weak one (the lid's centerline in the head
-/// camera comes from a short region, its handle hidden by the gripper). Before the predicted
-/// error at alignment and the coverage-weighted moments it ended at (-0.54, 1.15, 0.26) mm,
-/// (0.92, 0.15, 1.81) deg.
+/// within the issue's 1 mm / 0.5 deg per axis. Seed 1 ends at (0.09, -0.07, -0.06) mm,
+/// (0.09, 0.05, -0.36) deg since the lid's disc is grey and its centerline comes from the yellow
+/// handle alone; with a yellow disc it ended at (0.08, -0.19, -0.22) mm, (-0.31, 0.17, -0.32)
+/// deg, and before the predicted error at alignment and the coverage-weighted moments at
+/// (-0.54, 1.15, 0.26) mm, (0.92, 0.15, 1.81) deg.
 ///
-/// On the drawings (no grasp, geometry or kinematic error in the world): with the built-in's
-/// real-cell errors seed 1 is lost in step 2 (a tip mark leaves the mobile camera while co-point
-/// M is active; docs/papers.md has what is known of cup-lid under those errors).
+/// On the drawings (no grasp, geometry or kinematic error in the world); the real-cell errors
+/// are in `cup_lid_monte_carlo_trials_succeed` and docs/papers.md.
 #[test]
 fn cup_lid_full_task_aligns_within_the_issues_tolerance() {
     let scenario = drawings(FullTaskScenario::cup_lid());

@@ -42,8 +42,10 @@ pub const PLUG_RGB: [u8; 3] = [230, 120, 20];
 pub const SOCKET_RGB: [u8; 3] = [30, 70, 220];
 /// Cup body colour (red; OpenCV HSV about (0, 217, 200)).
 pub const CUP_RGB: [u8; 3] = [200, 30, 30];
-/// Lid body colour (yellow; OpenCV HSV about (27, 220, 220)).
+/// Lid body colour, its handle's (yellow; OpenCV HSV about (27, 220, 220)).
 pub const LID_RGB: [u8; 3] = [220, 200, 30];
+/// Colour of the lid's disc (light grey: outside every body and mark colour range).
+pub const LID_DISC_RGB: [u8; 3] = [170, 170, 170];
 /// Tip mark colour of every object (magenta; OpenCV HSV about (154, 222, 230)), drawn flat
 /// (unlit) so its colour does not depend on the light.
 pub const TIP_RGB: [u8; 3] = [230, 30, 200];
@@ -253,9 +255,10 @@ impl HeldObject {
     }
 
     /// The lid of section 6.3 held by the right arm: a yellow handle (radius 10 mm) from
-    /// z = [`BODY_START_M`] to z = 0.14 m and the lid itself (radius 42 mm, 15 mm thick) up to
-    /// the terminal point z = [`LID_TERMINAL_M`]. `radius_m` is the handle's (its silhouette
-    /// gives the centerline); tip mark on the lid's rim at +x.
+    /// z = [`BODY_START_M`] to z = 0.14 m and the lid itself, a grey disc ([`LID_DISC_RGB`],
+    /// radius 42 mm, 15 mm thick) up to the terminal point z = [`LID_TERMINAL_M`]. `radius_m`
+    /// is the handle's (its silhouette gives the centerline: the body colour is the handle's
+    /// only); tip mark on the disc's rim at +x, about two handle widths off the centerline.
     pub fn lid(frame: &str, prefix: &str) -> HeldObject {
         let lid_r = 0.042;
         let mut o = body(BodySpec {
@@ -267,6 +270,10 @@ impl HeldObject {
             body_rgb: LID_RGB,
             radial: Vector3::x(),
         });
+        // The disc is grey: the body colour is the handle's only, so the body region is long
+        // and thin in every view (a yellow disc seen from above is nearly round, and with the
+        // handle on it the region's major axis flips between the disc's and the handle's).
+        o.primitives[0].material = Material::Lambert { rgb: LID_DISC_RGB };
         o.primitives.push(cylinder(
             format!("{prefix}handle"),
             frame,

@@ -86,6 +86,10 @@ pub struct ObjectParams {
     /// seen at a grazing angle is a thin ellipse (circularity well below that of a disc), so
     /// this only rejects slivers and specks. Default 0.2.
     pub tip_min_circularity: f64,
+    /// How far from the centerline the tip mark may be, in body widths (default 1: a mark on
+    /// the body's side). A mark on a part wider than the body colour's region (a lid's rim
+    /// beyond its handle) needs more.
+    pub tip_max_offset_widths: f64,
     /// Smallest length / width ratio of the body (from its second moments) for the edge
     /// refinement; below it the centerline comes from the moments and the result is partial.
     pub min_elongation: f64,
@@ -120,6 +124,7 @@ impl Default for ObjectParams {
             min_tip_area_px: 6.0,
             tip_max_blend_residual: 0.2,
             tip_min_circularity: 0.2,
+            tip_max_offset_widths: 1.0,
             min_elongation: 2.0,
             canny_low: 30.0,
             canny_high: 80.0,
@@ -173,6 +178,7 @@ impl ObjectParams {
             ("min_tip_area_px", self.min_tip_area_px),
             ("tip_max_blend_residual", self.tip_max_blend_residual),
             ("tip_min_circularity", self.tip_min_circularity),
+            ("tip_max_offset_widths", self.tip_max_offset_widths),
             ("min_elongation", self.min_elongation),
             ("canny_high", self.canny_high),
             ("hough_rho_px", self.hough_rho_px),
@@ -952,14 +958,15 @@ pub(crate) fn measure_full(
 
     // Tip mark: the tip-colour blob nearest one end of the body.
     let tip_params = tip_blob_params(params);
-    let search = bbox.grown_clipped(width.ceil() as u32 + 4, w, h);
+    let reach = params.tip_max_offset_widths * width;
+    let search = bbox.grown_clipped(reach.ceil() as u32 + 4, w, h);
     let mut best: Option<(f64, [f64; 2], bool, PixelRect)> = None;
     for cand in candidates(frame, &tip_params, search)? {
         let Ok(blob) = cand.verdict else { continue };
         let p = [blob.centroid.u_px, blob.centroid.v_px];
         let s = (p[0] - m.c[0]) * m.axis[0] + (p[1] - m.c[1]) * m.axis[1];
         let across = moments_line.dist(p).abs();
-        if across > width {
+        if across > reach {
             continue;
         }
         let (gap, plus) = if s_max - s < s - s_min {

@@ -297,6 +297,10 @@ impl FullTaskScenario {
             tip_hsv_low: [100, 100, 60],
             tip_hsv_high: [128, 255, 255],
             tip_min_circularity: 0.05,
+            // The lid's mark sits on the grey disc's rim, about two handle widths off the
+            // handle's centerline, and blends with the disc's grey, not with the body colour.
+            tip_max_offset_widths: 3.0,
+            tip_max_blend_residual: 1.0,
             ..ObjectParams::plug()
         };
         base.socket = ObjectParams {
