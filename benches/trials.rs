@@ -24,8 +24,9 @@ use vservo::tasks::peg_in_hole::{PegInHoleScenario, PegInHoleWorld};
 use vservo::tasks::pre_align::episode::batch_trial_row;
 use vservo::tasks::pre_align::scenario::PreAlignScenario;
 
-/// One batch of `trials` trials starting at `seed` on `workers` workers: returns nothing but
-/// the time, and fails the bench if a trial could not run.
+/// One batch of `trials` trials starting at `seed` on `workers` workers: returns its wall time
+/// (pre-align and peg-in-hole panic when a trial cannot be set up; a plug-socket trial that
+/// fails is a row with its status, timed like any other).
 type Batch<'a> = dyn Fn(u64, usize, usize) -> Duration + 'a;
 
 fn group(c: &mut Criterion, task: &str, batch: &Batch) {

@@ -320,3 +320,76 @@ fn out_of_view_is_lost_and_half_out_is_partial() {
     let m = full.tracked().unwrap();
     assert!(m.partial.is_none() && m.terminal.is_tracked(), "{m:?}");
 }
+
+/// The lid (its disc grey, the body colour on the handle only): the centerline comes from the
+/// handle, and its tip mark on the disc's rim, about two handle widths off that line, is found
+/// only when `tip_max_offset_widths` lets the search reach it (the cup-lid scenario sets 3; the
+/// default 1 is for marks on the body's side). Side view, the lid rolled 60 deg so that its mark
+/// is seen about 36 mm (1.8 handle widths) off the handle's centerline.
+#[test]
+fn the_lids_mark_beyond_its_handle_needs_a_wider_tip_reach() {
+    let camera = Camera::from_hfov(60.0, 640, 480).unwrap();
+    let lid = HeldObject::lid("right_tool", "l_");
+    let scene = Scene {
+        primitives: lid.primitives.clone(),
+        ..Scene::default()
+    };
+    let place = Place {
+        centre: [0.0, 0.0, 0.45],
+        in_plane_deg: 10.0,
+        tilt_deg: 0.0,
+        roll_deg: 60.0,
+    };
+    let mid = 0.5 * (lid.axis_start_m.z + lid.terminal_m.z);
+    let pose = world_from_tool(&place, mid);
+    let mut poses = FramePoses::new();
+    poses.insert("right_tool".into(), pose);
+    let out = render(
+        &scene,
+        &poses,
+        &camera,
+        &Isometry3::identity(),
+        &RenderOptions::default(),
+    )
+    .unwrap();
+    let frame = Frame::new(0, "cam", FrameImage::Rgb(out.image));
+    let truth = centerline_truth(&camera, &pose, &lid).expect("the lid is in view");
+    // The lid's colours: yellow handle (as the cup-lid scenario), magenta mark of the drawings.
+    let params = |reach: f64| ObjectParams {
+        body_hsv_low: [20, 120, 40],
+        body_hsv_high: [34, 255, 255],
+        tip_min_circularity: 0.05,
+        tip_max_blend_residual: 1.0,
+        tip_max_offset_widths: reach,
+        ..ObjectParams::plug()
+    };
+    let measure = |reach: f64| match measure_object(&frame, &camera, &params(reach), None) {
+        Ok(Tracked::Tracked(m)) => m,
+        other => panic!("reach {reach}: the lid's handle not measured: {other:?}"),
+    };
+    let near = measure(1.0);
+    assert!(
+        matches!(near.tip, Tracked::Lost { .. }),
+        "default reach: {:?}",
+        near.tip
+    );
+    let far = measure(3.0);
+    let e = line_errors(&far.centerline, &truth);
+    assert!(
+        e.angle_deg < 0.5 && e.dist_px < 0.5,
+        "handle centerline {:.3} deg {:.3} px",
+        e.angle_deg,
+        e.dist_px
+    );
+    let Tracked::Tracked(tip) = far.tip else {
+        panic!("reach 3: {:?}", far.tip)
+    };
+    let d = ((tip.u_px - truth.tip_mark_px.u_px).powi(2)
+        + (tip.v_px - truth.tip_mark_px.v_px).powi(2))
+    .sqrt();
+    assert!(
+        d < 0.5,
+        "tip {tip:?} against {:?}: {d:.3} px",
+        truth.tip_mark_px
+    );
+}
